@@ -1,0 +1,160 @@
+//! Vessel trees: named branches (centreline polyline with a lumen radius per point), each attached to
+//! a parent branch at an arc length, an insertion point and direction, and named targets.
+//!
+//! Units are millimetres throughout. A child branch's first point lies on its parent's centreline at
+//! `attach.arc_mm` (within [`ATTACH_TOLERANCE_MM`]).
+
+mod path;
+
+pub use path::{Bifurcation, TargetPath};
+
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+
+/// How far a child's first point may lie from its parent's centreline at the attach arc length.
+pub const ATTACH_TOLERANCE_MM: f64 = 1.0;
+
+/// Where a child branch leaves its parent.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Attach {
+    /// Index of the parent branch in [`Anatomy::branches`].
+    pub parent: usize,
+    /// Arc length along the parent's centreline where the child starts, mm.
+    pub arc_mm: f64,
+}
+
+/// One vessel branch.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Branch {
+    /// Unique name, e.g. `"LAD"`.
+    pub name: String,
+    /// Centreline points, mm, in the anatomy's world frame.
+    pub points_mm: Vec<Vector3<f64>>,
+    /// Lumen radius at each point, mm.
+    pub radii_mm: Vec<f64>,
+    /// Parent attachment; `None` for the root branch (index 0).
+    pub attach: Option<Attach>,
+    /// Cumulative arc length at each point, mm (`cum_arc_mm[0] == 0`).
+    pub cum_arc_mm: Vec<f64>,
+}
+
+impl Branch {
+    /// Builds a branch and computes its cumulative arc lengths.
+    pub fn new(name: impl Into<String>, points_mm: Vec<Vector3<f64>>, radii_mm: Vec<f64>, attach: Option<Attach>) -> Self {
+        let mut cum = Vec::with_capacity(points_mm.len());
+        let mut acc = 0.0;
+        for (i, p) in points_mm.iter().enumerate() {
+            if i > 0 {
+                acc += (p - points_mm[i - 1]).norm();
+            }
+            cum.push(acc);
+        }
+        Self { name: name.into(), points_mm, radii_mm, attach, cum_arc_mm: cum }
+    }
+
+    /// Total centreline length, mm.
+    pub fn length_mm(&self) -> f64 {
+        self.cum_arc_mm.last().copied().unwrap_or(0.0)
+    }
+
+    /// Centreline point and radius at an arc length (clamped to the branch).
+    pub fn at_arc(&self, arc_mm: f64) -> (Vector3<f64>, f64) {
+        let n = self.points_mm.len();
+        if n == 0 {
+            return (Vector3::zeros(), 0.0);
+        }
+        let a = arc_mm.clamp(0.0, self.length_mm());
+        let j = match self.cum_arc_mm.binary_search_by(|c| c.total_cmp(&a)) {
+            Ok(j) => j.min(n.saturating_sub(2)),
+            Err(j) => j.saturating_sub(1).min(n.saturating_sub(2)),
+        };
+        if n == 1 {
+            return (self.points_mm[0], self.radii_mm[0]);
+        }
+        let seg = self.cum_arc_mm[j + 1] - self.cum_arc_mm[j];
+        let t = if seg > 0.0 { ((a - self.cum_arc_mm[j]) / seg).clamp(0.0, 1.0) } else { 0.0 };
+        (
+            self.points_mm[j] + (self.points_mm[j + 1] - self.points_mm[j]) * t,
+            self.radii_mm[j] + (self.radii_mm[j + 1] - self.radii_mm[j]) * t,
+        )
+    }
+
+    /// Unit tangent at an arc length.
+    pub fn tangent_at_arc(&self, arc_mm: f64) -> Vector3<f64> {
+        let (a, _) = self.at_arc(arc_mm - 0.5);
+        let (b, _) = self.at_arc(arc_mm + 0.5);
+        (b - a).try_normalize(1e-12).unwrap_or_else(Vector3::x)
+    }
+}
+
+/// A named navigation target: a point on a branch's centreline.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Target {
+    /// Unique name, e.g. `"LAD_mid"`.
+    pub name: String,
+    /// Index of the target branch.
+    pub branch: usize,
+    /// Arc length along the target branch, mm.
+    pub arc_mm: f64,
+}
+
+/// A vessel tree with its insertion and targets.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Anatomy {
+    /// Name, e.g. `"coronary"` or a file stem.
+    pub name: String,
+    /// Branches; index 0 is the root, parents come before children.
+    pub branches: Vec<Branch>,
+    /// Where the wire enters (the sheath tip), mm.
+    pub insertion_mm: Vector3<f64>,
+    /// Unit insertion direction.
+    pub insertion_dir: Vector3<f64>,
+    /// Named targets.
+    pub targets: Vec<Target>,
+    /// Suggested wire preset for this anatomy (`"0.014"` or `"0.035"`).
+    pub wire: String,
+}
+
+impl Anatomy {
+    /// Index of a branch by name.
+    pub fn branch_index(&self, name: &str) -> Option<usize> {
+        self.branches.iter().position(|b| b.name == name)
+    }
+
+    /// Index of a target by name.
+    pub fn target_index(&self, name: &str) -> Option<usize> {
+        self.targets.iter().position(|t| t.name == name)
+    }
+
+    /// The chain of branch indices from the root to `branch` (inclusive).
+    pub fn lineage(&self, branch: usize) -> Vec<usize> {
+        let mut chain = vec![branch];
+        let mut b = branch;
+        while let Some(att) = self.branches.get(b).and_then(|br| br.attach.as_ref()) {
+            b = att.parent;
+            chain.push(b);
+            if chain.len() > self.branches.len() {
+                break;
+            }
+        }
+        chain.reverse();
+        chain
+    }
+
+    /// Children of a branch with their attach arc lengths, sorted by arc.
+    pub fn children(&self, branch: usize) -> Vec<(usize, f64)> {
+        let mut c: Vec<(usize, f64)> = self
+            .branches
+            .iter()
+            .enumerate()
+            .filter_map(|(i, b)| b.attach.as_ref().filter(|a| a.parent == branch).map(|a| (i, a.arc_mm)))
+            .collect();
+        c.sort_by(|a, b| a.1.total_cmp(&b.1));
+        c
+    }
+
+    /// The centreline path from the insertion to a target.
+    pub fn target_path(&self, target: usize) -> Option<TargetPath> {
+        TargetPath::new(self, target)
+    }
+}

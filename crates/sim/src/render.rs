@@ -1,0 +1,1 @@
+//! Fluoroscopy-like renderer (being written).
