@@ -4,9 +4,21 @@
 //! Units are millimetres throughout. A child branch's first point lies on its parent's centreline at
 //! `attach.arc_mm` (within [`ATTACH_TOLERANCE_MM`]).
 
+pub mod curve;
+mod error;
+pub mod generators;
+mod io;
 mod path;
+pub mod slicer;
+mod validate;
 
+pub use error::AnatomyError;
+pub use generators::{
+    AnatomyKind, CarotidParams, CoronaryParams, RenalParams, UnknownAnatomyKind, generate,
+};
+pub use io::{FORMAT_NAME, FORMAT_VERSION, load_anatomy};
 pub use path::{Bifurcation, TargetPath};
+pub use slicer::{SlicerOptions, load_slicer_folder, write_slicer_folder};
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
@@ -40,7 +52,12 @@ pub struct Branch {
 
 impl Branch {
     /// Builds a branch and computes its cumulative arc lengths.
-    pub fn new(name: impl Into<String>, points_mm: Vec<Vector3<f64>>, radii_mm: Vec<f64>, attach: Option<Attach>) -> Self {
+    pub fn new(
+        name: impl Into<String>,
+        points_mm: Vec<Vector3<f64>>,
+        radii_mm: Vec<f64>,
+        attach: Option<Attach>,
+    ) -> Self {
         let mut cum = Vec::with_capacity(points_mm.len());
         let mut acc = 0.0;
         for (i, p) in points_mm.iter().enumerate() {
@@ -49,7 +66,13 @@ impl Branch {
             }
             cum.push(acc);
         }
-        Self { name: name.into(), points_mm, radii_mm, attach, cum_arc_mm: cum }
+        Self {
+            name: name.into(),
+            points_mm,
+            radii_mm,
+            attach,
+            cum_arc_mm: cum,
+        }
     }
 
     /// Total centreline length, mm.
@@ -72,7 +95,11 @@ impl Branch {
             return (self.points_mm[0], self.radii_mm[0]);
         }
         let seg = self.cum_arc_mm[j + 1] - self.cum_arc_mm[j];
-        let t = if seg > 0.0 { ((a - self.cum_arc_mm[j]) / seg).clamp(0.0, 1.0) } else { 0.0 };
+        let t = if seg > 0.0 {
+            ((a - self.cum_arc_mm[j]) / seg).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         (
             self.points_mm[j] + (self.points_mm[j + 1] - self.points_mm[j]) * t,
             self.radii_mm[j] + (self.radii_mm[j + 1] - self.radii_mm[j]) * t,
@@ -147,7 +174,12 @@ impl Anatomy {
             .branches
             .iter()
             .enumerate()
-            .filter_map(|(i, b)| b.attach.as_ref().filter(|a| a.parent == branch).map(|a| (i, a.arc_mm)))
+            .filter_map(|(i, b)| {
+                b.attach
+                    .as_ref()
+                    .filter(|a| a.parent == branch)
+                    .map(|a| (i, a.arc_mm))
+            })
             .collect();
         c.sort_by(|a, b| a.1.total_cmp(&b.1));
         c

@@ -51,7 +51,10 @@ impl TargetPath {
             let br = &anatomy.branches[b];
             let from = if k == 0 { start_arc } else { 0.0 };
             let to = if k + 1 < chain.len() {
-                anatomy.branches[chain[k + 1]].attach.as_ref().map_or(br.length_mm(), |a| a.arc_mm)
+                anatomy.branches[chain[k + 1]]
+                    .attach
+                    .as_ref()
+                    .map_or(br.length_mm(), |a| a.arc_mm)
             } else {
                 tgt.arc_mm
             };
@@ -90,15 +93,32 @@ impl TargetPath {
                     Some(nb) => (nb, anatomy.branches[nb].tangent_at_arc(1.0)),
                     None => (b, br.tangent_at_arc(a + 1.0)),
                 };
-                let others = g.into_iter().filter(|&c| c != path_branch).collect::<Vec<_>>();
+                let others = g
+                    .into_iter()
+                    .filter(|&c| c != path_branch)
+                    .collect::<Vec<_>>();
                 if !others.is_empty() || path_branch != b {
-                    bifurcations.push(Bifurcation { arc_mm: path_arc, path_branch, other_branches: others, path_dir });
+                    bifurcations.push(Bifurcation {
+                        arc_mm: path_arc,
+                        path_branch,
+                        other_branches: others,
+                        path_dir,
+                    });
                 }
             }
             path_arc_at_piece_start += n as f64 * PATH_SPACING_MM;
         }
-        let arc_mm = (0..points.len()).map(|i| i as f64 * PATH_SPACING_MM).collect();
-        Some(Self { target, points_mm: points, radii_mm: radii, branch_of, arc_mm, bifurcations })
+        let arc_mm = (0..points.len())
+            .map(|i| i as f64 * PATH_SPACING_MM)
+            .collect();
+        Some(Self {
+            target,
+            points_mm: points,
+            radii_mm: radii,
+            branch_of,
+            arc_mm,
+            bifurcations,
+        })
     }
 
     /// Total path length, mm.
@@ -110,15 +130,25 @@ impl TargetPath {
     pub fn at_arc(&self, arc_mm: f64) -> (Vector3<f64>, f64, Vector3<f64>) {
         let n = self.points_mm.len();
         if n < 2 {
-            let p = self.points_mm.first().copied().unwrap_or_else(Vector3::zeros);
-            return (p, self.radii_mm.first().copied().unwrap_or(0.0), Vector3::x());
+            let p = self
+                .points_mm
+                .first()
+                .copied()
+                .unwrap_or_else(Vector3::zeros);
+            return (
+                p,
+                self.radii_mm.first().copied().unwrap_or(0.0),
+                Vector3::x(),
+            );
         }
         let u = (arc_mm / PATH_SPACING_MM).clamp(0.0, (n - 1) as f64);
         let j = (u.floor() as usize).min(n - 2);
         let t = u - j as f64;
         let p = self.points_mm[j] + (self.points_mm[j + 1] - self.points_mm[j]) * t;
         let r = self.radii_mm[j] + (self.radii_mm[j + 1] - self.radii_mm[j]) * t;
-        let tan = (self.points_mm[j + 1] - self.points_mm[j]).try_normalize(1e-12).unwrap_or_else(Vector3::x);
+        let tan = (self.points_mm[j + 1] - self.points_mm[j])
+            .try_normalize(1e-12)
+            .unwrap_or_else(Vector3::x);
         (p, r, tan)
     }
 
@@ -142,7 +172,11 @@ impl TargetPath {
             let a = self.points_mm[j];
             let d = self.points_mm[j + 1] - a;
             let l2 = d.norm_squared();
-            let t = if l2 > 0.0 { ((p - a).dot(&d) / l2).clamp(0.0, 1.0) } else { 0.0 };
+            let t = if l2 > 0.0 {
+                ((p - a).dot(&d) / l2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             let dist = (p - (a + d * t)).norm();
             if dist < best.1 {
                 best = ((j as f64 + t) * PATH_SPACING_MM, dist);
@@ -168,7 +202,11 @@ fn nearest_arc_on_branch(br: &super::Branch, p: &Vector3<f64>) -> f64 {
         let a = br.points_mm[j];
         let d = br.points_mm[j + 1] - a;
         let l2 = d.norm_squared();
-        let t = if l2 > 0.0 { ((p - a).dot(&d) / l2).clamp(0.0, 1.0) } else { 0.0 };
+        let t = if l2 > 0.0 {
+            ((p - a).dot(&d) / l2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         let dist = (p - (a + d * t)).norm();
         if dist < best.1 {
             best = (br.cum_arc_mm[j] + t * l2.sqrt(), dist);

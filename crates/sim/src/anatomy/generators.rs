@@ -1,0 +1,1049 @@
+//! Built-in anatomy generators: coronary, carotid (aortic arch) and renal trees.
+//!
+//! Each kind has a parameter struct whose [`Default`] is the fixed reference instance and whose
+//! `randomized(seed)` jitters it deterministically (lengths ±15 %, radii ±10 %, angles ±10°,
+//! tortuosity ×[0.6, 1.4], bifurcation positions ±10 %). Carotid and renal use the RAS frame
+//! (`+x` patient right, `+y` anterior, `+z` superior); the coronary tree a heart frame (see
+//! [`CoronaryParams`]). Units mm. Every branch is built from straight pieces and circular arcs
+//! sampled about every 1 mm ([`super::curve`]), so the centreline is tangent-continuous.
+//!
+//! ```
+//! use vlpr_sim::anatomy::{generate, AnatomyKind};
+//! let a = generate(AnatomyKind::Coronary, None);
+//! a.validate().unwrap();
+//! let b = generate(AnatomyKind::Renal, Some(42));
+//! assert_eq!(b, generate(AnatomyKind::Renal, Some(42)));
+//! ```
+
+use super::curve::{CurveBuilder, SplitMix64, a, deviate, perpendicular_toward, s};
+use super::{Anatomy, Attach, Branch, Target};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+/// Which built-in anatomy.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum AnatomyKind {
+    /// Left main → LAD / LCx with D1 and OM1 side branches (0.014" wire).
+    Coronary,
+    /// Descending aorta → arch → great vessels → left ICA / ECA (0.035" wire).
+    Carotid,
+    /// Abdominal aorta → renal arteries → segmental branches, SMA and lumbar distractors (0.035").
+    Renal,
+}
+
+impl AnatomyKind {
+    /// All kinds, in a fixed order.
+    pub const ALL: [AnatomyKind; 3] = [
+        AnatomyKind::Coronary,
+        AnatomyKind::Carotid,
+        AnatomyKind::Renal,
+    ];
+
+    /// The lowercase name (`"coronary"`, `"carotid"`, `"renal"`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            AnatomyKind::Coronary => "coronary",
+            AnatomyKind::Carotid => "carotid",
+            AnatomyKind::Renal => "renal",
+        }
+    }
+}
+
+impl fmt::Display for AnatomyKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// An unknown anatomy kind name.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown anatomy kind `{0}` (expected coronary, carotid or renal)")]
+pub struct UnknownAnatomyKind(pub String);
+
+impl FromStr for AnatomyKind {
+    type Err = UnknownAnatomyKind;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "coronary" => Ok(AnatomyKind::Coronary),
+            "carotid" => Ok(AnatomyKind::Carotid),
+            "renal" => Ok(AnatomyKind::Renal),
+            _ => Err(UnknownAnatomyKind(s.to_string())),
+        }
+    }
+}
+
+/// The reference instance (`seed = None`) or a randomised one (deterministic per seed).
+pub fn generate(kind: AnatomyKind, seed: Option<u64>) -> Anatomy {
+    match (kind, seed) {
+        (AnatomyKind::Coronary, None) => CoronaryParams::default().build(),
+        (AnatomyKind::Coronary, Some(s)) => CoronaryParams::randomized(s).build(),
+        (AnatomyKind::Carotid, None) => CarotidParams::default().build(),
+        (AnatomyKind::Carotid, Some(s)) => CarotidParams::randomized(s).build(),
+        (AnatomyKind::Renal, None) => RenalParams::default().build(),
+        (AnatomyKind::Renal, Some(s)) => RenalParams::randomized(s).build(),
+    }
+}
+
+/// Length-jitter fraction (±15 %).
+const LEN_JITTER: f64 = 0.15;
+/// Radius-jitter fraction (±10 %).
+const RADIUS_JITTER: f64 = 0.10;
+/// Angle jitter, degrees (±10°).
+const ANGLE_JITTER_DEG: f64 = 10.0;
+/// Tortuosity factor range.
+const TORTUOSITY_RANGE: (f64, f64) = (0.6, 1.4);
+/// Bifurcation-position jitter fraction (±10 %).
+const POSITION_JITTER: f64 = 0.10;
+
+fn target_on(branches: &[Branch], name: &str, branch: usize, margin_mm: f64) -> Target {
+    let len = branches.get(branch).map_or(0.0, |b| b.length_mm());
+    // At least `margin_mm` before the end, never before the middle of the branch.
+    let arc_mm = (len - margin_mm).max(0.5 * len).max(0.0);
+    Target {
+        name: name.to_string(),
+        branch,
+        arc_mm,
+    }
+}
+
+/// Attaches a child at `arc_mm` on `parent`: its start point and the parent's tangent there.
+fn on_parent(
+    branches: &[Branch],
+    parent: usize,
+    arc_mm: f64,
+) -> (Vector3<f64>, Vector3<f64>, Attach) {
+    let Some(p) = branches.get(parent) else {
+        return (
+            Vector3::zeros(),
+            Vector3::x(),
+            Attach {
+                parent,
+                arc_mm: 0.0,
+            },
+        );
+    };
+    let arc = arc_mm.clamp(0.0, p.length_mm());
+    let (pt, _) = p.at_arc(arc);
+    let t = if arc >= p.length_mm() {
+        // At the end: the tangent of the last segment, not a centred difference.
+        let n = p.points_mm.len();
+        if n >= 2 {
+            (p.points_mm[n - 1] - p.points_mm[n - 2])
+                .try_normalize(1e-12)
+                .unwrap_or_else(Vector3::x)
+        } else {
+            Vector3::x()
+        }
+    } else {
+        p.tangent_at_arc(arc)
+    };
+    (
+        pt,
+        t,
+        Attach {
+            parent,
+            arc_mm: arc,
+        },
+    )
+}
+
+// ---------------------------------------------------------------------------------------------
+// Coronary
+// ---------------------------------------------------------------------------------------------
+
+/// Left coronary tree. Heart frame: the left main runs along `+x` from the ostium (origin, the
+/// guiding-catheter tip); LAD and LCx split in the `x`–`y` plane (LAD toward `+y`, LCx toward `-y`)
+/// and both wrap toward `-z` (over the heart). "Randomised" gives the jitter applied by
+/// [`CoronaryParams::randomized`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CoronaryParams {
+    /// Left main length, mm. Default 10; randomised ±15 %.
+    pub lm_length_mm: f64,
+    /// Left main radius, mm. Default 2.0; randomised ±10 %.
+    pub lm_radius_mm: f64,
+    /// LAD length, mm. Default 80; randomised ±15 %.
+    pub lad_length_mm: f64,
+    /// LAD proximal radius, mm. Default 1.7; randomised ±10 %.
+    pub lad_radius_start_mm: f64,
+    /// LAD distal radius, mm. Default 1.1; randomised ±10 %.
+    pub lad_radius_end_mm: f64,
+    /// LAD deviation from the LM axis, degrees. Default 37; randomised ±10°.
+    pub lad_deviation_deg: f64,
+    /// LCx length, mm. Default 60; randomised ±15 %.
+    pub lcx_length_mm: f64,
+    /// LCx proximal radius, mm. Default 1.5; randomised ±10 %.
+    pub lcx_radius_start_mm: f64,
+    /// LCx distal radius, mm. Default 1.0; randomised ±10 %.
+    pub lcx_radius_end_mm: f64,
+    /// LCx deviation from the LM axis (opposite side), degrees. Default 38; randomised ±10°.
+    pub lcx_deviation_deg: f64,
+    /// Where D1 leaves the LAD, mm along the LAD. Default 25; randomised ±10 %.
+    pub d1_attach_mm: f64,
+    /// D1 take-off angle from the LAD, degrees. Default 50; randomised ±10°.
+    pub d1_angle_deg: f64,
+    /// D1 length, mm. Default 40; randomised ±15 %.
+    pub d1_length_mm: f64,
+    /// D1 proximal radius, mm (distal 80 % of it). Default 1.0; randomised ±10 %.
+    pub d1_radius_mm: f64,
+    /// Where OM1 leaves the LCx, mm along the LCx. Default 25; randomised ±10 %.
+    pub om1_attach_mm: f64,
+    /// OM1 take-off angle from the LCx, degrees. Default 50; randomised ±10°.
+    pub om1_angle_deg: f64,
+    /// OM1 length, mm. Default 40; randomised ±15 %.
+    pub om1_length_mm: f64,
+    /// OM1 proximal radius, mm (distal 80 % of it). Default 1.0; randomised ±10 %.
+    pub om1_radius_mm: f64,
+    /// Scale of every bend angle. Default 1.0; randomised in [0.6, 1.4].
+    pub tortuosity: f64,
+    /// Smallest allowed centreline bend radius, mm. Default 10; not randomised.
+    pub min_bend_radius_mm: f64,
+    /// Distance of each target before its branch end, mm. Default 10; not randomised.
+    pub target_margin_mm: f64,
+}
+
+impl Default for CoronaryParams {
+    fn default() -> Self {
+        Self {
+            lm_length_mm: 10.0,
+            lm_radius_mm: 2.0,
+            lad_length_mm: 80.0,
+            lad_radius_start_mm: 1.7,
+            lad_radius_end_mm: 1.1,
+            lad_deviation_deg: 37.0,
+            lcx_length_mm: 60.0,
+            lcx_radius_start_mm: 1.5,
+            lcx_radius_end_mm: 1.0,
+            lcx_deviation_deg: 38.0,
+            d1_attach_mm: 25.0,
+            d1_angle_deg: 50.0,
+            d1_length_mm: 40.0,
+            d1_radius_mm: 1.0,
+            om1_attach_mm: 25.0,
+            om1_angle_deg: 50.0,
+            om1_length_mm: 40.0,
+            om1_radius_mm: 1.0,
+            tortuosity: 1.0,
+            min_bend_radius_mm: 10.0,
+            target_margin_mm: 10.0,
+        }
+    }
+}
+
+impl CoronaryParams {
+    /// The reference parameters jittered deterministically by `seed`.
+    pub fn randomized(seed: u64) -> Self {
+        let mut r = SplitMix64::new(seed ^ 0xC0_0000_0001);
+        let d = Self::default();
+        Self {
+            lm_length_mm: r.scale(d.lm_length_mm, LEN_JITTER),
+            lm_radius_mm: r.scale(d.lm_radius_mm, RADIUS_JITTER),
+            lad_length_mm: r.scale(d.lad_length_mm, LEN_JITTER),
+            lad_radius_start_mm: r.scale(d.lad_radius_start_mm, RADIUS_JITTER),
+            lad_radius_end_mm: r.scale(d.lad_radius_end_mm, RADIUS_JITTER),
+            lad_deviation_deg: r.offset(d.lad_deviation_deg, ANGLE_JITTER_DEG),
+            lcx_length_mm: r.scale(d.lcx_length_mm, LEN_JITTER),
+            lcx_radius_start_mm: r.scale(d.lcx_radius_start_mm, RADIUS_JITTER),
+            lcx_radius_end_mm: r.scale(d.lcx_radius_end_mm, RADIUS_JITTER),
+            lcx_deviation_deg: r.offset(d.lcx_deviation_deg, ANGLE_JITTER_DEG),
+            d1_attach_mm: r.scale(d.d1_attach_mm, POSITION_JITTER),
+            d1_angle_deg: r.offset(d.d1_angle_deg, ANGLE_JITTER_DEG),
+            d1_length_mm: r.scale(d.d1_length_mm, LEN_JITTER),
+            d1_radius_mm: r.scale(d.d1_radius_mm, RADIUS_JITTER),
+            om1_attach_mm: r.scale(d.om1_attach_mm, POSITION_JITTER),
+            om1_angle_deg: r.offset(d.om1_angle_deg, ANGLE_JITTER_DEG),
+            om1_length_mm: r.scale(d.om1_length_mm, LEN_JITTER),
+            om1_radius_mm: r.scale(d.om1_radius_mm, RADIUS_JITTER),
+            tortuosity: r.range(TORTUOSITY_RANGE.0, TORTUOSITY_RANGE.1),
+            ..d
+        }
+    }
+
+    /// Builds the tree. Branches: `LM` (root), `LAD`, `LCx`, `D1`, `OM1`; targets `LAD_distal`,
+    /// `LCx_distal`, `D1`, `OM1`. The result is not validated (the defaults and every
+    /// randomised instance are valid; arbitrary parameters may not be).
+    pub fn build(&self) -> Anatomy {
+        let p = self;
+        let tort = p.tortuosity;
+        let rmin = p.min_bend_radius_mm;
+        let mut branches: Vec<Branch> = Vec::new();
+        let mut lm = CurveBuilder::new(Vector3::zeros(), Vector3::x());
+        lm.straight(p.lm_length_mm);
+        branches.push(lm.finish("LM", &[(0.0, p.lm_radius_mm), (1.0, p.lm_radius_mm)], None));
+
+        let (o, t, att) = on_parent(&branches, 0, f64::INFINITY);
+        let mut lad = CurveBuilder::new(
+            o,
+            deviate(&t, &Vector3::y(), p.lad_deviation_deg.to_radians()),
+        );
+        lad.pieces(
+            p.lad_length_mm,
+            &[
+                s(0.06),
+                a(0.14, 25.0, [0.0, 0.0, -1.0]),
+                s(0.12),
+                a(0.10, 30.0, [0.0, -1.0, 0.0]),
+                s(0.10),
+                a(0.10, 30.0, [0.0, 1.0, 0.0]),
+                s(0.10),
+                a(0.12, 25.0, [0.0, 0.0, -1.0]),
+                s(0.16),
+            ],
+            tort,
+            rmin,
+        );
+        branches.push(lad.finish(
+            "LAD",
+            &[(0.0, p.lad_radius_start_mm), (1.0, p.lad_radius_end_mm)],
+            Some(att.clone()),
+        ));
+
+        let mut lcx = CurveBuilder::new(
+            o,
+            deviate(&t, &-Vector3::y(), p.lcx_deviation_deg.to_radians()),
+        );
+        lcx.pieces(
+            p.lcx_length_mm,
+            &[
+                s(0.10),
+                a(0.25, 35.0, [0.0, -1.0, 0.0]),
+                s(0.15),
+                a(0.20, 25.0, [0.0, 0.0, -1.0]),
+                s(0.30),
+            ],
+            tort,
+            rmin,
+        );
+        branches.push(lcx.finish(
+            "LCx",
+            &[(0.0, p.lcx_radius_start_mm), (1.0, p.lcx_radius_end_mm)],
+            Some(att),
+        ));
+
+        let (o, t, att) = on_parent(&branches, 1, p.d1_attach_mm);
+        let mut d1 = CurveBuilder::new(
+            o,
+            deviate(
+                &t,
+                &Vector3::new(0.0, -0.4, -1.0),
+                p.d1_angle_deg.to_radians(),
+            ),
+        );
+        d1.pieces(
+            p.d1_length_mm,
+            &[s(0.3), a(0.4, 20.0, [0.0, 0.0, -1.0]), s(0.3)],
+            tort,
+            rmin,
+        );
+        branches.push(d1.finish(
+            "D1",
+            &[(0.0, p.d1_radius_mm), (1.0, 0.8 * p.d1_radius_mm)],
+            Some(att),
+        ));
+
+        let (o, t, att) = on_parent(&branches, 2, p.om1_attach_mm);
+        let mut om1 = CurveBuilder::new(
+            o,
+            deviate(
+                &t,
+                &Vector3::new(0.3, 0.0, -1.0),
+                p.om1_angle_deg.to_radians(),
+            ),
+        );
+        om1.pieces(
+            p.om1_length_mm,
+            &[s(0.3), a(0.4, 20.0, [1.0, 0.0, 0.0]), s(0.3)],
+            tort,
+            rmin,
+        );
+        branches.push(om1.finish(
+            "OM1",
+            &[(0.0, p.om1_radius_mm), (1.0, 0.8 * p.om1_radius_mm)],
+            Some(att),
+        ));
+
+        let m = p.target_margin_mm;
+        let targets = vec![
+            target_on(&branches, "LAD_distal", 1, m),
+            target_on(&branches, "LCx_distal", 2, m),
+            target_on(&branches, "D1", 3, m),
+            target_on(&branches, "OM1", 4, m),
+        ];
+        Anatomy {
+            name: "coronary".into(),
+            branches,
+            insertion_mm: Vector3::zeros(),
+            insertion_dir: Vector3::x(),
+            targets,
+            wire: "0.014".into(),
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Carotid
+// ---------------------------------------------------------------------------------------------
+
+/// Aortic arch with the great vessels. RAS frame: `+x` patient right, `+y` anterior, `+z` superior.
+/// The root `Aorta` runs from the insertion (lower end of the descending aorta, at
+/// `(-arch_curve_radius, 0, -desc_length)`) up, over the arch (a half circle whose plane is turned
+/// `arch_tilt_deg` about `z` so the ascending end is anterior) and down the ascending aorta.
+/// Positions on the arch are angles from its descending end (0°) to its ascending end (180°).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CarotidParams {
+    /// Descending aorta length, mm. Default 100; randomised ±15 %.
+    pub desc_length_mm: f64,
+    /// Descending aorta radius, mm. Default 12; randomised ±10 %.
+    pub desc_radius_mm: f64,
+    /// Radius of the arch's centreline curve, mm. Default 35; randomised ±15 %.
+    pub arch_curve_radius_mm: f64,
+    /// Lumen radius where the arch begins (descending side), mm. Default 12.5; randomised ±10 %.
+    pub arch_radius_start_mm: f64,
+    /// Lumen radius where the arch ends (ascending side), mm. Default 11; randomised ±10 %.
+    pub arch_radius_end_mm: f64,
+    /// Ascending aorta length, mm. Default 40; randomised ±15 %.
+    pub asc_length_mm: f64,
+    /// Turn of the arch plane about `z` toward anterior, degrees. Default 15; randomised ±10°.
+    pub arch_tilt_deg: f64,
+    /// Left subclavian position on the arch, degrees. Default 60; randomised ±5°.
+    pub lsa_arch_deg: f64,
+    /// Angle between the LSA axis and the arch's backward tangent, degrees. Default 70; ±10°.
+    pub lsa_tangent_deg: f64,
+    /// LSA length, mm. Default 70; randomised ±15 %.
+    pub lsa_length_mm: f64,
+    /// LSA radius, mm. Default 4.5; randomised ±10 %.
+    pub lsa_radius_mm: f64,
+    /// Left common carotid position on the arch, degrees. Default 85; randomised ±5°.
+    pub lcca_arch_deg: f64,
+    /// Angle between the LCCA axis and the arch's backward tangent (toward the incoming wire),
+    /// degrees. Default 70; randomised ±10° (so 60–80°).
+    pub lcca_tangent_deg: f64,
+    /// LCCA length to the carotid bifurcation, mm. Default 90; randomised ±15 %.
+    pub lcca_length_mm: f64,
+    /// LCCA radius, mm. Default 4.0; randomised ±10 %.
+    pub lcca_radius_mm: f64,
+    /// ICA length, mm. Default 60; randomised ±15 %.
+    pub ica_length_mm: f64,
+    /// ICA radius, mm. Default 2.5; randomised ±10 %.
+    pub ica_radius_mm: f64,
+    /// ICA deviation from the LCCA axis (posterior-lateral), degrees. Default 25; ±10°.
+    pub ica_angle_deg: f64,
+    /// ECA length, mm. Default 45; randomised ±15 %.
+    pub eca_length_mm: f64,
+    /// ECA radius, mm. Default 2.0; randomised ±10 %.
+    pub eca_radius_mm: f64,
+    /// ECA deviation from the LCCA axis (anterior-medial), degrees. Default 30; ±10°.
+    pub eca_angle_deg: f64,
+    /// Brachiocephalic trunk position on the arch, degrees. Default 115; randomised ±5°.
+    pub bct_arch_deg: f64,
+    /// Angle between the BCT axis and the arch's forward tangent, degrees. Default 70; ±10°.
+    pub bct_tangent_deg: f64,
+    /// BCT length, mm. Default 40; randomised ±15 %.
+    pub bct_length_mm: f64,
+    /// BCT radius, mm. Default 6; randomised ±10 %.
+    pub bct_radius_mm: f64,
+    /// Right common carotid length, mm. Default 80; randomised ±15 %.
+    pub rcca_length_mm: f64,
+    /// RCCA radius, mm. Default 4; randomised ±10 %.
+    pub rcca_radius_mm: f64,
+    /// Right subclavian length, mm. Default 60; randomised ±15 %.
+    pub rsa_length_mm: f64,
+    /// RSA radius, mm. Default 4.5; randomised ±10 %.
+    pub rsa_radius_mm: f64,
+    /// Scale of every bend angle of the branches. Default 1.0; randomised in [0.6, 1.4].
+    pub tortuosity: f64,
+    /// Smallest allowed branch bend radius, mm. Default 15; not randomised.
+    pub min_bend_radius_mm: f64,
+    /// Distance of each target before its branch end, mm. Default 10; not randomised.
+    pub target_margin_mm: f64,
+}
+
+impl Default for CarotidParams {
+    fn default() -> Self {
+        Self {
+            desc_length_mm: 100.0,
+            desc_radius_mm: 12.0,
+            arch_curve_radius_mm: 35.0,
+            arch_radius_start_mm: 12.5,
+            arch_radius_end_mm: 11.0,
+            asc_length_mm: 40.0,
+            arch_tilt_deg: 15.0,
+            lsa_arch_deg: 60.0,
+            lsa_tangent_deg: 70.0,
+            lsa_length_mm: 70.0,
+            lsa_radius_mm: 4.5,
+            lcca_arch_deg: 85.0,
+            lcca_tangent_deg: 70.0,
+            lcca_length_mm: 90.0,
+            lcca_radius_mm: 4.0,
+            ica_length_mm: 60.0,
+            ica_radius_mm: 2.5,
+            ica_angle_deg: 25.0,
+            eca_length_mm: 45.0,
+            eca_radius_mm: 2.0,
+            eca_angle_deg: 30.0,
+            bct_arch_deg: 115.0,
+            bct_tangent_deg: 70.0,
+            bct_length_mm: 40.0,
+            bct_radius_mm: 6.0,
+            rcca_length_mm: 80.0,
+            rcca_radius_mm: 4.0,
+            rsa_length_mm: 60.0,
+            rsa_radius_mm: 4.5,
+            tortuosity: 1.0,
+            min_bend_radius_mm: 15.0,
+            target_margin_mm: 10.0,
+        }
+    }
+}
+
+impl CarotidParams {
+    /// The reference parameters jittered deterministically by `seed`.
+    pub fn randomized(seed: u64) -> Self {
+        let mut r = SplitMix64::new(seed ^ 0xCA_0000_0002);
+        let d = Self::default();
+        Self {
+            desc_length_mm: r.scale(d.desc_length_mm, LEN_JITTER),
+            desc_radius_mm: r.scale(d.desc_radius_mm, RADIUS_JITTER),
+            arch_curve_radius_mm: r.scale(d.arch_curve_radius_mm, LEN_JITTER),
+            arch_radius_start_mm: r.scale(d.arch_radius_start_mm, RADIUS_JITTER),
+            arch_radius_end_mm: r.scale(d.arch_radius_end_mm, RADIUS_JITTER),
+            asc_length_mm: r.scale(d.asc_length_mm, LEN_JITTER),
+            arch_tilt_deg: r.offset(d.arch_tilt_deg, ANGLE_JITTER_DEG),
+            lsa_arch_deg: r.offset(d.lsa_arch_deg, 5.0),
+            lsa_tangent_deg: r.offset(d.lsa_tangent_deg, ANGLE_JITTER_DEG),
+            lsa_length_mm: r.scale(d.lsa_length_mm, LEN_JITTER),
+            lsa_radius_mm: r.scale(d.lsa_radius_mm, RADIUS_JITTER),
+            lcca_arch_deg: r.offset(d.lcca_arch_deg, 5.0),
+            lcca_tangent_deg: r.offset(d.lcca_tangent_deg, ANGLE_JITTER_DEG),
+            lcca_length_mm: r.scale(d.lcca_length_mm, LEN_JITTER),
+            lcca_radius_mm: r.scale(d.lcca_radius_mm, RADIUS_JITTER),
+            ica_length_mm: r.scale(d.ica_length_mm, LEN_JITTER),
+            ica_radius_mm: r.scale(d.ica_radius_mm, RADIUS_JITTER),
+            ica_angle_deg: r.offset(d.ica_angle_deg, ANGLE_JITTER_DEG),
+            eca_length_mm: r.scale(d.eca_length_mm, LEN_JITTER),
+            eca_radius_mm: r.scale(d.eca_radius_mm, RADIUS_JITTER),
+            eca_angle_deg: r.offset(d.eca_angle_deg, ANGLE_JITTER_DEG),
+            bct_arch_deg: r.offset(d.bct_arch_deg, 5.0),
+            bct_tangent_deg: r.offset(d.bct_tangent_deg, ANGLE_JITTER_DEG),
+            bct_length_mm: r.scale(d.bct_length_mm, LEN_JITTER),
+            bct_radius_mm: r.scale(d.bct_radius_mm, RADIUS_JITTER),
+            rcca_length_mm: r.scale(d.rcca_length_mm, LEN_JITTER),
+            rcca_radius_mm: r.scale(d.rcca_radius_mm, RADIUS_JITTER),
+            rsa_length_mm: r.scale(d.rsa_length_mm, LEN_JITTER),
+            rsa_radius_mm: r.scale(d.rsa_radius_mm, RADIUS_JITTER),
+            tortuosity: r.range(TORTUOSITY_RANGE.0, TORTUOSITY_RANGE.1),
+            ..d
+        }
+    }
+
+    /// Builds the tree. Branches: `Aorta` (root), `LSA`, `LCCA`, `BCT`, `LICA`, `LECA`, `RCCA`,
+    /// `RSA`; targets `LICA`, `LECA`, `RCCA`. Not validated (see [`CoronaryParams::build`]).
+    pub fn build(&self) -> Anatomy {
+        let p = self;
+        let tort = p.tortuosity;
+        let rmin = p.min_bend_radius_mm;
+        let rc = p.arch_curve_radius_mm.max(1.0);
+        let tilt = p.arch_tilt_deg.to_radians();
+        // Horizontal direction from the descending to the ascending aorta.
+        let u = Vector3::new(tilt.cos(), tilt.sin(), 0.0);
+        let z = Vector3::z();
+        let desc_top = -u * rc;
+        let start = desc_top - z * p.desc_length_mm;
+        let arch_len = std::f64::consts::PI * rc;
+        let mut aorta = CurveBuilder::new(start, z);
+        aorta
+            .straight(p.desc_length_mm)
+            .arc(arch_len, std::f64::consts::PI, u, 0.0)
+            .straight(p.asc_length_mm);
+        let total = p.desc_length_mm + arch_len + p.asc_length_mm;
+        let f = |x: f64| if total > 0.0 { x / total } else { 0.0 };
+        let aorta = aorta.finish(
+            "Aorta",
+            &[
+                (0.0, p.desc_radius_mm),
+                (f(p.desc_length_mm), p.arch_radius_start_mm),
+                (f(p.desc_length_mm + arch_len), p.arch_radius_end_mm),
+                (1.0, p.arch_radius_end_mm),
+            ],
+            None,
+        );
+        let mut branches = vec![aorta];
+        let centre = Vector3::zeros();
+        // Scale from the analytic arch angle to the sampled polyline's arc length.
+        let desc_len_sampled = branches[0]
+            .cum_arc_mm
+            .get(p.desc_length_mm.ceil().max(1.0) as usize)
+            .copied()
+            .unwrap_or(0.0);
+        let arch_start = desc_len_sampled.min(branches[0].length_mm());
+        let arch_arc = |deg: f64| arch_start + rc * deg.clamp(1.0, 179.0).to_radians();
+        // Start point, forward tangent T and outward normal N on the arch.
+        let arch_frame = |branches: &[Branch], deg: f64| {
+            let (o, t, att) = on_parent(branches, 0, arch_arc(deg));
+            let n = perpendicular_toward(&t, &(o - centre));
+            (o, t, n, att)
+        };
+
+        // Left subclavian: up and back-left, then arching laterally (-x).
+        let (o, t, n, att) = arch_frame(&branches, p.lsa_arch_deg);
+        let dir = tilt_from(&-t, &n, p.lsa_tangent_deg);
+        let mut lsa = CurveBuilder::new(o, dir);
+        lsa.pieces(
+            p.lsa_length_mm,
+            &[s(0.25), a(0.35, 45.0, [-1.0, -0.2, 0.0]), s(0.40)],
+            tort,
+            rmin,
+        );
+        branches.push(lsa.finish(
+            "LSA",
+            &[(0.0, p.lsa_radius_mm), (1.0, 0.85 * p.lsa_radius_mm)],
+            Some(att),
+        ));
+
+        // Left common carotid: leaning back toward the incoming wire, then straightening upward.
+        let (o, t, n, att) = arch_frame(&branches, p.lcca_arch_deg);
+        let dir = tilt_from(&-t, &n, p.lcca_tangent_deg);
+        let mut lcca = CurveBuilder::new(o, dir);
+        lcca.pieces(
+            p.lcca_length_mm,
+            &[
+                s(0.15),
+                a(0.30, 25.0, [1.0, 0.0, 0.0]),
+                s(0.20),
+                a(0.15, 10.0, [0.0, 1.0, 0.0]),
+                s(0.20),
+            ],
+            tort,
+            rmin,
+        );
+        branches.push(lcca.finish(
+            "LCCA",
+            &[(0.0, p.lcca_radius_mm), (1.0, 0.95 * p.lcca_radius_mm)],
+            Some(att),
+        ));
+        let lcca_i = branches.len() - 1;
+
+        // Brachiocephalic trunk: leaning forward (toward the ascending aorta), then upward.
+        let (o, t, n, att) = arch_frame(&branches, p.bct_arch_deg);
+        let dir = tilt_from(&t, &n, p.bct_tangent_deg);
+        let mut bct = CurveBuilder::new(o, dir);
+        bct.pieces(
+            p.bct_length_mm,
+            &[s(0.4), a(0.4, 20.0, [0.0, 0.0, 1.0]), s(0.2)],
+            tort,
+            rmin,
+        );
+        branches.push(bct.finish(
+            "BCT",
+            &[(0.0, p.bct_radius_mm), (1.0, 0.9 * p.bct_radius_mm)],
+            Some(att),
+        ));
+        let bct_i = branches.len() - 1;
+
+        // Carotid bifurcation.
+        let (o, t, att) = on_parent(&branches, lcca_i, f64::INFINITY);
+        let mut ica = CurveBuilder::new(
+            o,
+            deviate(
+                &t,
+                &Vector3::new(-0.5, -1.0, 0.0),
+                p.ica_angle_deg.to_radians(),
+            ),
+        );
+        ica.pieces(
+            p.ica_length_mm,
+            &[s(0.2), a(0.3, 20.0, [0.0, 0.0, 1.0]), s(0.5)],
+            tort,
+            rmin,
+        );
+        branches.push(ica.finish(
+            "LICA",
+            &[(0.0, p.ica_radius_mm), (1.0, 0.92 * p.ica_radius_mm)],
+            Some(att.clone()),
+        ));
+        let mut eca = CurveBuilder::new(
+            o,
+            deviate(
+                &t,
+                &Vector3::new(0.3, 1.0, 0.0),
+                p.eca_angle_deg.to_radians(),
+            ),
+        );
+        eca.pieces(
+            p.eca_length_mm,
+            &[s(0.3), a(0.3, 20.0, [0.0, 0.0, 1.0]), s(0.4)],
+            tort,
+            rmin,
+        );
+        branches.push(eca.finish(
+            "LECA",
+            &[(0.0, p.eca_radius_mm), (1.0, 0.9 * p.eca_radius_mm)],
+            Some(att),
+        ));
+        let (ica_i, eca_i) = (branches.len() - 2, branches.len() - 1);
+
+        // Right side off the BCT.
+        let (o, t, att) = on_parent(&branches, bct_i, f64::INFINITY);
+        let mut rcca = CurveBuilder::new(o, deviate(&t, &-Vector3::x(), 20f64.to_radians()));
+        rcca.pieces(
+            p.rcca_length_mm,
+            &[s(0.3), a(0.3, 15.0, [0.0, 1.0, 1.0]), s(0.4)],
+            tort,
+            rmin,
+        );
+        branches.push(rcca.finish(
+            "RCCA",
+            &[(0.0, p.rcca_radius_mm), (1.0, 0.95 * p.rcca_radius_mm)],
+            Some(att.clone()),
+        ));
+        let rcca_i = branches.len() - 1;
+        let mut rsa = CurveBuilder::new(o, deviate(&t, &Vector3::x(), 55f64.to_radians()));
+        rsa.pieces(
+            p.rsa_length_mm,
+            &[s(0.3), a(0.3, 30.0, [0.0, 0.0, -1.0]), s(0.4)],
+            tort,
+            rmin,
+        );
+        branches.push(rsa.finish(
+            "RSA",
+            &[(0.0, p.rsa_radius_mm), (1.0, 0.85 * p.rsa_radius_mm)],
+            Some(att),
+        ));
+
+        let m = p.target_margin_mm;
+        let targets = vec![
+            target_on(&branches, "LICA", ica_i, m),
+            target_on(&branches, "LECA", eca_i, m),
+            target_on(&branches, "RCCA", rcca_i, m),
+        ];
+        Anatomy {
+            name: "carotid".into(),
+            branches,
+            insertion_mm: start,
+            insertion_dir: z,
+            targets,
+            wire: "0.035".into(),
+        }
+    }
+}
+
+/// Unit direction at `angle_deg` from unit `from`, tilted toward `toward`.
+fn tilt_from(from: &Vector3<f64>, toward: &Vector3<f64>, angle_deg: f64) -> Vector3<f64> {
+    deviate(from, toward, angle_deg.to_radians())
+}
+
+// ---------------------------------------------------------------------------------------------
+// Renal
+// ---------------------------------------------------------------------------------------------
+
+/// Abdominal aorta with renal arteries. RAS frame: `+x` patient right, `+y` anterior, `+z`
+/// superior. The root `Aorta` starts at the origin (insertion, lower end) going up `+z`. Take-off
+/// angles are measured from the aorta's caudal direction (`-z`), so 90° is horizontal and 80° points
+/// 10° below horizontal.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RenalParams {
+    /// Aorta length, mm. Default 150; randomised ±15 %.
+    pub aorta_length_mm: f64,
+    /// Aorta radius at the lower end, mm. Default 10; randomised ±10 %.
+    pub aorta_radius_start_mm: f64,
+    /// Aorta radius at the upper end, mm. Default 9; randomised ±10 %.
+    pub aorta_radius_end_mm: f64,
+    /// Left renal artery origin, mm up the aorta. Default 88; randomised ±10 %.
+    pub lra_attach_mm: f64,
+    /// Right renal artery origin, mm up the aorta. Default 84; randomised ±10 %.
+    pub rra_attach_mm: f64,
+    /// Renal take-off angle from the caudal aorta axis, degrees. Default 80; randomised ±10°.
+    pub renal_takeoff_deg: f64,
+    /// Renal artery length, mm. Default 40; randomised ±15 %.
+    pub renal_length_mm: f64,
+    /// Renal artery radius, mm. Default 3.0; randomised ±10 %.
+    pub renal_radius_mm: f64,
+    /// Segmental branch length, mm. Default 25; randomised ±15 %.
+    pub segmental_length_mm: f64,
+    /// Segmental branch radius, mm. Default 2.0; randomised ±10 %.
+    pub segmental_radius_mm: f64,
+    /// Segmental deviation from the renal axis (anterior / posterior), degrees. Default 35; ±10°.
+    pub segmental_angle_deg: f64,
+    /// SMA origin, mm up the aorta. Default 105; randomised ±10 %.
+    pub sma_attach_mm: f64,
+    /// SMA take-off angle from the caudal aorta axis (anterior), degrees. Default 45; ±10°.
+    pub sma_takeoff_deg: f64,
+    /// SMA length, mm. Default 60; randomised ±15 %.
+    pub sma_length_mm: f64,
+    /// SMA radius, mm. Default 3.5; randomised ±10 %.
+    pub sma_radius_mm: f64,
+    /// Lumbar branch origin, mm up the aorta. Default 45; randomised ±10 %.
+    pub lumbar_attach_mm: f64,
+    /// Lumbar length, mm. Default 30; randomised ±15 %.
+    pub lumbar_length_mm: f64,
+    /// Lumbar radius, mm. Default 1.5; randomised ±10 %.
+    pub lumbar_radius_mm: f64,
+    /// Scale of every bend angle. Default 1.0; randomised in [0.6, 1.4].
+    pub tortuosity: f64,
+    /// Smallest allowed branch bend radius, mm. Default 15; not randomised.
+    pub min_bend_radius_mm: f64,
+    /// Distance of each target before its branch end, mm. Default 10; not randomised.
+    pub target_margin_mm: f64,
+}
+
+impl Default for RenalParams {
+    fn default() -> Self {
+        Self {
+            aorta_length_mm: 150.0,
+            aorta_radius_start_mm: 10.0,
+            aorta_radius_end_mm: 9.0,
+            lra_attach_mm: 88.0,
+            rra_attach_mm: 84.0,
+            renal_takeoff_deg: 80.0,
+            renal_length_mm: 40.0,
+            renal_radius_mm: 3.0,
+            segmental_length_mm: 25.0,
+            segmental_radius_mm: 2.0,
+            segmental_angle_deg: 35.0,
+            sma_attach_mm: 105.0,
+            sma_takeoff_deg: 45.0,
+            sma_length_mm: 60.0,
+            sma_radius_mm: 3.5,
+            lumbar_attach_mm: 45.0,
+            lumbar_length_mm: 30.0,
+            lumbar_radius_mm: 1.5,
+            tortuosity: 1.0,
+            min_bend_radius_mm: 15.0,
+            target_margin_mm: 10.0,
+        }
+    }
+}
+
+impl RenalParams {
+    /// The reference parameters jittered deterministically by `seed`.
+    pub fn randomized(seed: u64) -> Self {
+        let mut r = SplitMix64::new(seed ^ 0x5E_0000_0003);
+        let d = Self::default();
+        let aorta_length_mm = r.scale(d.aorta_length_mm, LEN_JITTER);
+        let k = aorta_length_mm / d.aorta_length_mm;
+        Self {
+            aorta_length_mm,
+            aorta_radius_start_mm: r.scale(d.aorta_radius_start_mm, RADIUS_JITTER),
+            aorta_radius_end_mm: r.scale(d.aorta_radius_end_mm, RADIUS_JITTER),
+            lra_attach_mm: r.scale(k * d.lra_attach_mm, POSITION_JITTER * 0.5),
+            rra_attach_mm: r.scale(k * d.rra_attach_mm, POSITION_JITTER * 0.5),
+            renal_takeoff_deg: r.offset(d.renal_takeoff_deg, ANGLE_JITTER_DEG),
+            renal_length_mm: r.scale(d.renal_length_mm, LEN_JITTER),
+            renal_radius_mm: r.scale(d.renal_radius_mm, RADIUS_JITTER),
+            segmental_length_mm: r.scale(d.segmental_length_mm, LEN_JITTER),
+            segmental_radius_mm: r.scale(d.segmental_radius_mm, RADIUS_JITTER),
+            segmental_angle_deg: r.offset(d.segmental_angle_deg, ANGLE_JITTER_DEG),
+            sma_attach_mm: r.scale(k * d.sma_attach_mm, POSITION_JITTER * 0.5),
+            sma_takeoff_deg: r.offset(d.sma_takeoff_deg, ANGLE_JITTER_DEG),
+            sma_length_mm: r.scale(d.sma_length_mm, LEN_JITTER),
+            sma_radius_mm: r.scale(d.sma_radius_mm, RADIUS_JITTER),
+            lumbar_attach_mm: r.scale(k * d.lumbar_attach_mm, POSITION_JITTER),
+            lumbar_length_mm: r.scale(d.lumbar_length_mm, LEN_JITTER),
+            lumbar_radius_mm: r.scale(d.lumbar_radius_mm, RADIUS_JITTER),
+            tortuosity: r.range(TORTUOSITY_RANGE.0, TORTUOSITY_RANGE.1),
+            ..d
+        }
+    }
+
+    /// Builds the tree. Branches: `Aorta` (root), `Lumbar`, `RRA`, `LRA`, `SMA`, `LRA_anterior`,
+    /// `LRA_posterior`, `RRA_anterior`, `RRA_posterior`; targets `LRA_anterior`, `LRA_posterior`,
+    /// `RRA_anterior`, `RRA_posterior`. Not validated (see [`CoronaryParams::build`]).
+    pub fn build(&self) -> Anatomy {
+        let p = self;
+        let tort = p.tortuosity;
+        let rmin = p.min_bend_radius_mm;
+        let z = Vector3::z();
+        let mut aorta = CurveBuilder::new(Vector3::zeros(), z);
+        aorta.pieces(
+            p.aorta_length_mm,
+            &[
+                s(0.2),
+                a(0.25, 6.0, [0.0, 1.0, 0.0]),
+                s(0.1),
+                a(0.25, 6.0, [0.0, -1.0, 0.0]),
+                s(0.2),
+            ],
+            tort,
+            100.0,
+        );
+        let mut branches = vec![aorta.finish(
+            "Aorta",
+            &[(0.0, p.aorta_radius_start_mm), (1.0, p.aorta_radius_end_mm)],
+            None,
+        )];
+
+        // Renal artery: down-lateral take-off, then curving to lateral, then segmental split.
+        let renal =
+            |branches: &mut Vec<Branch>, name: &str, attach_mm: f64, side: f64, posterior: f64| {
+                let (o, t, att) = on_parent(branches, 0, attach_mm);
+                let lateral = perpendicular_toward(&t, &Vector3::new(side, -posterior, 0.0));
+                let dir = deviate(&-t, &lateral, p.renal_takeoff_deg.to_radians());
+                let mut c = CurveBuilder::new(o, dir);
+                c.pieces(
+                    p.renal_length_mm,
+                    &[s(0.25), a(0.30, 12.0, [0.0, 0.0, 1.0]), s(0.45)],
+                    tort,
+                    rmin,
+                );
+                branches.push(c.finish(
+                    name,
+                    &[(0.0, p.renal_radius_mm), (1.0, 0.9 * p.renal_radius_mm)],
+                    Some(att),
+                ));
+                branches.len() - 1
+            };
+        let lumbar_i = {
+            let (o, t, att) = on_parent(&branches, 0, p.lumbar_attach_mm);
+            let dir = deviate(&-t, &Vector3::new(0.5, -1.0, 0.0), 85f64.to_radians());
+            let mut c = CurveBuilder::new(o, dir);
+            c.pieces(
+                p.lumbar_length_mm,
+                &[s(0.4), a(0.3, 20.0, [1.0, 0.0, 0.0]), s(0.3)],
+                tort,
+                rmin,
+            );
+            branches.push(c.finish(
+                "Lumbar",
+                &[(0.0, p.lumbar_radius_mm), (1.0, 0.85 * p.lumbar_radius_mm)],
+                Some(att),
+            ));
+            branches.len() - 1
+        };
+        let _ = lumbar_i;
+        let rra_i = renal(&mut branches, "RRA", p.rra_attach_mm, 1.0, 0.35);
+        let lra_i = renal(&mut branches, "LRA", p.lra_attach_mm, -1.0, 0.25);
+        {
+            let (o, t, att) = on_parent(&branches, 0, p.sma_attach_mm);
+            let dir = deviate(&-t, &Vector3::y(), p.sma_takeoff_deg.to_radians());
+            let mut c = CurveBuilder::new(o, dir);
+            c.pieces(
+                p.sma_length_mm,
+                &[s(0.3), a(0.3, 15.0, [0.0, 0.0, -1.0]), s(0.4)],
+                tort,
+                rmin,
+            );
+            branches.push(c.finish(
+                "SMA",
+                &[(0.0, p.sma_radius_mm), (1.0, 0.85 * p.sma_radius_mm)],
+                Some(att),
+            ));
+        }
+        let segmental = |branches: &mut Vec<Branch>, parent: usize, prefix: &str| {
+            let (o, t, att) = on_parent(branches, parent, f64::INFINITY);
+            let mut out = [0usize; 2];
+            for (k, (suffix, y)) in [("anterior", 1.0), ("posterior", -1.0)]
+                .into_iter()
+                .enumerate()
+            {
+                let hint = Vector3::new(0.0, y, 0.0);
+                let mut c =
+                    CurveBuilder::new(o, deviate(&t, &hint, p.segmental_angle_deg.to_radians()));
+                c.pieces(
+                    p.segmental_length_mm,
+                    &[s(0.4), a(0.3, 15.0, [0.0, 0.0, -y]), s(0.3)],
+                    tort,
+                    rmin,
+                );
+                let name = format!("{prefix}_{suffix}");
+                branches.push(c.finish(
+                    &name,
+                    &[
+                        (0.0, p.segmental_radius_mm),
+                        (1.0, 0.9 * p.segmental_radius_mm),
+                    ],
+                    Some(att.clone()),
+                ));
+                out[k] = branches.len() - 1;
+            }
+            out
+        };
+        let [la, lp] = segmental(&mut branches, lra_i, "LRA");
+        let [ra, rp] = segmental(&mut branches, rra_i, "RRA");
+        let m = p.target_margin_mm;
+        let targets = vec![
+            target_on(&branches, "LRA_anterior", la, m),
+            target_on(&branches, "LRA_posterior", lp, m),
+            target_on(&branches, "RRA_anterior", ra, m),
+            target_on(&branches, "RRA_posterior", rp, m),
+        ];
+        Anatomy {
+            name: "renal".into(),
+            branches,
+            insertion_mm: Vector3::zeros(),
+            insertion_dir: z,
+            targets,
+            wire: "0.035".into(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kinds_parse_and_print() {
+        for k in AnatomyKind::ALL {
+            assert_eq!(k.to_string().parse::<AnatomyKind>().unwrap(), k);
+        }
+        assert!("aorta".parse::<AnatomyKind>().is_err());
+        assert_eq!(
+            "Carotid".parse::<AnatomyKind>().unwrap(),
+            AnatomyKind::Carotid
+        );
+    }
+
+    #[test]
+    fn references_and_random_instances_validate() {
+        for k in AnatomyKind::ALL {
+            generate(k, None)
+                .validate()
+                .unwrap_or_else(|e| panic!("{k} reference: {e}"));
+            for seed in 0..50 {
+                generate(k, Some(seed))
+                    .validate()
+                    .unwrap_or_else(|e| panic!("{k} seed {seed}: {e}"));
+            }
+        }
+    }
+
+    #[test]
+    fn generation_is_deterministic_per_seed() {
+        for k in AnatomyKind::ALL {
+            assert_eq!(generate(k, Some(9)), generate(k, Some(9)));
+            assert_ne!(generate(k, Some(9)), generate(k, Some(10)));
+            assert_eq!(generate(k, None), generate(k, None));
+        }
+    }
+
+    #[test]
+    fn children_start_exactly_on_parent_and_root_at_insertion() {
+        for k in AnatomyKind::ALL {
+            for seed in [None, Some(1), Some(2)] {
+                let a = generate(k, seed);
+                assert!((a.branches[0].points_mm[0] - a.insertion_mm).norm() < 1e-12);
+                let t0 = (a.branches[0].points_mm[1] - a.branches[0].points_mm[0]).normalize();
+                assert!((t0 - a.insertion_dir).norm() < 1e-9);
+                for b in &a.branches[1..] {
+                    let att = b.attach.as_ref().unwrap();
+                    let (p, _) = a.branches[att.parent].at_arc(att.arc_mm);
+                    assert!((b.points_mm[0] - p).norm() < 1e-9, "{k} {}", b.name);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn params_deserialize_with_defaults_and_deny_unknown() {
+        let p: CoronaryParams = toml::from_str("lad_length_mm = 70.0").unwrap();
+        assert_eq!(p.lad_length_mm, 70.0);
+        assert_eq!(p.lm_length_mm, 10.0);
+        assert!(toml::from_str::<RenalParams>("bogus = 1").is_err());
+    }
+}
