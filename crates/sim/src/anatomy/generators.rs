@@ -772,7 +772,7 @@ pub struct RenalParams {
     pub segmental_angle_deg: f64,
     /// SMA origin, mm up the aorta. Default 105; randomised ±10 %.
     pub sma_attach_mm: f64,
-    /// SMA take-off angle from the caudal aorta axis (anterior), degrees. Default 45; ±10°.
+    /// SMA take-off angle from the caudal aorta axis (anterior), degrees. Default 40; ±10°.
     pub sma_takeoff_deg: f64,
     /// SMA length, mm. Default 60; randomised ±15 %.
     pub sma_length_mm: f64,
@@ -807,7 +807,7 @@ impl Default for RenalParams {
             segmental_radius_mm: 2.0,
             segmental_angle_deg: 35.0,
             sma_attach_mm: 105.0,
-            sma_takeoff_deg: 45.0,
+            sma_takeoff_deg: 40.0,
             sma_length_mm: 60.0,
             sma_radius_mm: 3.5,
             lumbar_attach_mm: 45.0,
