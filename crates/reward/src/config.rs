@@ -15,7 +15,7 @@ use crate::{Phase, RewardError};
 pub const DEFAULT_TOML: &str = include_str!("../reward.toml");
 
 /// The whole reward configuration.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RewardConfig {
     /// λ coefficients of the risk indicator ξ.
@@ -143,17 +143,41 @@ pub struct RuleParams {
 
 impl Default for RiskParams {
     fn default() -> Self {
-        Self { lambda_tau: 0.02, lambda_e: 0.3, lambda_kappa: 1.0 }
+        Self {
+            lambda_tau: 0.02,
+            lambda_e: 0.3,
+            lambda_kappa: 1.0,
+        }
     }
 }
 
 impl Default for PhaseWeights {
     fn default() -> Self {
         Self {
-            cruise: BaseWeights { prog: 1.0, safe: 0.005, dev: 0.1, bend: 0.2 },
-            bifurcation: BaseWeights { prog: 0.6, safe: 0.01, dev: 0.3, bend: 0.5 },
-            retraction: BaseWeights { prog: 0.0, safe: 0.01, dev: 0.2, bend: 0.3 },
-            final_align: BaseWeights { prog: 0.5, safe: 0.008, dev: 0.5, bend: 0.5 },
+            cruise: BaseWeights {
+                prog: 1.0,
+                safe: 0.005,
+                dev: 0.1,
+                bend: 0.2,
+            },
+            bifurcation: BaseWeights {
+                prog: 0.6,
+                safe: 0.01,
+                dev: 0.3,
+                bend: 0.5,
+            },
+            retraction: BaseWeights {
+                prog: 0.0,
+                safe: 0.01,
+                dev: 0.2,
+                bend: 0.3,
+            },
+            final_align: BaseWeights {
+                prog: 0.5,
+                safe: 0.008,
+                dev: 0.5,
+                bend: 0.5,
+            },
         }
     }
 }
@@ -161,13 +185,21 @@ impl Default for PhaseWeights {
 impl Default for BaseWeights {
     /// The static baseline W (also the `[static_weights]` default).
     fn default() -> Self {
-        Self { prog: 1.0, safe: 0.005, dev: 0.2, bend: 0.3 }
+        Self {
+            prog: 1.0,
+            safe: 0.005,
+            dev: 0.2,
+            bend: 0.3,
+        }
     }
 }
 
 impl Default for TerminalParams {
     fn default() -> Self {
-        Self { success_bonus: 50.0, failure_penalty: 50.0 }
+        Self {
+            success_bonus: 50.0,
+            failure_penalty: 50.0,
+        }
     }
 }
 
@@ -198,31 +230,24 @@ impl Default for RuleParams {
     }
 }
 
-impl Default for RewardConfig {
-    fn default() -> Self {
-        Self {
-            risk: RiskParams::default(),
-            weights: PhaseWeights::default(),
-            static_weights: BaseWeights::default(),
-            terminal: TerminalParams::default(),
-            oracle: OracleParams::default(),
-            rule: RuleParams::default(),
-        }
-    }
-}
-
 fn check_finite(field: &str, value: f64) -> Result<(), RewardError> {
     if value.is_finite() {
         Ok(())
     } else {
-        Err(RewardError::NonFinite { field: field.to_owned(), value })
+        Err(RewardError::NonFinite {
+            field: field.to_owned(),
+            value,
+        })
     }
 }
 
 fn check_non_negative(field: &str, value: f64) -> Result<(), RewardError> {
     check_finite(field, value)?;
     if value < 0.0 {
-        return Err(RewardError::Negative { field: field.to_owned(), value });
+        return Err(RewardError::Negative {
+            field: field.to_owned(),
+            value,
+        });
     }
     Ok(())
 }
@@ -237,7 +262,10 @@ impl RiskParams {
         ] {
             check_finite(field, value)?;
             if value < 0.0 {
-                return Err(RewardError::NegativeLambda { field: field.to_owned(), value });
+                return Err(RewardError::NegativeLambda {
+                    field: field.to_owned(),
+                    value,
+                });
             }
         }
         Ok(())
@@ -246,7 +274,12 @@ impl RiskParams {
 
 impl BaseWeights {
     fn validate(&self, prefix: &str) -> Result<(), RewardError> {
-        for (name, value) in [("prog", self.prog), ("safe", self.safe), ("dev", self.dev), ("bend", self.bend)] {
+        for (name, value) in [
+            ("prog", self.prog),
+            ("safe", self.safe),
+            ("dev", self.dev),
+            ("bend", self.bend),
+        ] {
             check_non_negative(&format!("{prefix}.{name}"), value)?;
         }
         Ok(())
@@ -262,8 +295,10 @@ impl RewardConfig {
     /// Reads, parses and validates a TOML file.
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, RewardError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path)
-            .map_err(|source| RewardError::Io { path: path.to_path_buf(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| RewardError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
         Self::parse(&text, &path.display().to_string())
     }
 
@@ -276,8 +311,15 @@ impl RewardConfig {
         let cfg: RewardConfig = toml::from_str(text).map_err(|e| {
             let message = e.message().to_owned();
             match unknown_key(&message) {
-                Some(key) => RewardError::UnknownKey { key, origin: origin.to_owned(), message: e.to_string() },
-                None => RewardError::Parse { origin: origin.to_owned(), message: e.to_string() },
+                Some(key) => RewardError::UnknownKey {
+                    key,
+                    origin: origin.to_owned(),
+                    message: e.to_string(),
+                },
+                None => RewardError::Parse {
+                    origin: origin.to_owned(),
+                    message: e.to_string(),
+                },
             }
         })?;
         cfg.validate()?;
@@ -288,7 +330,9 @@ impl RewardConfig {
     pub fn validate(&self) -> Result<(), RewardError> {
         self.risk.validate()?;
         for phase in Phase::ALL {
-            self.weights.get(phase).validate(&format!("weights.{phase}"))?;
+            self.weights
+                .get(phase)
+                .validate(&format!("weights.{phase}"))?;
         }
         self.static_weights.validate("static_weights")?;
         check_non_negative("terminal.success_bonus", self.terminal.success_bonus)?;
@@ -298,7 +342,10 @@ impl RewardConfig {
             ("oracle.stall_progress_mm", o.stall_progress_mm),
             ("oracle.buckle_insert_mm", o.buckle_insert_mm),
             ("oracle.buckle_advance_fraction", o.buckle_advance_fraction),
-            ("oracle.final_align_remaining_mm", o.final_align_remaining_mm),
+            (
+                "oracle.final_align_remaining_mm",
+                o.final_align_remaining_mm,
+            ),
             ("oracle.bifurcation_ahead_mm", o.bifurcation_ahead_mm),
             ("oracle.bifurcation_after_mm", o.bifurcation_after_mm),
         ] {

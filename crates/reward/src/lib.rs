@@ -47,14 +47,15 @@ mod reward;
 mod rule;
 
 pub use config::{
-    BaseWeights, DEFAULT_TOML, OracleParams, PhaseWeights, RewardConfig, RiskParams, RuleParams, TerminalParams,
+    BaseWeights, DEFAULT_TOML, OracleParams, PhaseWeights, RewardConfig, RiskParams, RuleParams,
+    TerminalParams,
 };
 pub use error::RewardError;
 pub use oracle::OracleLabeller;
 pub use phase::Phase;
 pub use reward::{
-    ContextSource, PROB_SUM_TOLERANCE, Phi, RewardModel, StepReward, check_distribution, context_reward,
-    context_reward_batch, frobenius, risk, risk_batch, risk_from_step, static_reward, step_reward, terminal_reward,
-    weights,
+    ContextSource, PROB_SUM_TOLERANCE, Phi, RewardModel, StepReward, check_distribution,
+    context_reward, context_reward_batch, frobenius, risk, risk_batch, risk_from_step,
+    static_reward, step_reward, terminal_reward, weights,
 };
 pub use rule::{RuleClassifier, RuleInput};

@@ -31,7 +31,10 @@ pub struct OracleLabeller {
 impl OracleLabeller {
     /// A labeller with these thresholds (usually `RewardConfig::oracle`).
     pub fn new(params: OracleParams) -> Self {
-        Self { params, stuck_steps: 0 }
+        Self {
+            params,
+            stuck_steps: 0,
+        }
     }
 
     /// The thresholds.
@@ -56,7 +59,11 @@ impl OracleLabeller {
             self.stuck_steps = 0;
         }
         let stalled = info.progress_delta_mm < p.stall_progress_mm;
-        self.stuck_steps = if info.tip_contact && stalled { self.stuck_steps.saturating_add(1) } else { 0 };
+        self.stuck_steps = if info.tip_contact && stalled {
+            self.stuck_steps.saturating_add(1)
+        } else {
+            0
+        };
 
         let stuck = self.stuck_steps >= p.stuck_contact_steps.max(1);
         let buckling = info.inserted_delta_mm > p.buckle_insert_mm
@@ -67,8 +74,12 @@ impl OracleLabeller {
         if info.remaining_mm < p.final_align_remaining_mm {
             return Phase::FinalAlign;
         }
-        let ahead = info.next_bifurcation_mm.is_some_and(|d| d <= p.bifurcation_ahead_mm);
-        let after = info.since_bifurcation_mm.is_some_and(|d| d <= p.bifurcation_after_mm);
+        let ahead = info
+            .next_bifurcation_mm
+            .is_some_and(|d| d <= p.bifurcation_ahead_mm);
+        let after = info
+            .since_bifurcation_mm
+            .is_some_and(|d| d <= p.bifurcation_after_mm);
         if ahead || after {
             return Phase::Bifurcation;
         }

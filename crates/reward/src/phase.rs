@@ -26,7 +26,12 @@ pub enum Phase {
 
 impl Phase {
     /// All phases in index order.
-    pub const ALL: [Phase; 4] = [Phase::Cruise, Phase::Bifurcation, Phase::Retraction, Phase::FinalAlign];
+    pub const ALL: [Phase; 4] = [
+        Phase::Cruise,
+        Phase::Bifurcation,
+        Phase::Retraction,
+        Phase::FinalAlign,
+    ];
 
     /// The number of phases.
     pub const COUNT: usize = 4;
@@ -82,6 +87,7 @@ impl FromStr for Phase {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 
@@ -94,7 +100,10 @@ mod tests {
             assert_eq!(i.to_string().parse::<Phase>().ok(), Some(*p));
         }
         assert_eq!(Phase::from_index(4), None);
-        assert!(matches!("cruising".parse::<Phase>(), Err(RewardError::UnknownPhase(_))));
+        assert!(matches!(
+            "cruising".parse::<Phase>(),
+            Err(RewardError::UnknownPhase(_))
+        ));
         assert_eq!(Phase::FinalAlign.to_string(), "final_align");
     }
 }

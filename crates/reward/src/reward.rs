@@ -80,23 +80,39 @@ fn finite(name: &str, row: Option<usize>, value: f64) -> Result<f64, RewardError
     if value.is_finite() {
         Ok(value)
     } else {
-        Err(RewardError::NonFinite { field: field(name, row), value })
+        Err(RewardError::NonFinite {
+            field: field(name, row),
+            value,
+        })
     }
 }
 
-fn risk_at(tau: f64, e: f64, kappa: f64, params: &RiskParams, row: Option<usize>) -> Result<f64, RewardError> {
+fn risk_at(
+    tau: f64,
+    e: f64,
+    kappa: f64,
+    params: &RiskParams,
+    row: Option<usize>,
+) -> Result<f64, RewardError> {
     params.validate()?;
     for (name, v) in [("tau", tau), ("e", e)] {
         finite(name, row, v)?;
         if v < 0.0 {
-            return Err(RewardError::OutOfRange { field: field(name, row), value: v, expected: "[0, inf)" });
+            return Err(RewardError::OutOfRange {
+                field: field(name, row),
+                value: v,
+                expected: "[0, inf)",
+            });
         }
     }
     finite("kappa", row, kappa)?;
     let x = params.lambda_tau * tau + params.lambda_e * e + params.lambda_kappa * kappa * kappa;
     // x is finite unless the terms overflow; an infinite x means "certain risk", xi = 1.
     if x.is_nan() {
-        return Err(RewardError::NonFinite { field: field("risk exponent", row), value: x });
+        return Err(RewardError::NonFinite {
+            field: field("risk exponent", row),
+            value: x,
+        });
     }
     Ok(-(-x).exp_m1())
 }
@@ -112,20 +128,35 @@ pub fn risk(tau: f64, e: f64, kappa: f64, params: &RiskParams) -> Result<f64, Re
 
 /// ξ_t from the step info at t (`contact_steps`, `deviation_mm`, `curvature_per_mm`).
 pub fn risk_from_step(info_t: &StepInfo, params: &RiskParams) -> Result<f64, RewardError> {
-    risk(f64::from(info_t.contact_steps), info_t.deviation_mm, info_t.curvature_per_mm, params)
+    risk(
+        f64::from(info_t.contact_steps),
+        info_t.deviation_mm,
+        info_t.curvature_per_mm,
+        params,
+    )
 }
 
 fn check_len(name: &'static str, got: usize, expected: usize) -> Result<(), RewardError> {
     if got == expected {
         Ok(())
     } else {
-        Err(RewardError::LengthMismatch { name, got, expected })
+        Err(RewardError::LengthMismatch {
+            name,
+            got,
+            expected,
+        })
     }
 }
 
 /// [`risk`] over rows: `out[i] = ξ(tau[i], e[i], kappa[i])`. All slices must have one length;
 /// errors name the row (`tau[3]`).
-pub fn risk_batch(tau: &[f64], e: &[f64], kappa: &[f64], params: &RiskParams, out: &mut [f64]) -> Result<(), RewardError> {
+pub fn risk_batch(
+    tau: &[f64],
+    e: &[f64],
+    kappa: &[f64],
+    params: &RiskParams,
+    out: &mut [f64],
+) -> Result<(), RewardError> {
     let n = tau.len();
     check_len("e", e.len(), n)?;
     check_len("kappa", kappa.len(), n)?;
@@ -139,7 +170,11 @@ pub fn risk_batch(tau: &[f64], e: &[f64], kappa: &[f64], params: &RiskParams, ou
 fn check_xi(xi: f64, row: Option<usize>) -> Result<f64, RewardError> {
     finite("xi", row, xi)?;
     if !(0.0..=1.0).contains(&xi) {
-        return Err(RewardError::OutOfRange { field: field("xi", row), value: xi, expected: "[0, 1]" });
+        return Err(RewardError::OutOfRange {
+            field: field("xi", row),
+            value: xi,
+            expected: "[0, 1]",
+        });
     }
     Ok(xi)
 }
@@ -150,18 +185,28 @@ fn weights_unchecked(phase: Phase, xi: f64, w0: &BaseWeights) -> [[f64; 2]; 2] {
     let up = 1.0 + xi;
     match phase {
         Phase::Cruise => [[w0.prog * down, w0.safe * up], [w0.dev, w0.bend]],
-        Phase::Bifurcation | Phase::FinalAlign => [[w0.prog * down, w0.safe * up], [w0.dev * up, w0.bend * up]],
+        Phase::Bifurcation | Phase::FinalAlign => {
+            [[w0.prog * down, w0.safe * up], [w0.dev * up, w0.bend * up]]
+        }
         Phase::Retraction => [[0.0, w0.safe * up], [w0.dev * up, w0.bend * up]],
     }
 }
 
-fn weights_at(phase: Phase, xi: f64, cfg: &RewardConfig, row: Option<usize>) -> Result<[[f64; 2]; 2], RewardError> {
+fn weights_at(
+    phase: Phase,
+    xi: f64,
+    cfg: &RewardConfig,
+    row: Option<usize>,
+) -> Result<[[f64; 2]; 2], RewardError> {
     let xi = check_xi(xi, row)?;
     let w = weights_unchecked(phase, xi, cfg.weights.get(phase));
     for (i, v) in w.iter().flatten().enumerate() {
         if !v.is_finite() {
             let name = ["prog", "safe", "dev", "bend"][i];
-            return Err(RewardError::NonFinite { field: format!("weights.{phase}.{name}"), value: *v });
+            return Err(RewardError::NonFinite {
+                field: format!("weights.{phase}.{name}"),
+                value: *v,
+            });
         }
     }
     Ok(w)
@@ -185,12 +230,17 @@ pub fn weights(phase: Phase, xi: f64, cfg: &RewardConfig) -> Result<[[f64; 2]; 2
 pub fn check_distribution(p: &[f64; 4], row: usize) -> Result<(), RewardError> {
     let sum: f64 = p.iter().sum();
     let min = p.iter().copied().fold(f64::INFINITY, f64::min);
-    let ok = p.iter().all(|v| v.is_finite() && *v >= 0.0) && (sum - 1.0).abs() <= PROB_SUM_TOLERANCE;
+    let ok =
+        p.iter().all(|v| v.is_finite() && *v >= 0.0) && (sum - 1.0).abs() <= PROB_SUM_TOLERANCE;
     if ok {
         Ok(())
     } else {
         // `f64::min` skips NaN; report NaN as the min so the message shows it.
-        let min = if p.iter().any(|v| v.is_nan()) { f64::NAN } else { min };
+        let min = if p.iter().any(|v| v.is_nan()) {
+            f64::NAN
+        } else {
+            min
+        };
         Err(RewardError::NotADistribution { row, sum, min })
     }
 }
@@ -203,7 +253,10 @@ fn check_phi(phi: &[[f64; 2]; 2], row: Option<usize>) -> Result<(), RewardError>
                     Some(k) => format!("phi[{k}]"),
                     None => "phi".to_owned(),
                 };
-                return Err(RewardError::NonFinite { field: format!("{base}[{i}][{j}]"), value: *v });
+                return Err(RewardError::NonFinite {
+                    field: format!("{base}[{i}][{j}]"),
+                    value: *v,
+                });
             }
         }
     }
@@ -236,7 +289,12 @@ fn context_reward_at(
 ///
 /// `p` is indexed in [`Phase`] order and must be a distribution (finite, ≥ 0, summing to 1 within
 /// 1e-5); Φ must be finite; ξ finite in [0, 1].
-pub fn context_reward(p: &[f64; 4], phi: &Phi, xi: f64, cfg: &RewardConfig) -> Result<f64, RewardError> {
+pub fn context_reward(
+    p: &[f64; 4],
+    phi: &Phi,
+    xi: f64,
+    cfg: &RewardConfig,
+) -> Result<f64, RewardError> {
     context_reward_at(p, &phi.0, xi, cfg, None)
 }
 
@@ -263,7 +321,11 @@ pub fn context_reward_batch(
 /// (no ξ scaling, no phase).
 pub fn static_reward(phi: &Phi, cfg: &RewardConfig) -> Result<f64, RewardError> {
     check_phi(&phi.0, None)?;
-    finite("reward", None, frobenius(&cfg.static_weights.matrix(), &phi.0))
+    finite(
+        "reward",
+        None,
+        frobenius(&cfg.static_weights.matrix(), &phi.0),
+    )
 }
 
 /// The terminal term, shared by every method: `+success_bonus` on success, `−failure_penalty` on an
@@ -318,7 +380,13 @@ pub fn step_reward(
         ContextSource::Phase(g) => context_reward(&g.one_hot(), &phi, xi, cfg)?,
     };
     let terminal = terminal_reward(next.end, cfg);
-    Ok(StepReward { phi, xi, shaping, terminal, total: shaping + terminal })
+    Ok(StepReward {
+        phi,
+        xi,
+        shaping,
+        terminal,
+        total: shaping + terminal,
+    })
 }
 
 /// A validated config bundled with the per-step reward computation.
@@ -340,12 +408,18 @@ impl RewardModel {
     }
 
     /// See [`step_reward`].
-    pub fn step(&self, prev: &StepInfo, next: &StepInfo, source: &ContextSource) -> Result<StepReward, RewardError> {
+    pub fn step(
+        &self,
+        prev: &StepInfo,
+        next: &StepInfo,
+        source: &ContextSource,
+    ) -> Result<StepReward, RewardError> {
         step_reward(prev, next, source, &self.cfg)
     }
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
@@ -359,7 +433,8 @@ mod tests {
     }
 
     fn phi() -> impl Strategy<Value = Phi> {
-        (-3.0f64..3.0, 0.0f64..100.0, 0.0f64..3.0, 0.0f64..1.0).prop_map(|(ds, t, e, k)| Phi::new(ds, t, e, k))
+        (-3.0f64..3.0, 0.0f64..100.0, 0.0f64..3.0, 0.0f64..1.0)
+            .prop_map(|(ds, t, e, k)| Phi::new(ds, t, e, k))
     }
 
     fn dist() -> impl Strategy<Value = [f64; 4]> {
@@ -487,25 +562,54 @@ mod tests {
         let phis = [Phi::new(1.0, 2.0, 0.5, 0.1).0; 2];
         let mut out = [0.0; 2];
         let err = context_reward_batch(&probs, &phis, &[0.1, 0.1], &c, &mut out).unwrap_err();
-        assert!(matches!(err, RewardError::NotADistribution { row: 1, sum, .. } if (sum - 0.9).abs() < 1e-12), "{err}");
+        assert!(
+            matches!(err, RewardError::NotADistribution { row: 1, sum, .. } if (sum - 0.9).abs() < 1e-12),
+            "{err}"
+        );
 
         let probs = [[1.0, 0.0, 0.0, 0.0]; 3];
         let mut phis = [Phi::new(1.0, 2.0, 0.5, 0.1).0; 3];
         phis[2][1][0] = f64::NAN;
         let mut out = [0.0; 3];
         let err = context_reward_batch(&probs, &phis, &[0.1; 3], &c, &mut out).unwrap_err();
-        assert!(matches!(&err, RewardError::NonFinite { field, .. } if field == "phi[2][1][0]"), "{err}");
+        assert!(
+            matches!(&err, RewardError::NonFinite { field, .. } if field == "phi[2][1][0]"),
+            "{err}"
+        );
 
-        let err = context_reward_batch(&probs, &[Phi::default().0; 3], &[0.1, f64::INFINITY, 0.1], &c, &mut out)
+        let err = context_reward_batch(
+            &probs,
+            &[Phi::default().0; 3],
+            &[0.1, f64::INFINITY, 0.1],
+            &c,
+            &mut out,
+        )
+        .unwrap_err();
+        assert!(
+            matches!(&err, RewardError::NonFinite { field, .. } if field == "xi[1]"),
+            "{err}"
+        );
+
+        let err = context_reward_batch(&probs, &[Phi::default().0; 2], &[0.1; 3], &c, &mut out)
             .unwrap_err();
-        assert!(matches!(&err, RewardError::NonFinite { field, .. } if field == "xi[1]"), "{err}");
-
-        let err = context_reward_batch(&probs, &[Phi::default().0; 2], &[0.1; 3], &c, &mut out).unwrap_err();
-        assert!(matches!(err, RewardError::LengthMismatch { name: "phi", got: 2, expected: 3 }), "{err}");
+        assert!(
+            matches!(
+                err,
+                RewardError::LengthMismatch {
+                    name: "phi",
+                    got: 2,
+                    expected: 3
+                }
+            ),
+            "{err}"
+        );
 
         let mut xi = [0.0; 2];
         let err = risk_batch(&[1.0, -1.0], &[0.0; 2], &[0.0; 2], &c.risk, &mut xi).unwrap_err();
-        assert!(matches!(&err, RewardError::OutOfRange { field, .. } if field == "tau[1]"), "{err}");
+        assert!(
+            matches!(&err, RewardError::OutOfRange { field, .. } if field == "tau[1]"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -520,7 +624,10 @@ mod tests {
             [f64::INFINITY, 0.0, 0.0, 0.0],
         ] {
             let err = context_reward(&p, &phi, 0.0, &c).unwrap_err();
-            assert!(matches!(err, RewardError::NotADistribution { row: 0, .. }), "{p:?}: {err}");
+            assert!(
+                matches!(err, RewardError::NotADistribution { row: 0, .. }),
+                "{p:?}: {err}"
+            );
         }
         // within tolerance is fine
         assert!(context_reward(&[0.25, 0.25, 0.25, 0.25 + 5e-6], &phi, 0.0, &c).is_ok());
@@ -530,19 +637,46 @@ mod tests {
     fn bad_inputs_are_errors_not_nan() {
         let c = cfg();
         let p = Phase::Cruise.one_hot();
-        assert!(matches!(risk(f64::NAN, 0.0, 0.0, &c.risk), Err(RewardError::NonFinite { .. })));
-        assert!(matches!(risk(0.0, -1.0, 0.0, &c.risk), Err(RewardError::OutOfRange { .. })));
-        let neg = RiskParams { lambda_e: -0.1, ..RiskParams::default() };
-        assert!(matches!(risk(0.0, 0.0, 0.0, &neg), Err(RewardError::NegativeLambda { .. })));
-        assert!(matches!(weights(Phase::Cruise, 1.5, &c), Err(RewardError::OutOfRange { .. })));
-        assert!(matches!(weights(Phase::Cruise, -0.1, &c), Err(RewardError::OutOfRange { .. })));
+        assert!(matches!(
+            risk(f64::NAN, 0.0, 0.0, &c.risk),
+            Err(RewardError::NonFinite { .. })
+        ));
+        assert!(matches!(
+            risk(0.0, -1.0, 0.0, &c.risk),
+            Err(RewardError::OutOfRange { .. })
+        ));
+        let neg = RiskParams {
+            lambda_e: -0.1,
+            ..RiskParams::default()
+        };
+        assert!(matches!(
+            risk(0.0, 0.0, 0.0, &neg),
+            Err(RewardError::NegativeLambda { .. })
+        ));
+        assert!(matches!(
+            weights(Phase::Cruise, 1.5, &c),
+            Err(RewardError::OutOfRange { .. })
+        ));
+        assert!(matches!(
+            weights(Phase::Cruise, -0.1, &c),
+            Err(RewardError::OutOfRange { .. })
+        ));
         let nan_phi = Phi::new(f64::NAN, 0.0, 0.0, 0.0);
-        assert!(matches!(context_reward(&p, &nan_phi, 0.0, &c), Err(RewardError::NonFinite { .. })));
-        assert!(matches!(static_reward(&nan_phi, &c), Err(RewardError::NonFinite { .. })));
+        assert!(matches!(
+            context_reward(&p, &nan_phi, 0.0, &c),
+            Err(RewardError::NonFinite { .. })
+        ));
+        assert!(matches!(
+            static_reward(&nan_phi, &c),
+            Err(RewardError::NonFinite { .. })
+        ));
         let mut broken = cfg();
         broken.weights.cruise.dev = f64::NAN;
         let err = weights(Phase::Cruise, 0.2, &broken).unwrap_err();
-        assert!(matches!(&err, RewardError::NonFinite { field, .. } if field == "weights.cruise.dev"), "{err}");
+        assert!(
+            matches!(&err, RewardError::NonFinite { field, .. } if field == "weights.cruise.dev"),
+            "{err}"
+        );
         assert!(RewardModel::new(broken).is_err());
         // a huge exponent saturates to xi = 1, not NaN
         assert_eq!(risk(1e300, 1e300, 1e300, &c.risk).unwrap(), 1.0);

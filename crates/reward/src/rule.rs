@@ -57,17 +57,22 @@ impl RuleClassifier {
     /// The phase for these features.
     pub fn classify(&self, x: &RuleInput) -> Phase {
         let p = &self.params;
-        let outside_lumen = x.lumen_radius_mm > 0.0 && x.deviation_mm > p.deviation_lumen_factor * x.lumen_radius_mm;
-        let not_following =
-            x.commanded_insert_mm > p.follow_min_insert_mm && x.tip_advance_mm < p.follow_fraction * x.commanded_insert_mm;
+        let outside_lumen = x.lumen_radius_mm > 0.0
+            && x.deviation_mm > p.deviation_lumen_factor * x.lumen_radius_mm;
+        let not_following = x.commanded_insert_mm > p.follow_min_insert_mm
+            && x.tip_advance_mm < p.follow_fraction * x.commanded_insert_mm;
         if outside_lumen || not_following {
             return Phase::Retraction;
         }
         if x.remaining_mm < p.final_align_remaining_mm {
             return Phase::FinalAlign;
         }
-        let ahead = x.next_bifurcation_mm.is_some_and(|d| d <= p.bifurcation_ahead_mm);
-        let after = x.since_bifurcation_mm.is_some_and(|d| d <= p.bifurcation_after_mm);
+        let ahead = x
+            .next_bifurcation_mm
+            .is_some_and(|d| d <= p.bifurcation_ahead_mm);
+        let after = x
+            .since_bifurcation_mm
+            .is_some_and(|d| d <= p.bifurcation_after_mm);
         if ahead || after {
             return Phase::Bifurcation;
         }
@@ -76,6 +81,7 @@ impl RuleClassifier {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
 
@@ -95,32 +101,86 @@ mod tests {
     fn each_rule_and_order() {
         let c = RuleClassifier::default();
         assert_eq!(c.classify(&cruising()), Phase::Cruise);
-        assert_eq!(c.classify(&RuleInput { next_bifurcation_mm: Some(8.0), ..cruising() }), Phase::Bifurcation);
-        assert_eq!(c.classify(&RuleInput { since_bifurcation_mm: Some(4.0), ..cruising() }), Phase::Bifurcation);
-        assert_eq!(c.classify(&RuleInput { since_bifurcation_mm: Some(6.0), ..cruising() }), Phase::Cruise);
         assert_eq!(
-            c.classify(&RuleInput { next_bifurcation_mm: None, since_bifurcation_mm: None, ..cruising() }),
+            c.classify(&RuleInput {
+                next_bifurcation_mm: Some(8.0),
+                ..cruising()
+            }),
+            Phase::Bifurcation
+        );
+        assert_eq!(
+            c.classify(&RuleInput {
+                since_bifurcation_mm: Some(4.0),
+                ..cruising()
+            }),
+            Phase::Bifurcation
+        );
+        assert_eq!(
+            c.classify(&RuleInput {
+                since_bifurcation_mm: Some(6.0),
+                ..cruising()
+            }),
+            Phase::Cruise
+        );
+        assert_eq!(
+            c.classify(&RuleInput {
+                next_bifurcation_mm: None,
+                since_bifurcation_mm: None,
+                ..cruising()
+            }),
             Phase::Cruise
         );
         // final_align beats bifurcation
         assert_eq!(
-            c.classify(&RuleInput { remaining_mm: 10.0, next_bifurcation_mm: Some(1.0), ..cruising() }),
+            c.classify(&RuleInput {
+                remaining_mm: 10.0,
+                next_bifurcation_mm: Some(1.0),
+                ..cruising()
+            }),
             Phase::FinalAlign
         );
         // outside the lumen beats final_align
-        assert_eq!(c.classify(&RuleInput { remaining_mm: 10.0, deviation_mm: 2.5, ..cruising() }), Phase::Retraction);
+        assert_eq!(
+            c.classify(&RuleInput {
+                remaining_mm: 10.0,
+                deviation_mm: 2.5,
+                ..cruising()
+            }),
+            Phase::Retraction
+        );
         // not following the insertion
-        assert_eq!(c.classify(&RuleInput { tip_advance_mm: 0.3, ..cruising() }), Phase::Retraction);
+        assert_eq!(
+            c.classify(&RuleInput {
+                tip_advance_mm: 0.3,
+                ..cruising()
+            }),
+            Phase::Retraction
+        );
         // small commands are not checked; retracting commands are not checked
         assert_eq!(
-            c.classify(&RuleInput { commanded_insert_mm: 0.4, tip_advance_mm: 0.0, ..cruising() }),
+            c.classify(&RuleInput {
+                commanded_insert_mm: 0.4,
+                tip_advance_mm: 0.0,
+                ..cruising()
+            }),
             Phase::Cruise
         );
         assert_eq!(
-            c.classify(&RuleInput { commanded_insert_mm: -2.0, tip_advance_mm: -2.0, ..cruising() }),
+            c.classify(&RuleInput {
+                commanded_insert_mm: -2.0,
+                tip_advance_mm: -2.0,
+                ..cruising()
+            }),
             Phase::Cruise
         );
         // unknown lumen radius disables the lumen check
-        assert_eq!(c.classify(&RuleInput { lumen_radius_mm: 0.0, deviation_mm: 5.0, ..cruising() }), Phase::Cruise);
+        assert_eq!(
+            c.classify(&RuleInput {
+                lumen_radius_mm: 0.0,
+                deviation_mm: 5.0,
+                ..cruising()
+            }),
+            Phase::Cruise
+        );
     }
 }
