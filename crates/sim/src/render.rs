@@ -1,1 +1,0 @@
-//! Fluoroscopy-like renderer (being written).
