@@ -1,0 +1,134 @@
+//! Runs the scripted expert on a reference anatomy.
+//!
+//! `cargo run --release -p vlpr-sim --example expert -- --anatomy coronary --target all --trials 30 --seed 1000`
+//!
+//! Prints one JSON line per episode (with `--episodes`), then as its last line one JSON object with
+//! `anatomy`, `trials`, `successes`, `steps_mean`, `steps_std` and a `per_target` breakdown.
+//! `--frames DIR` also writes a PNG frame of the first trial of each target every few steps.
+
+use std::collections::BTreeMap;
+use vlpr_sim::anatomy::{generate, AnatomyKind};
+use vlpr_sim::expert::Expert;
+use vlpr_sim::{EndReason, Env, Scenario, SimConfig, TargetChoice};
+
+fn usage() -> ! {
+    eprintln!("usage: expert --anatomy coronary|carotid|renal|PATH.json [--target all|NAME] [--trials N] [--seed S] [--config sim.toml] [--episodes] [--frames DIR]");
+    std::process::exit(2)
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    if v.is_empty() {
+        return (0.0, 0.0);
+    }
+    let m = v.iter().sum::<f64>() / v.len() as f64;
+    let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64;
+    (m, var.sqrt())
+}
+
+fn main() -> anyhow::Result<()> {
+    let mut anatomy_arg = String::from("coronary");
+    let mut target_arg = String::from("all");
+    let mut trials = 30usize;
+    let mut seed = 1000u64;
+    let mut config: Option<String> = None;
+    let mut episodes = false;
+    let mut frames: Option<String> = None;
+    let mut args = std::env::args().skip(1);
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--anatomy" => anatomy_arg = args.next().unwrap_or_else(|| usage()),
+            "--target" => target_arg = args.next().unwrap_or_else(|| usage()),
+            "--trials" => trials = args.next().and_then(|v| v.parse().ok()).unwrap_or_else(|| usage()),
+            "--seed" => seed = args.next().and_then(|v| v.parse().ok()).unwrap_or_else(|| usage()),
+            "--config" => config = Some(args.next().unwrap_or_else(|| usage())),
+            "--episodes" => episodes = true,
+            "--frames" => frames = Some(args.next().unwrap_or_else(|| usage())),
+            "-h" | "--help" => usage(),
+            other => {
+                eprintln!("unknown argument {other:?}");
+                usage()
+            }
+        }
+    }
+    let cfg = match &config {
+        Some(p) => SimConfig::from_file(p)?,
+        None => SimConfig::default(),
+    };
+    let anatomy = match anatomy_arg.parse::<AnatomyKind>() {
+        Ok(kind) => generate(kind, None),
+        Err(_) => vlpr_sim::anatomy::load_anatomy(&anatomy_arg)?,
+    };
+    let targets: Vec<usize> = if target_arg == "all" {
+        (0..anatomy.targets.len()).collect()
+    } else {
+        vec![anatomy.target_index(&target_arg).ok_or_else(|| anyhow::anyhow!("no target {target_arg:?} in {}", anatomy.name))?]
+    };
+    let renderer = match &frames {
+        Some(_) => Some(vlpr_sim::render::Renderer::new(&anatomy, &vlpr_sim::render::RenderConfig::default())?),
+        None => None,
+    };
+    let mut per_target = BTreeMap::new();
+    let mut all_steps = Vec::new();
+    let mut total_success = 0usize;
+    let mut total_trials = 0usize;
+    for &t in &targets {
+        let tname = anatomy.targets[t].name.clone();
+        let mut env = Env::new(cfg.clone(), Scenario::fixed(anatomy.clone(), TargetChoice::Index(t)))?;
+        let mut steps_ok = Vec::new();
+        let mut successes = 0usize;
+        let mut ends: BTreeMap<String, usize> = BTreeMap::new();
+        for k in 0..trials {
+            let ep_seed = seed.wrapping_add(k as u64).wrapping_add(7919 * t as u64);
+            env.reset(ep_seed)?;
+            let mut expert = Expert::default();
+            let mut frame = vlpr_sim::render::Frame::default();
+            loop {
+                let a = expert.act(&env);
+                let info = env.step(a)?.clone();
+                if let (Some(dir), Some(r), 0) = (&frames, &renderer, k) {
+                    if info.step % 5 == 0 || info.end != EndReason::Running {
+                        if let Some(w) = env.wire() {
+                            r.frame(w.nodes_mm(), w.radius_mm(), info.step as u64, &mut frame)?;
+                            std::fs::create_dir_all(dir)?;
+                            let path = format!("{dir}/{}_{}_{:04}.png", anatomy.name, tname, info.step);
+                            vlpr_sim::render::write_png(&path, 512, 512, &frame.pixels)?;
+                        }
+                    }
+                }
+                if info.end != EndReason::Running {
+                    *ends.entry(format!("{:?}", info.end)).or_default() += 1;
+                    if episodes {
+                        println!(
+                            "{{\"anatomy\": \"{}\", \"target\": \"{}\", \"seed\": {}, \"end\": \"{:?}\", \"steps\": {}, \"contact_steps\": {}, \"target_distance_mm\": {:.2}}}",
+                            anatomy.name, tname, ep_seed, info.end, info.step, info.contact_steps, info.target_distance_mm
+                        );
+                    }
+                    if info.end == EndReason::Success {
+                        successes += 1;
+                        steps_ok.push(info.step as f64);
+                    }
+                    break;
+                }
+            }
+        }
+        let (m, s) = mean_std(&steps_ok);
+        all_steps.extend_from_slice(&steps_ok);
+        total_success += successes;
+        total_trials += trials;
+        per_target.insert(
+            tname,
+            serde_json::json!({"trials": trials, "successes": successes, "steps_mean": m, "steps_std": s, "ends": ends}),
+        );
+    }
+    let (m, s) = mean_std(&all_steps);
+    let out = serde_json::json!({
+        "anatomy": anatomy.name,
+        "trials": total_trials,
+        "successes": total_success,
+        "steps_mean": m,
+        "steps_std": s,
+        "per_target": per_target,
+    });
+    println!("{}", serde_json::to_string(&out)?);
+    Ok(())
+}

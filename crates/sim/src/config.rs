@@ -1,0 +1,155 @@
+//! Simulator configuration: model choice, wire presets, solver and episode parameters, from TOML.
+
+use crate::anatomy::Anatomy;
+use crate::wire::{ModelKind, SolverConfig, WireConfig, WirePreset};
+use crate::SimError;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// The shipped default configuration (identical to `SimConfig::default()`, tested).
+pub const DEFAULT_TOML: &str = include_str!("../sim.toml");
+
+/// Episode parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EpisodeConfig {
+    /// Translation at |a0| = 1, mm per step.
+    pub max_translate_mm: f64,
+    /// Rotation at |a1| = 1, degrees per step.
+    pub max_rotate_deg: f64,
+    /// Step limit (truncation).
+    pub max_steps: u32,
+    /// Success: tip within this distance of the target, inside the target branch, mm.
+    pub success_radius_mm: f64,
+    /// Unsafe: any node's wall force above this ends the episode, N.
+    pub unsafe_force_n: f64,
+    /// Inserted length at reset, mm.
+    pub initial_inserted_mm: f64,
+    /// Uniform jitter of the initial inserted length, ± mm.
+    pub initial_inserted_jitter_mm: f64,
+    /// Draw the initial proximal rotation uniformly in [-π, π).
+    pub random_initial_rotation: bool,
+    /// The wire cannot be withdrawn below this inserted length, mm.
+    pub min_inserted_mm: f64,
+    /// The wire cannot be inserted beyond this length, mm.
+    pub max_inserted_mm: f64,
+    /// A tip this far past the take-off of the next path branch, still in the parent, is on a wrong way, mm.
+    pub overshoot_margin_mm: f64,
+}
+
+impl Default for EpisodeConfig {
+    fn default() -> Self {
+        Self {
+            max_translate_mm: 3.0,
+            max_rotate_deg: 30.0,
+            max_steps: 300,
+            success_radius_mm: 3.0,
+            unsafe_force_n: 1.5,
+            initial_inserted_mm: 8.0,
+            initial_inserted_jitter_mm: 2.0,
+            random_initial_rotation: true,
+            min_inserted_mm: 4.0,
+            max_inserted_mm: 500.0,
+            overshoot_margin_mm: 4.0,
+        }
+    }
+}
+
+/// The simulator's whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SimConfig {
+    /// Wire model: `"cosserat"` (default) or `"rapier"`.
+    pub model: ModelKind,
+    /// Force a wire preset; by default each anatomy's own (`wire` field) is used.
+    pub wire_preset: Option<WirePreset>,
+    /// Parameters of the 0.014" wire.
+    pub wire_014: WireConfig,
+    /// Parameters of the 0.035" wire.
+    pub wire_035: WireConfig,
+    /// Solver parameters.
+    pub solver: SolverConfig,
+    /// Episode parameters.
+    pub episode: EpisodeConfig,
+}
+
+impl Default for SimConfig {
+    fn default() -> Self {
+        Self {
+            model: ModelKind::Cosserat,
+            wire_preset: None,
+            wire_014: WireConfig::preset(WirePreset::Wire014),
+            wire_035: WireConfig::preset(WirePreset::Wire035),
+            solver: SolverConfig::default(),
+            episode: EpisodeConfig::default(),
+        }
+    }
+}
+
+impl SimConfig {
+    /// Parses TOML; unknown keys and bad values are errors naming the key.
+    pub fn from_toml_str(s: &str) -> Result<Self, SimError> {
+        let cfg: Self = toml::from_str(s).map_err(|e| SimError::ConfigParse { path: "<string>".into(), message: e.to_string() })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Loads a TOML file.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, SimError> {
+        let p = path.as_ref();
+        let text = std::fs::read_to_string(p).map_err(|source| SimError::Io { path: p.display().to_string(), source })?;
+        let cfg: Self = toml::from_str(&text).map_err(|e| SimError::ConfigParse { path: p.display().to_string(), message: e.to_string() })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Checks every value.
+    pub fn validate(&self) -> Result<(), SimError> {
+        self.wire_014.validate()?;
+        self.wire_035.validate()?;
+        self.solver.validate()?;
+        let e = &self.episode;
+        let checks = [
+            ("episode.max_translate_mm", e.max_translate_mm),
+            ("episode.max_rotate_deg", e.max_rotate_deg),
+            ("episode.success_radius_mm", e.success_radius_mm),
+            ("episode.unsafe_force_n", e.unsafe_force_n),
+            ("episode.initial_inserted_mm", e.initial_inserted_mm),
+            ("episode.min_inserted_mm", e.min_inserted_mm),
+            ("episode.max_inserted_mm", e.max_inserted_mm),
+        ];
+        for (name, v) in checks {
+            if !v.is_finite() || v <= 0.0 {
+                return Err(SimError::InvalidConfig(format!("{name} must be finite and > 0, got {v}")));
+            }
+        }
+        for (name, v) in [("episode.initial_inserted_jitter_mm", e.initial_inserted_jitter_mm), ("episode.overshoot_margin_mm", e.overshoot_margin_mm)] {
+            if !v.is_finite() || v < 0.0 {
+                return Err(SimError::InvalidConfig(format!("{name} must be finite and >= 0, got {v}")));
+            }
+        }
+        if e.max_steps == 0 {
+            return Err(SimError::InvalidConfig("episode.max_steps must be > 0".into()));
+        }
+        if e.min_inserted_mm >= e.max_inserted_mm {
+            return Err(SimError::InvalidConfig("episode.min_inserted_mm must be below episode.max_inserted_mm".into()));
+        }
+        Ok(())
+    }
+
+    /// The wire preset to use in an anatomy.
+    pub fn wire_preset_for(&self, anatomy: &Anatomy) -> Result<WirePreset, SimError> {
+        match self.wire_preset {
+            Some(p) => Ok(p),
+            None => anatomy.wire.parse(),
+        }
+    }
+
+    /// The parameters of a preset.
+    pub fn wire_config(&self, p: WirePreset) -> &WireConfig {
+        match p {
+            WirePreset::Wire014 => &self.wire_014,
+            WirePreset::Wire035 => &self.wire_035,
+        }
+    }
+}

@@ -1,0 +1,371 @@
+//! Episodes: `Env::reset(seed)` / `Env::step(action)` with a ∈ [-1, 1]² (translation, rotation).
+
+use crate::anatomy::{Anatomy, AnatomyKind, TargetPath};
+use crate::config::{EpisodeConfig, SimConfig};
+use crate::features::{self, Observation, TipState};
+use crate::lumen::Lumen;
+use crate::rng::SplitMix64;
+use crate::wire::{self, WireModel};
+use crate::{EndReason, SimError, StepInfo};
+use nalgebra::Vector3;
+use std::sync::Arc;
+
+/// Which target an episode navigates to.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum TargetChoice {
+    /// A fixed target index.
+    Index(usize),
+    /// A target drawn uniformly per episode from the seed.
+    Random,
+}
+
+/// Where episodes take place.
+#[derive(Debug, Clone)]
+pub enum Scenario {
+    /// One anatomy for every episode.
+    Fixed {
+        /// The anatomy.
+        anatomy: Arc<Anatomy>,
+        /// The target.
+        target: TargetChoice,
+    },
+    /// A randomised anatomy of one of `kinds` per episode (drawn from the seed).
+    Randomized {
+        /// Kinds to draw from.
+        kinds: Vec<AnatomyKind>,
+        /// The target within the drawn anatomy.
+        target: TargetChoice,
+    },
+}
+
+impl Scenario {
+    /// A fixed scenario from an anatomy.
+    pub fn fixed(anatomy: Anatomy, target: TargetChoice) -> Self {
+        Self::Fixed { anatomy: Arc::new(anatomy), target }
+    }
+}
+
+/// The world an episode runs in: anatomy, lumen and target path (shared, immutable).
+#[derive(Debug, Clone)]
+pub struct World {
+    /// The vessel tree.
+    pub anatomy: Arc<Anatomy>,
+    /// Lumen queries.
+    pub lumen: Arc<Lumen>,
+    /// Path to the target.
+    pub path: Arc<TargetPath>,
+}
+
+impl World {
+    /// Builds the world for an anatomy and target index.
+    pub fn new(anatomy: Arc<Anatomy>, target: usize) -> Result<Self, SimError> {
+        let lumen = Arc::new(Lumen::new(&anatomy));
+        let path = anatomy
+            .target_path(target)
+            .ok_or_else(|| SimError::InvalidConfig(format!("target index {target} out of range ({} targets)", anatomy.targets.len())))?;
+        Ok(Self { anatomy, lumen, path: Arc::new(path) })
+    }
+
+    /// Index of the target.
+    pub fn target(&self) -> usize {
+        self.path.target
+    }
+}
+
+/// The dynamic state of an environment (what a snapshot holds).
+#[derive(Clone)]
+struct State {
+    world: World,
+    wire: Box<dyn WireModel>,
+    info: StepInfo,
+    tip_history: [Vector3<f64>; 3],
+    tip_history_len: usize,
+    last_action: [f64; 2],
+    episode_seed: u64,
+}
+
+/// A snapshot of an environment; restoring it and stepping equals an uninterrupted run.
+#[derive(Clone)]
+pub struct Snapshot(State);
+
+/// One guidewire navigation environment.
+pub struct Env {
+    cfg: SimConfig,
+    scenario: Scenario,
+    /// Worlds built for fixed scenarios, by target index (built on first use).
+    fixed_worlds: Vec<Option<World>>,
+    state: Option<State>,
+}
+
+impl Env {
+    /// New environment; call [`Env::reset`] before stepping.
+    pub fn new(cfg: SimConfig, scenario: Scenario) -> Result<Self, SimError> {
+        cfg.validate()?;
+        if let Scenario::Fixed { anatomy, target } = &scenario {
+            anatomy.validate()?;
+            if let TargetChoice::Index(i) = target {
+                if *i >= anatomy.targets.len() {
+                    return Err(SimError::InvalidConfig(format!(
+                        "target index {i} out of range: anatomy {:?} has {} targets",
+                        anatomy.name,
+                        anatomy.targets.len()
+                    )));
+                }
+            }
+        }
+        if let Scenario::Randomized { kinds, .. } = &scenario {
+            if kinds.is_empty() {
+                return Err(SimError::InvalidConfig("randomized scenario needs at least one anatomy kind".into()));
+            }
+        }
+        let n = match &scenario {
+            Scenario::Fixed { anatomy, .. } => anatomy.targets.len(),
+            Scenario::Randomized { .. } => 0,
+        };
+        Ok(Self { cfg, scenario, fixed_worlds: vec![None; n], state: None })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SimConfig {
+        &self.cfg
+    }
+
+    /// Starts an episode. Same seed, same episode (anatomy draw, target, initial insertion and rotation).
+    pub fn reset(&mut self, seed: u64) -> Result<&StepInfo, SimError> {
+        let mut rng = SplitMix64::new(seed);
+        let world = match &self.scenario {
+            Scenario::Fixed { anatomy, target } => {
+                let t = match target {
+                    TargetChoice::Index(i) => *i,
+                    TargetChoice::Random => rng.index(anatomy.targets.len()),
+                };
+                match self.fixed_worlds.get(t).cloned().flatten() {
+                    Some(w) => w,
+                    None => {
+                        let w = World::new(anatomy.clone(), t)?;
+                        if let Some(slot) = self.fixed_worlds.get_mut(t) {
+                            *slot = Some(w.clone());
+                        }
+                        w
+                    }
+                }
+            }
+            Scenario::Randomized { kinds, target } => {
+                let kind = kinds[rng.index(kinds.len())];
+                let anatomy = crate::anatomy::generate(kind, Some(rng.next_u64()));
+                let t = match target {
+                    TargetChoice::Index(i) => (*i).min(anatomy.targets.len().saturating_sub(1)),
+                    TargetChoice::Random => rng.index(anatomy.targets.len()),
+                };
+                World::new(Arc::new(anatomy), t)?
+            }
+        };
+        self.reset_in(world, &mut rng, seed)
+    }
+
+    /// Starts an episode in a given world (used by batch envs that share worlds).
+    pub fn reset_with_world(&mut self, world: World, seed: u64) -> Result<&StepInfo, SimError> {
+        let mut rng = SplitMix64::new(seed);
+        self.reset_in(world, &mut rng, seed)
+    }
+
+    fn reset_in(&mut self, world: World, rng: &mut SplitMix64, seed: u64) -> Result<&StepInfo, SimError> {
+        let ep = &self.cfg.episode;
+        let preset = self.cfg.wire_preset_for(&world.anatomy)?;
+        let wire_cfg = self.cfg.wire_config(preset).clone();
+        let mut wire = wire::build(self.cfg.model, &wire_cfg, &self.cfg.solver)?;
+        let inserted = ep.initial_inserted_mm + rng.range(-1.0, 1.0) * ep.initial_inserted_jitter_mm;
+        let rotation = if ep.random_initial_rotation { rng.range(-std::f64::consts::PI, std::f64::consts::PI) } else { 0.0 };
+        wire.reset(&world.lumen, world.anatomy.insertion_mm, world.anatomy.insertion_dir, inserted.max(wire_cfg.segment_mm), rotation)?;
+        let tip = wire.nodes_mm()[0];
+        let mut state = State {
+            world,
+            wire,
+            info: StepInfo::default(),
+            tip_history: [tip; 3],
+            tip_history_len: 1,
+            last_action: [0.0, 0.0],
+            episode_seed: seed,
+        };
+        let info = measure(&state, ep, None, 0, 0.0, 0.0, 0);
+        state.info = info;
+        self.state = Some(state);
+        self.info()
+    }
+
+    /// Applies an action a ∈ [-1, 1]² (values outside are clipped; non-finite ones are an error).
+    pub fn step(&mut self, action: [f64; 2]) -> Result<&StepInfo, SimError> {
+        let ep = self.cfg.episode.clone();
+        let Some(state) = self.state.as_mut() else {
+            return Err(SimError::InvalidConfig("step called before reset".into()));
+        };
+        if !action.iter().all(|a| a.is_finite()) {
+            return Err(SimError::InvalidAction(format!("action {action:?} is not finite")));
+        }
+        if state.info.end != EndReason::Running {
+            return Err(SimError::InvalidAction("step called after the episode ended; call reset".into()));
+        }
+        let a = [action[0].clamp(-1.0, 1.0), action[1].clamp(-1.0, 1.0)];
+        let before = state.wire.inserted_mm();
+        let max_ins = ep.max_inserted_mm;
+        let d_ins = (a[0] * ep.max_translate_mm).clamp(ep.min_inserted_mm - before, max_ins - before);
+        let d_rot = a[1] * ep.max_rotate_deg.to_radians();
+        state.wire.actuate(&state.world.lumen, d_ins, d_rot)?;
+        let tip = state.wire.nodes_mm()[0];
+        state.tip_history = [state.tip_history[1], state.tip_history[2], tip];
+        state.tip_history_len = (state.tip_history_len + 1).min(3);
+        state.last_action = a;
+        let prev = state.info.clone();
+        let inserted_delta = state.wire.inserted_mm() - before;
+        let info = measure(state, &ep, Some(&prev), prev.step + 1, inserted_delta, d_rot, prev.contact_steps);
+        state.info = info;
+        Ok(&state.info)
+    }
+
+    /// The last step's info.
+    pub fn info(&self) -> Result<&StepInfo, SimError> {
+        self.state.as_ref().map(|s| &s.info).ok_or_else(|| SimError::InvalidConfig("env used before reset".into()))
+    }
+
+    /// The current world (anatomy, lumen, path).
+    pub fn world(&self) -> Option<&World> {
+        self.state.as_ref().map(|s| &s.world)
+    }
+
+    /// The wire.
+    pub fn wire(&self) -> Option<&dyn WireModel> {
+        self.state.as_ref().map(|s| s.wire.as_ref())
+    }
+
+    /// The seed of the running episode.
+    pub fn episode_seed(&self) -> Option<u64> {
+        self.state.as_ref().map(|s| s.episode_seed)
+    }
+
+    /// The policy/classifier observation of the current state.
+    pub fn observation(&self) -> Result<Observation, SimError> {
+        let s = self.state.as_ref().ok_or_else(|| SimError::InvalidConfig("env used before reset".into()))?;
+        let tip = tip_state(s);
+        Ok(features::features(&tip, &s.world.anatomy, &s.world.path, Some(s.info.progress_mm)))
+    }
+
+    /// Writes the flat observation vector into `out` (length [`features::OBS_DIM`]).
+    pub fn observation_into(&self, out: &mut [f32]) -> Result<(), SimError> {
+        let o = self.observation()?;
+        o.write_flat(out)
+    }
+
+    /// The tip state the feature function sees.
+    pub fn tip_state(&self) -> Option<TipState> {
+        self.state.as_ref().map(tip_state)
+    }
+
+    /// Takes a snapshot of the dynamic state.
+    pub fn snapshot(&self) -> Option<Snapshot> {
+        self.state.clone().map(Snapshot)
+    }
+
+    /// Restores a snapshot taken from an environment with the same config.
+    pub fn restore(&mut self, snap: &Snapshot) {
+        self.state = Some(snap.0.clone());
+    }
+}
+
+fn tip_state(s: &State) -> TipState {
+    let nodes = s.wire.nodes_mm();
+    let tip = nodes[0];
+    let dir = nodes.get(1).map_or(s.world.anatomy.insertion_dir, |p| (tip - p).try_normalize(1e-12).unwrap_or(s.world.anatomy.insertion_dir));
+    TipState {
+        tip_mm: tip,
+        tip_dir: dir,
+        bend_dir: s.wire.bend_dir(),
+        inserted_mm: s.wire.inserted_mm(),
+        last_action: s.last_action,
+    }
+}
+
+/// Menger curvature of three points (0 when two coincide within 0.05 mm).
+fn menger_curvature(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>) -> f64 {
+    let ab = (b - a).norm();
+    let bc = (c - b).norm();
+    let ca = (a - c).norm();
+    if ab < 0.05 || bc < 0.05 || ca < 0.05 {
+        return 0.0;
+    }
+    let area2 = (b - a).cross(&(c - a)).norm();
+    2.0 * area2 / (ab * bc * ca)
+}
+
+fn measure(s: &State, ep: &EpisodeConfig, prev: Option<&StepInfo>, step: u32, inserted_delta: f64, d_rot: f64, tau_prev: u32) -> StepInfo {
+    let tip = tip_state(s);
+    let path = &s.world.path;
+    let anatomy = &s.world.anatomy;
+    let hint = prev.map(|p| (p.progress_mm, 12.0));
+    let (progress, deviation) = path.project(&tip.tip_mm, hint);
+    let forces = s.wire.contact_forces_n();
+    let hosts = s.wire.hosts();
+    let contact = forces.iter().any(|&f| f > 0.0);
+    let tip_contact = forces.iter().take(3).any(|&f| f > 0.0);
+    let max_f = forces.iter().copied().fold(0.0, f64::max);
+    let total_f: f64 = forces.iter().sum();
+    let tip_branch = s.world.lumen.branch_of(hosts.first().copied().unwrap_or(0));
+    let tip_arc = s
+        .world
+        .lumen
+        .segments()
+        .get(hosts.first().copied().unwrap_or(0) as usize)
+        .map_or(0.0, |seg| seg.arc_a_mm + (tip.tip_mm - seg.a_mm).dot(&(seg.b_mm - seg.a_mm).normalize()).max(0.0));
+    let tgt = &anatomy.targets[path.target];
+    let lineage = anatomy.lineage(tgt.branch);
+    let wrong_branch = match lineage.iter().position(|&b| b == tip_branch) {
+        None => true,
+        Some(k) if k + 1 < lineage.len() => {
+            // Overshoot: still in an ancestor but past the take-off of the next path branch.
+            let next = lineage[k + 1];
+            anatomy.branches[next].attach.as_ref().is_some_and(|a| tip_arc > a.arc_mm + ep.overshoot_margin_mm)
+        }
+        Some(_) => false,
+    };
+    let kappa = if s.tip_history_len >= 3 { menger_curvature(&s.tip_history[0], &s.tip_history[1], &s.tip_history[2]) } else { 0.0 };
+    let target_pt = anatomy.branches[tgt.branch].at_arc(tgt.arc_mm).0;
+    let target_distance = (tip.tip_mm - target_pt).norm();
+    let contact_steps = tau_prev + u32::from(contact && step > 0);
+    let success = target_distance <= ep.success_radius_mm && tip_branch == tgt.branch;
+    let end = if step == 0 {
+        EndReason::Running
+    } else if success {
+        EndReason::Success
+    } else if max_f > ep.unsafe_force_n {
+        EndReason::UnsafeForce
+    } else if step >= ep.max_steps {
+        EndReason::StepLimit
+    } else {
+        EndReason::Running
+    };
+    StepInfo {
+        step,
+        tip_mm: tip.tip_mm.into(),
+        tip_dir: tip.tip_dir.into(),
+        bend_dir: tip.bend_dir.into(),
+        progress_mm: progress,
+        progress_delta_mm: prev.map_or(0.0, |p| progress - p.progress_mm),
+        deviation_mm: deviation,
+        curvature_per_mm: kappa,
+        contact,
+        tip_contact,
+        contact_steps,
+        max_contact_force_n: max_f,
+        total_contact_force_n: total_f,
+        inserted_mm: s.wire.inserted_mm(),
+        inserted_delta_mm: inserted_delta,
+        rotate_delta_rad: d_rot,
+        on_target_path: !wrong_branch,
+        wrong_branch,
+        tip_branch,
+        next_bifurcation_mm: path.next_bifurcation(progress).map(|b| b.arc_mm - progress),
+        since_bifurcation_mm: path.prev_bifurcation(progress).map(|b| progress - b.arc_mm),
+        remaining_mm: (path.length_mm() - progress).max(0.0),
+        target_distance_mm: target_distance,
+        end,
+    }
+}

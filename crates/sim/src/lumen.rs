@@ -1,0 +1,219 @@
+//! The lumen as a union of tapered capsules ("tube segments") along every branch centreline, with
+//! topological neighbourhoods so that a wire node can only move to tube segments connected to the
+//! one that hosts it (no jumping through a wall into a neighbouring vessel), and a parry BVH for
+//! global look-ups (placing a new node, checking a point anywhere).
+
+use crate::anatomy::Anatomy;
+use nalgebra::Vector3;
+use parry3d_f64::bounding_volume::Aabb;
+use parry3d_f64::math::Vector as PVec;
+use parry3d_f64::partitioning::{Bvh, BvhBuildStrategy};
+
+/// Arc-length radius of a tube segment's neighbourhood, mm.
+const NEIGHBOURHOOD_MM: f64 = 7.0;
+
+/// One tapered capsule of the lumen.
+#[derive(Debug, Clone)]
+pub struct TubeSegment {
+    /// Start point on the centreline, mm.
+    pub a_mm: Vector3<f64>,
+    /// End point on the centreline, mm.
+    pub b_mm: Vector3<f64>,
+    /// Lumen radius at `a`, mm.
+    pub ra_mm: f64,
+    /// Lumen radius at `b`, mm.
+    pub rb_mm: f64,
+    /// Branch index.
+    pub branch: usize,
+    /// Arc length of `a` along its branch, mm.
+    pub arc_a_mm: f64,
+}
+
+/// Result of a lumen query for one point.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LumenQuery {
+    /// Tube segment that contains the point most deeply (the new host).
+    pub segment: u32,
+    /// Signed clearance: distance from the centreline minus (radius − margin); ≤ 0 inside.
+    pub clearance_mm: f64,
+    /// Outward unit normal at the point (from the centreline toward the point).
+    pub normal: Vector3<f64>,
+    /// Lumen radius at the projection, mm.
+    pub radius_mm: f64,
+    /// Arc length of the projection along the host branch, mm.
+    pub branch_arc_mm: f64,
+}
+
+/// The lumen of an anatomy, ready for fast queries.
+#[derive(Debug, Clone)]
+pub struct Lumen {
+    segments: Vec<TubeSegment>,
+    /// For each segment, the segments within `NEIGHBOURHOOD_MM` of arc distance along the tree.
+    neighbours: Vec<Vec<u32>>,
+    bvh: Bvh,
+}
+
+impl Lumen {
+    /// Builds the tube segments, their neighbourhoods and the BVH.
+    pub fn new(anatomy: &Anatomy) -> Self {
+        let mut segments = Vec::new();
+        let mut first_of_branch = Vec::with_capacity(anatomy.branches.len());
+        for (bi, br) in anatomy.branches.iter().enumerate() {
+            first_of_branch.push(segments.len());
+            for j in 0..br.points_mm.len().saturating_sub(1) {
+                segments.push(TubeSegment {
+                    a_mm: br.points_mm[j],
+                    b_mm: br.points_mm[j + 1],
+                    ra_mm: br.radii_mm[j],
+                    rb_mm: br.radii_mm[j + 1],
+                    branch: bi,
+                    arc_a_mm: br.cum_arc_mm[j],
+                });
+            }
+        }
+        first_of_branch.push(segments.len());
+        // Graph over segments: consecutive segments of a branch, and a child's first segment to the
+        // parent's segment(s) at the attach arc. Edge weights are arc lengths.
+        let n = segments.len();
+        let mut adj: Vec<Vec<(u32, f64)>> = vec![Vec::new(); n];
+        for bi in 0..anatomy.branches.len() {
+            for s in first_of_branch[bi]..first_of_branch[bi + 1].saturating_sub(1) {
+                let w = (segments[s].b_mm - segments[s].a_mm).norm();
+                adj[s].push((s as u32 + 1, w));
+                adj[s + 1].push((s as u32, w));
+            }
+            if let Some(att) = &anatomy.branches[bi].attach {
+                let c0 = first_of_branch[bi];
+                if c0 >= first_of_branch[bi + 1] {
+                    continue;
+                }
+                for s in first_of_branch[att.parent]..first_of_branch[att.parent + 1] {
+                    let seg = &segments[s];
+                    let len = (seg.b_mm - seg.a_mm).norm();
+                    if att.arc_mm >= seg.arc_a_mm - 1e-9 && att.arc_mm <= seg.arc_a_mm + len + 1e-9 {
+                        adj[s].push((c0 as u32, 0.5 * len));
+                        adj[c0].push((s as u32, 0.5 * len));
+                    }
+                }
+            }
+        }
+        // Bounded Dijkstra-like expansion (graphs are tiny and nearly linear; a simple label-correcting
+        // BFS is enough and deterministic).
+        let mut neighbours = Vec::with_capacity(n);
+        let mut dist = vec![f64::INFINITY; n];
+        let mut touched = Vec::new();
+        for s in 0..n {
+            let mut stack = vec![s as u32];
+            dist[s] = 0.0;
+            touched.push(s);
+            while let Some(u) = stack.pop() {
+                let du = dist[u as usize];
+                for &(v, w) in &adj[u as usize] {
+                    let nd = du + w;
+                    if nd < dist[v as usize] && nd <= NEIGHBOURHOOD_MM {
+                        if dist[v as usize].is_infinite() {
+                            touched.push(v as usize);
+                        }
+                        dist[v as usize] = nd;
+                        stack.push(v);
+                    }
+                }
+            }
+            let mut list: Vec<u32> = touched.iter().map(|&t| t as u32).collect();
+            list.sort_unstable();
+            neighbours.push(list);
+            for &t in &touched {
+                dist[t] = f64::INFINITY;
+            }
+            touched.clear();
+        }
+        let aabbs: Vec<Aabb> = segments
+            .iter()
+            .map(|s| {
+                let r = s.ra_mm.max(s.rb_mm);
+                let lo = s.a_mm.inf(&s.b_mm).add_scalar(-r);
+                let hi = s.a_mm.sup(&s.b_mm).add_scalar(r);
+                Aabb::new(PVec::new(lo.x, lo.y, lo.z), PVec::new(hi.x, hi.y, hi.z))
+            })
+            .collect();
+        let bvh = Bvh::from_leaves(BvhBuildStrategy::default(), &aabbs);
+        Self { segments, neighbours, bvh }
+    }
+
+    /// All tube segments.
+    pub fn segments(&self) -> &[TubeSegment] {
+        &self.segments
+    }
+
+    /// Clearance of `p` against one segment, with margin `margin_mm` (the wire radius).
+    #[inline]
+    fn against(&self, s: u32, p: &Vector3<f64>, margin_mm: f64) -> (f64, Vector3<f64>, f64, f64) {
+        let seg = &self.segments[s as usize];
+        let d = seg.b_mm - seg.a_mm;
+        let l2 = d.norm_squared();
+        let t = if l2 > 0.0 { ((p - seg.a_mm).dot(&d) / l2).clamp(0.0, 1.0) } else { 0.0 };
+        let c = seg.a_mm + d * t;
+        let off = p - c;
+        let dist = off.norm();
+        let r = seg.ra_mm + (seg.rb_mm - seg.ra_mm) * t;
+        let normal = if dist > 1e-12 { off / dist } else { Vector3::zeros() };
+        (dist - (r - margin_mm), normal, r, seg.arc_a_mm + t * l2.sqrt())
+    }
+
+    /// Queries `p` against the neighbourhood of `host` (topology-preserving).
+    pub fn query_local(&self, host: u32, p: &Vector3<f64>, margin_mm: f64) -> LumenQuery {
+        let mut best = LumenQuery {
+            segment: host,
+            clearance_mm: f64::INFINITY,
+            normal: Vector3::zeros(),
+            radius_mm: 0.0,
+            branch_arc_mm: 0.0,
+        };
+        let Some(list) = self.neighbours.get(host as usize) else {
+            return best;
+        };
+        for &s in list {
+            let (g, n, r, arc) = self.against(s, p, margin_mm);
+            if g < best.clearance_mm {
+                best = LumenQuery { segment: s, clearance_mm: g, normal: n, radius_mm: r, branch_arc_mm: arc };
+            }
+        }
+        best
+    }
+
+    /// Queries `p` against every segment whose bounding box contains it (through the BVH); if none
+    /// does, against all segments. Used to place new nodes and for checks, not in the inner loop.
+    pub fn query_global(&self, p: &Vector3<f64>, margin_mm: f64) -> LumenQuery {
+        let q = PVec::new(p.x, p.y, p.z);
+        let aabb = Aabb::new(q, q);
+        let mut best = LumenQuery {
+            segment: 0,
+            clearance_mm: f64::INFINITY,
+            normal: Vector3::zeros(),
+            radius_mm: 0.0,
+            branch_arc_mm: 0.0,
+        };
+        let mut consider = |s: u32| {
+            let (g, n, r, arc) = self.against(s, p, margin_mm);
+            if g < best.clearance_mm {
+                best = LumenQuery { segment: s, clearance_mm: g, normal: n, radius_mm: r, branch_arc_mm: arc };
+            }
+        };
+        let mut any = false;
+        for s in self.bvh.intersect_aabb(&aabb) {
+            any = true;
+            consider(s);
+        }
+        if !any {
+            for s in 0..self.segments.len() as u32 {
+                consider(s);
+            }
+        }
+        best
+    }
+
+    /// Branch of a segment.
+    pub fn branch_of(&self, segment: u32) -> usize {
+        self.segments.get(segment as usize).map_or(0, |s| s.branch)
+    }
+}
