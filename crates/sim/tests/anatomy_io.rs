@@ -1,5 +1,6 @@
 //! Anatomy files and generators: JSON round trip, malformed input, Slicer folders, shipped files,
 //! generator validity, target paths and geometric sanity (clearance, smoothness, angles).
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use nalgebra::Vector3;
 use serde_json::{Value, json};
@@ -679,4 +680,14 @@ fn report_reference_geometry() {
             );
         }
     }
+}
+
+#[test]
+fn documented_example_loads() {
+    let doc = std::fs::read_to_string(repo_root().join("docs/anatomy-format.md")).unwrap();
+    let start = doc.find("```json\n").unwrap() + "```json\n".len();
+    let end = start + doc[start..].find("```").unwrap();
+    let a = Anatomy::from_json_str(&doc[start..end]).unwrap();
+    assert_eq!(a.branches[0].name, "trunk", "root reordered first");
+    assert!(!a.target_path(0).unwrap().bifurcations.is_empty());
 }

@@ -113,7 +113,7 @@ impl CurveBuilder {
 
     /// Goes straight on for `len_mm` (nothing if not positive).
     pub fn straight(&mut self, len_mm: f64) -> &mut Self {
-        if !(len_mm > 1e-9) || !len_mm.is_finite() {
+        if !len_mm.is_finite() || len_mm <= 1e-9 {
             return self;
         }
         let n = (len_mm / SAMPLE_SPACING_MM).ceil().max(1.0) as usize;
@@ -135,7 +135,7 @@ impl CurveBuilder {
         toward: Vector3<f64>,
         min_radius_mm: f64,
     ) -> &mut Self {
-        if !(len_mm > 1e-9) || !len_mm.is_finite() {
+        if !len_mm.is_finite() || len_mm <= 1e-9 {
             return self;
         }
         let mut angle = angle_rad.abs();
@@ -266,6 +266,7 @@ fn profile(knots: &[(f64, f64)], u: f64) -> f64 {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
 

@@ -427,6 +427,7 @@ pub(crate) fn toml_error(e: &toml::de::Error, text: &str, path: &Path) -> Anatom
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::*;
     use crate::anatomy::{AnatomyKind, generate};

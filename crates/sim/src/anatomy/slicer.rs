@@ -349,7 +349,7 @@ pub fn load_slicer_folder(
                 continue;
             }
             let (arc, dist) = project(o, p0);
-            if !(dist <= tol) {
+            if dist.is_nan() || dist > tol {
                 continue;
             }
             let at_start = arc <= tol;

@@ -191,6 +191,7 @@ impl Anatomy {
 }
 
 #[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
 mod tests {
     use super::super::{Anatomy, Attach, Branch, Target};
     use super::*;
