@@ -691,3 +691,34 @@ fn documented_example_loads() {
     assert_eq!(a.branches[0].name, "trunk", "root reordered first");
     assert!(!a.target_path(0).unwrap().bifurcations.is_empty());
 }
+
+/// Truncated and corrupted files give errors, never panics.
+#[test]
+fn corrupted_json_never_panics() {
+    let text = generate(AnatomyKind::Coronary, None)
+        .to_json_string()
+        .unwrap();
+    let bytes = text.as_bytes();
+    let mut state = 0x1234_5678_u64;
+    for k in 0..400 {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        let at = (state >> 33) as usize % bytes.len();
+        let mut b = bytes.to_vec();
+        if k % 2 == 0 {
+            b.truncate(at);
+        } else {
+            b[at] = b"0-9e.,[]{}\":n"[(state >> 20) as usize % 13];
+        }
+        let s = String::from_utf8_lossy(&b);
+        let _ = Anatomy::from_json_str(&s);
+    }
+    // Absurd generator parameters give an invalid anatomy, not a panic.
+    let p = vlpr_sim::anatomy::CoronaryParams {
+        lad_length_mm: f64::NAN,
+        lm_length_mm: -5.0,
+        ..Default::default()
+    };
+    assert!(p.build().validate().is_err());
+}

@@ -7,6 +7,9 @@ use nalgebra::Vector3;
 /// Spacing between generated centreline points, mm (the last piece of each segment is shorter).
 pub const SAMPLE_SPACING_MM: f64 = 1.0;
 
+/// Most samples one piece may have (guards absurd parameter values against huge allocations).
+const MAX_SAMPLES_PER_PIECE: f64 = 100_000.0;
+
 /// SplitMix64: a small, fast, deterministic generator (Steele, Lea & Flood 2014).
 #[derive(Debug, Clone)]
 pub struct SplitMix64 {
@@ -116,7 +119,9 @@ impl CurveBuilder {
         if !len_mm.is_finite() || len_mm <= 1e-9 {
             return self;
         }
-        let n = (len_mm / SAMPLE_SPACING_MM).ceil().max(1.0) as usize;
+        let n = (len_mm / SAMPLE_SPACING_MM)
+            .ceil()
+            .clamp(1.0, MAX_SAMPLES_PER_PIECE) as usize;
         let p0 = self.here();
         for i in 1..=n {
             self.points_mm
@@ -149,7 +154,9 @@ impl CurveBuilder {
         let t0 = self.tangent;
         let b0 = perpendicular_toward(&t0, &toward);
         let p0 = self.here();
-        let n = (len_mm / SAMPLE_SPACING_MM).ceil().max(1.0) as usize;
+        let n = (len_mm / SAMPLE_SPACING_MM)
+            .ceil()
+            .clamp(1.0, MAX_SAMPLES_PER_PIECE) as usize;
         for i in 1..=n {
             let a = angle * i as f64 / n as f64;
             self.points_mm
