@@ -9,15 +9,33 @@ use vlpr_sim::render::{Crop, Frame, RenderConfig, RenderError, Renderer, write_p
 fn y_anatomy() -> Anatomy {
     let trunk: Vec<_> = (0..=80).map(|i| Vector3::new(0.0, i as f64, 0.0)).collect();
     let child = |sx: f64| -> Vec<Vector3<f64>> {
-        (0..=40).map(|i| Vector3::new(sx * 0.7 * i as f64, 80.0 + 0.7 * i as f64, 0.3 * i as f64)).collect()
+        (0..=40)
+            .map(|i| Vector3::new(sx * 0.7 * i as f64, 80.0 + 0.7 * i as f64, 0.3 * i as f64))
+            .collect()
     };
     let (l, r) = (child(-1.0), child(1.0));
     Anatomy {
         name: "test_y".into(),
         branches: vec![
             Branch::new("trunk", trunk.clone(), vec![3.0; trunk.len()], None),
-            Branch::new("left", l.clone(), vec![2.0; l.len()], Some(Attach { parent: 0, arc_mm: 80.0 })),
-            Branch::new("right", r.clone(), vec![2.0; r.len()], Some(Attach { parent: 0, arc_mm: 80.0 })),
+            Branch::new(
+                "left",
+                l.clone(),
+                vec![2.0; l.len()],
+                Some(Attach {
+                    parent: 0,
+                    arc_mm: 80.0,
+                }),
+            ),
+            Branch::new(
+                "right",
+                r.clone(),
+                vec![2.0; r.len()],
+                Some(Attach {
+                    parent: 0,
+                    arc_mm: 80.0,
+                }),
+            ),
         ],
         insertion_mm: trunk[0],
         insertion_dir: Vector3::y(),
@@ -82,7 +100,9 @@ fn mask_and_tip_ground_truth() -> Result<()> {
         let on = f.mask.iter().filter(|&&m| m == 1).count();
         assert!(on > 100, "mask has {on} pixels");
         let expected = r.world_to_pixel(&w[0]);
-        assert!((f.tip_px[0] - expected[0]).abs() <= 0.5 && (f.tip_px[1] - expected[1]).abs() <= 0.5);
+        assert!(
+            (f.tip_px[0] - expected[0]).abs() <= 0.5 && (f.tip_px[1] - expected[1]).abs() <= 0.5
+        );
         let (x, y) = (f.tip_px[0].floor() as usize, f.tip_px[1].floor() as usize);
         assert_eq!(f.mask[y * n + x], 1, "tip pixel not on the mask");
         // Every wire node projects onto (or next to) the mask.
@@ -128,7 +148,11 @@ fn projection_round_trip_and_default_view() -> Result<()> {
 
 #[test]
 fn lateral_view_basis() -> Result<()> {
-    let cfg = RenderConfig { view_right: [0.0, 0.0, 1.0], view_down: [0.0, -1.0, 0.0], ..RenderConfig::default() };
+    let cfg = RenderConfig {
+        view_right: [0.0, 0.0, 1.0],
+        view_down: [0.0, -1.0, 0.0],
+        ..RenderConfig::default()
+    };
     let r = Renderer::new(&y_anatomy(), &cfg)?;
     let o = r.world_to_pixel(&Vector3::zeros());
     let ez = r.world_to_pixel(&Vector3::new(0.0, 0.0, 10.0));
@@ -164,13 +188,21 @@ fn wire_is_darker_than_the_surrounding_vessel() -> Result<()> {
         }
     }
     let (wire_mean, ring_mean) = (wire_sum / wire_n as f64, ring_sum / ring_n as f64);
-    assert!(wire_mean + 25.0 < ring_mean, "wire {wire_mean:.1} vs vessel {ring_mean:.1}");
+    assert!(
+        wire_mean + 25.0 < ring_mean,
+        "wire {wire_mean:.1} vs vessel {ring_mean:.1}"
+    );
     // The vessel itself is darker than the background far from it.
     let rm = r.roadmap();
     let centre = r.world_to_pixel(&Vector3::new(0.0, 40.0, 0.0));
     let side = r.world_to_pixel(&Vector3::new(20.0, 40.0, 0.0));
     let at = |q: [f64; 2]| rm[q[1] as usize * n + q[0] as usize];
-    assert!(at(centre) < 0.8 * at(side), "vessel {} vs background {}", at(centre), at(side));
+    assert!(
+        at(centre) < 0.8 * at(side),
+        "vessel {} vs background {}",
+        at(centre),
+        at(side)
+    );
     Ok(())
 }
 
@@ -186,15 +218,22 @@ fn crop_is_centred_on_the_tip() -> Result<()> {
     let (x, y) = (c.tip_px[0].floor() as usize, c.tip_px[1].floor() as usize);
     assert_eq!(c.mask[y * s + x], 1);
     // The mask extends from the tip towards the shaft (down-left in the image), not elsewhere.
-    let on: Vec<(usize, usize)> =
-        (0..s * s).filter(|&i| c.mask[i] == 1).map(|i| (i % s, i / s)).collect();
+    let on: Vec<(usize, usize)> = (0..s * s)
+        .filter(|&i| c.mask[i] == 1)
+        .map(|i| (i % s, i / s))
+        .collect();
     assert!(on.len() > 40, "crop mask has {} pixels", on.len());
-    let (mx, my) = on.iter().fold((0.0, 0.0), |(a, b), &(x, y)| (a + x as f64, b + y as f64));
+    let (mx, my) = on
+        .iter()
+        .fold((0.0, 0.0), |(a, b), &(x, y)| (a + x as f64, b + y as f64));
     let (mx, my) = (mx / on.len() as f64, my / on.len() as f64);
     assert!(mx < 32.0 && my > 32.0, "mask centroid ({mx:.1}, {my:.1})");
     // Wire pixels are darker than the rest of the crop on average.
     let mean = |sel: bool| {
-        let v: Vec<f64> = (0..s * s).filter(|&i| (c.mask[i] == 1) == sel).map(|i| f64::from(c.pixels[i])).collect();
+        let v: Vec<f64> = (0..s * s)
+            .filter(|&i| (c.mask[i] == 1) == sel)
+            .map(|i| f64::from(c.pixels[i]))
+            .collect();
         v.iter().sum::<f64>() / v.len() as f64
     };
     assert!(mean(true) + 20.0 < mean(false));
@@ -204,12 +243,15 @@ fn crop_is_centred_on_the_tip() -> Result<()> {
 #[test]
 fn crop_tip_outside_the_frame_does_not_panic() -> Result<()> {
     let r = renderer()?;
-    let w = vec![Vector3::new(500.0, -300.0, 0.0), Vector3::new(480.0, -300.0, 0.0)];
+    let w = vec![
+        Vector3::new(500.0, -300.0, 0.0),
+        Vector3::new(480.0, -300.0, 0.0),
+    ];
     let (mut c, mut f) = (Crop::new(), Frame::new());
     r.crop(&w, 0.18, 1, &mut c)?;
     r.frame(&w, 0.18, 1, &mut f)?;
     assert!(f.mask.iter().all(|&m| m == 0));
-    assert!(c.mask.iter().any(|&m| m == 1));
+    assert!(c.mask.contains(&1));
     Ok(())
 }
 
@@ -223,29 +265,119 @@ fn config_field(cfg: RenderConfig) -> Option<&'static str> {
 #[test]
 fn bad_config_names_the_field() {
     let d = RenderConfig::default;
-    assert_eq!(config_field(RenderConfig { image_size_px: 0, ..d() }), Some("image_size_px"));
-    assert_eq!(config_field(RenderConfig { crop_size_px: 1024, ..d() }), Some("crop_size_px"));
-    assert_eq!(config_field(RenderConfig { crop_size_px: 0, ..d() }), Some("crop_size_px"));
-    assert_eq!(config_field(RenderConfig { crop_fov_mm: f64::NAN, ..d() }), Some("crop_fov_mm"));
-    assert_eq!(config_field(RenderConfig { crop_fov_mm: 0.0, ..d() }), Some("crop_fov_mm"));
-    assert_eq!(config_field(RenderConfig { view_right: [1.0, 1.0, 0.0], ..d() }), Some("view_right"));
-    assert_eq!(config_field(RenderConfig { view_down: [1.0, 0.0, 0.0], ..d() }), Some("view_down"));
-    assert_eq!(config_field(RenderConfig { margin_px: 300.0, ..d() }), Some("margin_px"));
-    assert_eq!(config_field(RenderConfig { noise_sigma: f64::INFINITY, ..d() }), Some("noise_sigma"));
-    assert_eq!(config_field(RenderConfig { wire_contrast: 1.0, ..d() }), Some("wire_contrast"));
-    assert_eq!(config_field(RenderConfig { blur_radius_px: 99, ..d() }), Some("blur_radius_px"));
-    assert_eq!(config_field(RenderConfig { drift_period_frames: 0, ..d() }), Some("drift_period_frames"));
-    assert_eq!(config_field(RenderConfig { distractor_count: 100, ..d() }), Some("distractor_count"));
+    assert_eq!(
+        config_field(RenderConfig {
+            image_size_px: 0,
+            ..d()
+        }),
+        Some("image_size_px")
+    );
+    assert_eq!(
+        config_field(RenderConfig {
+            crop_size_px: 1024,
+            ..d()
+        }),
+        Some("crop_size_px")
+    );
+    assert_eq!(
+        config_field(RenderConfig {
+            crop_size_px: 0,
+            ..d()
+        }),
+        Some("crop_size_px")
+    );
+    assert_eq!(
+        config_field(RenderConfig {
+            crop_fov_mm: f64::NAN,
+            ..d()
+        }),
+        Some("crop_fov_mm")
+    );
+    assert_eq!(
+        config_field(RenderConfig {
+            crop_fov_mm: 0.0,
+            ..d()
+        }),
+        Some("crop_fov_mm")
+    );
+    assert_eq!(
+        config_field(RenderConfig {
+            view_right: [1.0, 1.0, 0.0],
+            ..d()
+        }),
+        Some("view_right")
+    );
+    assert_eq!(
+        config_field(RenderConfig {
+            view_down: [1.0, 0.0, 0.0],
+            ..d()
+        }),
+        Some("view_down")
+    );
+    assert_eq!(
+        config_field(RenderConfig {
+            margin_px: 300.0,
+            ..d()
+        }),
+        Some("margin_px")
+    );
+    assert_eq!(
+        config_field(RenderConfig {
+            noise_sigma: f64::INFINITY,
+            ..d()
+        }),
+        Some("noise_sigma")
+    );
+    assert_eq!(
+        config_field(RenderConfig {
+            wire_contrast: 1.0,
+            ..d()
+        }),
+        Some("wire_contrast")
+    );
+    assert_eq!(
+        config_field(RenderConfig {
+            blur_radius_px: 99,
+            ..d()
+        }),
+        Some("blur_radius_px")
+    );
+    assert_eq!(
+        config_field(RenderConfig {
+            drift_period_frames: 0,
+            ..d()
+        }),
+        Some("drift_period_frames")
+    );
+    assert_eq!(
+        config_field(RenderConfig {
+            distractor_count: 100,
+            ..d()
+        }),
+        Some("distractor_count")
+    );
     assert!(RenderConfig::default().validate().is_ok());
 }
 
 #[test]
 fn config_serde_defaults_and_unknown_fields() -> Result<()> {
     let cfg: RenderConfig = serde_json::from_str(r#"{"crop_size_px": 32, "noise_sigma": 0.0}"#)?;
-    assert_eq!(cfg, RenderConfig { crop_size_px: 32, noise_sigma: 0.0, ..RenderConfig::default() });
+    assert_eq!(
+        cfg,
+        RenderConfig {
+            crop_size_px: 32,
+            noise_sigma: 0.0,
+            ..RenderConfig::default()
+        }
+    );
     assert!(serde_json::from_str::<RenderConfig>(r#"{"crop_size": 32}"#).is_err());
     // No blur, no noise, no drift, other sizes: still renders, tip still at the centre.
-    let cfg = RenderConfig { blur_radius_px: 0, drift_amplitude: 0.0, image_size_px: 300, ..cfg };
+    let cfg = RenderConfig {
+        blur_radius_px: 0,
+        drift_amplitude: 0.0,
+        image_size_px: 300,
+        ..cfg
+    };
     let r = Renderer::new(&y_anatomy(), &cfg)?;
     let (mut f, mut c) = (Frame::new(), Crop::new());
     r.frame(&wire(), 0.18, 0, &mut f)?;
@@ -260,20 +392,41 @@ fn bad_inputs_are_errors_not_panics() -> Result<()> {
     let r = renderer()?;
     let mut f = Frame::new();
     let mut c = Crop::new();
-    assert!(matches!(r.frame(&[], 0.18, 0, &mut f), Err(RenderError::EmptyWire)));
-    assert!(matches!(r.crop(&[], 0.18, 0, &mut c), Err(RenderError::EmptyWire)));
+    assert!(matches!(
+        r.frame(&[], 0.18, 0, &mut f),
+        Err(RenderError::EmptyWire)
+    ));
+    assert!(matches!(
+        r.crop(&[], 0.18, 0, &mut c),
+        Err(RenderError::EmptyWire)
+    ));
     let nan = vec![Vector3::zeros(), Vector3::new(f64::NAN, 0.0, 0.0)];
-    assert!(matches!(r.frame(&nan, 0.18, 0, &mut f), Err(RenderError::NonFiniteWire { index: 1 })));
-    assert!(matches!(r.crop(&wire(), 0.0, 0, &mut c), Err(RenderError::InvalidWireRadius(_))));
-    assert!(matches!(r.frame(&wire(), f64::NAN, 0, &mut f), Err(RenderError::InvalidWireRadius(_))));
+    assert!(matches!(
+        r.frame(&nan, 0.18, 0, &mut f),
+        Err(RenderError::NonFiniteWire { index: 1 })
+    ));
+    assert!(matches!(
+        r.crop(&wire(), 0.0, 0, &mut c),
+        Err(RenderError::InvalidWireRadius(_))
+    ));
+    assert!(matches!(
+        r.frame(&wire(), f64::NAN, 0, &mut f),
+        Err(RenderError::InvalidWireRadius(_))
+    ));
     // A single-node wire is fine.
     r.frame(&wire()[..1], 0.18, 0, &mut f)?;
     let mut empty = y_anatomy();
     empty.branches.clear();
-    assert!(matches!(Renderer::new(&empty, &RenderConfig::default()), Err(RenderError::InvalidAnatomy(_))));
+    assert!(matches!(
+        Renderer::new(&empty, &RenderConfig::default()),
+        Err(RenderError::InvalidAnatomy(_))
+    ));
     let mut bad = y_anatomy();
     bad.branches[1].radii_mm[3] = f64::NAN;
-    assert!(matches!(Renderer::new(&bad, &RenderConfig::default()), Err(RenderError::InvalidAnatomy(_))));
+    assert!(matches!(
+        Renderer::new(&bad, &RenderConfig::default()),
+        Err(RenderError::InvalidAnatomy(_))
+    ));
     Ok(())
 }
 
@@ -301,10 +454,18 @@ fn png_round_trip_and_atomic_write() -> Result<()> {
     assert_eq!(info.bit_depth, png::BitDepth::Eight);
     assert_eq!(&buf[..info.buffer_size()], &f.pixels[..]);
     // Nothing but the PNG is left in the folder.
-    let names: Vec<_> = std::fs::read_dir(&dir)?.filter_map(|e| e.ok()).map(|e| e.file_name()).collect();
+    let names: Vec<_> = std::fs::read_dir(&dir)?
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name())
+        .collect();
     assert_eq!(names, vec![std::ffi::OsString::from("frame.png")]);
     // Wrong buffer size, and a folder that does not exist.
-    let Err(RenderError::BufferSize { expected: 6, got: 5, .. }) = write_png(dir.join("x.png"), 2, 3, &[0; 5]) else {
+    let Err(RenderError::BufferSize {
+        expected: 6,
+        got: 5,
+        ..
+    }) = write_png(dir.join("x.png"), 2, 3, &[0; 5])
+    else {
         bail!("expected a BufferSize error");
     };
     let missing = dir.join("no_such_dir").join("y.png");

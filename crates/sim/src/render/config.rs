@@ -88,16 +88,28 @@ impl Default for RenderConfig {
 }
 
 fn bad(field: &'static str, reason: impl Into<String>) -> RenderError {
-    RenderError::InvalidConfig { field, reason: reason.into() }
+    RenderError::InvalidConfig {
+        field,
+        reason: reason.into(),
+    }
 }
 
-fn check_range(field: &'static str, v: f64, lo: f64, hi: f64, hi_inclusive: bool) -> Result<(), RenderError> {
+fn check_range(
+    field: &'static str,
+    v: f64,
+    lo: f64,
+    hi: f64,
+    hi_inclusive: bool,
+) -> Result<(), RenderError> {
     let ok = v.is_finite() && v >= lo && if hi_inclusive { v <= hi } else { v < hi };
     if ok {
         Ok(())
     } else {
         let close = if hi_inclusive { ']' } else { ')' };
-        Err(bad(field, format!("must be finite and in [{lo}, {hi}{close}, got {v}")))
+        Err(bad(
+            field,
+            format!("must be finite and in [{lo}, {hi}{close}, got {v}"),
+        ))
     }
 }
 
@@ -125,27 +137,43 @@ impl RenderConfig {
         if self.image_size_px < 16 || self.image_size_px > Self::MAX_IMAGE_SIZE_PX {
             return Err(bad(
                 "image_size_px",
-                format!("must be in [16, {}], got {}", Self::MAX_IMAGE_SIZE_PX, self.image_size_px),
+                format!(
+                    "must be in [16, {}], got {}",
+                    Self::MAX_IMAGE_SIZE_PX,
+                    self.image_size_px
+                ),
             ));
         }
         if self.crop_size_px < 4 {
-            return Err(bad("crop_size_px", format!("must be at least 4, got {}", self.crop_size_px)));
+            return Err(bad(
+                "crop_size_px",
+                format!("must be at least 4, got {}", self.crop_size_px),
+            ));
         }
         if self.crop_size_px > self.image_size_px {
             return Err(bad(
                 "crop_size_px",
-                format!("must not exceed image_size_px ({}), got {}", self.image_size_px, self.crop_size_px),
+                format!(
+                    "must not exceed image_size_px ({}), got {}",
+                    self.image_size_px, self.crop_size_px
+                ),
             ));
         }
         if !(self.crop_fov_mm.is_finite() && self.crop_fov_mm > 0.0) {
-            return Err(bad("crop_fov_mm", format!("must be finite and > 0, got {}", self.crop_fov_mm)));
+            return Err(bad(
+                "crop_fov_mm",
+                format!("must be finite and > 0, got {}", self.crop_fov_mm),
+            ));
         }
         check_unit("view_right", self.view_right)?;
         check_unit("view_down", self.view_down)?;
         let [a, b] = [self.view_right, self.view_down];
         let dot = a[0] * b[0] + a[1] * b[1] + a[2] * b[2];
         if dot.abs() > 1e-6 {
-            return Err(bad("view_down", format!("must be orthogonal to view_right, dot = {dot}")));
+            return Err(bad(
+                "view_down",
+                format!("must be orthogonal to view_right, dot = {dot}"),
+            ));
         }
         let max_margin = (self.image_size_px as f64 - 8.0) / 2.0;
         check_range("margin_px", self.margin_px, 0.0, max_margin, true)?;
@@ -161,7 +189,11 @@ impl RenderConfig {
         if self.blur_radius_px > Self::MAX_BLUR_RADIUS_PX {
             return Err(bad(
                 "blur_radius_px",
-                format!("must be at most {}, got {}", Self::MAX_BLUR_RADIUS_PX, self.blur_radius_px),
+                format!(
+                    "must be at most {}, got {}",
+                    Self::MAX_BLUR_RADIUS_PX,
+                    self.blur_radius_px
+                ),
             ));
         }
         check_range("drift_amplitude", self.drift_amplitude, 0.0, 0.5, true)?;
@@ -171,10 +203,20 @@ impl RenderConfig {
         if self.distractor_count > Self::MAX_DISTRACTORS {
             return Err(bad(
                 "distractor_count",
-                format!("must be at most {}, got {}", Self::MAX_DISTRACTORS, self.distractor_count),
+                format!(
+                    "must be at most {}, got {}",
+                    Self::MAX_DISTRACTORS,
+                    self.distractor_count
+                ),
             ));
         }
-        check_range("distractor_contrast", self.distractor_contrast, 0.0, 1.0, false)?;
+        check_range(
+            "distractor_contrast",
+            self.distractor_contrast,
+            0.0,
+            1.0,
+            false,
+        )?;
         Ok(())
     }
 }

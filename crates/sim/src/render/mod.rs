@@ -143,7 +143,10 @@ fn check_wire(wire_mm: &[Vector3<f64>], wire_radius_mm: f64) -> Result<(), Rende
     if wire_mm.is_empty() {
         return Err(RenderError::EmptyWire);
     }
-    if let Some(index) = wire_mm.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+    if let Some(index) = wire_mm
+        .iter()
+        .position(|p| !p.iter().all(|c| c.is_finite()))
+    {
         return Err(RenderError::NonFiniteWire { index });
     }
     if !(wire_radius_mm.is_finite() && wire_radius_mm > 0.0) {
@@ -227,7 +230,13 @@ impl Renderer {
     ///
     /// Errors: [`RenderError::EmptyWire`], [`RenderError::NonFiniteWire`],
     /// [`RenderError::InvalidWireRadius`]; `out` is left unchanged then.
-    pub fn frame(&self, wire_mm: &[Vector3<f64>], wire_radius_mm: f64, seed: u64, out: &mut Frame) -> Result<(), RenderError> {
+    pub fn frame(
+        &self,
+        wire_mm: &[Vector3<f64>],
+        wire_radius_mm: f64,
+        seed: u64,
+        out: &mut Frame,
+    ) -> Result<(), RenderError> {
         check_wire(wire_mm, wire_radius_mm)?;
         let n = self.cfg.image_size_px;
         let sc = &mut out.scratch;
@@ -238,16 +247,36 @@ impl Renderer {
         sc.work.clear();
         sc.work.extend_from_slice(&self.roadmap);
         sc.wire_px.clear();
-        sc.wire_px.extend(wire_mm.iter().map(|p| self.proj.world_to_pixel(p)));
+        sc.wire_px
+            .extend(wire_mm.iter().map(|p| self.proj.world_to_pixel(p)));
         let r_px = (wire_radius_mm / self.proj.mm_per_px).max(0.5 * self.cfg.wire_min_width_px);
-        let mut canvas = Canvas { w: n, h: n, base: &self.roadmap, work: &mut sc.work, mask: &mut out.mask };
+        let mut canvas = Canvas {
+            w: n,
+            h: n,
+            base: &self.roadmap,
+            work: &mut sc.work,
+            mask: &mut out.mask,
+        };
         raster::draw_wire(&mut canvas, &sc.wire_px, r_px, self.wire_att);
         let tip = sc.wire_px[0];
         mark_tip(&mut out.mask, n, n, tip);
         out.tip_px = tip;
         let inv = 1.0 / n as f64;
-        let fc = FrameCoords { x0: 0.5 * inv, dx: inv, y0: 0.5 * inv, dy: inv };
-        post::finish(&Post::new(&self.cfg, seed, SALT_FRAME), fc, n, n, &sc.work, &mut sc.post, &mut out.pixels);
+        let fc = FrameCoords {
+            x0: 0.5 * inv,
+            dx: inv,
+            y0: 0.5 * inv,
+            dy: inv,
+        };
+        post::finish(
+            &Post::new(&self.cfg, seed, SALT_FRAME),
+            fc,
+            n,
+            n,
+            &sc.work,
+            &mut sc.post,
+            &mut out.pixels,
+        );
         Ok(())
     }
 
@@ -255,7 +284,13 @@ impl Renderer {
     /// crop resolution into `out`: the roadmap is sampled bilinearly from the precomputed buffer
     /// (edge values outside the frame), the wire is drawn at crop scale, then the same drift, noise
     /// and blur as a frame. Errors as [`Renderer::frame`].
-    pub fn crop(&self, wire_mm: &[Vector3<f64>], wire_radius_mm: f64, seed: u64, out: &mut Crop) -> Result<(), RenderError> {
+    pub fn crop(
+        &self,
+        wire_mm: &[Vector3<f64>],
+        wire_radius_mm: f64,
+        seed: u64,
+        out: &mut Crop,
+    ) -> Result<(), RenderError> {
         check_wire(wire_mm, wire_radius_mm)?;
         let n = self.cfg.image_size_px;
         let c = self.cfg.crop_size_px;
@@ -281,7 +316,10 @@ impl Renderer {
         let rm = &self.roadmap;
         for j in 0..c {
             let (y0, y1, wy) = tab(tip[1], j);
-            let (r0, r1) = (&rm[y0 as usize * n..(y0 as usize + 1) * n], &rm[y1 as usize * n..(y1 as usize + 1) * n]);
+            let (r0, r1) = (
+                &rm[y0 as usize * n..(y0 as usize + 1) * n],
+                &rm[y1 as usize * n..(y1 as usize + 1) * n],
+            );
             for (b, &(x0, x1, wx)) in sc.base[j * c..(j + 1) * c].iter_mut().zip(&sc.xtab) {
                 let (x0, x1) = (x0 as usize, x1 as usize);
                 let top = r0[x0] + wx * (r0[x1] - r0[x0]);
@@ -295,10 +333,19 @@ impl Renderer {
         sc.wire_px.clear();
         sc.wire_px.extend(wire_mm.iter().map(|p| {
             let q = self.proj.world_to_pixel(p);
-            [(q[0] - tip[0]) * inv_k + half, (q[1] - tip[1]) * inv_k + half]
+            [
+                (q[0] - tip[0]) * inv_k + half,
+                (q[1] - tip[1]) * inv_k + half,
+            ]
         }));
         let r_px = (wire_radius_mm / self.crop_mm_per_px).max(0.5 * self.cfg.wire_min_width_px);
-        let mut canvas = Canvas { w: c, h: c, base: &sc.base, work: &mut sc.work, mask: &mut out.mask };
+        let mut canvas = Canvas {
+            w: c,
+            h: c,
+            base: &sc.base,
+            work: &mut sc.work,
+            mask: &mut out.mask,
+        };
         raster::draw_wire(&mut canvas, &sc.wire_px, r_px, self.wire_att);
         mark_tip(&mut out.mask, c, c, [half, half]);
         out.tip_px = [half, half];
@@ -309,7 +356,15 @@ impl Renderer {
             y0: (tip[1] + (0.5 - half) * k) * inv,
             dy: k * inv,
         };
-        post::finish(&Post::new(&self.cfg, seed, SALT_CROP), fc, c, c, &sc.work, &mut sc.post, &mut out.pixels);
+        post::finish(
+            &Post::new(&self.cfg, seed, SALT_CROP),
+            fc,
+            c,
+            c,
+            &sc.work,
+            &mut sc.post,
+            &mut out.pixels,
+        );
         Ok(())
     }
 }

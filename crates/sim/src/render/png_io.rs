@@ -12,11 +12,26 @@ static TMP_COUNTER: AtomicU64 = AtomicU64::new(0);
 ///
 /// Atomic: the image goes to a temporary file in the same folder, is synced, and is then renamed
 /// over `path`, so readers never see a half-written file. On error the temporary file is removed.
-pub fn write_png(path: impl AsRef<Path>, width: usize, height: usize, gray: &[u8]) -> Result<(), RenderError> {
+pub fn write_png(
+    path: impl AsRef<Path>,
+    width: usize,
+    height: usize,
+    gray: &[u8],
+) -> Result<(), RenderError> {
     let path = path.as_ref();
-    let expected = width.checked_mul(height).unwrap_or(usize::MAX);
-    if width == 0 || height == 0 || gray.len() != expected || u32::try_from(width).is_err() || u32::try_from(height).is_err() {
-        return Err(RenderError::BufferSize { width, height, expected, got: gray.len() });
+    let expected = width.saturating_mul(height);
+    if width == 0
+        || height == 0
+        || gray.len() != expected
+        || u32::try_from(width).is_err()
+        || u32::try_from(height).is_err()
+    {
+        return Err(RenderError::BufferSize {
+            width,
+            height,
+            expected,
+            got: gray.len(),
+        });
     }
     let Some(name) = path.file_name() else {
         return Err(RenderError::Io {
@@ -26,10 +41,17 @@ pub fn write_png(path: impl AsRef<Path>, width: usize, height: usize, gray: &[u8
     };
     let mut tmp_name = std::ffi::OsString::from(".");
     tmp_name.push(name);
-    tmp_name.push(format!(".{}.{}.tmp", std::process::id(), TMP_COUNTER.fetch_add(1, Ordering::Relaxed)));
+    tmp_name.push(format!(
+        ".{}.{}.tmp",
+        std::process::id(),
+        TMP_COUNTER.fetch_add(1, Ordering::Relaxed)
+    ));
     let tmp = path.with_file_name(tmp_name);
     let result = write_tmp(&tmp, path, width as u32, height as u32, gray).and_then(|()| {
-        std::fs::rename(&tmp, path).map_err(|source| RenderError::Io { path: path.to_path_buf(), source })
+        std::fs::rename(&tmp, path).map_err(|source| RenderError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
     });
     if result.is_err() {
         // Best effort: the error being reported is the first one.
@@ -38,9 +60,21 @@ pub fn write_png(path: impl AsRef<Path>, width: usize, height: usize, gray: &[u8
     result
 }
 
-fn write_tmp(tmp: &PathBuf, dest: &Path, width: u32, height: u32, gray: &[u8]) -> Result<(), RenderError> {
-    let io_err = |source| RenderError::Io { path: tmp.clone(), source };
-    let png_err = |source| RenderError::Png { path: dest.to_path_buf(), source };
+fn write_tmp(
+    tmp: &PathBuf,
+    dest: &Path,
+    width: u32,
+    height: u32,
+    gray: &[u8],
+) -> Result<(), RenderError> {
+    let io_err = |source| RenderError::Io {
+        path: tmp.clone(),
+        source,
+    };
+    let png_err = |source| RenderError::Png {
+        path: dest.to_path_buf(),
+        source,
+    };
     let file = File::create(tmp).map_err(io_err)?;
     let mut buf = BufWriter::new(file);
     {

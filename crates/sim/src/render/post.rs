@@ -79,7 +79,15 @@ pub(crate) struct PostScratch {
 }
 
 /// Drift, noise, blur and quantise the composed image `work` (`w x h`, gray levels) into `out`.
-pub(crate) fn finish(p: &Post, fc: FrameCoords, w: usize, h: usize, work: &[f32], s: &mut PostScratch, out: &mut [u8]) {
+pub(crate) fn finish(
+    p: &Post,
+    fc: FrameCoords,
+    w: usize,
+    h: usize,
+    work: &[f32],
+    s: &mut PostScratch,
+    out: &mut [u8],
+) {
     debug_assert_eq!(work.len(), w * h);
     debug_assert_eq!(out.len(), w * h);
     let r = p.radius;
@@ -89,13 +97,17 @@ pub(crate) fn finish(p: &Post, fc: FrameCoords, w: usize, h: usize, work: &[f32]
     let tx_step = (p.tilt_x_gray as f64 * fc.dx) as f32;
     let tx0 = p.tilt_x_gray as f64 * (fc.x0 - 0.5);
     for y in 0..h {
-        let row_add = (p.offset_gray as f64 + tx0 + p.tilt_y_gray as f64 * (fc.y0 + fc.dy * y as f64 - 0.5)) as f32;
+        let row_add = (p.offset_gray as f64
+            + tx0
+            + p.tilt_y_gray as f64 * (fc.y0 + fc.dy * y as f64 - 0.5)) as f32;
         let src = &work[y * w..(y + 1) * w];
         let base_idx = (y * w) as u32;
         let (k1, k2, gain, sig, inv_bg) = (p.key1, p.key2, p.gain, p.sigma_pre_gray, p.inv_bg_gray);
         let dst = &mut s.pad[r..r + w];
         for (x, (d, &v0)) in dst.iter_mut().zip(src).enumerate() {
-            let hsh = rng::lowbias32(rng::lowbias32(base_idx.wrapping_add(x as u32) ^ k1) ^ k2);
+            // One hash round per pixel: the seed picks a random offset into the hash sequence and
+            // an output xor (a bijection on each byte, so the distribution is unchanged).
+            let hsh = rng::lowbias32(base_idx.wrapping_add(x as u32).wrapping_add(k1)) ^ k2;
             let lo = hsh & 0x00FF_00FF;
             let hi = (hsh >> 8) & 0x00FF_00FF;
             let pair = lo + hi;
@@ -155,6 +167,6 @@ pub(crate) fn finish(p: &Post, fc: FrameCoords, w: usize, h: usize, work: &[f32]
 
 #[inline(always)]
 fn quantise(v: f32) -> u8 {
-    // `as` saturates (and maps NaN to 0).
-    (v + 0.5) as u8
+    // Clamp first so the float-to-int conversion vectorises; NaN stays NaN and `as` maps it to 0.
+    (v.clamp(0.0, 255.0) + 0.5) as i32 as u8
 }

@@ -29,7 +29,12 @@ impl Projection {
         let view = right.cross(&down);
         let mut lo3 = Vector3::repeat(f64::INFINITY);
         let mut hi3 = Vector3::repeat(f64::NEG_INFINITY);
-        let (mut ulo, mut uhi, mut vlo, mut vhi) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+        let (mut ulo, mut uhi, mut vlo, mut vhi) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
         let mut add = |p: &Vector3<f64>, r: f64| {
             lo3 = lo3.inf(p);
             hi3 = hi3.sup(p);
@@ -97,10 +102,21 @@ pub(crate) fn validate_anatomy(anatomy: &Anatomy) -> Result<(), RenderError> {
                 b.radii_mm.len()
             )));
         }
-        if let Some(i) = b.points_mm.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
-            return Err(RenderError::InvalidAnatomy(format!("branch `{}` point {i} is not finite", b.name)));
+        if let Some(i) = b
+            .points_mm
+            .iter()
+            .position(|p| !p.iter().all(|c| c.is_finite()))
+        {
+            return Err(RenderError::InvalidAnatomy(format!(
+                "branch `{}` point {i} is not finite",
+                b.name
+            )));
         }
-        if let Some(i) = b.radii_mm.iter().position(|r| !(r.is_finite() && *r >= 0.0)) {
+        if let Some(i) = b
+            .radii_mm
+            .iter()
+            .position(|r| !(r.is_finite() && *r >= 0.0))
+        {
             return Err(RenderError::InvalidAnatomy(format!(
                 "branch `{}` radius {i} is not finite and >= 0",
                 b.name
@@ -110,15 +126,38 @@ pub(crate) fn validate_anatomy(anatomy: &Anatomy) -> Result<(), RenderError> {
     Ok(())
 }
 
-/// Integer pixel box `[x0, x1) x [y0, y1)` covering a disc-swept segment, clamped to the image.
+/// Ceiling of a finite, non-negative value without a libm call (no SSE4.1 in the baseline target).
+#[inline(always)]
+fn ceil_nonneg(v: f64) -> usize {
+    let t = v as usize;
+    if (t as f64) < v { t + 1 } else { t }
+}
+
+/// Integer pixel box `[x0, x1) x [y0, y1)` covering a disc-swept segment, clamped to the image;
+/// `None` when it misses the image (or a coordinate is NaN).
 #[inline]
-fn pixel_box(a: [f64; 2], b: [f64; 2], r: f64, w: usize, h: usize) -> Option<(usize, usize, usize, usize)> {
-    let x0 = (a[0].min(b[0]) - r).floor().max(0.0);
-    let x1 = (a[0].max(b[0]) + r).ceil().min(w as f64);
-    let y0 = (a[1].min(b[1]) - r).floor().max(0.0);
-    let y1 = (a[1].max(b[1]) + r).ceil().min(h as f64);
-    // NaN fails every comparison and ends here too.
-    if x0 < x1 && y0 < y1 { Some((x0 as usize, x1 as usize, y0 as usize, y1 as usize)) } else { None }
+fn pixel_box(
+    a: [f64; 2],
+    b: [f64; 2],
+    r: f64,
+    w: usize,
+    h: usize,
+) -> Option<(usize, usize, usize, usize)> {
+    let (wf, hf) = (w as f64, h as f64);
+    let (xlo, xhi) = (a[0].min(b[0]) - r, a[0].max(b[0]) + r);
+    let (ylo, yhi) = (a[1].min(b[1]) - r, a[1].max(b[1]) + r);
+    // Written so that NaN fails and ends here.
+    if !(xhi > 0.0 && yhi > 0.0 && xlo < wf && ylo < hf) {
+        return None;
+    }
+    // Truncation is the floor for non-negative values.
+    let (x0, y0) = (xlo.max(0.0) as usize, ylo.max(0.0) as usize);
+    let (x1, y1) = (ceil_nonneg(xhi.min(wf)), ceil_nonneg(yhi.min(hf)));
+    if x0 < x1 && y0 < y1 {
+        Some((x0, x1, y0, y1))
+    } else {
+        None
+    }
 }
 
 /// Path length through each pixel's lumen (mm), max over all branch segments (a union of the
@@ -136,8 +175,16 @@ fn vessel_chord_mm(anatomy: &Anatomy, proj: &Projection, n: usize) -> Vec<f32> {
             let (a, b) = (proj.world_to_pixel(&p0), proj.world_to_pixel(&p1));
             let len3 = (p1 - p0).norm();
             let len2 = ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2)).sqrt() * s;
-            let secant = if len3 <= 1e-9 { 1.0 } else if len2 <= len3 / 4.0 { 4.0 } else { len3 / len2 };
-            let Some((x0, x1, y0, y1)) = pixel_box(a, b, r0.max(r1) + 1.0, n, n) else { continue };
+            let secant = if len3 <= 1e-9 {
+                1.0
+            } else if len2 <= len3 / 4.0 {
+                4.0
+            } else {
+                len3 / len2
+            };
+            let Some((x0, x1, y0, y1)) = pixel_box(a, b, r0.max(r1) + 1.0, n, n) else {
+                continue;
+            };
             let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
             let l2 = dx * dx + dy * dy;
             let inv = if l2 > 1e-12 { 1.0 / l2 } else { 0.0 };
@@ -166,7 +213,12 @@ fn vessel_chord_mm(anatomy: &Anatomy, proj: &Projection, n: usize) -> Vec<f32> {
 
 /// Median lumen radius over all points with a positive radius, mm.
 fn median_radius_mm(anatomy: &Anatomy) -> Option<f64> {
-    let mut r: Vec<f64> = anatomy.branches.iter().flat_map(|b| b.radii_mm.iter().copied()).filter(|r| *r > 0.0).collect();
+    let mut r: Vec<f64> = anatomy
+        .branches
+        .iter()
+        .flat_map(|b| b.radii_mm.iter().copied())
+        .filter(|r| *r > 0.0)
+        .collect();
     if r.is_empty() {
         return None;
     }
@@ -175,11 +227,19 @@ fn median_radius_mm(anatomy: &Anatomy) -> Option<f64> {
 }
 
 /// Adds the attenuation of the static distractors (image-space structures) to `att`.
-fn add_distractors(att: &mut [f32], n: usize, cfg: &RenderConfig, anatomy: &Anatomy, mm_per_px: f64) {
+fn add_distractors(
+    att: &mut [f32],
+    n: usize,
+    cfg: &RenderConfig,
+    anatomy: &Anatomy,
+    mm_per_px: f64,
+) {
     if cfg.distractor_count == 0 || cfg.distractor_contrast <= 0.0 {
         return;
     }
-    let mut st = rng::mix64(rng::fnv1a(anatomy.name.as_bytes()) ^ rng::mix64(cfg.distractor_seed ^ 0xD157_AC70));
+    let mut st = rng::mix64(
+        rng::fnv1a(anatomy.name.as_bytes()) ^ rng::mix64(cfg.distractor_seed ^ 0xD157_AC70),
+    );
     let peak = -(1.0 - cfg.distractor_contrast).ln();
     let inv_n = 1.0 / n as f64;
     for i in 0..cfg.distractor_count {
@@ -207,7 +267,10 @@ fn add_distractors(att: &mut [f32], n: usize, cfg: &RenderConfig, anatomy: &Anat
             // Soft blob (vertebral body, soft tissue): an oriented Gaussian ellipse.
             1 => {
                 let (cx, cy) = (rng::range(&mut st, 0.2, 0.8), rng::range(&mut st, 0.2, 0.8));
-                let (sa, sb) = (rng::range(&mut st, 0.05, 0.12), rng::range(&mut st, 0.04, 0.09));
+                let (sa, sb) = (
+                    rng::range(&mut st, 0.05, 0.12),
+                    rng::range(&mut st, 0.04, 0.09),
+                );
                 let th = rng::range(&mut st, 0.0, std::f64::consts::PI);
                 let (c, s) = (th.cos(), th.sin());
                 let amp = peak * rng::range(&mut st, 0.5, 0.9);
@@ -295,11 +358,17 @@ pub(crate) fn draw_wire(c: &mut Canvas<'_>, pts_px: &[[f64; 2]], r_px: f64, att_
     let r_edge = r_px + 0.5;
     let (re2, rm2) = (r_edge * r_edge, r_px * r_px);
     let inv_re2 = 1.0 / re2;
-    let segs = if pts_px.len() == 1 { 1 } else { pts_px.len().saturating_sub(1) };
+    let segs = if pts_px.len() == 1 {
+        1
+    } else {
+        pts_px.len().saturating_sub(1)
+    };
     for k in 0..segs {
         let a = pts_px[k];
         let b = pts_px[(k + 1).min(pts_px.len() - 1)];
-        let Some((x0, x1, y0, y1)) = pixel_box(a, b, r_edge, c.w, c.h) else { continue };
+        let Some((x0, x1, y0, y1)) = pixel_box(a, b, r_edge, c.w, c.h) else {
+            continue;
+        };
         let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
         let l2 = dx * dx + dy * dy;
         let inv = if l2 > 1e-12 { 1.0 / l2 } else { 0.0 };
