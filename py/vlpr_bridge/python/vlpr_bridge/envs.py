@@ -1,0 +1,273 @@
+"""Gymnasium environments on the Rust simulator, with the context reward computed in Rust.
+
+Ids (registered by ``import vlpr_bridge``): ``vlpr/Coronary-v0``, ``vlpr/Carotid-v0``,
+``vlpr/Renal-v0`` (the reference anatomy, or a randomised instance per episode with
+``randomize_anatomy=True``; a target drawn per episode unless ``target`` is given) and
+``vlpr/Mixed-v0`` (a randomised anatomy of any kind and a random target per episode).
+
+Keyword options: ``context`` in ``static | rule | oracle | model``; ``classifier`` for ``model``: a
+callable that takes a batch o_t = ``{"image": uint8 [N, S, S], "s_pose": float32 [N, 12], "g_goal":
+float32 [N, 4], "s_geo": float32 [N, 7]}`` and returns p(g | o_t) as [N, 4] (rows summing to 1, in
+the order of :data:`vlpr_bridge.PHASES`); ``render_mode="rgb_array"`` (the fluoroscopy frame as
+H×W×3 uint8); ``sim_config``, ``reward_config``, ``render_config``.
+
+Reward of the step t → t+1: ``r_t = Σ_g p(g | o_t) ⟨W_g(ξ_t), Φ_{t+1}⟩_F + terminal`` (``static``:
+⟨W_static, Φ⟩_F + terminal). For ``oracle``/``rule`` p(g | o_t) is the one-hot label of state t; for
+``model`` the classifier is called on each new observation and its output weights the next step.
+``info`` carries ``phi`` [2, 2], ``xi``, ``probs`` (the p(g | o_t) used), ``oracle`` and ``rule``
+(phase indices of the state after the step), ``contact``, ``success`` and every simulator field.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from vlpr_bridge import _native
+
+Classifier = Callable[[Mapping[str, np.ndarray]], Any]
+CONTEXTS = ("static", "rule", "oracle", "model")
+# Observations are normalised (lengths /10 to /100 mm, ratios clamped); no entry comes near this.
+OBS_BOUND = 100.0
+ENV_IDS = ("vlpr/Coronary-v0", "vlpr/Carotid-v0", "vlpr/Renal-v0", "vlpr/Mixed-v0")
+_ANATOMY_OF = {"vlpr/Coronary-v0": "coronary", "vlpr/Carotid-v0": "carotid", "vlpr/Renal-v0": "renal", "vlpr/Mixed-v0": "mixed"}
+
+
+def observation_space() -> spaces.Box:
+    """Single-env observation space: float32 [OBS_DIM] (layout ``OBS_NAMES``)."""
+    return spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(_native.OBS_DIM,), dtype=np.float32)
+
+
+def action_space() -> spaces.Box:
+    """Single-env action space: (translate, rotate) in [-1, 1]²."""
+    return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+
+
+def _scenario(anatomy: str | _native.Anatomy, randomize_anatomy: bool) -> dict[str, Any]:
+    if isinstance(anatomy, _native.Anatomy):
+        if randomize_anatomy:
+            raise _native.InvalidConfig("randomize_anatomy needs a kind name, not an Anatomy")
+        return {"anatomy": anatomy}
+    if anatomy == "mixed":
+        return {"kinds": list(_native.ANATOMY_KINDS)}
+    if anatomy not in _native.ANATOMY_KINDS:
+        raise _native.InvalidConfig(f"unknown anatomy {anatomy!r} (expected one of {list(_native.ANATOMY_KINDS)} or 'mixed')")
+    return {"kinds": [anatomy]} if randomize_anatomy else {"anatomy": anatomy}
+
+
+def _native_context(context: str, classifier: Classifier | None) -> str:
+    if context not in CONTEXTS:
+        raise _native.InvalidConfig(f"unknown context {context!r} (expected one of {CONTEXTS})")
+    if context == "model":
+        if classifier is None or not callable(classifier):
+            raise _native.InvalidConfig("context 'model' needs a callable classifier")
+        return "external"
+    return context
+
+
+def _probs_of(classifier: Classifier, inputs: Mapping[str, np.ndarray], n: int) -> np.ndarray:
+    out = classifier(inputs)
+    if hasattr(out, "detach"):
+        out = out.detach().cpu().numpy()
+    p = np.asarray(out, dtype=np.float64)
+    if p.shape != (n, 4):
+        raise _native.InvalidInput(f"classifier returned shape {p.shape}, expected ({n}, 4)")
+    return p
+
+
+def _gray_to_rgb(pixels: np.ndarray) -> np.ndarray:
+    return np.repeat(pixels[..., None], 3, axis=2)
+
+
+class VlprEnv(gym.Env[np.ndarray, np.ndarray]):
+    """One guidewire navigation environment (see the module docs for the options)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(
+        self,
+        anatomy: str | _native.Anatomy = "coronary",
+        *,
+        context: str = "static",
+        classifier: Classifier | None = None,
+        randomize_anatomy: bool = False,
+        target: int | str | None = None,
+        render_mode: str | None = None,
+        sim_config: _native.SimConfig | None = None,
+        reward_config: _native.RewardConfig | None = None,
+        render_config: _native.RenderConfig | None = None,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise _native.InvalidConfig(f"unknown render_mode {render_mode!r}")
+        self.render_mode = render_mode
+        self.context = context
+        self.classifier = classifier
+        self._env = _native.Env(
+            **_scenario(anatomy, randomize_anatomy),
+            target=target,
+            context=_native_context(context, classifier),
+            sim_config=sim_config,
+            reward_config=reward_config,
+            render_config=render_config,
+        )
+        self.observation_space = observation_space()
+        self.action_space = action_space()
+        self._probs: np.ndarray | None = None
+
+    @property
+    def native(self) -> _native.Env:
+        """The native environment."""
+        return self._env
+
+    def _classify(self) -> None:
+        if self.classifier is not None and self.context == "model":
+            x = self._env.classifier_inputs()
+            batch = {k: v[None] for k, v in x.items()}
+            self._probs = _probs_of(self.classifier, batch, 1)[0]
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Starts an episode; ``seed`` is the simulator's episode seed (else one drawn from ``np_random``)."""
+        super().reset(seed=seed)
+        episode_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**63 - 1))
+        obs, info = self._env.reset(episode_seed)
+        self._classify()
+        return obs, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self._env.step(np.asarray(action, dtype=np.float64), probs=self._probs)
+        self._classify()
+        return obs, reward, terminated, truncated, info
+
+    def expert_action(self) -> np.ndarray:
+        """The scripted expert's action for the current state."""
+        return self._env.expert_action()
+
+    def render(self) -> np.ndarray | None:  # type: ignore[override]
+        if self.render_mode != "rgb_array":
+            return None
+        return _gray_to_rgb(self._env.render_frame()["pixels"])
+
+
+class VlprVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
+    """N environments stepped by the Rust batch env in one call (GIL released, rayon across envs).
+
+    Autoreset happens in the same step (``AutoresetMode.SAME_STEP``): an env that ended returns the
+    first observation of its next episode, its last one is in ``info["final_obs"][i]`` with
+    ``info["_final_obs"][i]`` (= ``info["reset"][i]``) set; the other info arrays describe the step
+    just taken. Env i's k-th episode uses the seed ``episode_seed(seed, i, k)`` of vlpr-sim.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 8,
+        anatomy: str | _native.Anatomy = "coronary",
+        *,
+        context: str = "static",
+        classifier: Classifier | None = None,
+        randomize_anatomy: bool = False,
+        target: int | str | None = None,
+        render_mode: str | None = None,
+        sim_config: _native.SimConfig | None = None,
+        reward_config: _native.RewardConfig | None = None,
+        render_config: _native.RenderConfig | None = None,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise _native.InvalidConfig(f"unknown render_mode {render_mode!r}")
+        self.num_envs = int(num_envs)
+        self.render_mode = render_mode
+        self.context = context
+        self.classifier = classifier
+        self._batch = _native.BatchEnv(
+            self.num_envs,
+            **_scenario(anatomy, randomize_anatomy),
+            target=target,
+            context=_native_context(context, classifier),
+            sim_config=sim_config,
+            reward_config=reward_config,
+            render_config=render_config,
+        )
+        self.single_observation_space = observation_space()
+        self.single_action_space = action_space()
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._probs: np.ndarray | None = None
+
+    @property
+    def native(self) -> _native.BatchEnv:
+        """The native batch environment."""
+        return self._batch
+
+    def _classify(self) -> None:
+        if self.classifier is not None and self.context == "model":
+            self._probs = _probs_of(self.classifier, self._batch.classifier_inputs(), self.num_envs)
+
+    def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Resets every env; ``seed`` (an int, or a list whose first entry is used) is the base seed."""
+        if isinstance(seed, (list, tuple)):
+            seed = seed[0] if seed else None
+        if seed is not None:
+            self._np_random, self._np_random_seed = gym.utils.seeding.np_random(int(seed))
+        base = int(seed) if seed is not None else int(self.np_random.integers(0, 2**63 - 1))
+        obs, info = self._batch.reset(base)
+        self._classify()
+        return obs, info
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self._batch.step(np.asarray(actions, dtype=np.float64), probs=self._probs)
+        info["_final_obs"] = info["reset"]
+        self._classify()
+        return obs, reward, terminated, truncated, info
+
+    def expert_actions(self) -> np.ndarray:
+        """The scripted expert's actions for the current states, [N, 2]."""
+        return self._batch.expert_actions()
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        if self.render_mode != "rgb_array":
+            return None
+        return tuple(_gray_to_rgb(self._batch.render_frame(i)["pixels"]) for i in range(self.num_envs))
+
+
+def make_env(env_id: str, **kwargs: Any) -> VlprEnv:
+    """The single env of a registered id, without Gymnasium's wrappers."""
+    return VlprEnv(_ANATOMY_OF[env_id], **_defaults(env_id, kwargs))
+
+
+def make_vector_env(env_id: str, num_envs: int, **kwargs: Any) -> VlprVectorEnv:
+    """The Rust-backed vector env of a registered id."""
+    return VlprVectorEnv(num_envs, _ANATOMY_OF[env_id], **_defaults(env_id, kwargs))
+
+
+def _defaults(env_id: str, kwargs: dict[str, Any]) -> dict[str, Any]:
+    if env_id not in _ANATOMY_OF:
+        raise _native.InvalidConfig(f"unknown env id {env_id!r} (expected one of {ENV_IDS})")
+    return dict(kwargs)
+
+
+def _vector_entry(anatomy: str) -> Callable[..., VlprVectorEnv]:
+    def make(num_envs: int = 1, **kwargs: Any) -> VlprVectorEnv:
+        return VlprVectorEnv(num_envs, anatomy, **kwargs)
+
+    return make
+
+
+def register_envs() -> None:
+    """Registers the four ids (idempotent)."""
+    for env_id, anatomy in _ANATOMY_OF.items():
+        if env_id in gym.registry:
+            continue
+        gym.register(
+            id=env_id,
+            entry_point="vlpr_bridge.envs:VlprEnv",
+            vector_entry_point=_vector_entry(anatomy),
+            kwargs={"anatomy": anatomy},
+            disable_env_checker=False,
+        )
