@@ -10,7 +10,8 @@ fn main() -> anyhow::Result<()> {
     let t: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
     let seed: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1000);
     let anatomy = generate(kind, None);
-    let mut env = Env::new(SimConfig::default(), Scenario::fixed(anatomy.clone(), TargetChoice::Index(t)))?;
+    let cfg = match std::env::var("VLPR_CONFIG") { Ok(p) => SimConfig::from_file(p)?, Err(_) => SimConfig::default() };
+    let mut env = Env::new(cfg, Scenario::fixed(anatomy.clone(), TargetChoice::Index(t)))?;
     env.reset(seed)?;
     println!("target {} path {:.1} mm bifs {:?}", anatomy.targets[t].name, env.world().map_or(0.0, |w| w.path.length_mm()),
         env.world().map(|w| w.path.bifurcations.iter().map(|b| (b.arc_mm, b.path_branch, b.other_branches.clone())).collect::<Vec<_>>()));

@@ -21,8 +21,6 @@ pub struct EpisodeConfig {
     pub max_steps: u32,
     /// Success: tip within this distance of the target, inside the target branch, mm.
     pub success_radius_mm: f64,
-    /// Unsafe: any node's wall force above this ends the episode, N.
-    pub unsafe_force_n: f64,
     /// Inserted length at reset, mm.
     pub initial_inserted_mm: f64,
     /// Uniform jitter of the initial inserted length, ± mm.
@@ -44,7 +42,6 @@ impl Default for EpisodeConfig {
             max_rotate_deg: 30.0,
             max_steps: 300,
             success_radius_mm: 3.0,
-            unsafe_force_n: 1.5,
             initial_inserted_mm: 8.0,
             initial_inserted_jitter_mm: 2.0,
             random_initial_rotation: true,
@@ -113,7 +110,6 @@ impl SimConfig {
             ("episode.max_translate_mm", e.max_translate_mm),
             ("episode.max_rotate_deg", e.max_rotate_deg),
             ("episode.success_radius_mm", e.success_radius_mm),
-            ("episode.unsafe_force_n", e.unsafe_force_n),
             ("episode.initial_inserted_mm", e.initial_inserted_mm),
             ("episode.min_inserted_mm", e.min_inserted_mm),
             ("episode.max_inserted_mm", e.max_inserted_mm),

@@ -82,6 +82,7 @@ struct State {
     tip_history_len: usize,
     last_action: [f64; 2],
     episode_seed: u64,
+    unsafe_force_n: f64,
 }
 
 /// A snapshot of an environment; restoring it and stepping equals an uninterrupted run.
@@ -186,6 +187,7 @@ impl Env {
             tip_history_len: 1,
             last_action: [0.0, 0.0],
             episode_seed: seed,
+            unsafe_force_n: wire_cfg.unsafe_force_n,
         };
         let info = measure(&state, ep, None, 0, 0.0, 0.0, 0);
         state.info = info;
@@ -335,7 +337,7 @@ fn measure(s: &State, ep: &EpisodeConfig, prev: Option<&StepInfo>, step: u32, in
         EndReason::Running
     } else if success {
         EndReason::Success
-    } else if max_f > ep.unsafe_force_n {
+    } else if max_f > s.unsafe_force_n {
         EndReason::UnsafeForce
     } else if step >= ep.max_steps {
         EndReason::StepLimit

@@ -24,11 +24,13 @@ pub struct ExpertConfig {
     pub stall_steps: u32,
     /// Retract this far behind the bifurcation after entering a wrong branch, mm.
     pub backoff_mm: f64,
+    /// Most consecutive steps spent rotating in place before advancing anyway.
+    pub max_hold_steps: u32,
 }
 
 impl Default for ExpertConfig {
     fn default() -> Self {
-        Self { steer_window_mm: 10.0, lookahead_mm: 6.0, hold_angle_deg: 35.0, slow_translate: 0.5, stall_steps: 3, backoff_mm: 6.0 }
+        Self { steer_window_mm: 10.0, lookahead_mm: 6.0, hold_angle_deg: 35.0, slow_translate: 0.5, stall_steps: 3, backoff_mm: 6.0, max_hold_steps: 4 }
     }
 }
 
@@ -45,6 +47,7 @@ pub struct Expert {
     cfg: ExpertConfig,
     mode: Mode,
     stall: u32,
+    held: u32,
 }
 
 impl Default for Expert {
@@ -63,16 +66,23 @@ fn signed_angle(a: &Vector3<f64>, b: &Vector3<f64>, axis: &Vector3<f64>) -> Opti
     Some(pa.cross(&pb).dot(axis).atan2(pa.dot(&pb)))
 }
 
+/// Whether the path leaves its current branch for a child at this bifurcation.
+fn turns_into_child(path: &crate::anatomy::TargetPath, b: &crate::anatomy::Bifurcation) -> bool {
+    let idx = ((b.arc_mm - 1.0).max(0.0) / crate::anatomy::path::PATH_SPACING_MM) as usize;
+    path.branch_of.get(idx).is_some_and(|&before| before != b.path_branch)
+}
+
 impl Expert {
     /// New expert.
     pub fn new(cfg: ExpertConfig) -> Self {
-        Self { cfg, mode: Mode::Advance, stall: 0 }
+        Self { cfg, mode: Mode::Advance, stall: 0, held: 0 }
     }
 
     /// Forget the episode's history (call after reset).
     pub fn reset(&mut self) {
         self.mode = Mode::Advance;
         self.stall = 0;
+        self.held = 0;
     }
 
     /// The action for the env's current state; [0, 0] if the env has not been reset.
@@ -112,18 +122,35 @@ impl Expert {
         let shaft = (nodes[k] - nodes[k + 1]).try_normalize(1e-12).unwrap_or(Vector3::from(info.tip_dir));
         let bend = Vector3::from(info.bend_dir);
         let near_bif = path.next_bifurcation(s).filter(|b| b.arc_mm - s <= self.cfg.steer_window_mm);
-        let desired = match near_bif {
-            Some(b) => b.path_dir,
+        // A bifurcation where the path turns into a child: point the bend into it. One where the path
+        // stays in the parent: point the bend away from the side branch(es).
+        let (desired, turning) = match near_bif {
+            Some(b) if turns_into_child(path, b) => (b.path_dir, true),
+            Some(b) => {
+                let mut away = Vector3::zeros();
+                for &c in &b.other_branches {
+                    away -= world.anatomy.branches[c].tangent_at_arc(2.0);
+                }
+                (away.try_normalize(1e-9).unwrap_or(b.path_dir), false)
+            }
             None => {
                 let (p, _, _) = path.at_arc(s + self.cfg.lookahead_mm);
-                (p - tip).try_normalize(1e-9).unwrap_or(shaft)
+                ((p - tip).try_normalize(1e-9).unwrap_or(shaft), false)
             }
         };
         let angle = signed_angle(&bend, &desired, &shaft);
         let a1 = angle.map_or(0.0, |a| (a / max_rot).clamp(-1.0, 1.0));
         let err_deg = angle.map_or(0.0, |a| a.abs().to_degrees());
-        let a0 = if near_bif.is_some() {
-            if err_deg > self.cfg.hold_angle_deg { 0.0 } else { self.cfg.slow_translate }
+        let a0 = if turning {
+            if err_deg > self.cfg.hold_angle_deg && self.held < self.cfg.max_hold_steps {
+                self.held += 1;
+                0.0
+            } else {
+                self.held = 0;
+                self.cfg.slow_translate
+            }
+        } else if near_bif.is_some() {
+            self.cfg.slow_translate
         } else if info.remaining_mm < 6.0 {
             0.5
         } else {

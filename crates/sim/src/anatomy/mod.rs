@@ -8,7 +8,7 @@ pub mod curve;
 mod error;
 pub mod generators;
 mod io;
-mod path;
+pub mod path;
 pub mod slicer;
 mod validate;
 

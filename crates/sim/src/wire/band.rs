@@ -21,9 +21,11 @@ impl BandMatrix {
         self.data.resize(n * W, 0.0);
     }
 
-    /// Dimension.
-    pub fn dim(&self) -> usize {
-        self.n
+    /// Adds `s` to every diagonal entry (a Levenberg–Marquardt shift).
+    pub fn add_diagonal(&mut self, s: f64) {
+        for i in 0..self.n {
+            self.data[i * W] += s;
+        }
     }
 
     /// Adds `v` to A(i, j) for |i − j| ≤ HALF_BAND (the symmetric partner is implied).

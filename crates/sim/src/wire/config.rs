@@ -51,10 +51,14 @@ pub struct WireConfig {
     pub stretch_ea_n: f64,
     /// Coulomb friction coefficient against the wall (coated wire in blood: 0.03–0.1).
     pub friction: f64,
+    /// Tangential slip below which friction acts as a stiff spring (regularisation), mm.
+    pub friction_stick_mm: f64,
     /// Wall contact penalty stiffness, N/mm.
     pub contact_stiffness_n_per_mm: f64,
     /// The contact force ramps up smoothly from this far inside the wall (C² penalty), mm.
     pub contact_onset_mm: f64,
+    /// A wall force above this on any node ends the episode as unsafe, N.
+    pub unsafe_force_n: f64,
     /// Viscous regularisation per node (blood drag in the quasi-static limit), N/mm per step.
     pub drag_n_per_mm: f64,
 }
@@ -75,14 +79,16 @@ impl WireConfig {
                 torsion_gj_nmm2: 9.0,
                 stretch_ea_n: 3000.0,
                 friction: 0.05,
+                friction_stick_mm: 0.02,
                 contact_stiffness_n_per_mm: 20.0,
                 contact_onset_mm: 0.01,
+                unsafe_force_n: 2.0,
                 drag_n_per_mm: 1e-5,
             },
             WirePreset::Wire035 => Self {
                 radius_mm: 0.445,
                 segment_mm: 3.0,
-                shaft_ei_nmm2: 400.0,
+                shaft_ei_nmm2: 200.0,
                 tip_ei_nmm2: 8.0,
                 tip_soft_length_mm: 30.0,
                 transition_mm: 20.0,
@@ -91,8 +97,10 @@ impl WireConfig {
                 torsion_gj_nmm2: 300.0,
                 stretch_ea_n: 20000.0,
                 friction: 0.05,
+                friction_stick_mm: 0.05,
                 contact_stiffness_n_per_mm: 60.0,
                 contact_onset_mm: 0.02,
+                unsafe_force_n: 5.0,
                 drag_n_per_mm: 1e-4,
             },
         }
@@ -123,6 +131,8 @@ impl WireConfig {
             ("torsion_gj_nmm2", self.torsion_gj_nmm2),
             ("stretch_ea_n", self.stretch_ea_n),
             ("contact_stiffness_n_per_mm", self.contact_stiffness_n_per_mm),
+            ("friction_stick_mm", self.friction_stick_mm),
+            ("unsafe_force_n", self.unsafe_force_n),
         ];
         for (name, v) in pos {
             if !v.is_finite() || v <= 0.0 {

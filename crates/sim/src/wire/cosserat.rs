@@ -56,7 +56,13 @@ pub struct CosseratWire {
     iterations: u64,
     // Scratch.
     h: BandMatrix,
+    h_copy: BandMatrix,
     rhs: Vec<f64>,
+    border: Vec<f64>,
+    border_raw: Vec<f64>,
+    fn_anchor: Vec<f64>,
+    wall_force: Vec<f64>,
+    gap_before_projection: Vec<f64>,
     u_edge: Vec<Vector3<f64>>,
     t_edge: Vec<Vector3<f64>>,
 }
@@ -101,7 +107,13 @@ impl CosseratWire {
             bend_dir: Vector3::y(),
             iterations: 0,
             h: BandMatrix::default(),
+            h_copy: BandMatrix::default(),
             rhs: Vec::new(),
+            border: Vec::new(),
+            border_raw: Vec::new(),
+            fn_anchor: Vec::new(),
+            wall_force: Vec::new(),
+            gap_before_projection: Vec::new(),
             u_edge: Vec::new(),
             t_edge: Vec::new(),
         }
@@ -232,48 +244,11 @@ impl CosseratWire {
         self.hosts[n] = qb.segment;
     }
 
-    /// Updates the tip twist: local minimum of ½ k (φ − θ)² − (P cos φ + Q sin φ) from the current φ.
-    fn update_twist(&mut self) {
-        let n = self.x.len();
-        let reach = self.cfg.preshape_length_mm + self.seg();
-        let (mut p, mut q) = (0.0, 0.0);
-        for i in 1..=n {
-            if i as f64 * self.seg() > reach {
-                break;
-            }
-            let kb = self.rest_kappa(i);
-            if kb == 0.0 {
-                continue;
-            }
-            let (_, kap, area) = self.kappa_at(i);
-            let w = self.cfg.ei_at(i as f64 * self.seg()) * area * kb;
-            let t = self.t_edge[i - 1];
-            let u = self.u_edge[i - 1];
-            let v = t.cross(&u);
-            p += w * kap.dot(&u);
-            q += w * kap.dot(&v);
-        }
-        let shaft = (self.inserted_mm - self.cfg.preshape_length_mm).max(self.seg());
-        let k = self.cfg.torsion_gj_nmm2 / shaft;
-        let mut phi = self.phi_tip;
-        for _ in 0..8 {
-            let f = k * (phi - self.theta) + p * phi.sin() - q * phi.cos();
-            let fp = k + p * phi.cos() + q * phi.sin();
-            let step = if fp > 1e-12 { -f / fp } else { -f.signum() * 0.3 };
-            let step = step.clamp(-0.5, 0.5);
-            phi += step;
-            if step.abs() < 1e-9 {
-                break;
-            }
-        }
-        if phi.is_finite() {
-            self.phi_tip = phi;
-        }
-    }
-
     fn newton_iteration(&mut self, lumen: &Lumen) -> Result<f64, SimError> {
         let n = self.x.len();
         let dim = 3 * n;
+        self.wall_force.clear();
+        self.wall_force.resize(n, 0.0);
         self.h.reset(dim);
         self.rhs.clear();
         self.rhs.resize(dim, 0.0);
@@ -317,6 +292,7 @@ impl CosseratWire {
             let dh = d / len;
             let ks = ks_scale / l0;
             let g = dh * (ks * (len - l0));
+            // Geometric stiffness clamped at zero under compression (a convex approximation).
             let ratio = ((len - l0) / len).max(0.0);
             let mut m = [[0.0; 3]; 3];
             for (r, row) in m.iter_mut().enumerate() {
@@ -340,7 +316,6 @@ impl CosseratWire {
         }
         // Contact, friction, drag, tip load.
         let kc = self.cfg.contact_stiffness_n_per_mm;
-        let kt = kc;
         let mu = self.cfg.friction;
         let eta = self.cfg.drag_n_per_mm;
         for k in 0..n {
@@ -350,6 +325,14 @@ impl CosseratWire {
                 row[d] += eta + 1e-9;
             }
             let gap = self.clearance[k];
+            // The force the elastic wire (and any external load) presses on the wall with: the
+            // outward normal component of the internal force. At equilibrium it equals the penalty
+            // force; it is what the wall reports, never a penetration artefact.
+            let mut f_int = Vector3::new(self.rhs[3 * k], self.rhs[3 * k + 1], self.rhs[3 * k + 2]);
+            if k == 0 {
+                f_int += self.tip_load;
+            }
+            self.wall_force[k] = if gap > -self.cfg.contact_onset_mm { f_int.dot(&self.normals[k]).max(0.0) } else { 0.0 };
             let (fnorm, kn) = contact_law(gap, kc, self.cfg.contact_onset_mm);
             if fnorm > 0.0 {
                 let nrm = self.normals[k];
@@ -359,16 +342,17 @@ impl CosseratWire {
                         *v += kn * nrm[r] * nrm[c];
                     }
                 }
-                if mu > 0.0 {
+                if mu > 0.0 && self.fn_anchor[k] > 0.0 {
+                    // Smooth Coulomb friction against the node's position at the start of the load
+                    // increment: |F_t| = μ F_n |δ| / sqrt(|δ|² + ε²), ε the stick regularisation.
                     let delta = self.x[k] - self.anchors[k];
                     let dt = delta - nrm * nrm.dot(&delta);
-                    let dl = dt.norm();
-                    let (force, stiff) = if kt * dl <= mu * fnorm {
-                        (dt * kt, kt)
-                    } else {
-                        (dt * (mu * fnorm / dl), mu * fnorm / dl)
-                    };
-                    g += force;
+                    let eps = self.cfg.friction_stick_mm;
+                    let sn = (dt.norm_squared() + eps * eps).sqrt();
+                    // The normal force is the one at the start of the increment, so friction is
+                    // the gradient of a potential within the increment and Newton converges.
+                    let stiff = mu * self.fn_anchor[k].min(fnorm.max(0.0) * 4.0) / sn;
+                    g += dt * stiff;
                     for (r, row) in m.iter_mut().enumerate() {
                         for (c, v) in row.iter_mut().enumerate() {
                             let id = if r == c { 1.0 } else { 0.0 };
@@ -385,26 +369,95 @@ impl CosseratWire {
             }
             self.h.add_block(k, k, &lower(&m));
         }
-        if !self.h.cholesky() {
-            return Err(SimError::Diverged("rod Hessian lost positive definiteness".into()));
+        // The tip twist φ is solved together with the positions: the system is bordered,
+        // [H b; bᵀ c] [dx; dφ] = [−g; −g_φ], and the border is eliminated with a Schur complement
+        // (two banded solves with one factorisation), so twist and contact converge together.
+        self.border.clear();
+        self.border.resize(dim, 0.0);
+        let mut g_phi = 0.0;
+        let mut c_phi = 0.0;
+        for i in 1..=n {
+            let sigma = i as f64 * self.seg();
+            if sigma > reach {
+                break;
+            }
+            let kb = self.rest_kappa(i);
+            if kb == 0.0 {
+                continue;
+            }
+            let (c, kap, area) = self.kappa_at(i);
+            let w = self.cfg.ei_at(sigma) * area;
+            let m1 = self.director(i, self.phi_tip);
+            let m1p = self.director(i, self.phi_tip + std::f64::consts::FRAC_PI_2);
+            g_phi -= w * kb * kap.dot(&m1p);
+            c_phi += w * kb * kap.dot(&m1);
+            for (a, &ia) in [i - 1, i, i + 1].iter().enumerate() {
+                if ia < n {
+                    for d in 0..3 {
+                        self.border[3 * ia + d] -= w * kb * c[a] * m1p[d];
+                    }
+                }
+            }
         }
+        let shaft = (self.inserted_mm - self.cfg.preshape_length_mm).max(self.seg());
+        let k_twist = self.cfg.torsion_gj_nmm2 / shaft;
+        g_phi += k_twist * (self.phi_tip - self.theta);
+        c_phi += k_twist;
+        self.h_copy.clone_from(&self.h);
+        let mut shift = 0.0;
+        while !self.h.cholesky() {
+            shift = if shift == 0.0 { 1e-3 * self.cfg.contact_stiffness_n_per_mm } else { shift * 4.0 };
+            if shift > 1e9 {
+                return Err(SimError::Diverged("rod Hessian could not be made positive definite".into()));
+            }
+            self.h.clone_from(&self.h_copy);
+            self.h.add_diagonal(shift);
+        }
+        self.border_raw.clone_from(&self.border);
         self.h.solve_in_place(&mut self.rhs);
+        self.h.solve_in_place(&mut self.border);
+        let b_y1: f64 = self.border_dot_rhs_raw(dim);
+        let schur = c_phi - self.border_quad(dim);
+        let rhs_phi = -g_phi - b_y1;
+        let mut d_phi = if schur > 1e-12 * (1.0 + c_phi.abs()) { rhs_phi / schur } else { 0.2 * rhs_phi.signum() };
+        d_phi = d_phi.clamp(-0.3, 0.3);
+        for i in 0..dim {
+            self.rhs[i] -= self.border[i] * d_phi;
+        }
         let mut max_step = 0.0f64;
         for k in 0..n {
             let s = (self.rhs[3 * k].powi(2) + self.rhs[3 * k + 1].powi(2) + self.rhs[3 * k + 2].powi(2)).sqrt();
             max_step = max_step.max(s);
         }
-        if !max_step.is_finite() {
+        if !max_step.is_finite() || !d_phi.is_finite() {
             return Err(SimError::Diverged("non-finite Newton step".into()));
         }
         let scale = if max_step > self.solver.max_node_step_mm { self.solver.max_node_step_mm / max_step } else { 1.0 };
         for k in 0..n {
             self.x[k] += Vector3::new(self.rhs[3 * k], self.rhs[3 * k + 1], self.rhs[3 * k + 2]) * scale;
         }
+        self.phi_tip += d_phi * scale;
         self.query_all(lumen);
-        self.compute_frames();
-        self.update_twist();
-        Ok(max_step * scale)
+        // Projected Newton: iterates stay inside the lumen.
+        self.gap_before_projection.clone_from(&self.clearance);
+        for k in 0..n {
+            let g = self.clearance[k];
+            if g > 0.0 {
+                self.x[k] -= self.normals[k] * g;
+                self.clearance[k] = 0.0;
+            }
+        }
+        Ok((max_step * scale).max(d_phi.abs() * scale * self.cfg.preshape_length_mm))
+    }
+
+    /// bᵀ y1 with y1 = H⁻¹(−g) (in `rhs` after the solve) and b the raw border.
+    fn border_dot_rhs_raw(&self, dim: usize) -> f64 {
+        (0..dim).map(|i| self.border_raw[i] * self.rhs[i]).sum()
+    }
+
+    /// bᵀ H⁻¹ b.
+    fn border_quad(&self, dim: usize) -> f64 {
+        (0..dim).map(|i| self.border_raw[i] * self.border[i]).sum()
     }
 
     /// Newton iterations until the largest node step falls below the tolerance, at least
@@ -436,7 +489,9 @@ impl CosseratWire {
         self.forces.clear();
         for k in 0..n {
             let g = self.clearance[k];
-            self.forces.push(contact_law(g, kc, self.cfg.contact_onset_mm).0);
+            let touching = g > -self.cfg.contact_onset_mm;
+            let _ = touching;
+            self.forces.push(contact_law(self.gap_before_projection[k], kc, self.cfg.contact_onset_mm).0);
             if g > 0.0 {
                 self.x[k] -= self.normals[k] * g;
             }
@@ -501,6 +556,14 @@ impl CosseratWire {
             };
             self.x[k] = p;
         }
+    }
+
+    /// Normal forces at the start of a load increment (friction bounds for its Newton iterations).
+    fn set_friction_anchor(&mut self) {
+        let kc = self.cfg.contact_stiffness_n_per_mm;
+        let onset = self.cfg.contact_onset_mm;
+        self.fn_anchor.clear();
+        self.fn_anchor.extend(self.clearance.iter().map(|&g| contact_law(g, kc, onset).0));
     }
 
     /// Current tip twist relative to the Bishop frame, rad.
@@ -583,6 +646,7 @@ impl WireModel for CosseratWire {
         // Let the pre-shape take its rest form.
         for _ in 0..3 {
             self.anchors.clone_from(&self.x);
+            self.set_friction_anchor();
             self.prev.clone_from(&self.x);
             self.solve(lumen)?;
         }
@@ -607,6 +671,7 @@ impl WireModel for CosseratWire {
             self.theta += dth;
             self.update_topology(lumen);
             self.anchors.clone_from(&self.x);
+            self.set_friction_anchor();
             self.prev.clone_from(&self.x);
             self.solve(lumen)?;
         }
