@@ -10,7 +10,7 @@ use parry3d_f64::math::Vector as PVec;
 use parry3d_f64::partitioning::{Bvh, BvhBuildStrategy};
 
 /// Arc-length radius of a tube segment's neighbourhood, mm.
-const NEIGHBOURHOOD_MM: f64 = 7.0;
+const NEIGHBOURHOOD_MM: f64 = 4.5;
 
 /// One tapered capsule of the lumen.
 #[derive(Debug, Clone)]
