@@ -7,12 +7,14 @@
 //! `--frames DIR` also writes a PNG frame of the first trial of each target every few steps.
 
 use std::collections::BTreeMap;
-use vlpr_sim::anatomy::{generate, AnatomyKind};
+use vlpr_sim::anatomy::{AnatomyKind, generate};
 use vlpr_sim::expert::Expert;
 use vlpr_sim::{EndReason, Env, Scenario, SimConfig, TargetChoice};
 
 fn usage() -> ! {
-    eprintln!("usage: expert --anatomy coronary|carotid|renal|PATH.json [--target all|NAME] [--trials N] [--seed S] [--config sim.toml] [--episodes] [--frames DIR]");
+    eprintln!(
+        "usage: expert --anatomy coronary|carotid|renal|PATH.json [--target all|NAME] [--trials N] [--seed S] [--config sim.toml] [--episodes] [--frames DIR]"
+    );
     std::process::exit(2)
 }
 
@@ -38,8 +40,18 @@ fn main() -> anyhow::Result<()> {
         match a.as_str() {
             "--anatomy" => anatomy_arg = args.next().unwrap_or_else(|| usage()),
             "--target" => target_arg = args.next().unwrap_or_else(|| usage()),
-            "--trials" => trials = args.next().and_then(|v| v.parse().ok()).unwrap_or_else(|| usage()),
-            "--seed" => seed = args.next().and_then(|v| v.parse().ok()).unwrap_or_else(|| usage()),
+            "--trials" => {
+                trials = args
+                    .next()
+                    .and_then(|v| v.parse().ok())
+                    .unwrap_or_else(|| usage())
+            }
+            "--seed" => {
+                seed = args
+                    .next()
+                    .and_then(|v| v.parse().ok())
+                    .unwrap_or_else(|| usage())
+            }
             "--config" => config = Some(args.next().unwrap_or_else(|| usage())),
             "--episodes" => episodes = true,
             "--frames" => frames = Some(args.next().unwrap_or_else(|| usage())),
@@ -61,10 +73,17 @@ fn main() -> anyhow::Result<()> {
     let targets: Vec<usize> = if target_arg == "all" {
         (0..anatomy.targets.len()).collect()
     } else {
-        vec![anatomy.target_index(&target_arg).ok_or_else(|| anyhow::anyhow!("no target {target_arg:?} in {}", anatomy.name))?]
+        vec![
+            anatomy
+                .target_index(&target_arg)
+                .ok_or_else(|| anyhow::anyhow!("no target {target_arg:?} in {}", anatomy.name))?,
+        ]
     };
     let renderer = match &frames {
-        Some(_) => Some(vlpr_sim::render::Renderer::new(&anatomy, &vlpr_sim::render::RenderConfig::default())?),
+        Some(_) => Some(vlpr_sim::render::Renderer::new(
+            &anatomy,
+            &vlpr_sim::render::RenderConfig::default(),
+        )?),
         None => None,
     };
     let mut per_target = BTreeMap::new();
@@ -73,7 +92,10 @@ fn main() -> anyhow::Result<()> {
     let mut total_trials = 0usize;
     for &t in &targets {
         let tname = anatomy.targets[t].name.clone();
-        let mut env = Env::new(cfg.clone(), Scenario::fixed(anatomy.clone(), TargetChoice::Index(t)))?;
+        let mut env = Env::new(
+            cfg.clone(),
+            Scenario::fixed(anatomy.clone(), TargetChoice::Index(t)),
+        )?;
         let mut steps_ok = Vec::new();
         let mut successes = 0usize;
         let mut ends: BTreeMap<String, usize> = BTreeMap::new();
@@ -85,22 +107,27 @@ fn main() -> anyhow::Result<()> {
             loop {
                 let a = expert.act(&env);
                 let info = env.step(a)?.clone();
-                if let (Some(dir), Some(r), 0) = (&frames, &renderer, k) {
-                    if info.step % 5 == 0 || info.end != EndReason::Running {
-                        if let Some(w) = env.wire() {
-                            r.frame(w.nodes_mm(), w.radius_mm(), info.step as u64, &mut frame)?;
-                            std::fs::create_dir_all(dir)?;
-                            let path = format!("{dir}/{}_{}_{:04}.png", anatomy.name, tname, info.step);
-                            vlpr_sim::render::write_png(&path, 512, 512, &frame.pixels)?;
-                        }
-                    }
+                if let (Some(dir), Some(r), 0) = (&frames, &renderer, k)
+                    && (info.step % 5 == 0 || info.end != EndReason::Running)
+                    && let Some(w) = env.wire()
+                {
+                    r.frame(w.nodes_mm(), w.radius_mm(), info.step as u64, &mut frame)?;
+                    std::fs::create_dir_all(dir)?;
+                    let path = format!("{dir}/{}_{}_{:04}.png", anatomy.name, tname, info.step);
+                    vlpr_sim::render::write_png(&path, 512, 512, &frame.pixels)?;
                 }
                 if info.end != EndReason::Running {
                     *ends.entry(format!("{:?}", info.end)).or_default() += 1;
                     if episodes {
                         println!(
                             "{{\"anatomy\": \"{}\", \"target\": \"{}\", \"seed\": {}, \"end\": \"{:?}\", \"steps\": {}, \"contact_steps\": {}, \"target_distance_mm\": {:.2}}}",
-                            anatomy.name, tname, ep_seed, info.end, info.step, info.contact_steps, info.target_distance_mm
+                            anatomy.name,
+                            tname,
+                            ep_seed,
+                            info.end,
+                            info.step,
+                            info.contact_steps,
+                            info.target_distance_mm
                         );
                     }
                     if info.end == EndReason::Success {

@@ -10,14 +10,16 @@
 //! `render_crops_per_s` (one thread).
 
 use std::time::Instant;
-use vlpr_sim::anatomy::{generate, AnatomyKind};
+use vlpr_sim::anatomy::{AnatomyKind, generate};
 use vlpr_sim::batch::{Autoreset, BatchEnv};
 use vlpr_sim::render::{Crop, Frame, RenderConfig, Renderer};
 use vlpr_sim::rng::SplitMix64;
 use vlpr_sim::{EndReason, Env, ModelKind, Scenario, SimConfig, TargetChoice};
 
 fn usage() -> ! {
-    eprintln!("usage: throughput [--anatomy coronary|carotid|renal] [--model cosserat|rapier] [--envs N] [--steps N] [--seed S]");
+    eprintln!(
+        "usage: throughput [--anatomy coronary|carotid|renal] [--model cosserat|rapier] [--envs N] [--steps N] [--seed S]"
+    );
     std::process::exit(2)
 }
 
@@ -43,7 +45,10 @@ fn main() -> anyhow::Result<()> {
         usage();
     }
     let anatomy = generate(kind, None);
-    let cfg = SimConfig { model, ..SimConfig::default() };
+    let cfg = SimConfig {
+        model,
+        ..SimConfig::default()
+    };
     let preset = cfg.wire_preset_for(&anatomy)?;
     let segment_mm = cfg.wire_config(preset).segment_mm;
     let scenario = Scenario::fixed(anatomy.clone(), TargetChoice::Random);
@@ -84,7 +89,10 @@ fn main() -> anyhow::Result<()> {
         (t0.elapsed().as_secs_f64(), steps * envs)
     };
     // Renderer: wire of the last state of a fresh env after some steps.
-    let mut env = Env::new(SimConfig::default(), Scenario::fixed(anatomy.clone(), TargetChoice::Index(0)))?;
+    let mut env = Env::new(
+        SimConfig::default(),
+        Scenario::fixed(anatomy.clone(), TargetChoice::Index(0)),
+    )?;
     env.reset(seed)?;
     for _ in 0..15 {
         if env.step([1.0, 0.0])?.end != EndReason::Running {

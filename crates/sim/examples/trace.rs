@@ -1,6 +1,6 @@
 //! Prints the expert's per-step trace of one episode (debugging aid).
 //! `cargo run --release -p vlpr-sim --example trace -- coronary 0 1000`
-use vlpr_sim::anatomy::{generate, AnatomyKind};
+use vlpr_sim::anatomy::{AnatomyKind, generate};
 use vlpr_sim::expert::Expert;
 use vlpr_sim::{EndReason, Env, Scenario, SimConfig, TargetChoice};
 
@@ -10,18 +10,59 @@ fn main() -> anyhow::Result<()> {
     let t: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
     let seed: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1000);
     let anatomy = generate(kind, None);
-    let cfg = match std::env::var("VLPR_CONFIG") { Ok(p) => SimConfig::from_file(p)?, Err(_) => SimConfig::default() };
-    let mut env = Env::new(cfg, Scenario::fixed(anatomy.clone(), TargetChoice::Index(t)))?;
+    let cfg = match std::env::var("VLPR_CONFIG") {
+        Ok(p) => SimConfig::from_file(p)?,
+        Err(_) => SimConfig::default(),
+    };
+    let mut env = Env::new(
+        cfg,
+        Scenario::fixed(anatomy.clone(), TargetChoice::Index(t)),
+    )?;
     env.reset(seed)?;
-    println!("target {} path {:.1} mm bifs {:?}", anatomy.targets[t].name, env.world().map_or(0.0, |w| w.path.length_mm()),
-        env.world().map(|w| w.path.bifurcations.iter().map(|b| (b.arc_mm, b.path_branch, b.other_branches.clone())).collect::<Vec<_>>()));
+    println!(
+        "target {} path {:.1} mm bifs {:?}",
+        anatomy.targets[t].name,
+        env.world().map_or(0.0, |w| w.path.length_mm()),
+        env.world().map(|w| w
+            .path
+            .bifurcations
+            .iter()
+            .map(|b| (b.arc_mm, b.path_branch, b.other_branches.clone()))
+            .collect::<Vec<_>>())
+    );
     let mut ex = Expert::default();
     loop {
         let a = ex.act(&env);
         let info = env.step(a)?.clone();
-        let w = env.wire().map(|w| (w.contact_forces_n().iter().cloned().enumerate().fold((0, 0.0), |m, (i, f)| if f > m.1 { (i, f) } else { m }), w.nodes_mm().len()));
-        println!("{:3} a=({:5.2},{:5.2}) s={:6.1} e={:4.2} br={} wrong={} ins={:6.1} fmax={:?} tipc={} rem={:6.1} nb={:?}", info.step, a[0], a[1], info.progress_mm, info.deviation_mm, info.tip_branch, info.wrong_branch, info.inserted_mm, w, info.tip_contact, info.remaining_mm, info.next_bifurcation_mm.map(|x| (x*10.0).round()/10.0));
-        if info.end != EndReason::Running { println!("{:?}", info.end); break; }
+        let w = env.wire().map(|w| {
+            (
+                w.contact_forces_n()
+                    .iter()
+                    .cloned()
+                    .enumerate()
+                    .fold((0, 0.0), |m, (i, f)| if f > m.1 { (i, f) } else { m }),
+                w.nodes_mm().len(),
+            )
+        });
+        println!(
+            "{:3} a=({:5.2},{:5.2}) s={:6.1} e={:4.2} br={} wrong={} ins={:6.1} fmax={:?} tipc={} rem={:6.1} nb={:?}",
+            info.step,
+            a[0],
+            a[1],
+            info.progress_mm,
+            info.deviation_mm,
+            info.tip_branch,
+            info.wrong_branch,
+            info.inserted_mm,
+            w,
+            info.tip_contact,
+            info.remaining_mm,
+            info.next_bifurcation_mm.map(|x| (x * 10.0).round() / 10.0)
+        );
+        if info.end != EndReason::Running {
+            println!("{:?}", info.end);
+            break;
+        }
     }
     Ok(())
 }

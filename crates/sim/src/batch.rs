@@ -30,10 +30,15 @@ pub struct BatchStep {
 
 /// Mixes a base seed, an env index and an episode counter into an episode seed.
 pub fn episode_seed(base: u64, env: usize, episode: u64) -> u64 {
-    let mut z = base ^ (env as u64).wrapping_mul(0xD1B5_4A32_D192_ED03) ^ episode.wrapping_mul(0x8CB9_2BA7_2F3D_8DD7);
+    let mut z = base
+        ^ (env as u64).wrapping_mul(0xD1B5_4A32_D192_ED03)
+        ^ episode.wrapping_mul(0x8CB9_2BA7_2F3D_8DD7);
     z = (z ^ (z >> 33)).wrapping_mul(0xFF51_AFD7_ED55_8CCD);
     z ^ (z >> 33)
 }
+
+/// One env's share of a batch step: info, observation, final observation if it was reset, reset flag.
+type EnvStepOut = (StepInfo, Vec<f32>, Option<Vec<f32>>, bool);
 
 /// A batch of environments.
 pub struct BatchEnv {
@@ -45,12 +50,26 @@ pub struct BatchEnv {
 
 impl BatchEnv {
     /// `n` environments of one scenario.
-    pub fn new(cfg: SimConfig, scenario: Scenario, n: usize, autoreset: Autoreset) -> Result<Self, SimError> {
+    pub fn new(
+        cfg: SimConfig,
+        scenario: Scenario,
+        n: usize,
+        autoreset: Autoreset,
+    ) -> Result<Self, SimError> {
         if n == 0 {
-            return Err(SimError::InvalidConfig("batch env needs at least one environment".into()));
+            return Err(SimError::InvalidConfig(
+                "batch env needs at least one environment".into(),
+            ));
         }
-        let envs = (0..n).map(|_| Env::new(cfg.clone(), scenario.clone())).collect::<Result<Vec<_>, _>>()?;
-        Ok(Self { envs, base_seed: 0, episodes: vec![0; n], autoreset })
+        let envs = (0..n)
+            .map(|_| Env::new(cfg.clone(), scenario.clone()))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            envs,
+            base_seed: 0,
+            episodes: vec![0; n],
+            autoreset,
+        })
     }
 
     /// Number of environments.
@@ -87,27 +106,39 @@ impl BatchEnv {
 
     /// Resets one environment with an explicit seed.
     pub fn reset_one(&mut self, i: usize, seed: u64) -> Result<StepInfo, SimError> {
-        let env = self.envs.get_mut(i).ok_or_else(|| SimError::InvalidConfig(format!("env index {i} out of range")))?;
+        let env = self
+            .envs
+            .get_mut(i)
+            .ok_or_else(|| SimError::InvalidConfig(format!("env index {i} out of range")))?;
         env.reset(seed).cloned()
     }
 
     /// Observations of every environment, `N × OBS_DIM`.
     pub fn observations(&self, out: &mut [f32]) -> Result<(), SimError> {
         if out.len() != self.envs.len() * OBS_DIM {
-            return Err(SimError::InvalidConfig(format!("observation buffer has {} floats, expected {}", out.len(), self.envs.len() * OBS_DIM)));
+            return Err(SimError::InvalidConfig(format!(
+                "observation buffer has {} floats, expected {}",
+                out.len(),
+                self.envs.len() * OBS_DIM
+            )));
         }
-        out.par_chunks_mut(OBS_DIM).zip(self.envs.par_iter()).try_for_each(|(o, env)| env.observation_into(o))
+        out.par_chunks_mut(OBS_DIM)
+            .zip(self.envs.par_iter())
+            .try_for_each(|(o, env)| env.observation_into(o))
     }
 
     /// Steps every environment with its action (`actions.len() == N`).
     pub fn step(&mut self, actions: &[[f64; 2]]) -> Result<BatchStep, SimError> {
         let n = self.envs.len();
         if actions.len() != n {
-            return Err(SimError::InvalidAction(format!("got {} actions for {n} environments", actions.len())));
+            return Err(SimError::InvalidAction(format!(
+                "got {} actions for {n} environments",
+                actions.len()
+            )));
         }
         let base = self.base_seed;
         let auto = self.autoreset;
-        let results: Vec<Result<(StepInfo, Vec<f32>, Option<Vec<f32>>, bool), SimError>> = self
+        let results: Vec<Result<EnvStepOut, SimError>> = self
             .envs
             .par_iter_mut()
             .zip(self.episodes.par_iter_mut())
@@ -130,7 +161,11 @@ impl BatchEnv {
                 Ok((info, obs, final_obs, reset))
             })
             .collect();
-        let mut out = BatchStep { infos: Vec::with_capacity(n), obs: Vec::with_capacity(n * OBS_DIM), final_obs: Vec::with_capacity(n) };
+        let mut out = BatchStep {
+            infos: Vec::with_capacity(n),
+            obs: Vec::with_capacity(n * OBS_DIM),
+            final_obs: Vec::with_capacity(n),
+        };
         for r in results {
             let (info, obs, fin, _) = r?;
             out.infos.push(info);

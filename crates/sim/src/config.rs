@@ -1,8 +1,8 @@
 //! Simulator configuration: model choice, wire presets, solver and episode parameters, from TOML.
 
+use crate::SimError;
 use crate::anatomy::Anatomy;
 use crate::wire::{ModelKind, SolverConfig, WireConfig, WirePreset};
-use crate::SimError;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -86,7 +86,10 @@ impl Default for SimConfig {
 impl SimConfig {
     /// Parses TOML; unknown keys and bad values are errors naming the key.
     pub fn from_toml_str(s: &str) -> Result<Self, SimError> {
-        let cfg: Self = toml::from_str(s).map_err(|e| SimError::ConfigParse { path: "<string>".into(), message: e.to_string() })?;
+        let cfg: Self = toml::from_str(s).map_err(|e| SimError::ConfigParse {
+            path: "<string>".into(),
+            message: e.to_string(),
+        })?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -94,8 +97,14 @@ impl SimConfig {
     /// Loads a TOML file.
     pub fn from_file(path: impl AsRef<Path>) -> Result<Self, SimError> {
         let p = path.as_ref();
-        let text = std::fs::read_to_string(p).map_err(|source| SimError::Io { path: p.display().to_string(), source })?;
-        let cfg: Self = toml::from_str(&text).map_err(|e| SimError::ConfigParse { path: p.display().to_string(), message: e.to_string() })?;
+        let text = std::fs::read_to_string(p).map_err(|source| SimError::Io {
+            path: p.display().to_string(),
+            source,
+        })?;
+        let cfg: Self = toml::from_str(&text).map_err(|e| SimError::ConfigParse {
+            path: p.display().to_string(),
+            message: e.to_string(),
+        })?;
         cfg.validate()?;
         Ok(cfg)
     }
@@ -116,19 +125,33 @@ impl SimConfig {
         ];
         for (name, v) in checks {
             if !v.is_finite() || v <= 0.0 {
-                return Err(SimError::InvalidConfig(format!("{name} must be finite and > 0, got {v}")));
+                return Err(SimError::InvalidConfig(format!(
+                    "{name} must be finite and > 0, got {v}"
+                )));
             }
         }
-        for (name, v) in [("episode.initial_inserted_jitter_mm", e.initial_inserted_jitter_mm), ("episode.overshoot_margin_mm", e.overshoot_margin_mm)] {
+        for (name, v) in [
+            (
+                "episode.initial_inserted_jitter_mm",
+                e.initial_inserted_jitter_mm,
+            ),
+            ("episode.overshoot_margin_mm", e.overshoot_margin_mm),
+        ] {
             if !v.is_finite() || v < 0.0 {
-                return Err(SimError::InvalidConfig(format!("{name} must be finite and >= 0, got {v}")));
+                return Err(SimError::InvalidConfig(format!(
+                    "{name} must be finite and >= 0, got {v}"
+                )));
             }
         }
         if e.max_steps == 0 {
-            return Err(SimError::InvalidConfig("episode.max_steps must be > 0".into()));
+            return Err(SimError::InvalidConfig(
+                "episode.max_steps must be > 0".into(),
+            ));
         }
         if e.min_inserted_mm >= e.max_inserted_mm {
-            return Err(SimError::InvalidConfig("episode.min_inserted_mm must be below episode.max_inserted_mm".into()));
+            return Err(SimError::InvalidConfig(
+                "episode.min_inserted_mm must be below episode.max_inserted_mm".into(),
+            ));
         }
         Ok(())
     }

@@ -41,7 +41,10 @@ pub enum Scenario {
 impl Scenario {
     /// A fixed scenario from an anatomy.
     pub fn fixed(anatomy: Anatomy, target: TargetChoice) -> Self {
-        Self::Fixed { anatomy: Arc::new(anatomy), target }
+        Self::Fixed {
+            anatomy: Arc::new(anatomy),
+            target,
+        }
     }
 }
 
@@ -60,10 +63,17 @@ impl World {
     /// Builds the world for an anatomy and target index.
     pub fn new(anatomy: Arc<Anatomy>, target: usize) -> Result<Self, SimError> {
         let lumen = Arc::new(Lumen::new(&anatomy));
-        let path = anatomy
-            .target_path(target)
-            .ok_or_else(|| SimError::InvalidConfig(format!("target index {target} out of range ({} targets)", anatomy.targets.len())))?;
-        Ok(Self { anatomy, lumen, path: Arc::new(path) })
+        let path = anatomy.target_path(target).ok_or_else(|| {
+            SimError::InvalidConfig(format!(
+                "target index {target} out of range ({} targets)",
+                anatomy.targets.len()
+            ))
+        })?;
+        Ok(Self {
+            anatomy,
+            lumen,
+            path: Arc::new(path),
+        })
     }
 
     /// Index of the target.
@@ -104,26 +114,33 @@ impl Env {
         cfg.validate()?;
         if let Scenario::Fixed { anatomy, target } = &scenario {
             anatomy.validate()?;
-            if let TargetChoice::Index(i) = target {
-                if *i >= anatomy.targets.len() {
-                    return Err(SimError::InvalidConfig(format!(
-                        "target index {i} out of range: anatomy {:?} has {} targets",
-                        anatomy.name,
-                        anatomy.targets.len()
-                    )));
-                }
+            if let TargetChoice::Index(i) = target
+                && *i >= anatomy.targets.len()
+            {
+                return Err(SimError::InvalidConfig(format!(
+                    "target index {i} out of range: anatomy {:?} has {} targets",
+                    anatomy.name,
+                    anatomy.targets.len()
+                )));
             }
         }
-        if let Scenario::Randomized { kinds, .. } = &scenario {
-            if kinds.is_empty() {
-                return Err(SimError::InvalidConfig("randomized scenario needs at least one anatomy kind".into()));
-            }
+        if let Scenario::Randomized { kinds, .. } = &scenario
+            && kinds.is_empty()
+        {
+            return Err(SimError::InvalidConfig(
+                "randomized scenario needs at least one anatomy kind".into(),
+            ));
         }
         let n = match &scenario {
             Scenario::Fixed { anatomy, .. } => anatomy.targets.len(),
             Scenario::Randomized { .. } => 0,
         };
-        Ok(Self { cfg, scenario, fixed_worlds: vec![None; n], state: None })
+        Ok(Self {
+            cfg,
+            scenario,
+            fixed_worlds: vec![None; n],
+            state: None,
+        })
     }
 
     /// The configuration.
@@ -170,14 +187,30 @@ impl Env {
         self.reset_in(world, &mut rng, seed)
     }
 
-    fn reset_in(&mut self, world: World, rng: &mut SplitMix64, seed: u64) -> Result<&StepInfo, SimError> {
+    fn reset_in(
+        &mut self,
+        world: World,
+        rng: &mut SplitMix64,
+        seed: u64,
+    ) -> Result<&StepInfo, SimError> {
         let ep = &self.cfg.episode;
         let preset = self.cfg.wire_preset_for(&world.anatomy)?;
         let wire_cfg = self.cfg.wire_config(preset).clone();
         let mut wire = wire::build(self.cfg.model, &wire_cfg, &self.cfg.solver)?;
-        let inserted = ep.initial_inserted_mm + rng.range(-1.0, 1.0) * ep.initial_inserted_jitter_mm;
-        let rotation = if ep.random_initial_rotation { rng.range(-std::f64::consts::PI, std::f64::consts::PI) } else { 0.0 };
-        wire.reset(&world.lumen, world.anatomy.insertion_mm, world.anatomy.insertion_dir, inserted.max(wire_cfg.segment_mm), rotation)?;
+        let inserted =
+            ep.initial_inserted_mm + rng.range(-1.0, 1.0) * ep.initial_inserted_jitter_mm;
+        let rotation = if ep.random_initial_rotation {
+            rng.range(-std::f64::consts::PI, std::f64::consts::PI)
+        } else {
+            0.0
+        };
+        wire.reset(
+            &world.lumen,
+            world.anatomy.insertion_mm,
+            world.anatomy.insertion_dir,
+            inserted.max(wire_cfg.segment_mm),
+            rotation,
+        )?;
         let tip = wire.nodes_mm()[0];
         let mut state = State {
             world,
@@ -202,15 +235,20 @@ impl Env {
             return Err(SimError::InvalidConfig("step called before reset".into()));
         };
         if !action.iter().all(|a| a.is_finite()) {
-            return Err(SimError::InvalidAction(format!("action {action:?} is not finite")));
+            return Err(SimError::InvalidAction(format!(
+                "action {action:?} is not finite"
+            )));
         }
         if state.info.end != EndReason::Running {
-            return Err(SimError::InvalidAction("step called after the episode ended; call reset".into()));
+            return Err(SimError::InvalidAction(
+                "step called after the episode ended; call reset".into(),
+            ));
         }
         let a = [action[0].clamp(-1.0, 1.0), action[1].clamp(-1.0, 1.0)];
         let before = state.wire.inserted_mm();
         let max_ins = ep.max_inserted_mm;
-        let d_ins = (a[0] * ep.max_translate_mm).clamp(ep.min_inserted_mm - before, max_ins - before);
+        let d_ins =
+            (a[0] * ep.max_translate_mm).clamp(ep.min_inserted_mm - before, max_ins - before);
         let d_rot = a[1] * ep.max_rotate_deg.to_radians();
         state.wire.actuate(&state.world.lumen, d_ins, d_rot)?;
         let tip = state.wire.nodes_mm()[0];
@@ -219,14 +257,25 @@ impl Env {
         state.last_action = a;
         let prev = state.info.clone();
         let inserted_delta = state.wire.inserted_mm() - before;
-        let info = measure(state, &ep, Some(&prev), prev.step + 1, inserted_delta, d_rot, prev.contact_steps);
+        let info = measure(
+            state,
+            &ep,
+            Some(&prev),
+            prev.step + 1,
+            inserted_delta,
+            d_rot,
+            prev.contact_steps,
+        );
         state.info = info;
         Ok(&state.info)
     }
 
     /// The last step's info.
     pub fn info(&self) -> Result<&StepInfo, SimError> {
-        self.state.as_ref().map(|s| &s.info).ok_or_else(|| SimError::InvalidConfig("env used before reset".into()))
+        self.state
+            .as_ref()
+            .map(|s| &s.info)
+            .ok_or_else(|| SimError::InvalidConfig("env used before reset".into()))
     }
 
     /// The current world (anatomy, lumen, path).
@@ -246,9 +295,17 @@ impl Env {
 
     /// The policy/classifier observation of the current state.
     pub fn observation(&self) -> Result<Observation, SimError> {
-        let s = self.state.as_ref().ok_or_else(|| SimError::InvalidConfig("env used before reset".into()))?;
+        let s = self
+            .state
+            .as_ref()
+            .ok_or_else(|| SimError::InvalidConfig("env used before reset".into()))?;
         let tip = tip_state(s);
-        Ok(features::features(&tip, &s.world.anatomy, &s.world.path, Some(s.info.progress_mm)))
+        Ok(features::features(
+            &tip,
+            &s.world.anatomy,
+            &s.world.path,
+            Some(s.info.progress_mm),
+        ))
     }
 
     /// Writes the flat observation vector into `out` (length [`features::OBS_DIM`]).
@@ -276,7 +333,11 @@ impl Env {
 fn tip_state(s: &State) -> TipState {
     let nodes = s.wire.nodes_mm();
     let tip = nodes[0];
-    let dir = nodes.get(1).map_or(s.world.anatomy.insertion_dir, |p| (tip - p).try_normalize(1e-12).unwrap_or(s.world.anatomy.insertion_dir));
+    let dir = nodes.get(1).map_or(s.world.anatomy.insertion_dir, |p| {
+        (tip - p)
+            .try_normalize(1e-12)
+            .unwrap_or(s.world.anatomy.insertion_dir)
+    });
     TipState {
         tip_mm: tip,
         tip_dir: dir,
@@ -298,7 +359,15 @@ fn menger_curvature(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>) -> f64
     2.0 * area2 / (ab * bc * ca)
 }
 
-fn measure(s: &State, ep: &EpisodeConfig, prev: Option<&StepInfo>, step: u32, inserted_delta: f64, d_rot: f64, tau_prev: u32) -> StepInfo {
+fn measure(
+    s: &State,
+    ep: &EpisodeConfig,
+    prev: Option<&StepInfo>,
+    step: u32,
+    inserted_delta: f64,
+    d_rot: f64,
+    tau_prev: u32,
+) -> StepInfo {
     let tip = tip_state(s);
     let path = &s.world.path;
     let anatomy = &s.world.anatomy;
@@ -316,7 +385,12 @@ fn measure(s: &State, ep: &EpisodeConfig, prev: Option<&StepInfo>, step: u32, in
         .lumen
         .segments()
         .get(hosts.first().copied().unwrap_or(0) as usize)
-        .map_or(0.0, |seg| seg.arc_a_mm + (tip.tip_mm - seg.a_mm).dot(&(seg.b_mm - seg.a_mm).normalize()).max(0.0));
+        .map_or(0.0, |seg| {
+            seg.arc_a_mm
+                + (tip.tip_mm - seg.a_mm)
+                    .dot(&(seg.b_mm - seg.a_mm).normalize())
+                    .max(0.0)
+        });
     let tgt = &anatomy.targets[path.target];
     let lineage = anatomy.lineage(tgt.branch);
     let wrong_branch = match lineage.iter().position(|&b| b == tip_branch) {
@@ -324,11 +398,18 @@ fn measure(s: &State, ep: &EpisodeConfig, prev: Option<&StepInfo>, step: u32, in
         Some(k) if k + 1 < lineage.len() => {
             // Overshoot: still in an ancestor but past the take-off of the next path branch.
             let next = lineage[k + 1];
-            anatomy.branches[next].attach.as_ref().is_some_and(|a| tip_arc > a.arc_mm + ep.overshoot_margin_mm)
+            anatomy.branches[next]
+                .attach
+                .as_ref()
+                .is_some_and(|a| tip_arc > a.arc_mm + ep.overshoot_margin_mm)
         }
         Some(_) => false,
     };
-    let kappa = if s.tip_history_len >= 3 { menger_curvature(&s.tip_history[0], &s.tip_history[1], &s.tip_history[2]) } else { 0.0 };
+    let kappa = if s.tip_history_len >= 3 {
+        menger_curvature(&s.tip_history[0], &s.tip_history[1], &s.tip_history[2])
+    } else {
+        0.0
+    };
     let target_pt = anatomy.branches[tgt.branch].at_arc(tgt.arc_mm).0;
     let target_distance = (tip.tip_mm - target_pt).norm();
     let contact_steps = tau_prev + u32::from(contact && step > 0);

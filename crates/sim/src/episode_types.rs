@@ -22,7 +22,10 @@ pub enum EndReason {
 impl EndReason {
     /// True for terminal states (success or unsafe), false for running and truncation.
     pub fn is_terminal(self) -> bool {
-        matches!(self, Self::Success | Self::UnsafeForce | Self::UnsafePenetration)
+        matches!(
+            self,
+            Self::Success | Self::UnsafeForce | Self::UnsafePenetration
+        )
     }
 }
 

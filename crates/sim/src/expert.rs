@@ -5,8 +5,8 @@
 //! bent along the path's curve. It backs off when the tip enters a wrong branch (withdrawing to
 //! before the bifurcation) or when tip contact persists while progress stalls.
 
-use crate::env::Env;
 use crate::StepInfo;
+use crate::env::Env;
 use nalgebra::Vector3;
 
 /// Expert tuning.
@@ -30,7 +30,15 @@ pub struct ExpertConfig {
 
 impl Default for ExpertConfig {
     fn default() -> Self {
-        Self { steer_window_mm: 10.0, lookahead_mm: 6.0, hold_angle_deg: 35.0, slow_translate: 0.5, stall_steps: 3, backoff_mm: 6.0, max_hold_steps: 4 }
+        Self {
+            steer_window_mm: 10.0,
+            lookahead_mm: 6.0,
+            hold_angle_deg: 35.0,
+            slow_translate: 0.5,
+            stall_steps: 3,
+            backoff_mm: 6.0,
+            max_hold_steps: 4,
+        }
     }
 }
 
@@ -38,7 +46,10 @@ impl Default for ExpertConfig {
 enum Mode {
     Advance,
     /// Withdraw until the tip's path arc is below this value.
-    Backoff { until_arc_mm: f64, steps_left: u32 },
+    Backoff {
+        until_arc_mm: f64,
+        steps_left: u32,
+    },
 }
 
 /// The scripted expert.
@@ -69,13 +80,20 @@ fn signed_angle(a: &Vector3<f64>, b: &Vector3<f64>, axis: &Vector3<f64>) -> Opti
 /// Whether the path leaves its current branch for a child at this bifurcation.
 fn turns_into_child(path: &crate::anatomy::TargetPath, b: &crate::anatomy::Bifurcation) -> bool {
     let idx = ((b.arc_mm - 1.0).max(0.0) / crate::anatomy::path::PATH_SPACING_MM) as usize;
-    path.branch_of.get(idx).is_some_and(|&before| before != b.path_branch)
+    path.branch_of
+        .get(idx)
+        .is_some_and(|&before| before != b.path_branch)
 }
 
 impl Expert {
     /// New expert.
     pub fn new(cfg: ExpertConfig) -> Self {
-        Self { cfg, mode: Mode::Advance, stall: 0, held: 0 }
+        Self {
+            cfg,
+            mode: Mode::Advance,
+            stall: 0,
+            held: 0,
+        }
     }
 
     /// Forget the episode's history (call after reset).
@@ -98,17 +116,30 @@ impl Expert {
         if let Mode::Advance = self.mode {
             if info.wrong_branch {
                 let bif = path.prev_bifurcation(s + 2.0).map_or(s, |b| b.arc_mm);
-                self.mode = Mode::Backoff { until_arc_mm: bif - self.cfg.backoff_mm, steps_left: 40 };
+                self.mode = Mode::Backoff {
+                    until_arc_mm: bif - self.cfg.backoff_mm,
+                    steps_left: 40,
+                };
             } else if self.stalled(info) {
-                self.mode = Mode::Backoff { until_arc_mm: s - 3.0, steps_left: 3 };
+                self.mode = Mode::Backoff {
+                    until_arc_mm: s - 3.0,
+                    steps_left: 3,
+                };
             }
         }
-        if let Mode::Backoff { until_arc_mm, steps_left } = self.mode {
+        if let Mode::Backoff {
+            until_arc_mm,
+            steps_left,
+        } = self.mode
+        {
             if (s <= until_arc_mm && !info.wrong_branch) || steps_left == 0 {
                 self.mode = Mode::Advance;
                 self.stall = 0;
             } else {
-                self.mode = Mode::Backoff { until_arc_mm, steps_left: steps_left - 1 };
+                self.mode = Mode::Backoff {
+                    until_arc_mm,
+                    steps_left: steps_left - 1,
+                };
                 return [-1.0, 0.0];
             }
         }
@@ -119,9 +150,13 @@ impl Expert {
         // Shaft axis just proximal of the pre-shaped tip.
         let tip = nodes[0];
         let k = nodes.len().saturating_sub(2).min(4);
-        let shaft = (nodes[k] - nodes[k + 1]).try_normalize(1e-12).unwrap_or(Vector3::from(info.tip_dir));
+        let shaft = (nodes[k] - nodes[k + 1])
+            .try_normalize(1e-12)
+            .unwrap_or(Vector3::from(info.tip_dir));
         let bend = Vector3::from(info.bend_dir);
-        let near_bif = path.next_bifurcation(s).filter(|b| b.arc_mm - s <= self.cfg.steer_window_mm);
+        let near_bif = path
+            .next_bifurcation(s)
+            .filter(|b| b.arc_mm - s <= self.cfg.steer_window_mm);
         // A bifurcation where the path turns into a child: point the bend into it. One where the path
         // stays in the parent: point the bend away from the side branch(es).
         let (desired, turning) = match near_bif {
@@ -160,7 +195,10 @@ impl Expert {
     }
 
     fn stalled(&mut self, info: &StepInfo) -> bool {
-        if info.tip_contact && info.inserted_delta_mm > 0.5 && info.progress_delta_mm < 0.3 * info.inserted_delta_mm {
+        if info.tip_contact
+            && info.inserted_delta_mm > 0.5
+            && info.progress_delta_mm < 0.3 * info.inserted_delta_mm
+        {
             self.stall += 1;
         } else {
             self.stall = 0;

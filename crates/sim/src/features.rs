@@ -6,8 +6,8 @@
 //! `s_pose (12) ‖ s_env (38) ‖ g_goal (4)` = [`OBS_DIM`] floats. Vectors are in the tip frame
 //! (x along the tip direction, y along the bend direction, z = x × y) unless named `world`.
 
-use crate::anatomy::{Anatomy, TargetPath};
 use crate::SimError;
+use crate::anatomy::{Anatomy, TargetPath};
 use nalgebra::Vector3;
 
 /// Version of the observation layout; exported policies carry it and the runtime checks it.
@@ -72,13 +72,60 @@ pub struct Observation {
 
 /// Names of the policy observation entries, in order.
 pub const OBS_NAMES: [&str; OBS_DIM] = [
-    "tip_x", "tip_y", "tip_z", "dir_x", "dir_y", "dir_z", "bend_x", "bend_y", "bend_z", "inserted", "last_a0", "last_a1",
-    "ahead2_x", "ahead2_y", "ahead2_z", "ahead4_x", "ahead4_y", "ahead4_z", "ahead6_x", "ahead6_y", "ahead6_z",
-    "ahead8_x", "ahead8_y", "ahead8_z", "ahead12_x", "ahead12_y", "ahead12_z", "ahead16_x", "ahead16_y", "ahead16_z",
-    "ahead24_x", "ahead24_y", "ahead24_z", "ahead32_x", "ahead32_y", "ahead32_z",
-    "radius2", "radius4", "radius6", "radius8", "radius12", "radius16", "radius24", "radius32",
-    "next_bif", "bif_dir_x", "bif_dir_y", "bif_dir_z", "remaining", "deviation_ratio",
-    "goal_x", "goal_y", "goal_z", "goal_dist",
+    "tip_x",
+    "tip_y",
+    "tip_z",
+    "dir_x",
+    "dir_y",
+    "dir_z",
+    "bend_x",
+    "bend_y",
+    "bend_z",
+    "inserted",
+    "last_a0",
+    "last_a1",
+    "ahead2_x",
+    "ahead2_y",
+    "ahead2_z",
+    "ahead4_x",
+    "ahead4_y",
+    "ahead4_z",
+    "ahead6_x",
+    "ahead6_y",
+    "ahead6_z",
+    "ahead8_x",
+    "ahead8_y",
+    "ahead8_z",
+    "ahead12_x",
+    "ahead12_y",
+    "ahead12_z",
+    "ahead16_x",
+    "ahead16_y",
+    "ahead16_z",
+    "ahead24_x",
+    "ahead24_y",
+    "ahead24_z",
+    "ahead32_x",
+    "ahead32_y",
+    "ahead32_z",
+    "radius2",
+    "radius4",
+    "radius6",
+    "radius8",
+    "radius12",
+    "radius16",
+    "radius24",
+    "radius32",
+    "next_bif",
+    "bif_dir_x",
+    "bif_dir_y",
+    "bif_dir_z",
+    "remaining",
+    "deviation_ratio",
+    "goal_x",
+    "goal_y",
+    "goal_z",
+    "goal_dist",
 ];
 
 /// Tip frame: rows are the frame axes in world coordinates.
@@ -86,7 +133,11 @@ fn tip_frame(t: &TipState) -> [Vector3<f64>; 3] {
     let x = t.tip_dir.try_normalize(1e-12).unwrap_or_else(Vector3::x);
     let y0 = t.bend_dir - x * x.dot(&t.bend_dir);
     let y = y0.try_normalize(1e-9).unwrap_or_else(|| {
-        let a = if x.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+        let a = if x.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
         (a - x * x.dot(&a)).normalize()
     });
     [x, y, x.cross(&y)]
@@ -99,14 +150,29 @@ fn in_frame(f: &[Vector3<f64>; 3], v: &Vector3<f64>) -> [f64; 3] {
 
 /// Computes the features. `progress_hint_mm` (the previous projection) keeps the projection from
 /// jumping between distant parts of a tortuous path; `None` searches the whole path.
-pub fn features(tip: &TipState, anatomy: &Anatomy, path: &TargetPath, progress_hint_mm: Option<f64>) -> Observation {
+pub fn features(
+    tip: &TipState,
+    anatomy: &Anatomy,
+    path: &TargetPath,
+    progress_hint_mm: Option<f64>,
+) -> Observation {
     let frame = tip_frame(tip);
     let (s, e) = path.project(&tip.tip_mm, progress_hint_mm.map(|h| (h, 12.0)));
     let mut s_pose = [0f32; POSE_DIM];
     let rel = (tip.tip_mm - anatomy.insertion_mm) / 100.0;
     let vals = [
-        rel.x, rel.y, rel.z, frame[0].x, frame[0].y, frame[0].z, frame[1].x, frame[1].y, frame[1].z,
-        tip.inserted_mm / 100.0, tip.last_action[0], tip.last_action[1],
+        rel.x,
+        rel.y,
+        rel.z,
+        frame[0].x,
+        frame[0].y,
+        frame[0].z,
+        frame[1].x,
+        frame[1].y,
+        frame[1].z,
+        tip.inserted_mm / 100.0,
+        tip.last_action[0],
+        tip.last_action[1],
     ];
     for (o, v) in s_pose.iter_mut().zip(vals) {
         *o = v as f32;
@@ -136,7 +202,12 @@ pub fn features(tip: &TipState, anatomy: &Anatomy, path: &TargetPath, progress_h
     let tgt_pt = path.points_mm.last().copied().unwrap_or(tip.tip_mm);
     let g = in_frame(&frame, &(tgt_pt - tip.tip_mm));
     let dist = (tgt_pt - tip.tip_mm).norm();
-    let g_goal = [(g[0] / 50.0) as f32, (g[1] / 50.0) as f32, (g[2] / 50.0) as f32, (dist / 100.0) as f32];
+    let g_goal = [
+        (g[0] / 50.0) as f32,
+        (g[1] / 50.0) as f32,
+        (g[2] / 50.0) as f32,
+        (dist / 100.0) as f32,
+    ];
     let (_, _, t_a) = path.at_arc(s - 2.0);
     let (_, _, t_b) = path.at_arc(s + 2.0);
     let curv = t_a.dot(&t_b).clamp(-1.0, 1.0).acos() / 4.0;
@@ -170,7 +241,10 @@ impl Observation {
     /// Writes `s_pose ‖ s_env ‖ g_goal` into `out` (length [`OBS_DIM`]).
     pub fn write_flat(&self, out: &mut [f32]) -> Result<(), SimError> {
         if out.len() != OBS_DIM {
-            return Err(SimError::InvalidConfig(format!("observation buffer has {} floats, expected {OBS_DIM}", out.len())));
+            return Err(SimError::InvalidConfig(format!(
+                "observation buffer has {} floats, expected {OBS_DIM}",
+                out.len()
+            )));
         }
         out[..POSE_DIM].copy_from_slice(&self.s_pose);
         out[POSE_DIM..POSE_DIM + ENV_DIM].copy_from_slice(&self.s_env);

@@ -90,7 +90,8 @@ impl Lumen {
                 for s in first_of_branch[att.parent]..first_of_branch[att.parent + 1] {
                     let seg = &segments[s];
                     let len = (seg.b_mm - seg.a_mm).norm();
-                    if att.arc_mm >= seg.arc_a_mm - 1e-9 && att.arc_mm <= seg.arc_a_mm + len + 1e-9 {
+                    if att.arc_mm >= seg.arc_a_mm - 1e-9 && att.arc_mm <= seg.arc_a_mm + len + 1e-9
+                    {
                         adj[s].push((c0 as u32, 0.5 * len));
                         adj[c0].push((s as u32, 0.5 * len));
                     }
@@ -137,7 +138,11 @@ impl Lumen {
             })
             .collect();
         let bvh = Bvh::from_leaves(BvhBuildStrategy::default(), &aabbs);
-        Self { segments, neighbours, bvh }
+        Self {
+            segments,
+            neighbours,
+            bvh,
+        }
     }
 
     /// All tube segments.
@@ -151,13 +156,26 @@ impl Lumen {
         let seg = &self.segments[s as usize];
         let d = seg.b_mm - seg.a_mm;
         let l2 = d.norm_squared();
-        let t = if l2 > 0.0 { ((p - seg.a_mm).dot(&d) / l2).clamp(0.0, 1.0) } else { 0.0 };
+        let t = if l2 > 0.0 {
+            ((p - seg.a_mm).dot(&d) / l2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
         let c = seg.a_mm + d * t;
         let off = p - c;
         let dist = off.norm();
         let r = seg.ra_mm + (seg.rb_mm - seg.ra_mm) * t;
-        let normal = if dist > 1e-12 { off / dist } else { Vector3::zeros() };
-        (dist - (r - margin_mm), normal, r, seg.arc_a_mm + t * l2.sqrt())
+        let normal = if dist > 1e-12 {
+            off / dist
+        } else {
+            Vector3::zeros()
+        };
+        (
+            dist - (r - margin_mm),
+            normal,
+            r,
+            seg.arc_a_mm + t * l2.sqrt(),
+        )
     }
 
     /// Queries `p` against the neighbourhood of `host` (topology-preserving).
@@ -175,7 +193,13 @@ impl Lumen {
         for &s in list {
             let (g, n, r, arc) = self.against(s, p, margin_mm);
             if g < best.clearance_mm {
-                best = LumenQuery { segment: s, clearance_mm: g, normal: n, radius_mm: r, branch_arc_mm: arc };
+                best = LumenQuery {
+                    segment: s,
+                    clearance_mm: g,
+                    normal: n,
+                    radius_mm: r,
+                    branch_arc_mm: arc,
+                };
             }
         }
         best
@@ -196,7 +220,13 @@ impl Lumen {
         let mut consider = |s: u32| {
             let (g, n, r, arc) = self.against(s, p, margin_mm);
             if g < best.clearance_mm {
-                best = LumenQuery { segment: s, clearance_mm: g, normal: n, radius_mm: r, branch_arc_mm: arc };
+                best = LumenQuery {
+                    segment: s,
+                    clearance_mm: g,
+                    normal: n,
+                    radius_mm: r,
+                    branch_arc_mm: arc,
+                };
             }
         };
         let mut any = false;

@@ -6,14 +6,20 @@ use vlpr_sim::lumen::Lumen;
 use vlpr_sim::wire::{self, ModelKind, SolverConfig, WireConfig, WirePreset};
 
 fn straight_tube(len_mm: f64, radius_mm: f64) -> Anatomy {
-    let pts: Vec<Vector3<f64>> = (0..=(len_mm as usize)).map(|i| Vector3::new(i as f64, 0.0, 0.0)).collect();
+    let pts: Vec<Vector3<f64>> = (0..=(len_mm as usize))
+        .map(|i| Vector3::new(i as f64, 0.0, 0.0))
+        .collect();
     let n = pts.len();
     Anatomy {
         name: "tube".into(),
         branches: vec![Branch::new("main", pts, vec![radius_mm; n], None)],
         insertion_mm: Vector3::zeros(),
         insertion_dir: Vector3::x(),
-        targets: vec![Target { name: "end".into(), branch: 0, arc_mm: len_mm - 5.0 }],
+        targets: vec![Target {
+            name: "end".into(),
+            branch: 0,
+            arc_mm: len_mm - 5.0,
+        }],
         wire: "0.014".into(),
     }
 }
@@ -29,7 +35,8 @@ fn cantilever_tip_deflection_matches_beam_theory() {
     let lumen = Lumen::new(&straight_tube(200.0, 500.0));
     let len = 60.0;
     let mut w = wire::build(ModelKind::Cosserat, &cfg, &SolverConfig::default()).unwrap();
-    w.reset(&lumen, Vector3::zeros(), Vector3::x(), len, 0.0).unwrap();
+    w.reset(&lumen, Vector3::zeros(), Vector3::x(), len, 0.0)
+        .unwrap();
     let f = 0.0005;
     w.set_tip_load_n(Vector3::new(0.0, 0.0, -f));
     for _ in 0..60 {
@@ -38,8 +45,14 @@ fn cantilever_tip_deflection_matches_beam_theory() {
     let tip = w.nodes_mm()[0];
     let expected = f * len.powi(3) / (3.0 * ei);
     let got = -tip.z;
-    eprintln!("cantilever: got {got:.4} mm, beam theory {expected:.4} mm, tip x {:.3}", tip.x);
-    assert!((got - expected).abs() <= 0.05 * expected, "deflection {got} vs {expected}");
+    eprintln!(
+        "cantilever: got {got:.4} mm, beam theory {expected:.4} mm, tip x {:.3}",
+        tip.x
+    );
+    assert!(
+        (got - expected).abs() <= 0.05 * expected,
+        "deflection {got} vs {expected}"
+    );
 }
 
 fn bend_angle(nodes: &[Vector3<f64>]) -> f64 {
@@ -62,7 +75,8 @@ fn proximal_rotation_turns_the_tip_bend_plane() {
     let cfg = WireConfig::preset(WirePreset::Wire014);
     let lumen = Lumen::new(&straight_tube(200.0, 1.5));
     let mut w = wire::build(ModelKind::Cosserat, &cfg, &SolverConfig::default()).unwrap();
-    w.reset(&lumen, Vector3::zeros(), Vector3::x(), 40.0, 0.0).unwrap();
+    w.reset(&lumen, Vector3::zeros(), Vector3::x(), 40.0, 0.0)
+        .unwrap();
     for _ in 0..20 {
         w.settle(&lumen).unwrap();
     }
@@ -71,7 +85,8 @@ fn proximal_rotation_turns_the_tip_bend_plane() {
         let mut w2 = w.clone();
         let steps = (theta_deg.abs() / 15.0).ceil() as usize;
         for _ in 0..steps {
-            w2.actuate(&lumen, 0.0, theta_deg.to_radians() / steps as f64).unwrap();
+            w2.actuate(&lumen, 0.0, theta_deg.to_radians() / steps as f64)
+                .unwrap();
         }
         for _ in 0..30 {
             w2.settle(&lumen).unwrap();
@@ -79,7 +94,10 @@ fn proximal_rotation_turns_the_tip_bend_plane() {
         let a1 = bend_angle(w2.nodes_mm());
         let turned = wrap(a1 - a0).to_degrees();
         eprintln!("torsion: commanded {theta_deg}°, tip bend plane turned {turned:.2}°");
-        assert!((turned - theta_deg).abs() <= 5.0, "commanded {theta_deg}, turned {turned}");
+        assert!(
+            (turned - theta_deg).abs() <= 5.0,
+            "commanded {theta_deg}, turned {turned}"
+        );
     }
 }
 
@@ -88,7 +106,8 @@ fn pushing_50_mm_moves_the_tip_at_least_47_5_mm() {
     let cfg = WireConfig::preset(WirePreset::Wire014);
     let lumen = Lumen::new(&straight_tube(200.0, 2.0));
     let mut w = wire::build(ModelKind::Cosserat, &cfg, &SolverConfig::default()).unwrap();
-    w.reset(&lumen, Vector3::zeros(), Vector3::x(), 12.0, 0.0).unwrap();
+    w.reset(&lumen, Vector3::zeros(), Vector3::x(), 12.0, 0.0)
+        .unwrap();
     let start = w.nodes_mm()[0].x;
     for _ in 0..20 {
         w.actuate(&lumen, 2.5, 0.0).unwrap();

@@ -74,7 +74,7 @@ impl BandMatrix {
                     sum -= self.data[i * W + (i - k)] * self.data[j * W + (j - k)];
                 }
                 if i == j {
-                    if !(sum > 0.0) || !sum.is_finite() {
+                    if sum <= 0.0 || !sum.is_finite() {
                         return false;
                     }
                     self.data[i * W] = sum.sqrt();
@@ -87,6 +87,7 @@ impl BandMatrix {
     }
 
     /// Solves L Lᵀ x = b in place after [`Self::cholesky`].
+    #[allow(clippy::needless_range_loop)] // banded index arithmetic reads clearer as ranges
     pub fn solve_in_place(&self, b: &mut [f64]) {
         let n = self.n;
         for i in 0..n {
@@ -125,7 +126,9 @@ mod tests {
             }
         }
         let x_true: Vec<f64> = (0..n).map(|i| (i as f64).sin()).collect();
-        let mut b: Vec<f64> = (0..n).map(|i| (0..n).map(|j| dense[i][j] * x_true[j]).sum()).collect();
+        let mut b: Vec<f64> = (0..n)
+            .map(|i| (0..n).map(|j| dense[i][j] * x_true[j]).sum())
+            .collect();
         assert!(m.cholesky());
         m.solve_in_place(&mut b);
         for i in 0..n {

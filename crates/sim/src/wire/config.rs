@@ -20,7 +20,9 @@ impl std::str::FromStr for WirePreset {
         match s {
             "0.014" => Ok(Self::Wire014),
             "0.035" => Ok(Self::Wire035),
-            other => Err(SimError::InvalidConfig(format!("unknown wire preset {other:?} (expected \"0.014\" or \"0.035\")"))),
+            other => Err(SimError::InvalidConfig(format!(
+                "unknown wire preset {other:?} (expected \"0.014\" or \"0.035\")"
+            ))),
         }
     }
 }
@@ -108,7 +110,8 @@ impl WireConfig {
 
     /// Bending stiffness at material coordinate `sigma_mm` from the tip.
     pub fn ei_at(&self, sigma_mm: f64) -> f64 {
-        let t = ((sigma_mm - self.tip_soft_length_mm) / self.transition_mm.max(1e-9)).clamp(0.0, 1.0);
+        let t =
+            ((sigma_mm - self.tip_soft_length_mm) / self.transition_mm.max(1e-9)).clamp(0.0, 1.0);
         let s = t * t * (3.0 - 2.0 * t);
         self.tip_ei_nmm2 + (self.shaft_ei_nmm2 - self.tip_ei_nmm2) * s
     }
@@ -130,13 +133,18 @@ impl WireConfig {
             ("tip_ei_nmm2", self.tip_ei_nmm2),
             ("torsion_gj_nmm2", self.torsion_gj_nmm2),
             ("stretch_ea_n", self.stretch_ea_n),
-            ("contact_stiffness_n_per_mm", self.contact_stiffness_n_per_mm),
+            (
+                "contact_stiffness_n_per_mm",
+                self.contact_stiffness_n_per_mm,
+            ),
             ("friction_stick_mm", self.friction_stick_mm),
             ("unsafe_force_n", self.unsafe_force_n),
         ];
         for (name, v) in pos {
             if !v.is_finite() || v <= 0.0 {
-                return Err(SimError::InvalidConfig(format!("wire.{name} must be finite and > 0, got {v}")));
+                return Err(SimError::InvalidConfig(format!(
+                    "wire.{name} must be finite and > 0, got {v}"
+                )));
             }
         }
         let nonneg = [
@@ -150,11 +158,16 @@ impl WireConfig {
         ];
         for (name, v) in nonneg {
             if !v.is_finite() || v < 0.0 {
-                return Err(SimError::InvalidConfig(format!("wire.{name} must be finite and >= 0, got {v}")));
+                return Err(SimError::InvalidConfig(format!(
+                    "wire.{name} must be finite and >= 0, got {v}"
+                )));
             }
         }
         if self.segment_mm > 10.0 {
-            return Err(SimError::InvalidConfig(format!("wire.segment_mm = {} is coarser than 10 mm", self.segment_mm)));
+            return Err(SimError::InvalidConfig(format!(
+                "wire.segment_mm = {} is coarser than 10 mm",
+                self.segment_mm
+            )));
         }
         Ok(())
     }
@@ -186,7 +199,14 @@ pub struct SolverConfig {
 
 impl Default for SolverConfig {
     fn default() -> Self {
-        Self { substeps: 3, newton_iterations: 2, max_newton_iterations: 40, tolerance_mm: 0.005, max_node_step_mm: 1.5, rapier_steps: 20 }
+        Self {
+            substeps: 3,
+            newton_iterations: 2,
+            max_newton_iterations: 40,
+            tolerance_mm: 0.005,
+            max_node_step_mm: 1.5,
+            rapier_steps: 20,
+        }
     }
 }
 
@@ -194,22 +214,41 @@ impl SolverConfig {
     /// Checks every field.
     pub fn validate(&self) -> Result<(), SimError> {
         if self.substeps == 0 || self.substeps > 1000 {
-            return Err(SimError::InvalidConfig(format!("solver.substeps must be in 1..=1000, got {}", self.substeps)));
+            return Err(SimError::InvalidConfig(format!(
+                "solver.substeps must be in 1..=1000, got {}",
+                self.substeps
+            )));
         }
         if self.newton_iterations == 0 || self.newton_iterations > 1000 {
-            return Err(SimError::InvalidConfig(format!("solver.newton_iterations must be in 1..=1000, got {}", self.newton_iterations)));
+            return Err(SimError::InvalidConfig(format!(
+                "solver.newton_iterations must be in 1..=1000, got {}",
+                self.newton_iterations
+            )));
         }
-        if self.max_newton_iterations < self.newton_iterations || self.max_newton_iterations > 1000 {
-            return Err(SimError::InvalidConfig(format!("solver.max_newton_iterations must be in newton_iterations..=1000, got {}", self.max_newton_iterations)));
+        if self.max_newton_iterations < self.newton_iterations || self.max_newton_iterations > 1000
+        {
+            return Err(SimError::InvalidConfig(format!(
+                "solver.max_newton_iterations must be in newton_iterations..=1000, got {}",
+                self.max_newton_iterations
+            )));
         }
         if !self.tolerance_mm.is_finite() || self.tolerance_mm <= 0.0 {
-            return Err(SimError::InvalidConfig(format!("solver.tolerance_mm must be finite and > 0, got {}", self.tolerance_mm)));
+            return Err(SimError::InvalidConfig(format!(
+                "solver.tolerance_mm must be finite and > 0, got {}",
+                self.tolerance_mm
+            )));
         }
         if !self.max_node_step_mm.is_finite() || self.max_node_step_mm <= 0.0 {
-            return Err(SimError::InvalidConfig(format!("solver.max_node_step_mm must be finite and > 0, got {}", self.max_node_step_mm)));
+            return Err(SimError::InvalidConfig(format!(
+                "solver.max_node_step_mm must be finite and > 0, got {}",
+                self.max_node_step_mm
+            )));
         }
         if self.rapier_steps == 0 || self.rapier_steps > 10000 {
-            return Err(SimError::InvalidConfig(format!("solver.rapier_steps must be in 1..=10000, got {}", self.rapier_steps)));
+            return Err(SimError::InvalidConfig(format!(
+                "solver.rapier_steps must be in 1..=10000, got {}",
+                self.rapier_steps
+            )));
         }
         Ok(())
     }

@@ -20,11 +20,11 @@
 //! then snaps round (whip), as real wires do. After each actuation every node with positive
 //! clearance is projected back into the lumen, so no node ever leaves it.
 
+use super::WireModel;
 use super::band::BandMatrix;
 use super::config::{SolverConfig, WireConfig};
-use super::WireModel;
-use crate::lumen::Lumen;
 use crate::SimError;
+use crate::lumen::Lumen;
 use nalgebra::Vector3;
 
 /// Shortest inserted length the model keeps, in segments.
@@ -78,7 +78,11 @@ fn transport(u: Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> Vector3<f64
 }
 
 fn any_perpendicular(d: &Vector3<f64>) -> Vector3<f64> {
-    let a = if d.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+    let a = if d.x.abs() < 0.9 {
+        Vector3::x()
+    } else {
+        Vector3::y()
+    };
     let p = a - d * d.dot(&a);
     p.try_normalize(1e-12).unwrap_or_else(Vector3::z)
 }
@@ -127,7 +131,11 @@ impl CosseratWire {
     #[inline]
     fn rest_len(&self, k: usize) -> f64 {
         let n = self.x.len();
-        if k + 1 < n { self.seg() } else { self.inserted_mm - (n - 1) as f64 * self.seg() }
+        if k + 1 < n {
+            self.seg()
+        } else {
+            self.inserted_mm - (n - 1) as f64 * self.seg()
+        }
     }
 
     /// Position of node k: free nodes, then the base (k = n), then the clamp's ghost node (k = n+1).
@@ -160,7 +168,12 @@ impl CosseratWire {
             let last = self.inserted_mm - (n - 1) as f64 * l;
             if last >= 1.5 * l {
                 let p = self.base + self.dir * (self.inserted_mm - n as f64 * l);
-                let host = self.hosts.get(n).copied().or_else(|| self.hosts.last().copied()).unwrap_or(0);
+                let host = self
+                    .hosts
+                    .get(n)
+                    .copied()
+                    .or_else(|| self.hosts.last().copied())
+                    .unwrap_or(0);
                 self.x.push(p);
                 self.anchors.push(p);
                 self.prev.push(p);
@@ -192,10 +205,14 @@ impl CosseratWire {
         self.t_edge[n] = self.dir;
         self.u_edge[n] = self.u_base;
         for e in (0..n).rev() {
-            let t = (self.pos(e) - self.pos(e + 1)).try_normalize(1e-12).unwrap_or(self.t_edge[e + 1]);
+            let t = (self.pos(e) - self.pos(e + 1))
+                .try_normalize(1e-12)
+                .unwrap_or(self.t_edge[e + 1]);
             self.t_edge[e] = t;
             let u = transport(self.u_edge[e + 1], &self.t_edge[e + 1], &t);
-            let u = (u - t * t.dot(&u)).try_normalize(1e-12).unwrap_or_else(|| any_perpendicular(&t));
+            let u = (u - t * t.dot(&u))
+                .try_normalize(1e-12)
+                .unwrap_or_else(|| any_perpendicular(&t));
             self.u_edge[e] = u;
         }
     }
@@ -206,7 +223,9 @@ impl CosseratWire {
         let (la, lb) = self.side_lengths(i);
         let sigma = i as f64 * self.seg();
         let hb = if i == self.x.len() { 0.0 } else { 0.5 * lb };
-        let ang = self.cfg.preshape_angle_between(sigma - 0.5 * la, sigma + hb);
+        let ang = self
+            .cfg
+            .preshape_angle_between(sigma - 0.5 * la, sigma + hb);
         ang / (0.5 * la + hb)
     }
 
@@ -224,7 +243,11 @@ impl CosseratWire {
         let (la, lb) = self.side_lengths(i);
         // At the clamped base the curvature lives on the distal half-region only (the ghost edge
         // fixes the tangent; it adds no length).
-        let area = if i == self.x.len() { 0.5 * la } else { 0.5 * (la + lb) };
+        let area = if i == self.x.len() {
+            0.5 * la
+        } else {
+            0.5 * (la + lb)
+        };
         let k = 1.0 / area;
         let c = [k / la, -(k / la + k / lb), k / lb];
         let kap = self.pos(i - 1) * c[0] + self.pos(i) * c[1] + self.pos(i + 1) * c[2];
@@ -332,7 +355,11 @@ impl CosseratWire {
             if k == 0 {
                 f_int += self.tip_load;
             }
-            self.wall_force[k] = if gap > -self.cfg.contact_onset_mm { f_int.dot(&self.normals[k]).max(0.0) } else { 0.0 };
+            self.wall_force[k] = if gap > -self.cfg.contact_onset_mm {
+                f_int.dot(&self.normals[k]).max(0.0)
+            } else {
+                0.0
+            };
             let (fnorm, kn) = contact_law(gap, kc, self.cfg.contact_onset_mm);
             if fnorm > 0.0 {
                 let nrm = self.normals[k];
@@ -406,9 +433,15 @@ impl CosseratWire {
         self.h_copy.clone_from(&self.h);
         let mut shift = 0.0;
         while !self.h.cholesky() {
-            shift = if shift == 0.0 { 1e-3 * self.cfg.contact_stiffness_n_per_mm } else { shift * 4.0 };
+            shift = if shift == 0.0 {
+                1e-3 * self.cfg.contact_stiffness_n_per_mm
+            } else {
+                shift * 4.0
+            };
             if shift > 1e9 {
-                return Err(SimError::Diverged("rod Hessian could not be made positive definite".into()));
+                return Err(SimError::Diverged(
+                    "rod Hessian could not be made positive definite".into(),
+                ));
             }
             self.h.clone_from(&self.h_copy);
             self.h.add_diagonal(shift);
@@ -419,22 +452,34 @@ impl CosseratWire {
         let b_y1: f64 = self.border_dot_rhs_raw(dim);
         let schur = c_phi - self.border_quad(dim);
         let rhs_phi = -g_phi - b_y1;
-        let mut d_phi = if schur > 1e-12 * (1.0 + c_phi.abs()) { rhs_phi / schur } else { 0.2 * rhs_phi.signum() };
+        let mut d_phi = if schur > 1e-12 * (1.0 + c_phi.abs()) {
+            rhs_phi / schur
+        } else {
+            0.2 * rhs_phi.signum()
+        };
         d_phi = d_phi.clamp(-0.3, 0.3);
         for i in 0..dim {
             self.rhs[i] -= self.border[i] * d_phi;
         }
         let mut max_step = 0.0f64;
         for k in 0..n {
-            let s = (self.rhs[3 * k].powi(2) + self.rhs[3 * k + 1].powi(2) + self.rhs[3 * k + 2].powi(2)).sqrt();
+            let s = (self.rhs[3 * k].powi(2)
+                + self.rhs[3 * k + 1].powi(2)
+                + self.rhs[3 * k + 2].powi(2))
+            .sqrt();
             max_step = max_step.max(s);
         }
         if !max_step.is_finite() || !d_phi.is_finite() {
             return Err(SimError::Diverged("non-finite Newton step".into()));
         }
-        let scale = if max_step > self.solver.max_node_step_mm { self.solver.max_node_step_mm / max_step } else { 1.0 };
+        let scale = if max_step > self.solver.max_node_step_mm {
+            self.solver.max_node_step_mm / max_step
+        } else {
+            1.0
+        };
         for k in 0..n {
-            self.x[k] += Vector3::new(self.rhs[3 * k], self.rhs[3 * k + 1], self.rhs[3 * k + 2]) * scale;
+            self.x[k] +=
+                Vector3::new(self.rhs[3 * k], self.rhs[3 * k + 1], self.rhs[3 * k + 2]) * scale;
         }
         self.phi_tip += d_phi * scale;
         self.query_all(lumen);
@@ -468,10 +513,22 @@ impl CosseratWire {
             let step = self.newton_iteration(lumen)?;
             it += 1;
             self.iterations += 1;
-            if it >= self.solver.max_newton_iterations || (it >= self.solver.newton_iterations && step < self.solver.tolerance_mm) {
-                if std::env::var_os("VLPR_DEBUG_NEWTON").is_some() && it >= self.solver.max_newton_iterations {
-                    let worst = self.clearance.iter().cloned().enumerate().fold((0, f64::MIN), |m, (i, g)| if g > m.1 { (i, g) } else { m });
-                    eprintln!("newton: no convergence, last step {step:.4} mm, worst clearance {worst:?}, n {}", self.x.len());
+            if it >= self.solver.max_newton_iterations
+                || (it >= self.solver.newton_iterations && step < self.solver.tolerance_mm)
+            {
+                if std::env::var_os("VLPR_DEBUG_NEWTON").is_some()
+                    && it >= self.solver.max_newton_iterations
+                {
+                    let worst = self
+                        .clearance
+                        .iter()
+                        .cloned()
+                        .enumerate()
+                        .fold((0, f64::MIN), |m, (i, g)| if g > m.1 { (i, g) } else { m });
+                    eprintln!(
+                        "newton: no convergence, last step {step:.4} mm, worst clearance {worst:?}, n {}",
+                        self.x.len()
+                    );
                 }
                 return Ok(());
             }
@@ -491,7 +548,8 @@ impl CosseratWire {
             let g = self.clearance[k];
             let touching = g > -self.cfg.contact_onset_mm;
             let _ = touching;
-            self.forces.push(contact_law(self.gap_before_projection[k], kc, self.cfg.contact_onset_mm).0);
+            self.forces
+                .push(contact_law(self.gap_before_projection[k], kc, self.cfg.contact_onset_mm).0);
             if g > 0.0 {
                 self.x[k] -= self.normals[k] * g;
             }
@@ -499,7 +557,11 @@ impl CosseratWire {
         self.forces.push(0.0);
         self.query_all(lumen);
         self.compute_frames();
-        self.bend_dir = if n >= 1 { self.director(1, self.phi_tip) } else { self.u_base };
+        self.bend_dir = if n >= 1 {
+            self.director(1, self.phi_tip)
+        } else {
+            self.u_base
+        };
         self.out.clear();
         self.out.extend_from_slice(&self.x);
         self.out.push(self.base);
@@ -529,12 +591,20 @@ impl CosseratWire {
         let total = acc;
         // Beyond the tip, extrapolate along the lumen axis (not the tip direction, which may point
         // into the wall when the pre-bent tip leans on it).
-        let wire_dir = (pts[n] - pts[n.saturating_sub(1)]).try_normalize(1e-12).unwrap_or(self.dir);
+        let wire_dir = (pts[n] - pts[n.saturating_sub(1)])
+            .try_normalize(1e-12)
+            .unwrap_or(self.dir);
         let tip_dir = lumen
             .segments()
             .get(self.hosts[0] as usize)
             .and_then(|seg| (seg.b_mm - seg.a_mm).try_normalize(1e-12))
-            .map_or(wire_dir, |axis| if axis.dot(&wire_dir) < 0.0 { -axis } else { axis });
+            .map_or(wire_dir, |axis| {
+                if axis.dot(&wire_dir) < 0.0 {
+                    -axis
+                } else {
+                    axis
+                }
+            });
         let mut j = 0usize;
         // Node k sits at base-arc (its index in pts is n - k); after the slide it moves to arc + dl.
         for k in (0..n).rev() {
@@ -563,7 +633,8 @@ impl CosseratWire {
         let kc = self.cfg.contact_stiffness_n_per_mm;
         let onset = self.cfg.contact_onset_mm;
         self.fn_anchor.clear();
-        self.fn_anchor.extend(self.clearance.iter().map(|&g| contact_law(g, kc, onset).0));
+        self.fn_anchor
+            .extend(self.clearance.iter().map(|&g| contact_law(g, kc, onset).0));
     }
 
     /// Current tip twist relative to the Bishop frame, rad.
@@ -577,7 +648,11 @@ impl CosseratWire {
 #[inline]
 fn contact_law(gap: f64, kc: f64, onset: f64) -> (f64, f64) {
     if onset <= 0.0 {
-        return if gap > 0.0 { (kc * gap, kc) } else { (0.0, 0.0) };
+        return if gap > 0.0 {
+            (kc * gap, kc)
+        } else {
+            (0.0, 0.0)
+        };
     }
     let u = gap / onset;
     if u <= -1.0 {
@@ -609,12 +684,21 @@ fn neg(m: &[[f64; 3]; 3]) -> [[f64; 3]; 3] {
 }
 
 impl WireModel for CosseratWire {
-    fn reset(&mut self, lumen: &Lumen, insertion_mm: Vector3<f64>, insertion_dir: Vector3<f64>, inserted_mm: f64, rotation_rad: f64) -> Result<(), SimError> {
+    fn reset(
+        &mut self,
+        lumen: &Lumen,
+        insertion_mm: Vector3<f64>,
+        insertion_dir: Vector3<f64>,
+        inserted_mm: f64,
+        rotation_rad: f64,
+    ) -> Result<(), SimError> {
         let dir = insertion_dir
             .try_normalize(1e-12)
             .ok_or_else(|| SimError::InvalidConfig("insertion direction is zero".into()))?;
         if !inserted_mm.is_finite() || inserted_mm <= 0.0 || !rotation_rad.is_finite() {
-            return Err(SimError::InvalidConfig(format!("initial inserted length {inserted_mm} mm / rotation {rotation_rad} rad")));
+            return Err(SimError::InvalidConfig(format!(
+                "initial inserted length {inserted_mm} mm / rotation {rotation_rad} rad"
+            )));
         }
         self.base = insertion_mm;
         self.dir = dir;
@@ -654,9 +738,16 @@ impl WireModel for CosseratWire {
         Ok(())
     }
 
-    fn actuate(&mut self, lumen: &Lumen, d_insert_mm: f64, d_rotate_rad: f64) -> Result<(), SimError> {
+    fn actuate(
+        &mut self,
+        lumen: &Lumen,
+        d_insert_mm: f64,
+        d_rotate_rad: f64,
+    ) -> Result<(), SimError> {
         if !d_insert_mm.is_finite() || !d_rotate_rad.is_finite() {
-            return Err(SimError::InvalidAction(format!("non-finite actuation ({d_insert_mm}, {d_rotate_rad})")));
+            return Err(SimError::InvalidAction(format!(
+                "non-finite actuation ({d_insert_mm}, {d_rotate_rad})"
+            )));
         }
         if self.x.is_empty() {
             return Err(SimError::InvalidConfig("wire used before reset".into()));

@@ -10,8 +10,8 @@ pub use config::{SolverConfig, WireConfig, WirePreset};
 pub use cosserat::CosseratWire;
 pub use rapier_chain::RapierWire;
 
-use crate::lumen::Lumen;
 use crate::SimError;
+use crate::lumen::Lumen;
 use nalgebra::Vector3;
 
 /// Which wire model an environment uses.
@@ -31,7 +31,9 @@ impl std::str::FromStr for ModelKind {
         match s {
             "cosserat" => Ok(Self::Cosserat),
             "rapier" => Ok(Self::Rapier),
-            other => Err(SimError::InvalidConfig(format!("unknown wire model {other:?} (expected \"cosserat\" or \"rapier\")"))),
+            other => Err(SimError::InvalidConfig(format!(
+                "unknown wire model {other:?} (expected \"cosserat\" or \"rapier\")"
+            ))),
         }
     }
 }
@@ -40,9 +42,21 @@ impl std::str::FromStr for ModelKind {
 /// introducer sheath at the insertion point and driven by translation and rotation.
 pub trait WireModel: Send + Sync {
     /// Places a straight wire of `inserted_mm` along the insertion axis, proximal rotation `rotation_rad`.
-    fn reset(&mut self, lumen: &Lumen, insertion_mm: Vector3<f64>, insertion_dir: Vector3<f64>, inserted_mm: f64, rotation_rad: f64) -> Result<(), SimError>;
+    fn reset(
+        &mut self,
+        lumen: &Lumen,
+        insertion_mm: Vector3<f64>,
+        insertion_dir: Vector3<f64>,
+        inserted_mm: f64,
+        rotation_rad: f64,
+    ) -> Result<(), SimError>;
     /// Advances by `d_insert_mm` and rotates by `d_rotate_rad` at the proximal end, then settles.
-    fn actuate(&mut self, lumen: &Lumen, d_insert_mm: f64, d_rotate_rad: f64) -> Result<(), SimError>;
+    fn actuate(
+        &mut self,
+        lumen: &Lumen,
+        d_insert_mm: f64,
+        d_rotate_rad: f64,
+    ) -> Result<(), SimError>;
     /// Node positions, tip first (index 0), the clamped insertion point last.
     fn nodes_mm(&self) -> &[Vector3<f64>];
     /// Wall contact force on each node (same order as [`Self::nodes_mm`]), N.
@@ -76,7 +90,11 @@ impl Clone for Box<dyn WireModel> {
 }
 
 /// Builds a wire model.
-pub fn build(kind: ModelKind, wire: &WireConfig, solver: &SolverConfig) -> Result<Box<dyn WireModel>, SimError> {
+pub fn build(
+    kind: ModelKind,
+    wire: &WireConfig,
+    solver: &SolverConfig,
+) -> Result<Box<dyn WireModel>, SimError> {
     wire.validate()?;
     solver.validate()?;
     Ok(match kind {
