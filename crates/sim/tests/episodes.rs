@@ -1,0 +1,660 @@
+//! Episode-level integration tests: no tunnelling through the vessel wall under random actions,
+//! bitwise determinism (seeds, snapshots, thread counts), the episode contract and config errors.
+//! These check physical / engineering facts, not snapshots of our own output, and never time anything.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use vlpr_sim::anatomy::{AnatomyKind, generate};
+use vlpr_sim::batch::{Autoreset, BatchEnv, BatchStep, episode_seed};
+use vlpr_sim::features::OBS_DIM;
+use vlpr_sim::rng::SplitMix64;
+use vlpr_sim::{EndReason, Env, Scenario, SimConfig, SimError, StepInfo, TargetChoice};
+
+const ALL_KINDS: [AnatomyKind; 3] = [
+    AnatomyKind::Coronary,
+    AnatomyKind::Carotid,
+    AnatomyKind::Renal,
+];
+
+fn fixed_env(kind: AnatomyKind, target: TargetChoice) -> Env {
+    Env::new(
+        SimConfig::default(),
+        Scenario::fixed(generate(kind, None), target),
+    )
+    .expect("env")
+}
+
+/// A random admissible action with a forward bias so that the wire explores deep into the tree.
+fn biased_action(rng: &mut SplitMix64) -> [f64; 2] {
+    [rng.range(-0.4, 1.0), rng.range(-1.0, 1.0)]
+}
+
+fn node_bits(env: &Env) -> Vec<[u64; 3]> {
+    env.wire()
+        .expect("wire")
+        .nodes_mm()
+        .iter()
+        .map(|p| [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()])
+        .collect()
+}
+
+fn obs_bits(env: &Env) -> Vec<u32> {
+    env.observation()
+        .expect("obs")
+        .to_flat()
+        .iter()
+        .map(|v| v.to_bits())
+        .collect()
+}
+
+type Trace = Vec<(Result<StepInfo, String>, Vec<[u64; 3]>)>;
+
+/// Steps `env` with each action, recording the outcome (info or error text) and the node bits.
+fn record(env: &mut Env, actions: &[[f64; 2]]) -> Trace {
+    actions
+        .iter()
+        .map(|a| {
+            let r = env.step(*a).cloned().map_err(|e| e.to_string());
+            (r, node_bits(env))
+        })
+        .collect()
+}
+
+fn action_seq(seed: u64, n: usize) -> Vec<[f64; 2]> {
+    let mut rng = SplitMix64::new(seed);
+    (0..n).map(|_| biased_action(&mut rng)).collect()
+}
+
+// ---------------------------------------------------------------------------------------------
+// 1. No tunnelling
+// ---------------------------------------------------------------------------------------------
+
+/// Runs `total_steps` random admissible actions in the reference anatomy, cycling the targets, and
+/// checks after every step that no wire node's surface lies outside the lumen by more than 10 % of
+/// the wire radius. Returns the worst clearance (mm, with margin = wire radius) and the radius.
+fn no_tunnelling(kind: AnatomyKind, total_steps: usize) -> (f64, f64) {
+    let anatomy = generate(kind, None);
+    let n_targets = anatomy.targets.len();
+    assert!(n_targets > 0, "{kind:?} has no targets");
+    let mut envs: Vec<Env> = (0..n_targets)
+        .map(|i| fixed_env(kind, TargetChoice::Index(i)))
+        .collect();
+    let mut rng = SplitMix64::new(0xC0FFEE ^ kind as u64);
+    let mut episode = 0usize;
+    let mut seed = 1000 * (kind as u64 + 1);
+    let mut cur = 0usize;
+    envs[cur].reset(seed).expect("reset");
+    let mut worst = f64::NEG_INFINITY;
+    let mut worst_at = (0u64, 0u32, 0usize);
+    let mut radius = 0.0;
+    let mut max_inserted: f64 = 0.0;
+    let mut ends = [0usize; 5];
+    let check = |env: &Env,
+                 seed: u64,
+                 worst: &mut f64,
+                 worst_at: &mut (u64, u32, usize),
+                 radius: &mut f64| {
+        let wire = env.wire().expect("wire");
+        let world = env.world().expect("world");
+        let r = wire.radius_mm();
+        *radius = r;
+        let step = env.info().expect("info").step;
+        for (k, p) in wire.nodes_mm().iter().enumerate() {
+            assert!(
+                p.iter().all(|v| v.is_finite()),
+                "{kind:?} seed {seed} step {step}: node {k} is not finite: {p:?}"
+            );
+            let q = world.lumen.query_global(p, r);
+            if q.clearance_mm > *worst {
+                *worst = q.clearance_mm;
+                *worst_at = (seed, step, k);
+            }
+            assert!(
+                q.clearance_mm <= 0.1 * r,
+                "{kind:?} tunnelling: seed {seed} target {} step {step} node {k}/{} at {p:?}: clearance {:.4} mm > 0.1 r = {:.4} mm (segment {}, lumen radius {:.3} mm)",
+                world.target(),
+                wire.nodes_mm().len(),
+                q.clearance_mm,
+                0.1 * r,
+                q.segment,
+                q.radius_mm
+            );
+        }
+    };
+    check(&envs[cur], seed, &mut worst, &mut worst_at, &mut radius);
+    for _ in 0..total_steps {
+        let a = biased_action(&mut rng);
+        let info = match envs[cur].step(a) {
+            Ok(i) => i.clone(),
+            Err(e) => panic!(
+                "{kind:?} seed {seed}: SimError at step {}: {e}",
+                envs[cur].info().map_or(0, |i| i.step + 1)
+            ),
+        };
+        max_inserted = max_inserted.max(info.inserted_mm);
+        check(&envs[cur], seed, &mut worst, &mut worst_at, &mut radius);
+        if info.end != EndReason::Running {
+            ends[info.end as usize] += 1;
+            episode += 1;
+            cur = episode % n_targets;
+            seed += 1;
+            envs[cur].reset(seed).expect("reset");
+            check(&envs[cur], seed, &mut worst, &mut worst_at, &mut radius);
+        }
+    }
+    eprintln!(
+        "{kind:?}: {total_steps} steps, {episode} episodes ended [running, success, step-limit, unsafe-force, unsafe-penetration] = {ends:?}, \
+         max inserted {max_inserted:.1} mm, worst clearance {worst:.3e} mm = {:.4} r (r = {radius} mm) at (seed, step, node) = {worst_at:?}",
+        worst / radius
+    );
+    (worst, radius)
+}
+
+#[test]
+fn no_tunnelling_coronary() {
+    no_tunnelling(AnatomyKind::Coronary, 10_000);
+}
+
+#[test]
+fn no_tunnelling_carotid() {
+    no_tunnelling(AnatomyKind::Carotid, 10_000);
+}
+
+#[test]
+fn no_tunnelling_renal() {
+    no_tunnelling(AnatomyKind::Renal, 10_000);
+}
+
+// ---------------------------------------------------------------------------------------------
+// 2. Determinism
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn same_seed_same_bytes() {
+    for kind in ALL_KINDS {
+        let actions = action_seq(17, 60);
+        let mut a = fixed_env(kind, TargetChoice::Random);
+        let mut b = fixed_env(kind, TargetChoice::Random);
+        let ia = a.reset(42).unwrap().clone();
+        let ib = b.reset(42).unwrap().clone();
+        assert_eq!(ia, ib, "{kind:?}: reset infos differ");
+        assert_eq!(node_bits(&a), node_bits(&b), "{kind:?}: reset nodes differ");
+        let ra = record(&mut a, &actions);
+        let rb = record(&mut b, &actions);
+        for (t, (x, y)) in ra.iter().zip(&rb).enumerate() {
+            assert_eq!(x.0, y.0, "{kind:?}: step {} infos differ", t + 1);
+            assert_eq!(x.1, y.1, "{kind:?}: step {} nodes differ bitwise", t + 1);
+        }
+        assert_eq!(obs_bits(&a), obs_bits(&b), "{kind:?}: observations differ");
+    }
+}
+
+#[test]
+fn different_seeds_different_initial_states() {
+    for kind in ALL_KINDS {
+        let mut env = fixed_env(kind, TargetChoice::Index(0));
+        let i1 = env.reset(1).unwrap().clone();
+        let n1 = node_bits(&env);
+        let i2 = env.reset(2).unwrap().clone();
+        let n2 = node_bits(&env);
+        assert_ne!(n1, n2, "{kind:?}: seeds 1 and 2 give the same initial wire");
+        assert!(
+            i1.inserted_mm != i2.inserted_mm || i1.bend_dir != i2.bend_dir,
+            "{kind:?}: seeds 1 and 2 give the same initial insertion and rotation"
+        );
+        // And resetting with a seed again reproduces it exactly.
+        let i1b = env.reset(1).unwrap().clone();
+        assert_eq!(i1, i1b);
+        assert_eq!(n1, node_bits(&env));
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// 3. Snapshot / restore
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn snapshot_restore_replays_bitwise() {
+    for kind in ALL_KINDS {
+        let mut env = fixed_env(kind, TargetChoice::Index(0));
+        env.reset(7).unwrap();
+        let actions = action_seq(99, 40);
+        for a in &actions[..20] {
+            env.step(*a).unwrap();
+        }
+        let snap = env.snapshot().expect("snapshot");
+        let obs_at_snap = obs_bits(&env);
+        let first = record(&mut env, &actions[20..]);
+        env.restore(&snap);
+        assert_eq!(
+            obs_bits(&env),
+            obs_at_snap,
+            "{kind:?}: observation after restore differs"
+        );
+        let second = record(&mut env, &actions[20..]);
+        for (t, (x, y)) in first.iter().zip(&second).enumerate() {
+            assert_eq!(x.0, y.0, "{kind:?}: replayed step {} info differs", t + 21);
+            assert_eq!(
+                x.1,
+                y.1,
+                "{kind:?}: replayed step {} nodes differ bitwise",
+                t + 21
+            );
+        }
+        // Restoring into a fresh env (same config) works too.
+        let mut fresh = fixed_env(kind, TargetChoice::Index(0));
+        fresh.restore(&snap);
+        let third = record(&mut fresh, &actions[20..]);
+        assert_eq!(first, third, "{kind:?}: replay in a fresh env differs");
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// 4. Threads and batch envs
+// ---------------------------------------------------------------------------------------------
+
+fn batch_actions(n_env: usize, steps: usize) -> Vec<Vec<[f64; 2]>> {
+    let mut rng = SplitMix64::new(0xBA7C4);
+    (0..steps)
+        .map(|_| (0..n_env).map(|_| biased_action(&mut rng)).collect())
+        .collect()
+}
+
+fn run_batch(
+    cfg: &SimConfig,
+    scenario: &Scenario,
+    n: usize,
+    actions: &[Vec<[f64; 2]>],
+) -> (Vec<StepInfo>, Vec<BatchStep>) {
+    let mut b = BatchEnv::new(cfg.clone(), scenario.clone(), n, Autoreset::SameStep).unwrap();
+    let r = b.reset(1234).unwrap();
+    let steps = actions.iter().map(|a| b.step(a).unwrap()).collect();
+    (r, steps)
+}
+
+fn assert_batch_eq(x: &[BatchStep], y: &[BatchStep], what: &str) {
+    assert_eq!(x.len(), y.len());
+    for (t, (p, q)) in x.iter().zip(y).enumerate() {
+        assert_eq!(p.infos, q.infos, "{what}: step {t} infos differ");
+        let pb: Vec<u32> = p.obs.iter().map(|v| v.to_bits()).collect();
+        let qb: Vec<u32> = q.obs.iter().map(|v| v.to_bits()).collect();
+        assert_eq!(pb, qb, "{what}: step {t} obs differ bitwise");
+        let fb = |f: &Vec<Option<Vec<f32>>>| {
+            f.iter()
+                .map(|o| {
+                    o.as_ref()
+                        .map(|v| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>())
+                })
+                .collect::<Vec<_>>()
+        };
+        assert_eq!(
+            fb(&p.final_obs),
+            fb(&q.final_obs),
+            "{what}: step {t} final obs differ"
+        );
+    }
+}
+
+#[test]
+fn batch_is_independent_of_thread_count() {
+    let n = 8;
+    let scenario = Scenario::fixed(generate(AnatomyKind::Coronary, None), TargetChoice::Random);
+    let actions = batch_actions(n, 40);
+    // A short step limit so that autoresets happen inside the 40 steps.
+    let mut cfg = SimConfig::default();
+    cfg.episode.max_steps = 15;
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap()
+        .install(|| run_batch(&cfg, &scenario, n, &actions));
+    let two = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .unwrap()
+        .install(|| run_batch(&cfg, &scenario, n, &actions));
+    let resets: usize = one
+        .1
+        .iter()
+        .map(|s| s.final_obs.iter().filter(|f| f.is_some()).count())
+        .sum();
+    assert!(
+        resets >= n,
+        "expected autoresets within 40 steps, got {resets}"
+    );
+    assert_eq!(one.0, two.0, "reset infos differ between 1 and 2 threads");
+    assert_batch_eq(&one.1, &two.1, "1 vs 2 threads");
+    assert_eq!(one.1[0].obs.len(), n * OBS_DIM);
+}
+
+#[test]
+fn batch_equals_independent_envs() {
+    let n = 4;
+    let base = 1234;
+    let scenario = Scenario::Randomized {
+        kinds: ALL_KINDS.to_vec(),
+        target: TargetChoice::Random,
+    };
+    let actions = batch_actions(n, 30);
+    let mut cfg = SimConfig::default();
+    cfg.episode.max_steps = 12;
+    let (reset_infos, steps) = run_batch(&cfg, &scenario, n, &actions);
+    let mut envs: Vec<Env> = (0..n)
+        .map(|_| Env::new(cfg.clone(), scenario.clone()).unwrap())
+        .collect();
+    let mut episodes = vec![0u64; n];
+    for (i, env) in envs.iter_mut().enumerate() {
+        let info = env.reset(episode_seed(base, i, 0)).unwrap();
+        assert_eq!(
+            *info, reset_infos[i],
+            "env {i}: reset info differs from the batch"
+        );
+    }
+    let mut resets = 0;
+    for (t, acts) in actions.iter().enumerate() {
+        for (i, env) in envs.iter_mut().enumerate() {
+            let info = env.step(acts[i]).unwrap().clone();
+            assert_eq!(
+                info, steps[t].infos[i],
+                "step {t} env {i}: info differs from the batch"
+            );
+            let mut obs = obs_bits(env);
+            if info.end != EndReason::Running {
+                let fin = steps[t].final_obs[i]
+                    .as_ref()
+                    .expect("batch must autoreset an ended env");
+                assert_eq!(
+                    obs,
+                    fin.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+                    "step {t} env {i}: final obs differs"
+                );
+                episodes[i] += 1;
+                resets += 1;
+                env.reset(episode_seed(base, i, episodes[i])).unwrap();
+                obs = obs_bits(env);
+            } else {
+                assert!(steps[t].final_obs[i].is_none());
+            }
+            let batch_obs: Vec<u32> = steps[t].obs[i * OBS_DIM..(i + 1) * OBS_DIM]
+                .iter()
+                .map(|v| v.to_bits())
+                .collect();
+            assert_eq!(
+                obs, batch_obs,
+                "step {t} env {i}: obs differs from the batch"
+            );
+        }
+    }
+    assert!(
+        resets >= n,
+        "expected every env to autoreset at least once, got {resets}"
+    );
+    eprintln!(
+        "batch_equals_independent_envs: {resets} autoresets in {} steps × {n} envs",
+        actions.len()
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// 5. Episode contract
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn reset_starts_a_running_episode() {
+    for kind in ALL_KINDS {
+        let mut env = fixed_env(kind, TargetChoice::Random);
+        assert!(
+            env.step([1.0, 0.0]).is_err(),
+            "stepping before reset must be an error"
+        );
+        for seed in 0..3 {
+            let info = env.reset(seed).unwrap();
+            assert_eq!(info.step, 0);
+            assert_eq!(info.end, EndReason::Running);
+            assert_eq!(info.contact_steps, 0);
+        }
+    }
+}
+
+#[test]
+fn out_of_range_actions_are_clipped() {
+    for kind in ALL_KINDS {
+        let mut a = fixed_env(kind, TargetChoice::Index(0));
+        let mut b = fixed_env(kind, TargetChoice::Index(0));
+        a.reset(5).unwrap();
+        b.reset(5).unwrap();
+        let raw: [[f64; 2]; 5] = [
+            [3.0, -7.5],
+            [1.0000001, 0.3],
+            [-0.2, 1e9],
+            [-5.0, -0.5],
+            [2.0, 2.0],
+        ];
+        for (t, r) in raw.iter().enumerate() {
+            let clipped = [r[0].clamp(-1.0, 1.0), r[1].clamp(-1.0, 1.0)];
+            let ia = a.step(*r).unwrap().clone();
+            let ib = b.step(clipped).unwrap().clone();
+            assert_eq!(
+                ia, ib,
+                "{kind:?} step {t}: action {r:?} differs from its clipped {clipped:?}"
+            );
+            assert_eq!(node_bits(&a), node_bits(&b));
+        }
+    }
+}
+
+#[test]
+fn non_finite_actions_are_errors() {
+    let mut env = fixed_env(AnatomyKind::Coronary, TargetChoice::Index(0));
+    env.reset(3).unwrap();
+    let before = env.info().unwrap().clone();
+    let nodes = node_bits(&env);
+    for bad in [
+        [f64::NAN, 0.0],
+        [0.0, f64::NAN],
+        [f64::INFINITY, 0.0],
+        [0.0, f64::NEG_INFINITY],
+    ] {
+        let r = env.step(bad);
+        assert!(
+            matches!(r, Err(SimError::InvalidAction(_))),
+            "action {bad:?} gave {r:?}"
+        );
+    }
+    // A rejected action leaves the state untouched.
+    assert_eq!(*env.info().unwrap(), before);
+    assert_eq!(node_bits(&env), nodes);
+    assert_eq!(env.step([0.5, 0.0]).unwrap().step, 1);
+}
+
+#[test]
+fn stepping_after_the_end_is_an_error() {
+    let mut cfg = SimConfig::default();
+    cfg.episode.max_steps = 5;
+    let mut env = Env::new(
+        cfg,
+        Scenario::fixed(generate(AnatomyKind::Carotid, None), TargetChoice::Index(0)),
+    )
+    .unwrap();
+    env.reset(11).unwrap();
+    let mut last = EndReason::Running;
+    for t in 1..=5 {
+        let info = env.step([0.3, 0.1]).unwrap();
+        assert_eq!(info.step, t);
+        last = info.end;
+        if last != EndReason::Running {
+            break;
+        }
+    }
+    assert_ne!(
+        last,
+        EndReason::Running,
+        "episode must end by max_steps = 5"
+    );
+    assert!(
+        env.step([0.3, 0.1]).is_err(),
+        "stepping after {last:?} must be an error"
+    );
+    // Reset recovers.
+    assert_eq!(env.reset(12).unwrap().end, EndReason::Running);
+    assert!(env.step([0.3, 0.1]).is_ok());
+}
+
+#[test]
+fn inserted_length_and_contact_counter_invariants() {
+    let mut total_contacts = 0;
+    for kind in ALL_KINDS {
+        let mut env = fixed_env(kind, TargetChoice::Random);
+        let min = env.config().episode.min_inserted_mm;
+        let max = env.config().episode.max_inserted_mm;
+        let mut rng = SplitMix64::new(77);
+        let mut seed = 100;
+        let mut prev = env.reset(seed).unwrap().clone();
+        let mut contacts = 0;
+        let mut at_min = 0;
+        for t in 0..600 {
+            // Phases: pull back hard (to hit the lower limit), then random, biased forward.
+            let a = if (t / 50) % 3 == 0 {
+                [-1.0, rng.range(-1.0, 1.0)]
+            } else {
+                biased_action(&mut rng)
+            };
+            let info = env.step(a).unwrap().clone();
+            assert!(
+                info.inserted_mm >= min - 1e-9,
+                "{kind:?} seed {seed} step {}: inserted {} < min {min}",
+                info.step,
+                info.inserted_mm
+            );
+            assert!(info.inserted_mm <= max + 1e-9);
+            if info.inserted_mm <= min + 1e-6 {
+                at_min += 1;
+            }
+            assert_eq!(info.step, prev.step + 1);
+            assert!(
+                info.contact_steps >= prev.contact_steps,
+                "contact_steps decreased"
+            );
+            assert_eq!(
+                info.contact_steps,
+                prev.contact_steps + u32::from(info.contact),
+                "{kind:?} seed {seed} step {}: contact_steps {} -> {} with contact = {}",
+                info.step,
+                prev.contact_steps,
+                info.contact_steps,
+                info.contact
+            );
+            contacts += u32::from(info.contact);
+            let obs = env.observation().unwrap().to_flat();
+            assert_eq!(obs.len(), OBS_DIM);
+            assert!(
+                obs.iter().all(|v| v.is_finite()),
+                "{kind:?} seed {seed} step {}: non-finite observation {obs:?}",
+                info.step
+            );
+            let mut buf = vec![0f32; OBS_DIM];
+            env.observation_into(&mut buf).unwrap();
+            assert_eq!(buf, obs);
+            if info.end != EndReason::Running {
+                seed += 1;
+                prev = env.reset(seed).unwrap().clone();
+                assert_eq!(prev.contact_steps, 0);
+            } else {
+                prev = info;
+            }
+        }
+        assert!(
+            at_min > 0,
+            "{kind:?}: the lower insertion limit was never reached"
+        );
+        eprintln!(
+            "{kind:?}: {contacts} contact steps of 600, {at_min} steps at the lower insertion limit"
+        );
+        total_contacts += contacts;
+    }
+    // The counter check above must not be vacuous.
+    assert!(total_contacts > 0, "no wall contact in 1800 random steps");
+}
+
+#[test]
+fn randomized_scenario_resets_and_steps() {
+    let scenario = Scenario::Randomized {
+        kinds: ALL_KINDS.to_vec(),
+        target: TargetChoice::Random,
+    };
+    let mut env = Env::new(SimConfig::default(), scenario).unwrap();
+    let mut names = Vec::new();
+    for seed in 1u64..=9 {
+        let info = env.reset(seed).unwrap().clone();
+        assert_eq!(info.step, 0);
+        assert_eq!(info.end, EndReason::Running);
+        names.push(env.world().unwrap().anatomy.name.clone());
+        for t in 1..=20 {
+            let info = env.step([0.6, 0.2]).unwrap().clone();
+            assert_eq!(info.step, t);
+            assert!(
+                env.observation()
+                    .unwrap()
+                    .to_flat()
+                    .iter()
+                    .all(|v| v.is_finite())
+            );
+            if info.end != EndReason::Running {
+                break;
+            }
+        }
+    }
+    eprintln!("randomized scenario anatomies for seeds 1..=9: {names:?}");
+    let mut kinds = names.clone();
+    kinds.sort();
+    kinds.dedup();
+    assert_eq!(
+        kinds.len(),
+        3,
+        "seeds 1..=9 should draw all three anatomy kinds, got {names:?}"
+    );
+}
+
+// ---------------------------------------------------------------------------------------------
+// 6. Config errors
+// ---------------------------------------------------------------------------------------------
+
+#[test]
+fn unknown_config_key_is_a_parse_error_naming_it() {
+    match SimConfig::from_toml_str("[episode]\nbogus = 1\n") {
+        Err(SimError::ConfigParse { message, .. }) => assert!(
+            message.contains("bogus"),
+            "message does not name the key: {message}"
+        ),
+        other => panic!("expected ConfigParse, got {other:?}"),
+    }
+}
+
+#[test]
+fn negative_translation_is_invalid_config_naming_the_field() {
+    match SimConfig::from_toml_str("[episode]\nmax_translate_mm = -1.0\n") {
+        Err(SimError::InvalidConfig(msg)) => assert!(
+            msg.contains("max_translate_mm"),
+            "message does not name the field: {msg}"
+        ),
+        other => panic!("expected InvalidConfig, got {other:?}"),
+    }
+    let mut cfg = SimConfig::default();
+    cfg.episode.max_translate_mm = -3.0;
+    match Env::new(
+        cfg,
+        Scenario::fixed(
+            generate(AnatomyKind::Coronary, None),
+            TargetChoice::Index(0),
+        ),
+    ) {
+        Err(SimError::InvalidConfig(msg)) => assert!(msg.contains("max_translate_mm"), "{msg}"),
+        Err(e) => panic!("expected InvalidConfig, got {e:?}"),
+        Ok(_) => panic!("Env::new accepted a negative max_translate_mm"),
+    }
+}
+
+#[test]
+fn default_toml_equals_default_config() {
+    let parsed = SimConfig::from_toml_str(vlpr_sim::config::DEFAULT_TOML).unwrap();
+    assert_eq!(parsed, SimConfig::default());
+}
