@@ -2,10 +2,20 @@
 # `make demo` runs the main job on the shipped defaults.
 SHELL := /bin/bash
 CARGO ?= cargo
+PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
+DEPS_STAMP := $(VENV)/.deps-stamp
 
-.PHONY: test demo rust-test rust-lint toolchain bench clean
+# Python side (py/vlpr_bridge, tests/python). `make test` creates .venv/ from scratch, installs
+# requirements-dev.txt into it and builds the native module with `maturin develop --release`.
+# torch decision: the CPU-only torch index is not reachable from these machines (only PyPI is), so
+# torch comes from PyPI as its CUDA build with the nvidia-* wheels: `pip install torch` alone took
+# 73 s and 5.3 GB from an empty pip cache here; the whole requirements-dev.txt 2 min 6 s. A
+# `--no-deps` torch without the nvidia wheels does not import (libcudart/libcublasLt missing), so
+# there is no smaller install. pip's cache (~/.cache/pip) makes a rebuilt venv much faster.
+
+.PHONY: test demo rust-test rust-lint toolchain bench clean venv py-develop py-stubtest py-test py-bench
 
 toolchain:
 	@command -v $(CARGO) >/dev/null || { echo "cargo not found: install Rust (rustup) first"; exit 1; }
@@ -20,7 +30,27 @@ rust-test: toolchain
 	$(CARGO) build --workspace --release --all-targets
 	$(CARGO) test --workspace --release
 
-test: rust-lint rust-test
+$(DEPS_STAMP): requirements-dev.txt
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -r requirements-dev.txt
+	touch $@
+
+venv: $(DEPS_STAMP)
+
+py-develop: venv toolchain
+	VIRTUAL_ENV=$(abspath $(VENV)) PATH="$(abspath $(VENV))/bin:$$PATH" $(VENV)/bin/maturin develop --release -m py/vlpr_bridge/Cargo.toml
+
+py-stubtest: py-develop
+	$(PY) -m mypy.stubtest vlpr_bridge._native
+
+py-test: py-develop
+	$(PY) -m pytest tests/python
+
+py-bench: py-develop
+	$(PY) -m vlpr_bridge.bench --envs 16 --steps 5000
+
+# Rust tests first, then the Python suite (which includes the stub check).
+test: rust-lint rust-test py-test
 	@echo "all tests passed"
 
 demo: toolchain

@@ -15,7 +15,8 @@ pub struct PyAnatomy {
 }
 
 pub fn parse_kind(kind: &str) -> PyResult<AnatomyKind> {
-    kind.parse::<AnatomyKind>().map_err(|e| BridgeError::Config(e.to_string()).into())
+    kind.parse::<AnatomyKind>()
+        .map_err(|e| BridgeError::Config(e.to_string()).into())
 }
 
 #[pymethods]
@@ -25,13 +26,17 @@ impl PyAnatomy {
     #[pyo3(signature = (kind, *, seed=None))]
     fn generate(kind: &str, seed: Option<u64>) -> PyResult<Self> {
         let k = parse_kind(kind)?;
-        Ok(Self { inner: Arc::new(vlpr_sim::anatomy::generate(k, seed)) })
+        Ok(Self {
+            inner: Arc::new(vlpr_sim::anatomy::generate(k, seed)),
+        })
     }
 
     /// Parses vlpr-anatomy JSON text.
     #[staticmethod]
     fn from_json(text: &str) -> PyResult<Self> {
-        Ok(Self { inner: Arc::new(Anatomy::from_json_str(text).map_err(BridgeError::from)?) })
+        Ok(Self {
+            inner: Arc::new(Anatomy::from_json_str(text).map_err(BridgeError::from)?),
+        })
     }
 
     /// The anatomy as vlpr-anatomy JSON text.
@@ -65,12 +70,21 @@ impl PyAnatomy {
 
     /// Centreline points of a branch, mm, `[K, 3]` float64.
     fn branch_points_mm(&self, branch: usize) -> PyResult<Vec<[f64; 3]>> {
-        let b = self.inner.branches.get(branch).ok_or_else(|| BridgeError::Input(format!("branch index {branch} out of range")))?;
+        let b = self
+            .inner
+            .branches
+            .get(branch)
+            .ok_or_else(|| BridgeError::Input(format!("branch index {branch} out of range")))?;
         Ok(b.points_mm.iter().map(|p| [p.x, p.y, p.z]).collect())
     }
 
     fn __repr__(&self) -> String {
-        format!("Anatomy(name={:?}, branches={}, targets={:?})", self.inner.name, self.inner.branches.len(), self.target_names())
+        format!(
+            "Anatomy(name={:?}, branches={}, targets={:?})",
+            self.inner.name,
+            self.inner.branches.len(),
+            self.target_names()
+        )
     }
 }
 

@@ -21,13 +21,17 @@ impl PySimConfig {
     /// Parses TOML text; unknown keys and bad values raise `InvalidConfig`.
     #[staticmethod]
     fn from_toml(text: &str) -> PyResult<Self> {
-        Ok(Self { inner: vlpr_sim::SimConfig::from_toml_str(text).map_err(BridgeError::from)? })
+        Ok(Self {
+            inner: vlpr_sim::SimConfig::from_toml_str(text).map_err(BridgeError::from)?,
+        })
     }
 
     /// Loads a TOML file.
     #[staticmethod]
     fn from_file(path: std::path::PathBuf) -> PyResult<Self> {
-        Ok(Self { inner: vlpr_sim::SimConfig::from_file(path).map_err(BridgeError::from)? })
+        Ok(Self {
+            inner: vlpr_sim::SimConfig::from_file(path).map_err(BridgeError::from)?,
+        })
     }
 
     /// The configuration as JSON text.
@@ -54,7 +58,12 @@ impl PySimConfig {
     }
 
     fn __repr__(&self) -> String {
-        format!("SimConfig(max_steps={}, max_translate_mm={}, max_rotate_deg={})", self.max_steps(), self.max_translate_mm(), self.max_rotate_deg())
+        format!(
+            "SimConfig(max_steps={}, max_translate_mm={}, max_rotate_deg={})",
+            self.max_steps(),
+            self.max_translate_mm(),
+            self.max_rotate_deg()
+        )
     }
 }
 
@@ -75,13 +84,17 @@ impl PyRewardConfig {
     /// Parses TOML text (sections may be omitted); errors raise `InvalidConfig`.
     #[staticmethod]
     fn from_toml(text: &str) -> PyResult<Self> {
-        Ok(Self { inner: vlpr_reward::RewardConfig::from_toml_str(text).map_err(BridgeError::from)? })
+        Ok(Self {
+            inner: vlpr_reward::RewardConfig::from_toml_str(text).map_err(BridgeError::from)?,
+        })
     }
 
     /// Loads a TOML file.
     #[staticmethod]
     fn from_file(path: std::path::PathBuf) -> PyResult<Self> {
-        Ok(Self { inner: vlpr_reward::RewardConfig::from_file(path).map_err(BridgeError::from)? })
+        Ok(Self {
+            inner: vlpr_reward::RewardConfig::from_file(path).map_err(BridgeError::from)?,
+        })
     }
 
     /// Terminal bonus on success.
@@ -118,7 +131,8 @@ impl PyRenderConfig {
     /// Parses a JSON object of fields (others keep their defaults); errors raise `InvalidConfig`.
     #[staticmethod]
     fn from_json(text: &str) -> PyResult<Self> {
-        let inner: vlpr_sim::render::RenderConfig = serde_json::from_str(text).map_err(|e| BridgeError::Config(format!("render config: {e}")))?;
+        let inner: vlpr_sim::render::RenderConfig = serde_json::from_str(text)
+            .map_err(|e| BridgeError::Config(format!("render config: {e}")))?;
         inner.validate().map_err(BridgeError::from)?;
         Ok(Self { inner })
     }

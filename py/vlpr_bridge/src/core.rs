@@ -11,7 +11,10 @@
 
 use std::sync::Arc;
 
-use vlpr_reward::{ContextSource, OracleLabeller, Phase, RewardConfig, RuleClassifier, RuleInput, StepReward, step_reward};
+use vlpr_reward::{
+    ContextSource, OracleLabeller, Phase, RewardConfig, RuleClassifier, RuleInput, StepReward,
+    step_reward,
+};
 use vlpr_sim::anatomy::Anatomy;
 use vlpr_sim::expert::Expert;
 use vlpr_sim::features::{OBS_DIM, Observation};
@@ -41,7 +44,9 @@ impl Context {
             "oracle" => Ok(Self::Oracle),
             "rule" => Ok(Self::Rule),
             "external" | "model" => Ok(Self::External),
-            _ => Err(BridgeError::Config(format!("unknown context `{s}` (expected static, oracle, rule or external)"))),
+            _ => Err(BridgeError::Config(format!(
+                "unknown context `{s}` (expected static, oracle, rule or external)"
+            ))),
         }
     }
 
@@ -167,9 +172,15 @@ impl Slot {
         let prev = env.info()?.clone();
         let (source, probs) = match ctx {
             Context::Static => (ContextSource::Static, [0.0; 4]),
-            Context::Oracle | Context::Rule => (ContextSource::Probabilities(self.probs), self.probs),
+            Context::Oracle | Context::Rule => {
+                (ContextSource::Probabilities(self.probs), self.probs)
+            }
             Context::External => {
-                let p = external.ok_or_else(|| BridgeError::Input("context `external` needs probabilities with every step".into()))?;
+                let p = external.ok_or_else(|| {
+                    BridgeError::Input(
+                        "context `external` needs probabilities with every step".into(),
+                    )
+                })?;
                 (ContextSource::Probabilities(p), p)
             }
         };
@@ -190,7 +201,16 @@ impl Slot {
             self.on_reset(env, ctx, &mut obs)?;
             reset = true;
         }
-        Ok(StepOut { info, reward, probs, oracle, rule, obs, final_obs, reset })
+        Ok(StepOut {
+            info,
+            reward,
+            probs,
+            oracle,
+            rule,
+            obs,
+            final_obs,
+            reset,
+        })
     }
 
     /// The scripted expert's action for the current state.
@@ -199,8 +219,13 @@ impl Slot {
     }
 
     fn renderer(&mut self, env: &Env, cfg: &RenderConfig) -> BResult<&Renderer> {
-        let world = env.world().ok_or_else(|| BridgeError::Input("env used before reset".into()))?;
-        let stale = self.renderer.as_ref().is_none_or(|(a, _)| !Arc::ptr_eq(a, &world.anatomy));
+        let world = env
+            .world()
+            .ok_or_else(|| BridgeError::Input("env used before reset".into()))?;
+        let stale = self
+            .renderer
+            .as_ref()
+            .is_none_or(|(a, _)| !Arc::ptr_eq(a, &world.anatomy));
         if stale {
             let r = Renderer::new(&world.anatomy, cfg)?;
             self.renderer = Some((world.anatomy.clone(), r));
@@ -214,22 +239,39 @@ impl Slot {
     /// Renders the full frame of the current state.
     pub fn frame(&mut self, env: &Env, cfg: &RenderConfig) -> BResult<Image> {
         let seed = u64::from(env.info()?.step);
-        let wire = env.wire().ok_or_else(|| BridgeError::Input("env used before reset".into()))?;
+        let wire = env
+            .wire()
+            .ok_or_else(|| BridgeError::Input("env used before reset".into()))?;
         let nodes = wire.nodes_mm().to_vec();
         let radius = wire.radius_mm();
         let mut frame = std::mem::take(&mut self.frame);
         let r = self.renderer(env, cfg)?;
         let res = r.frame(&nodes, radius, seed, &mut frame);
-        let out = (frame.pixels.clone(), frame.mask.clone(), frame.tip_px, frame.size_px);
+        let out = (
+            frame.pixels.clone(),
+            frame.mask.clone(),
+            frame.tip_px,
+            frame.size_px,
+        );
         self.frame = frame;
         res?;
         Ok(out)
     }
 
     /// Renders the tip crop I_t of the current state into `out` (side² bytes); returns the tip pixel.
-    pub fn crop_into(&mut self, env: &Env, cfg: &RenderConfig, out: &mut [u8]) -> BResult<[f64; 2]> {
-        let seed = env.episode_seed().unwrap_or(0).wrapping_add(u64::from(env.info()?.step));
-        let wire = env.wire().ok_or_else(|| BridgeError::Input("env used before reset".into()))?;
+    pub fn crop_into(
+        &mut self,
+        env: &Env,
+        cfg: &RenderConfig,
+        out: &mut [u8],
+    ) -> BResult<[f64; 2]> {
+        let seed = env
+            .episode_seed()
+            .unwrap_or(0)
+            .wrapping_add(u64::from(env.info()?.step));
+        let wire = env
+            .wire()
+            .ok_or_else(|| BridgeError::Input("env used before reset".into()))?;
         let nodes = wire.nodes_mm().to_vec();
         let radius = wire.radius_mm();
         let mut crop = std::mem::take(&mut self.crop);
@@ -239,7 +281,11 @@ impl Slot {
             out.copy_from_slice(&crop.pixels);
             Ok(crop.tip_px)
         } else {
-            Err(BridgeError::Config(format!("crop has {} pixels, expected {}", crop.pixels.len(), out.len())))
+            Err(BridgeError::Config(format!(
+                "crop has {} pixels, expected {}",
+                crop.pixels.len(),
+                out.len()
+            )))
         };
         self.crop = crop;
         res?;

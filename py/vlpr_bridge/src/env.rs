@@ -19,7 +19,13 @@ use crate::core::{Context, Slot, StepOut};
 use crate::errors::{BResult, BridgeError, detached};
 
 /// Names of the end reasons, indexed by the `end` code in batch infos.
-pub const END_REASONS: [&str; 5] = ["running", "success", "step_limit", "unsafe_force", "unsafe_penetration"];
+pub const END_REASONS: [&str; 5] = [
+    "running",
+    "success",
+    "step_limit",
+    "unsafe_force",
+    "unsafe_penetration",
+];
 
 fn end_code(e: EndReason) -> u8 {
     match e {
@@ -32,7 +38,11 @@ fn end_code(e: EndReason) -> u8 {
 }
 
 /// Builds a scenario from the Python arguments.
-fn scenario(anatomy: Option<&Bound<'_, PyAny>>, kinds: Option<Vec<String>>, target: Option<&Bound<'_, PyAny>>) -> PyResult<Scenario> {
+fn scenario(
+    anatomy: Option<&Bound<'_, PyAny>>,
+    kinds: Option<Vec<String>>,
+    target: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Scenario> {
     let fixed = match anatomy {
         None => None,
         Some(a) => {
@@ -41,7 +51,9 @@ fn scenario(anatomy: Option<&Bound<'_, PyAny>>, kinds: Option<Vec<String>>, targ
             } else if let Ok(s) = a.extract::<String>() {
                 Some(Arc::new(vlpr_sim::anatomy::generate(parse_kind(&s)?, None)))
             } else {
-                return Err(BridgeError::Input("anatomy must be an Anatomy or a kind name".into()).into());
+                return Err(
+                    BridgeError::Input("anatomy must be an Anatomy or a kind name".into()).into(),
+                );
             }
         }
     };
@@ -53,22 +65,43 @@ fn scenario(anatomy: Option<&Bound<'_, PyAny>>, kinds: Option<Vec<String>>, targ
                 TargetChoice::Index(i)
             } else if let Ok(name) = t.extract::<String>() {
                 let Some(a) = &fixed else {
-                    return Err(BridgeError::Config("a target name needs a fixed anatomy; use an index with kinds".into()).into());
+                    return Err(BridgeError::Config(
+                        "a target name needs a fixed anatomy; use an index with kinds".into(),
+                    )
+                    .into());
                 };
-                TargetChoice::Index(a.target_index(&name).ok_or_else(|| BridgeError::Config(format!("anatomy {:?} has no target {name:?}", a.name)))?)
+                TargetChoice::Index(a.target_index(&name).ok_or_else(|| {
+                    BridgeError::Config(format!("anatomy {:?} has no target {name:?}", a.name))
+                })?)
             } else {
-                return Err(BridgeError::Input("target must be an int, a name or None".into()).into());
+                return Err(
+                    BridgeError::Input("target must be an int, a name or None".into()).into(),
+                );
             }
         }
     };
     match (fixed, kinds) {
-        (Some(_), Some(_)) => Err(BridgeError::Config("give either anatomy or kinds, not both".into()).into()),
-        (Some(a), None) => Ok(Scenario::Fixed { anatomy: a, target: choice }),
-        (None, Some(k)) => {
-            let kinds = k.iter().map(|s| parse_kind(s)).collect::<PyResult<Vec<_>>>()?;
-            Ok(Scenario::Randomized { kinds, target: choice })
+        (Some(_), Some(_)) => {
+            Err(BridgeError::Config("give either anatomy or kinds, not both".into()).into())
         }
-        (None, None) => Err(BridgeError::Config("give an anatomy (Anatomy or kind name) or kinds".into()).into()),
+        (Some(a), None) => Ok(Scenario::Fixed {
+            anatomy: a,
+            target: choice,
+        }),
+        (None, Some(k)) => {
+            let kinds = k
+                .iter()
+                .map(|s| parse_kind(s))
+                .collect::<PyResult<Vec<_>>>()?;
+            Ok(Scenario::Randomized {
+                kinds,
+                target: choice,
+            })
+        }
+        (None, None) => Err(BridgeError::Config(
+            "give an anatomy (Anatomy or kind name) or kinds".into(),
+        )
+        .into()),
     }
 }
 
@@ -76,7 +109,15 @@ fn opt_or_none(v: Option<f64>) -> f64 {
     v.unwrap_or(f64::NAN)
 }
 
-fn info_dict<'py>(py: Python<'py>, info: &StepInfo, reward: Option<&StepReward>, probs: [f64; 4], oracle: usize, rule: usize, target: usize) -> PyResult<Bound<'py, PyDict>> {
+fn info_dict<'py>(
+    py: Python<'py>,
+    info: &StepInfo,
+    reward: Option<&StepReward>,
+    probs: [f64; 4],
+    oracle: usize,
+    rule: usize,
+    target: usize,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("step", info.step)?;
     d.set_item("tip_mm", PyArray1::from_slice(py, &info.tip_mm))?;
@@ -108,7 +149,8 @@ fn info_dict<'py>(py: Python<'py>, info: &StepInfo, reward: Option<&StepReward>,
         Some(r) => (r.phi.0, r.xi, r.shaping, r.terminal),
         None => ([[0.0; 2]; 2], 0.0, 0.0, 0.0),
     };
-    let phi = Array2::from_shape_vec((2, 2), phi.iter().flatten().copied().collect()).map_err(|e| BridgeError::Panic(e.to_string()))?;
+    let phi = Array2::from_shape_vec((2, 2), phi.iter().flatten().copied().collect())
+        .map_err(|e| BridgeError::Panic(e.to_string()))?;
     d.set_item("phi", phi.into_pyarray(py))?;
     d.set_item("xi", xi)?;
     d.set_item("shaping", shaping)?;
@@ -125,7 +167,11 @@ struct Common {
     render: RenderConfig,
 }
 
-fn common(context: &str, reward_config: Option<PyRef<'_, PyRewardConfig>>, render_config: Option<PyRef<'_, PyRenderConfig>>) -> PyResult<Common> {
+fn common(
+    context: &str,
+    reward_config: Option<PyRef<'_, PyRewardConfig>>,
+    render_config: Option<PyRef<'_, PyRenderConfig>>,
+) -> PyResult<Common> {
     Ok(Common {
         ctx: Context::parse(context)?,
         reward: reward_config.map(|r| r.inner.clone()).unwrap_or_default(),
@@ -134,11 +180,13 @@ fn common(context: &str, reward_config: Option<PyRef<'_, PyRewardConfig>>, rende
 }
 
 fn probs_row(p: &[f64]) -> BResult<[f64; 4]> {
-    <[f64; 4]>::try_from(p).map_err(|_| BridgeError::Input(format!("probabilities need 4 entries, got {}", p.len())))
+    <[f64; 4]>::try_from(p)
+        .map_err(|_| BridgeError::Input(format!("probabilities need 4 entries, got {}", p.len())))
 }
 
 fn action_of(a: &[f64]) -> BResult<[f64; 2]> {
-    let a = <[f64; 2]>::try_from(a).map_err(|_| BridgeError::Input(format!("an action has 2 entries, got {}", a.len())))?;
+    let a = <[f64; 2]>::try_from(a)
+        .map_err(|_| BridgeError::Input(format!("an action has 2 entries, got {}", a.len())))?;
     if !a.iter().all(|v| v.is_finite()) {
         return Err(BridgeError::Input(format!("action {a:?} is not finite")));
     }
@@ -170,11 +218,19 @@ impl PyEnv {
         let c = common(context, reward_config, render_config)?;
         let cfg: SimConfig = sim_config.map(|s| s.inner.clone()).unwrap_or_default();
         let env = Env::new(cfg, sc).map_err(BridgeError::from)?;
-        Ok(Self { env, slot: Slot::new(&c.reward), c })
+        Ok(Self {
+            env,
+            slot: Slot::new(&c.reward),
+            c,
+        })
     }
 
     /// Starts an episode; returns (obs float32 [OBS_DIM], info).
-    fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyDict>)> {
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: u64,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyDict>)> {
         let (env, slot, ctx) = (&mut self.env, &mut self.slot, self.c.ctx);
         let (obs, info) = detached(py, move || {
             env.reset(seed)?;
@@ -183,7 +239,15 @@ impl PyEnv {
             Ok((obs, env.info()?.clone()))
         })?;
         let target = self.env.world().map_or(0, |w| w.target());
-        let d = info_dict(py, &info, None, [0.0; 4], self.slot.oracle_label().index(), self.slot.rule_label().index(), target)?;
+        let d = info_dict(
+            py,
+            &info,
+            None,
+            [0.0; 4],
+            self.slot.oracle_label().index(),
+            self.slot.rule_label().index(),
+            target,
+        )?;
         Ok((obs.into_pyarray(py), d))
     }
 
@@ -196,19 +260,46 @@ impl PyEnv {
         py: Python<'py>,
         action: PyArrayLike1<'py, f64, AllowTypeChange>,
         probs: Option<PyArrayLike1<'py, f64, AllowTypeChange>>,
-    ) -> PyResult<(Bound<'py, PyArray1<f32>>, f64, bool, bool, Bound<'py, PyDict>)> {
-        let a = action_of(action.as_slice().map_err(|e| BridgeError::Input(e.to_string()))?)?;
+    ) -> PyResult<(
+        Bound<'py, PyArray1<f32>>,
+        f64,
+        bool,
+        bool,
+        Bound<'py, PyDict>,
+    )> {
+        let a = action_of(
+            action
+                .as_slice()
+                .map_err(|e| BridgeError::Input(e.to_string()))?,
+        )?;
         let p = match &probs {
-            Some(p) => Some(probs_row(p.as_slice().map_err(|e| BridgeError::Input(e.to_string()))?)?),
+            Some(p) => Some(probs_row(
+                p.as_slice()
+                    .map_err(|e| BridgeError::Input(e.to_string()))?,
+            )?),
             None => None,
         };
         let (env, slot, c) = (&mut self.env, &mut self.slot, &self.c);
         let out: StepOut = detached(py, move || slot.step(env, a, c.ctx, p, &c.reward, None))?;
         let target = self.env.world().map_or(0, |w| w.target());
-        let d = info_dict(py, &out.info, Some(&out.reward), out.probs, out.oracle.index(), out.rule.index(), target)?;
+        let d = info_dict(
+            py,
+            &out.info,
+            Some(&out.reward),
+            out.probs,
+            out.oracle.index(),
+            out.rule.index(),
+            target,
+        )?;
         let terminated = out.info.end.is_terminal();
         let truncated = out.info.end == EndReason::StepLimit;
-        Ok((out.obs.to_vec().into_pyarray(py), out.reward.total, terminated, truncated, d))
+        Ok((
+            out.obs.to_vec().into_pyarray(py),
+            out.reward.total,
+            terminated,
+            truncated,
+            d,
+        ))
     }
 
     /// The scripted expert's action for the current state, float32 [2].
@@ -222,8 +313,18 @@ impl PyEnv {
         let (env, slot, cfg) = (&self.env, &mut self.slot, &self.c.render);
         let (pix, mask, tip, n) = detached(py, move || slot.frame(env, cfg))?;
         let d = PyDict::new(py);
-        d.set_item("pixels", Array2::from_shape_vec((n, n), pix).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py))?;
-        d.set_item("mask", Array2::from_shape_vec((n, n), mask).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py))?;
+        d.set_item(
+            "pixels",
+            Array2::from_shape_vec((n, n), pix)
+                .map_err(|e| BridgeError::Panic(e.to_string()))?
+                .into_pyarray(py),
+        )?;
+        d.set_item(
+            "mask",
+            Array2::from_shape_vec((n, n), mask)
+                .map_err(|e| BridgeError::Panic(e.to_string()))?
+                .into_pyarray(py),
+        )?;
         d.set_item("tip_px", (tip[0], tip[1]))?;
         Ok(d)
     }
@@ -238,7 +339,12 @@ impl PyEnv {
             Ok((img, env.observation()?))
         })?;
         let d = PyDict::new(py);
-        d.set_item("image", Array2::from_shape_vec((s, s), img).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py))?;
+        d.set_item(
+            "image",
+            Array2::from_shape_vec((s, s), img)
+                .map_err(|e| BridgeError::Panic(e.to_string()))?
+                .into_pyarray(py),
+        )?;
         d.set_item("s_pose", PyArray1::from_slice(py, &o.s_pose))?;
         d.set_item("g_goal", PyArray1::from_slice(py, &o.g_goal))?;
         d.set_item("s_geo", PyArray1::from_slice(py, &o.s_geo))?;
@@ -247,16 +353,23 @@ impl PyEnv {
 
     /// Wire node positions from the tip, mm, float64 [K, 3].
     fn wire_nodes_mm<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
-        let w = self.env.wire().ok_or_else(|| BridgeError::Input("env used before reset".into()))?;
+        let w = self
+            .env
+            .wire()
+            .ok_or_else(|| BridgeError::Input("env used before reset".into()))?;
         let v: Vec<f64> = w.nodes_mm().iter().flat_map(|p| [p.x, p.y, p.z]).collect();
         let n = v.len() / 3;
-        Ok(Array2::from_shape_vec((n, 3), v).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py))
+        Ok(Array2::from_shape_vec((n, 3), v)
+            .map_err(|e| BridgeError::Panic(e.to_string()))?
+            .into_pyarray(py))
     }
 
     /// The anatomy of the running episode (None before reset).
     #[getter]
     fn anatomy(&self) -> Option<PyAnatomy> {
-        self.env.world().map(|w| PyAnatomy { inner: w.anatomy.clone() })
+        self.env.world().map(|w| PyAnatomy {
+            inner: w.anatomy.clone(),
+        })
     }
 
     /// Target index of the running episode (None before reset).
@@ -274,7 +387,9 @@ impl PyEnv {
     /// The simulator configuration.
     #[getter]
     fn sim_config(&self) -> PySimConfig {
-        PySimConfig { inner: self.env.config().clone() }
+        PySimConfig {
+            inner: self.env.config().clone(),
+        }
     }
 }
 
@@ -293,7 +408,11 @@ type BatchOut = (Vec<StepOut>, Vec<usize>);
 
 impl PyBatchEnv {
     fn targets(&self) -> Vec<usize> {
-        self.batch.envs().iter().map(|e| e.world().map_or(0, |w| w.target())).collect()
+        self.batch
+            .envs()
+            .iter()
+            .map(|e| e.world().map_or(0, |w| w.target()))
+            .collect()
     }
 }
 
@@ -316,9 +435,17 @@ impl PyBatchEnv {
         let sc = scenario(anatomy, kinds, target)?;
         let c = common(context, reward_config, render_config)?;
         let cfg: SimConfig = sim_config.map(|s| s.inner.clone()).unwrap_or_default();
-        let batch = BatchEnv::new(cfg, sc, num_envs, Autoreset::Disabled).map_err(BridgeError::from)?;
+        let batch =
+            BatchEnv::new(cfg, sc, num_envs, Autoreset::Disabled).map_err(BridgeError::from)?;
         let slots = (0..num_envs).map(|_| Slot::new(&c.reward)).collect();
-        Ok(Self { batch, slots, episodes: vec![0; num_envs], base_seed: 0, autoreset, c })
+        Ok(Self {
+            batch,
+            slots,
+            episodes: vec![0; num_envs],
+            base_seed: 0,
+            autoreset,
+            c,
+        })
     }
 
     /// Number of environments.
@@ -333,25 +460,43 @@ impl PyBatchEnv {
 
     /// Resets every environment; env i's k-th episode uses `vlpr_sim::batch::episode_seed(seed, i, k)`.
     /// Returns (obs float32 [N, OBS_DIM], info dict of arrays).
-    fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<(Bound<'py, numpy::PyArray2<f32>>, Bound<'py, PyDict>)> {
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        seed: u64,
+    ) -> PyResult<(Bound<'py, numpy::PyArray2<f32>>, Bound<'py, PyDict>)> {
         let n = self.batch.len();
         let ctx = self.c.ctx;
         let (batch, slots) = (&mut self.batch, &mut self.slots);
         let obs = detached(py, move || {
             batch.reset(seed)?;
             let mut obs = vec![0f32; n * OBS_DIM];
-            obs.par_chunks_mut(OBS_DIM).zip(slots.par_iter_mut()).zip(batch.envs().par_iter()).try_for_each(|((o, s), e)| s.on_reset(e, ctx, o))?;
+            obs.par_chunks_mut(OBS_DIM)
+                .zip(slots.par_iter_mut())
+                .zip(batch.envs().par_iter())
+                .try_for_each(|((o, s), e)| s.on_reset(e, ctx, o))?;
             Ok(obs)
         })?;
         self.base_seed = seed;
         self.episodes.iter_mut().for_each(|e| *e = 0);
-        let infos: BResult<Vec<StepInfo>> = self.batch.envs().iter().map(|e| Ok(e.info()?.clone())).collect();
+        let infos: BResult<Vec<StepInfo>> = self
+            .batch
+            .envs()
+            .iter()
+            .map(|e| Ok(e.info()?.clone()))
+            .collect();
         let outs: Vec<StepOut> = infos?
             .into_iter()
             .zip(&self.slots)
             .map(|(info, s)| StepOut {
                 info,
-                reward: StepReward { phi: vlpr_reward::Phi::default(), xi: 0.0, shaping: 0.0, terminal: 0.0, total: 0.0 },
+                reward: StepReward {
+                    phi: vlpr_reward::Phi::default(),
+                    xi: 0.0,
+                    shaping: 0.0,
+                    terminal: 0.0,
+                    total: 0.0,
+                },
                 probs: [0.0; 4],
                 oracle: s.oracle_label(),
                 rule: s.rule_label(),
@@ -361,7 +506,12 @@ impl PyBatchEnv {
             })
             .collect();
         let d = batch_info(py, &outs, &self.targets())?;
-        Ok((Array2::from_shape_vec((n, OBS_DIM), obs).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py), d))
+        Ok((
+            Array2::from_shape_vec((n, OBS_DIM), obs)
+                .map_err(|e| BridgeError::Panic(e.to_string()))?
+                .into_pyarray(py),
+            d,
+        ))
     }
 
     /// Steps every environment: `actions` [N, 2]; `probs` [N, 4] is p(g | o_t) for context
@@ -375,25 +525,53 @@ impl PyBatchEnv {
         py: Python<'py>,
         actions: PyArrayLike2<'py, f64, AllowTypeChange>,
         probs: Option<PyArrayLike2<'py, f64, AllowTypeChange>>,
-    ) -> PyResult<(Bound<'py, numpy::PyArray2<f32>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyArray1<bool>>, Bound<'py, PyDict>)> {
+    ) -> PyResult<(
+        Bound<'py, numpy::PyArray2<f32>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyDict>,
+    )> {
         let n = self.batch.len();
         let a = actions.as_array();
         if a.shape() != [n, 2] {
-            return Err(BridgeError::Input(format!("actions must have shape [{n}, 2], got {:?}", a.shape())).into());
+            return Err(BridgeError::Input(format!(
+                "actions must have shape [{n}, 2], got {:?}",
+                a.shape()
+            ))
+            .into());
         }
-        let acts: Vec<[f64; 2]> = a.rows().into_iter().map(|r| action_of(&[r[0], r[1]])).collect::<BResult<_>>()?;
+        let acts: Vec<[f64; 2]> = a
+            .rows()
+            .into_iter()
+            .map(|r| action_of(&[r[0], r[1]]))
+            .collect::<BResult<_>>()?;
         let ps: Option<Vec<[f64; 4]>> = match &probs {
             None => None,
             Some(p) => {
                 let p = p.as_array();
                 if p.shape() != [n, 4] {
-                    return Err(BridgeError::Input(format!("probs must have shape [{n}, 4], got {:?}", p.shape())).into());
+                    return Err(BridgeError::Input(format!(
+                        "probs must have shape [{n}, 4], got {:?}",
+                        p.shape()
+                    ))
+                    .into());
                 }
-                Some(p.rows().into_iter().map(|r| [r[0], r[1], r[2], r[3]]).collect())
+                Some(
+                    p.rows()
+                        .into_iter()
+                        .map(|r| [r[0], r[1], r[2], r[3]])
+                        .collect(),
+                )
             }
         };
         let (base, auto) = (self.base_seed, self.autoreset);
-        let (batch, slots, episodes, c) = (&mut self.batch, &mut self.slots, &mut self.episodes, &self.c);
+        let (batch, slots, episodes, c) = (
+            &mut self.batch,
+            &mut self.slots,
+            &mut self.episodes,
+            &self.c,
+        );
         let (outs, targets): BatchOut = detached(py, move || {
             let outs = batch
                 .envs_mut()
@@ -403,14 +581,25 @@ impl PyBatchEnv {
                 .enumerate()
                 .map(|(i, ((env, slot), ep))| {
                     let seed = auto.then(|| episode_seed(base, i, *ep + 1));
-                    let out = slot.step(env, acts[i], c.ctx, ps.as_ref().map(|p| p[i]), &c.reward, seed)?;
+                    let out = slot.step(
+                        env,
+                        acts[i],
+                        c.ctx,
+                        ps.as_ref().map(|p| p[i]),
+                        &c.reward,
+                        seed,
+                    )?;
                     if out.reset {
                         *ep += 1;
                     }
                     Ok(out)
                 })
                 .collect::<BResult<Vec<_>>>()?;
-            let targets = batch.envs().iter().map(|e| e.world().map_or(0, |w| w.target())).collect();
+            let targets = batch
+                .envs()
+                .iter()
+                .map(|e| e.world().map_or(0, |w| w.target()))
+                .collect();
             Ok((outs, targets))
         })?;
         let mut obs = Vec::with_capacity(n * OBS_DIM);
@@ -419,10 +608,15 @@ impl PyBatchEnv {
         }
         let reward: Vec<f64> = outs.iter().map(|o| o.reward.total).collect();
         let terminated: Vec<bool> = outs.iter().map(|o| o.info.end.is_terminal()).collect();
-        let truncated: Vec<bool> = outs.iter().map(|o| o.info.end == EndReason::StepLimit).collect();
+        let truncated: Vec<bool> = outs
+            .iter()
+            .map(|o| o.info.end == EndReason::StepLimit)
+            .collect();
         let d = batch_info(py, &outs, &targets)?;
         Ok((
-            Array2::from_shape_vec((n, OBS_DIM), obs).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py),
+            Array2::from_shape_vec((n, OBS_DIM), obs)
+                .map_err(|e| BridgeError::Panic(e.to_string()))?
+                .into_pyarray(py),
             reward.into_pyarray(py),
             terminated.into_pyarray(py),
             truncated.into_pyarray(py),
@@ -431,13 +625,23 @@ impl PyBatchEnv {
     }
 
     /// The scripted expert's actions for the current states, float32 [N, 2].
-    fn expert_actions<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray2<f32>>> {
+    fn expert_actions<'py>(
+        &mut self,
+        py: Python<'py>,
+    ) -> PyResult<Bound<'py, numpy::PyArray2<f32>>> {
         let (batch, slots) = (&self.batch, &mut self.slots);
         let v: Vec<f32> = detached(py, move || {
-            Ok(batch.envs().par_iter().zip(slots.par_iter_mut()).flat_map_iter(|(e, s)| s.expert_action(e).map(|x| x as f32)).collect())
+            Ok(batch
+                .envs()
+                .par_iter()
+                .zip(slots.par_iter_mut())
+                .flat_map_iter(|(e, s)| s.expert_action(e).map(|x| x as f32))
+                .collect())
         })?;
         let n = v.len() / 2;
-        Ok(Array2::from_shape_vec((n, 2), v).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py))
+        Ok(Array2::from_shape_vec((n, 2), v)
+            .map_err(|e| BridgeError::Panic(e.to_string()))?
+            .into_pyarray(py))
     }
 
     /// The classifier's o_t for every env: dict(image uint8 [N, S, S], s_pose [N, 12], g_goal [N, 4],
@@ -468,22 +672,59 @@ impl PyBatchEnv {
         })?;
         let d = PyDict::new(py);
         let err = |e: numpy::ndarray::ShapeError| BridgeError::Panic(e.to_string());
-        d.set_item("image", Array3::from_shape_vec((n, s, s), img).map_err(err)?.into_pyarray(py))?;
-        d.set_item("s_pose", Array2::from_shape_vec((n, POSE_DIM), pose).map_err(err)?.into_pyarray(py))?;
-        d.set_item("g_goal", Array2::from_shape_vec((n, GOAL_DIM), goal).map_err(err)?.into_pyarray(py))?;
-        d.set_item("s_geo", Array2::from_shape_vec((n, GEO_DIM), geo).map_err(err)?.into_pyarray(py))?;
+        d.set_item(
+            "image",
+            Array3::from_shape_vec((n, s, s), img)
+                .map_err(err)?
+                .into_pyarray(py),
+        )?;
+        d.set_item(
+            "s_pose",
+            Array2::from_shape_vec((n, POSE_DIM), pose)
+                .map_err(err)?
+                .into_pyarray(py),
+        )?;
+        d.set_item(
+            "g_goal",
+            Array2::from_shape_vec((n, GOAL_DIM), goal)
+                .map_err(err)?
+                .into_pyarray(py),
+        )?;
+        d.set_item(
+            "s_geo",
+            Array2::from_shape_vec((n, GEO_DIM), geo)
+                .map_err(err)?
+                .into_pyarray(py),
+        )?;
         Ok(d)
     }
 
     /// The full frame of env `index`: dict(pixels, mask, tip_px).
     fn render_frame<'py>(&mut self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
-        let env = self.batch.envs().get(index).ok_or_else(|| BridgeError::Input(format!("env index {index} out of range")))?;
-        let slot = self.slots.get_mut(index).ok_or_else(|| BridgeError::Input(format!("env index {index} out of range")))?;
+        let env = self
+            .batch
+            .envs()
+            .get(index)
+            .ok_or_else(|| BridgeError::Input(format!("env index {index} out of range")))?;
+        let slot = self
+            .slots
+            .get_mut(index)
+            .ok_or_else(|| BridgeError::Input(format!("env index {index} out of range")))?;
         let cfg = &self.c.render;
         let (pix, mask, tip, n) = detached(py, move || slot.frame(env, cfg))?;
         let d = PyDict::new(py);
-        d.set_item("pixels", Array2::from_shape_vec((n, n), pix).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py))?;
-        d.set_item("mask", Array2::from_shape_vec((n, n), mask).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py))?;
+        d.set_item(
+            "pixels",
+            Array2::from_shape_vec((n, n), pix)
+                .map_err(|e| BridgeError::Panic(e.to_string()))?
+                .into_pyarray(py),
+        )?;
+        d.set_item(
+            "mask",
+            Array2::from_shape_vec((n, n), mask)
+                .map_err(|e| BridgeError::Panic(e.to_string()))?
+                .into_pyarray(py),
+        )?;
         d.set_item("tip_px", (tip[0], tip[1]))?;
         Ok(d)
     }
@@ -497,22 +738,41 @@ impl PyBatchEnv {
     /// The simulator configuration.
     #[getter]
     fn sim_config(&self) -> PySimConfig {
-        PySimConfig { inner: self.batch.envs().first().map(|e| e.config().clone()).unwrap_or_default() }
+        PySimConfig {
+            inner: self
+                .batch
+                .envs()
+                .first()
+                .map(|e| e.config().clone())
+                .unwrap_or_default(),
+        }
     }
 }
 
-fn batch_info<'py>(py: Python<'py>, outs: &[StepOut], targets: &[usize]) -> PyResult<Bound<'py, PyDict>> {
+fn batch_info<'py>(
+    py: Python<'py>,
+    outs: &[StepOut],
+    targets: &[usize],
+) -> PyResult<Bound<'py, PyDict>> {
     let n = outs.len();
     let d = PyDict::new(py);
     macro_rules! col {
         ($name:expr, $f:expr) => {
-            d.set_item($name, outs.iter().map($f).collect::<Vec<_>>().into_pyarray(py))?;
+            d.set_item(
+                $name,
+                outs.iter().map($f).collect::<Vec<_>>().into_pyarray(py),
+            )?;
         };
     }
     macro_rules! col3 {
         ($name:expr, $f:expr) => {
             let v: Vec<f64> = outs.iter().flat_map($f).collect();
-            d.set_item($name, Array2::from_shape_vec((n, 3), v).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py))?;
+            d.set_item(
+                $name,
+                Array2::from_shape_vec((n, 3), v)
+                    .map_err(|e| BridgeError::Panic(e.to_string()))?
+                    .into_pyarray(py),
+            )?;
         };
     }
     col!("step", |o| o.info.step);
@@ -534,8 +794,12 @@ fn batch_info<'py>(py: Python<'py>, outs: &[StepOut], targets: &[usize]) -> PyRe
     col!("on_target_path", |o| o.info.on_target_path);
     col!("wrong_branch", |o| o.info.wrong_branch);
     col!("tip_branch", |o| o.info.tip_branch as u32);
-    col!("next_bifurcation_mm", |o| opt_or_none(o.info.next_bifurcation_mm));
-    col!("since_bifurcation_mm", |o| opt_or_none(o.info.since_bifurcation_mm));
+    col!("next_bifurcation_mm", |o| opt_or_none(
+        o.info.next_bifurcation_mm
+    ));
+    col!("since_bifurcation_mm", |o| opt_or_none(
+        o.info.since_bifurcation_mm
+    ));
     col!("remaining_mm", |o| o.info.remaining_mm);
     col!("target_distance_mm", |o| o.info.target_distance_mm);
     col!("end", |o| end_code(o.info.end));
@@ -547,12 +811,33 @@ fn batch_info<'py>(py: Python<'py>, outs: &[StepOut], targets: &[usize]) -> PyRe
     col!("rule", |o| o.rule.index() as u8);
     col!("reset", |o| o.reset);
     d.set_item("target", targets.to_vec().into_pyarray(py))?;
-    let phi: Vec<f64> = outs.iter().flat_map(|o| o.reward.phi.0.into_iter().flatten()).collect();
-    d.set_item("phi", Array3::from_shape_vec((n, 2, 2), phi).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py))?;
+    let phi: Vec<f64> = outs
+        .iter()
+        .flat_map(|o| o.reward.phi.0.into_iter().flatten())
+        .collect();
+    d.set_item(
+        "phi",
+        Array3::from_shape_vec((n, 2, 2), phi)
+            .map_err(|e| BridgeError::Panic(e.to_string()))?
+            .into_pyarray(py),
+    )?;
     let probs: Vec<f64> = outs.iter().flat_map(|o| o.probs).collect();
-    d.set_item("probs", Array2::from_shape_vec((n, 4), probs).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py))?;
-    let fin: Vec<f32> = outs.iter().flat_map(|o| o.final_obs.unwrap_or([0.0; OBS_DIM])).collect();
-    d.set_item("final_obs", Array2::from_shape_vec((n, OBS_DIM), fin).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py))?;
+    d.set_item(
+        "probs",
+        Array2::from_shape_vec((n, 4), probs)
+            .map_err(|e| BridgeError::Panic(e.to_string()))?
+            .into_pyarray(py),
+    )?;
+    let fin: Vec<f32> = outs
+        .iter()
+        .flat_map(|o| o.final_obs.unwrap_or([0.0; OBS_DIM]))
+        .collect();
+    d.set_item(
+        "final_obs",
+        Array2::from_shape_vec((n, OBS_DIM), fin)
+            .map_err(|e| BridgeError::Panic(e.to_string()))?
+            .into_pyarray(py),
+    )?;
     Ok(d)
 }
 
@@ -566,7 +851,11 @@ pub struct PyRenderer {
 impl PyRenderer {
     #[new]
     #[pyo3(signature = (anatomy, *, config=None))]
-    fn new(py: Python<'_>, anatomy: PyRef<'_, PyAnatomy>, config: Option<PyRef<'_, PyRenderConfig>>) -> PyResult<Self> {
+    fn new(
+        py: Python<'_>,
+        anatomy: PyRef<'_, PyAnatomy>,
+        config: Option<PyRef<'_, PyRenderConfig>>,
+    ) -> PyResult<Self> {
         let a = anatomy.inner.clone();
         let cfg = config.map(|c| c.inner.clone()).unwrap_or_default();
         let inner = detached(py, move || Ok(vlpr_sim::render::Renderer::new(&a, &cfg)?))?;
@@ -575,7 +864,13 @@ impl PyRenderer {
 
     /// Full frame of a wire (nodes from the tip, mm, [K, 3]): dict(pixels, mask, tip_px).
     #[pyo3(signature = (wire_mm, *, wire_radius_mm, seed=0))]
-    fn frame<'py>(&self, py: Python<'py>, wire_mm: PyArrayLike2<'py, f64, AllowTypeChange>, wire_radius_mm: f64, seed: u64) -> PyResult<Bound<'py, PyDict>> {
+    fn frame<'py>(
+        &self,
+        py: Python<'py>,
+        wire_mm: PyArrayLike2<'py, f64, AllowTypeChange>,
+        wire_radius_mm: f64,
+        seed: u64,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let nodes = wire_nodes(&wire_mm)?;
         let r = &self.inner;
         let f = detached(py, move || {
@@ -588,7 +883,13 @@ impl PyRenderer {
 
     /// Tip crop I_t of a wire: dict(pixels, mask, tip_px).
     #[pyo3(signature = (wire_mm, *, wire_radius_mm, seed=0))]
-    fn crop<'py>(&self, py: Python<'py>, wire_mm: PyArrayLike2<'py, f64, AllowTypeChange>, wire_radius_mm: f64, seed: u64) -> PyResult<Bound<'py, PyDict>> {
+    fn crop<'py>(
+        &self,
+        py: Python<'py>,
+        wire_mm: PyArrayLike2<'py, f64, AllowTypeChange>,
+        wire_radius_mm: f64,
+        seed: u64,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let nodes = wire_nodes(&wire_mm)?;
         let r = &self.inner;
         let c = detached(py, move || {
@@ -601,7 +902,9 @@ impl PyRenderer {
 
     /// Pixel (x, y) of a world point, mm.
     fn world_to_pixel(&self, point_mm: [f64; 3]) -> (f64, f64) {
-        let p = self.inner.world_to_pixel(&nalgebra::Vector3::from(point_mm));
+        let p = self
+            .inner
+            .world_to_pixel(&nalgebra::Vector3::from(point_mm));
         (p[0], p[1])
     }
 
@@ -621,16 +924,39 @@ impl PyRenderer {
 fn wire_nodes(w: &PyArrayLike2<'_, f64, AllowTypeChange>) -> PyResult<Vec<nalgebra::Vector3<f64>>> {
     let a = w.as_array();
     if a.shape().get(1) != Some(&3) {
-        return Err(BridgeError::Input(format!("wire_mm must have shape [K, 3], got {:?}", a.shape())).into());
+        return Err(BridgeError::Input(format!(
+            "wire_mm must have shape [K, 3], got {:?}",
+            a.shape()
+        ))
+        .into());
     }
-    Ok(a.rows().into_iter().map(|r| nalgebra::Vector3::new(r[0], r[1], r[2])).collect())
+    Ok(a.rows()
+        .into_iter()
+        .map(|r| nalgebra::Vector3::new(r[0], r[1], r[2]))
+        .collect())
 }
 
-fn image_dict<'py>(py: Python<'py>, pix: Vec<u8>, mask: Vec<u8>, tip: [f64; 2], n: usize) -> PyResult<Bound<'py, PyDict>> {
+fn image_dict<'py>(
+    py: Python<'py>,
+    pix: Vec<u8>,
+    mask: Vec<u8>,
+    tip: [f64; 2],
+    n: usize,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     let w = pix.len().checked_div(n).unwrap_or(0);
-    d.set_item("pixels", Array2::from_shape_vec((n, w), pix).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py))?;
-    d.set_item("mask", Array2::from_shape_vec((n, w), mask).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py))?;
+    d.set_item(
+        "pixels",
+        Array2::from_shape_vec((n, w), pix)
+            .map_err(|e| BridgeError::Panic(e.to_string()))?
+            .into_pyarray(py),
+    )?;
+    d.set_item(
+        "mask",
+        Array2::from_shape_vec((n, w), mask)
+            .map_err(|e| BridgeError::Panic(e.to_string()))?
+            .into_pyarray(py),
+    )?;
     d.set_item("tip_px", (tip[0], tip[1]))?;
     Ok(d)
 }
@@ -639,16 +965,27 @@ fn image_dict<'py>(py: Python<'py>, pix: Vec<u8>, mask: Vec<u8>, tip: [f64; 2], 
 /// `steps` times with the GIL released and no Python in the loop; returns env steps per second.
 #[pyfunction]
 #[pyo3(signature = (num_envs, steps, *, anatomy="coronary", seed=0))]
-pub fn bench_raw(py: Python<'_>, num_envs: usize, steps: usize, anatomy: &str, seed: u64) -> PyResult<f64> {
+pub fn bench_raw(
+    py: Python<'_>,
+    num_envs: usize,
+    steps: usize,
+    anatomy: &str,
+    seed: u64,
+) -> PyResult<f64> {
     let kind = parse_kind(anatomy)?;
     detached(py, move || {
-        let sc = Scenario::fixed(vlpr_sim::anatomy::generate(kind, None), TargetChoice::Random);
+        let sc = Scenario::fixed(
+            vlpr_sim::anatomy::generate(kind, None),
+            TargetChoice::Random,
+        );
         let mut b = BatchEnv::new(SimConfig::default(), sc, num_envs, Autoreset::SameStep)?;
         b.reset(seed)?;
         let mut rng = vlpr_sim::rng::SplitMix64::new(seed);
         let t0 = std::time::Instant::now();
         for _ in 0..steps {
-            let acts: Vec<[f64; 2]> = (0..num_envs).map(|_| [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)]).collect();
+            let acts: Vec<[f64; 2]> = (0..num_envs)
+                .map(|_| [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)])
+                .collect();
             b.step(&acts)?;
         }
         Ok((steps * num_envs) as f64 / t0.elapsed().as_secs_f64().max(1e-9))

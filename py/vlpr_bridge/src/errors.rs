@@ -13,11 +13,36 @@ use vlpr_sim::SimError;
 use vlpr_sim::anatomy::AnatomyError;
 use vlpr_sim::render::RenderError;
 
-pyo3::create_exception!(vlpr_bridge, VlprError, PyException, "Base class of every error raised by vlpr_bridge.");
-pyo3::create_exception!(vlpr_bridge, InvalidConfig, VlprError, "A configuration file or value is invalid.");
-pyo3::create_exception!(vlpr_bridge, InvalidAnatomy, VlprError, "An anatomy failed validation or could not be loaded.");
-pyo3::create_exception!(vlpr_bridge, InvalidInput, VlprError, "An argument is invalid (shape, range, non-finite value).");
-pyo3::create_exception!(vlpr_bridge, SimulationError, VlprError, "The simulation failed (diverged, internal error).");
+pyo3::create_exception!(
+    vlpr_bridge,
+    VlprError,
+    PyException,
+    "Base class of every error raised by vlpr_bridge."
+);
+pyo3::create_exception!(
+    vlpr_bridge,
+    InvalidConfig,
+    VlprError,
+    "A configuration file or value is invalid."
+);
+pyo3::create_exception!(
+    vlpr_bridge,
+    InvalidAnatomy,
+    VlprError,
+    "An anatomy failed validation or could not be loaded."
+);
+pyo3::create_exception!(
+    vlpr_bridge,
+    InvalidInput,
+    VlprError,
+    "An argument is invalid (shape, range, non-finite value)."
+);
+pyo3::create_exception!(
+    vlpr_bridge,
+    SimulationError,
+    VlprError,
+    "The simulation failed (diverged, internal error)."
+);
 
 /// Every error the bridge can meet, converted to a Python exception in [`From`] below.
 #[derive(Debug)]
@@ -63,10 +88,14 @@ impl From<BridgeError> for PyErr {
     fn from(e: BridgeError) -> Self {
         match e {
             BridgeError::Sim(e) => match &e {
-                SimError::InvalidConfig(_) | SimError::ConfigParse { .. } | SimError::Io { .. } => InvalidConfig::new_err(e.to_string()),
+                SimError::InvalidConfig(_) | SimError::ConfigParse { .. } | SimError::Io { .. } => {
+                    InvalidConfig::new_err(e.to_string())
+                }
                 SimError::Anatomy(_) => InvalidAnatomy::new_err(e.to_string()),
                 SimError::InvalidAction(_) => InvalidInput::new_err(e.to_string()),
-                SimError::Diverged(_) | SimError::Render(_) => SimulationError::new_err(e.to_string()),
+                SimError::Diverged(_) | SimError::Render(_) => {
+                    SimulationError::new_err(e.to_string())
+                }
             },
             BridgeError::Anatomy(e) => InvalidAnatomy::new_err(e.to_string()),
             BridgeError::Render(e) => match &e {
@@ -88,7 +117,9 @@ impl From<BridgeError> for PyErr {
             },
             BridgeError::Input(m) => InvalidInput::new_err(m),
             BridgeError::Config(m) => InvalidConfig::new_err(m),
-            BridgeError::Panic(m) => SimulationError::new_err(format!("internal error (caught panic): {m}")),
+            BridgeError::Panic(m) => {
+                SimulationError::new_err(format!("internal error (caught panic): {m}"))
+            }
         }
     }
 }

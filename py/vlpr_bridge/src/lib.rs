@@ -36,9 +36,21 @@ fn native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("GEO_DIM", vlpr_sim::features::GEO_DIM)?;
     m.add("LAYOUT_VERSION", vlpr_sim::features::LAYOUT_VERSION)?;
     m.add("OBS_NAMES", vlpr_sim::features::OBS_NAMES.to_vec())?;
-    m.add("PHASES", vlpr_reward::Phase::ALL.iter().map(|p| p.name()).collect::<Vec<_>>())?;
+    m.add(
+        "PHASES",
+        vlpr_reward::Phase::ALL
+            .iter()
+            .map(|p| p.name())
+            .collect::<Vec<_>>(),
+    )?;
     m.add("END_REASONS", env::END_REASONS.to_vec())?;
-    m.add("ANATOMY_KINDS", vlpr_sim::anatomy::AnatomyKind::ALL.iter().map(|k| k.as_str()).collect::<Vec<_>>())?;
+    m.add(
+        "ANATOMY_KINDS",
+        vlpr_sim::anatomy::AnatomyKind::ALL
+            .iter()
+            .map(|k| k.as_str())
+            .collect::<Vec<_>>(),
+    )?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

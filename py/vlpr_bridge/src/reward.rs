@@ -1,7 +1,10 @@
 //! The `vlpr-reward` functions (Φ, ξ, W_g, context/static/terminal reward) on NumPy arrays.
 
 use numpy::ndarray::Array2;
-use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLike1, PyArrayLike2, PyArrayLike3, PyArrayMethods};
+use numpy::{
+    AllowTypeChange, IntoPyArray, PyArray1, PyArray2, PyArrayLike1, PyArrayLike2, PyArrayLike3,
+    PyArrayMethods,
+};
 use pyo3::prelude::*;
 use vlpr_reward::{Phase, Phi, RewardConfig};
 use vlpr_sim::EndReason;
@@ -15,9 +18,13 @@ fn cfg(c: Option<PyRef<'_, PyRewardConfig>>) -> RewardConfig {
 
 fn phase_of(p: &Bound<'_, PyAny>) -> PyResult<Phase> {
     if let Ok(i) = p.extract::<usize>() {
-        return Phase::from_index(i).ok_or_else(|| BridgeError::Input(format!("phase index {i} out of range 0..=3")).into());
+        return Phase::from_index(i).ok_or_else(|| {
+            BridgeError::Input(format!("phase index {i} out of range 0..=3")).into()
+        });
     }
-    let s: String = p.extract().map_err(|_| BridgeError::Input("phase must be a name or an index".into()))?;
+    let s: String = p
+        .extract()
+        .map_err(|_| BridgeError::Input("phase must be a name or an index".into()))?;
     Ok(s.parse::<Phase>().map_err(BridgeError::from)?)
 }
 
@@ -39,7 +46,11 @@ fn risk_batch<'py>(
     config: Option<PyRef<'py, PyRewardConfig>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let c = cfg(config);
-    let (t, e, k) = (tau.to_vec().map_err(not_contig)?, e.to_vec().map_err(not_contig)?, kappa.to_vec().map_err(not_contig)?);
+    let (t, e, k) = (
+        tau.to_vec().map_err(not_contig)?,
+        e.to_vec().map_err(not_contig)?,
+        kappa.to_vec().map_err(not_contig)?,
+    );
     let out = detached(py, move || {
         let mut out = vec![0.0; t.len()];
         vlpr_reward::risk_batch(&t, &e, &k, &c.risk, &mut out)?;
@@ -55,35 +66,66 @@ fn not_contig(e: impl std::fmt::Display) -> PyErr {
 /// W_g(ξ), float64 [2, 2]; `phase` is a name (`cruise`, …) or an index 0..=3.
 #[pyfunction]
 #[pyo3(signature = (phase, xi, *, config=None))]
-fn weights<'py>(py: Python<'py>, phase: &Bound<'py, PyAny>, xi: f64, config: Option<PyRef<'py, PyRewardConfig>>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+fn weights<'py>(
+    py: Python<'py>,
+    phase: &Bound<'py, PyAny>,
+    xi: f64,
+    config: Option<PyRef<'py, PyRewardConfig>>,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
     let w = vlpr_reward::weights(phase_of(phase)?, xi, &cfg(config)).map_err(BridgeError::from)?;
     mat(py, &w)
 }
 
 fn mat<'py>(py: Python<'py>, m: &[[f64; 2]; 2]) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    Ok(Array2::from_shape_vec((2, 2), m.iter().flatten().copied().collect()).map_err(|e| BridgeError::Panic(e.to_string()))?.into_pyarray(py))
+    Ok(
+        Array2::from_shape_vec((2, 2), m.iter().flatten().copied().collect())
+            .map_err(|e| BridgeError::Panic(e.to_string()))?
+            .into_pyarray(py),
+    )
 }
 
 /// Φ = [[Δs, −τ], [−e, −κ²]], float64 [2, 2].
 #[pyfunction]
-fn phi<'py>(py: Python<'py>, progress_delta_mm: f64, tau: f64, deviation_mm: f64, curvature_per_mm: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    mat(py, &Phi::new(progress_delta_mm, tau, deviation_mm, curvature_per_mm).0)
+fn phi<'py>(
+    py: Python<'py>,
+    progress_delta_mm: f64,
+    tau: f64,
+    deviation_mm: f64,
+    curvature_per_mm: f64,
+) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    mat(
+        py,
+        &Phi::new(progress_delta_mm, tau, deviation_mm, curvature_per_mm).0,
+    )
 }
 
 fn rows4(p: &PyArrayLike2<'_, f64, AllowTypeChange>) -> PyResult<Vec<[f64; 4]>> {
     let a = p.as_array();
     if a.shape().get(1) != Some(&4) {
-        return Err(BridgeError::Input(format!("probs must have shape [N, 4], got {:?}", a.shape())).into());
+        return Err(BridgeError::Input(format!(
+            "probs must have shape [N, 4], got {:?}",
+            a.shape()
+        ))
+        .into());
     }
-    Ok(a.rows().into_iter().map(|r| [r[0], r[1], r[2], r[3]]).collect())
+    Ok(a.rows()
+        .into_iter()
+        .map(|r| [r[0], r[1], r[2], r[3]])
+        .collect())
 }
 
 fn mats(p: &PyArrayLike3<'_, f64, AllowTypeChange>) -> PyResult<Vec<[[f64; 2]; 2]>> {
     let a = p.as_array();
     if a.shape()[1..] != [2, 2] {
-        return Err(BridgeError::Input(format!("phi must have shape [N, 2, 2], got {:?}", a.shape())).into());
+        return Err(BridgeError::Input(format!(
+            "phi must have shape [N, 2, 2], got {:?}",
+            a.shape()
+        ))
+        .into());
     }
-    Ok(a.outer_iter().map(|m| [[m[[0, 0]], m[[0, 1]]], [m[[1, 0]], m[[1, 1]]]]).collect())
+    Ok(a.outer_iter()
+        .map(|m| [[m[[0, 0]], m[[0, 1]]], [m[[1, 0]], m[[1, 1]]]])
+        .collect())
 }
 
 /// r = Σ_g p_g ⟨W_g(ξ), Φ⟩_F per row: probs [N, 4], phi [N, 2, 2], xi [N] → float64 [N].
@@ -97,7 +139,11 @@ fn context_reward<'py>(
     config: Option<PyRef<'py, PyRewardConfig>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let c = cfg(config);
-    let (p, f, x) = (rows4(&probs)?, mats(&phi)?, xi.to_vec().map_err(not_contig)?);
+    let (p, f, x) = (
+        rows4(&probs)?,
+        mats(&phi)?,
+        xi.to_vec().map_err(not_contig)?,
+    );
     let out = detached(py, move || {
         let mut out = vec![0.0; p.len()];
         vlpr_reward::context_reward_batch(&p, &f, &x, &c, &mut out)?;
@@ -109,9 +155,17 @@ fn context_reward<'py>(
 /// ⟨W_static, Φ⟩_F per row: phi [N, 2, 2] → float64 [N].
 #[pyfunction]
 #[pyo3(signature = (phi, *, config=None))]
-fn static_reward<'py>(py: Python<'py>, phi: PyArrayLike3<'py, f64, AllowTypeChange>, config: Option<PyRef<'py, PyRewardConfig>>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+fn static_reward<'py>(
+    py: Python<'py>,
+    phi: PyArrayLike3<'py, f64, AllowTypeChange>,
+    config: Option<PyRef<'py, PyRewardConfig>>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let c = cfg(config);
-    let out = mats(&phi)?.iter().map(|m| vlpr_reward::static_reward(&Phi(*m), &c)).collect::<Result<Vec<_>, _>>().map_err(BridgeError::from)?;
+    let out = mats(&phi)?
+        .iter()
+        .map(|m| vlpr_reward::static_reward(&Phi(*m), &c))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(BridgeError::from)?;
     Ok(out.into_pyarray(py))
 }
 

@@ -254,7 +254,8 @@ def _defaults(env_id: str, kwargs: dict[str, Any]) -> dict[str, Any]:
 
 def _vector_entry(anatomy: str) -> Callable[..., VlprVectorEnv]:
     def make(num_envs: int = 1, **kwargs: Any) -> VlprVectorEnv:
-        return VlprVectorEnv(num_envs, anatomy, **kwargs)
+        kwargs.setdefault("anatomy", anatomy)
+        return VlprVectorEnv(num_envs, **kwargs)
 
     return make
 

@@ -1,0 +1,84 @@
+"""Evaluation: ``python -m vlpr_bridge.evaluate --policy runs/NAME/policy.safetensors|expert
+--env vlpr/Coronary-v0 --trials 30 --seed 5000 --json``.
+
+Trial k runs one episode with the simulator seed ``seed + k`` (held out from training, whose
+episode seeds are hashed from the training seed). The last line printed is one JSON object:
+``env``, ``policy``, ``trials``, ``successes``, ``success_rate``, ``steps_mean`` and ``steps_std``
+(over successful episodes; null if none), ``contact_fraction`` (mean over episodes of the fraction
+of steps with wall contact), ``peak_force_n`` (mean over episodes of the largest contact force) and
+``peak_force_max_n`` (the largest over all trials).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+import numpy as np
+
+from vlpr_bridge.envs import ENV_IDS, make_env
+
+
+def run(policy: str, env_id: str, trials: int, seed: int) -> dict[str, Any]:
+    env = make_env(env_id, context="static")
+    act: Any
+    if policy == "expert":
+        act = lambda _obs: env.expert_action()  # noqa: E731
+    else:
+        from vlpr_bridge.policy_io import load_policy
+
+        pol, _ = load_policy(policy)
+        act = pol.act
+    succ_steps: list[int] = []
+    contact_frac: list[float] = []
+    peaks: list[float] = []
+    for k in range(trials):
+        obs, _ = env.reset(seed=seed + k)
+        steps = contacts = 0
+        peak = 0.0
+        while True:
+            obs, _, term, trunc, info = env.step(act(obs))
+            steps += 1
+            contacts += int(info["contact"])
+            peak = max(peak, float(info["max_contact_force_n"]))
+            if term or trunc:
+                break
+        if info["success"]:
+            succ_steps.append(steps)
+        contact_frac.append(contacts / steps)
+        peaks.append(peak)
+    n = len(succ_steps)
+    return {
+        "env": env_id,
+        "policy": policy,
+        "trials": trials,
+        "successes": n,
+        "success_rate": n / trials if trials else 0.0,
+        "steps_mean": float(np.mean(succ_steps)) if n else None,
+        "steps_std": float(np.std(succ_steps)) if n else None,
+        "contact_fraction": float(np.mean(contact_frac)) if trials else 0.0,
+        "peak_force_n": float(np.mean(peaks)) if trials else 0.0,
+        "peak_force_max_n": float(np.max(peaks)) if trials else 0.0,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m vlpr_bridge.evaluate")
+    p.add_argument("--policy", required=True, help="a policy.safetensors file, or 'expert'")
+    p.add_argument("--env", choices=ENV_IDS, default="vlpr/Coronary-v0")
+    p.add_argument("--trials", type=int, default=30)
+    p.add_argument("--seed", type=int, default=5000)
+    p.add_argument("--json", action="store_true", help="print only the JSON line")
+    a = p.parse_args(argv)
+    r = run(a.policy, a.env, a.trials, a.seed)
+    if not a.json:
+        sm = "n/a" if r["steps_mean"] is None else f"{r['steps_mean']:.1f} ± {r['steps_std']:.1f}"
+        print(f"{a.env} {a.policy}: {r['successes']}/{r['trials']} success, steps {sm}, contact {r['contact_fraction']:.2f}, peak force {r['peak_force_n']:.3f} N")
+    print(json.dumps(r))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,282 @@
+"""Training: ``python -m vlpr_bridge.train --algo sac|td3|ddpg|ppo --context static|rule|oracle|model
+--success-replay 0.3 --env vlpr/Mixed-v0 --steps N --seed S --out runs/NAME``.
+
+SAC is ours (:mod:`vlpr_bridge.sac`, the paper's hyper-parameters, success-biased replay); TD3, DDPG
+and PPO are Stable-Baselines3's on the :class:`~vlpr_bridge.sb3.VlprSB3VecEnv` adapter. Every run
+writes under ``--out``: TensorBoard scalars (``tb/``), ``progress.csv`` (one row per finished
+episode batch: env steps, mean return and success rate of the last 100 episodes), ``config.json``,
+checkpoints (``checkpoint.pt`` / ``checkpoint_sb3.zip``, every ``--checkpoint-every`` env steps and at
+the end; ``--resume`` continues from them) and at the end ``policy.safetensors``
+(:mod:`vlpr_bridge.policy_io`). ``--context model`` needs ``--classifier module:attr`` (a callable,
+or a class instantiated without arguments, mapping a batch o_t to p(g | o_t) [N, 4]).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import csv
+import importlib
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+import vlpr_bridge
+from vlpr_bridge import policy_io
+from vlpr_bridge.envs import CONTEXTS, ENV_IDS, make_vector_env
+
+
+def load_classifier(spec: str | None) -> Any:
+    if spec is None:
+        return None
+    mod, _, attr = spec.partition(":")
+    obj = getattr(importlib.import_module(mod), attr)
+    return obj() if isinstance(obj, type) else obj
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m vlpr_bridge.train", description=__doc__.split("\n\n")[0])
+    p.add_argument("--algo", choices=["sac", "td3", "ddpg", "ppo"], default="sac")
+    p.add_argument("--context", choices=CONTEXTS, default="oracle")
+    p.add_argument("--classifier", default=None, help="module:attr of the phase classifier for --context model")
+    p.add_argument("--success-replay", type=float, default=0.3, help="p_succ: fraction of each SAC batch from successful episodes")
+    p.add_argument("--env", choices=ENV_IDS, default="vlpr/Mixed-v0")
+    p.add_argument("--steps", type=int, default=300_000, help="total env steps")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, required=True)
+    p.add_argument("--num-envs", type=int, default=8)
+    p.add_argument("--learning-starts", type=int, default=5000)
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--buffer-size", type=int, default=1_000_000)
+    p.add_argument("--updates-per-step", type=float, default=1.0, help="SAC gradient updates per env step")
+    p.add_argument("--checkpoint-every", type=int, default=50_000)
+    p.add_argument("--no-buffer-checkpoint", action="store_true", help="do not save the replay buffer with SAC checkpoints")
+    p.add_argument("--resume", action="store_true")
+    p.add_argument("--torch-threads", type=int, default=1)
+    p.add_argument("--no-progress", action="store_true")
+    return p.parse_args(argv)
+
+
+class Log:
+    """Episode statistics, TensorBoard and progress.csv."""
+
+    def __init__(self, out: Path, resume: bool) -> None:
+        from torch.utils.tensorboard import SummaryWriter
+
+        self.tb = SummaryWriter(str(out / "tb"))
+        self.returns: collections.deque[float] = collections.deque(maxlen=100)
+        self.successes: collections.deque[float] = collections.deque(maxlen=100)
+        self.lengths: collections.deque[float] = collections.deque(maxlen=100)
+        path = out / "progress.csv"
+        new = not (resume and path.exists())
+        self.csv_file = path.open("w" if new else "a", newline="")
+        self.csv = csv.writer(self.csv_file)
+        if new:
+            self.csv.writerow(["env_steps", "episodes", "return_mean", "success_rate", "length_mean", "wall_s"])
+        self.episodes = 0
+        self.t0 = time.time()
+
+    def episode(self, ret: float, success: bool, length: int) -> None:
+        self.returns.append(ret)
+        self.successes.append(float(success))
+        self.lengths.append(float(length))
+        self.episodes += 1
+
+    def flush(self, step: int, extra: dict[str, float] | None = None) -> None:
+        if self.returns:
+            r, s, ln = float(np.mean(self.returns)), float(np.mean(self.successes)), float(np.mean(self.lengths))
+            self.tb.add_scalar("charts/episode_return", r, step)
+            self.tb.add_scalar("charts/success_rate", s, step)
+            self.tb.add_scalar("charts/episode_length", ln, step)
+            self.csv.writerow([step, self.episodes, f"{r:.4f}", f"{s:.4f}", f"{ln:.2f}", f"{time.time() - self.t0:.1f}"])
+            self.csv_file.flush()
+        for k, v in (extra or {}).items():
+            self.tb.add_scalar(k, v, step)
+
+    def close(self) -> None:
+        self.tb.close()
+        self.csv_file.close()
+
+
+def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
+    from tqdm import tqdm
+
+    from vlpr_bridge.sac import SAC, SACConfig, SuccessReplayBuffer
+
+    out: Path = args.out
+    venv = make_vector_env(args.env, args.num_envs, context=args.context, classifier=classifier)
+    cfg = SACConfig(batch_size=args.batch_size, buffer_size=args.buffer_size, success_replay=args.success_replay,
+                    learning_starts=args.learning_starts, updates_per_step=args.updates_per_step)
+    agent = SAC(vlpr_bridge.OBS_DIM, 2, cfg)
+    buf = SuccessReplayBuffer(cfg.buffer_size, vlpr_bridge.OBS_DIM, 2, args.num_envs, seed=args.seed)
+    step = 0
+    ckpt = out / "checkpoint.pt"
+    rng = np.random.default_rng(args.seed)
+    if args.resume and ckpt.exists():
+        s = torch.load(ckpt, weights_only=False)
+        agent.load_state_dict(s["agent"])
+        step = int(s["step"])
+        rng.bit_generator.state = s["rng"]
+        torch.set_rng_state(s["torch_rng"])
+        if (out / "buffer.npz").exists():
+            buf.load_state_dict(dict(np.load(out / "buffer.npz", allow_pickle=True)) | {"rng": s["buffer_rng"]})
+    log = Log(out, args.resume)
+    obs, _ = venv.reset(seed=args.seed + step)
+    ep_ret = np.zeros(args.num_envs)
+    ep_len = np.zeros(args.num_envs, np.int64)
+    debt = 0.0
+    last: dict[str, float] = {}
+    next_ckpt = (step // args.checkpoint_every + 1) * args.checkpoint_every
+    t_start, step0, upd0 = time.time(), step, agent.updates
+    bar = tqdm(total=args.steps, initial=step, disable=args.no_progress, unit="step", dynamic_ncols=True)
+
+    def save() -> None:
+        state = {"agent": agent.state_dict(), "step": step, "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
+                 "buffer_rng": buf.rng.bit_generator.state}
+        torch.save(state, ckpt)
+        if not args.no_buffer_checkpoint:
+            np.savez(out / "buffer.npz", **{k: v for k, v in buf.state_dict().items() if k != "rng"})
+
+    while step < args.steps:
+        if step < cfg.learning_starts:
+            act = rng.uniform(-1.0, 1.0, (args.num_envs, 2)).astype(np.float32)
+        else:
+            act = agent.act(obs)
+        nobs, rew, term, trunc, info = venv.step(act)
+        done_mask = info["reset"]
+        real_next = nobs.copy()
+        real_next[done_mask] = info["final_obs"][done_mask]
+        buf.add(obs, act, rew, real_next, term.astype(np.float32))
+        ep_ret += rew
+        ep_len += 1
+        for i in np.flatnonzero(done_mask):
+            buf.end_episode(int(i), bool(info["success"][i]))
+            log.episode(float(ep_ret[i]), bool(info["success"][i]), int(ep_len[i]))
+            ep_ret[i], ep_len[i] = 0.0, 0
+        obs = nobs
+        step += args.num_envs
+        bar.update(args.num_envs)
+        if step >= cfg.learning_starts and len(buf) >= cfg.batch_size:
+            debt += args.num_envs * cfg.updates_per_step
+            while debt >= 1.0:
+                last = agent.update(buf.sample(cfg.batch_size, cfg.success_replay))
+                debt -= 1.0
+        if done_mask.any() and log.episodes % 20 < done_mask.sum():
+            el = max(time.time() - t_start, 1e-9)
+            perf = {"perf/env_steps_per_s": (step - step0) / el, "perf/updates_per_s": (agent.updates - upd0) / el}
+            log.flush(step, {f"losses/{k}": v for k, v in last.items()} | perf)
+            if log.successes:
+                bar.set_postfix(ret=f"{np.mean(log.returns):.1f}", succ=f"{np.mean(log.successes):.2f}")
+        if step >= next_ckpt:
+            save()
+            next_ckpt += args.checkpoint_every
+    bar.close()
+    save()
+    el = max(time.time() - t_start, 1e-9)
+    log.flush(step, {"perf/env_steps_per_s": (step - step0) / el, "perf/updates_per_s": (agent.updates - upd0) / el})
+    log.close()
+    (out / "throughput.json").write_text(json.dumps({"env_steps": step - step0, "updates": agent.updates - upd0, "wall_s": el,
+                                                     "env_steps_per_s": (step - step0) / el, "updates_per_s": (agent.updates - upd0) / el}))
+    return policy_io.export_policy(out / "policy.safetensors", agent.actor.export_linears(), activation="relu", output="tanh",
+                                   algo="sac", env_id=args.env, context=args.context, steps=step,
+                                   extra={"success_replay": str(args.success_replay), "seed": str(args.seed)})
+
+
+def train_sb3(args: argparse.Namespace, classifier: Any) -> Path:
+    from stable_baselines3 import DDPG, PPO, TD3
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3.common.vec_env import VecMonitor
+    from tqdm import tqdm
+
+    from vlpr_bridge.sb3 import VlprSB3VecEnv
+
+    out: Path = args.out
+    venv = VecMonitor(VlprSB3VecEnv(make_vector_env(args.env, args.num_envs, context=args.context, classifier=classifier)), info_keywords=("is_success",))
+    venv.seed(args.seed)
+    ckpt = out / "checkpoint_sb3.zip"
+    classes = {"td3": TD3, "ddpg": DDPG, "ppo": PPO}
+    cls = classes[args.algo]
+    log = Log(out, args.resume)
+
+    class Progress(BaseCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            self.bar = tqdm(total=args.steps, disable=args.no_progress, unit="step", dynamic_ncols=True)
+            self.next_ckpt = args.checkpoint_every
+
+        def _on_training_start(self) -> None:
+            self.bar.n = self.model.num_timesteps
+            self.next_ckpt = (self.model.num_timesteps // args.checkpoint_every + 1) * args.checkpoint_every
+
+        def _on_step(self) -> bool:
+            self.bar.update(self.model.num_timesteps - self.bar.n)
+            for info in self.locals.get("infos", []):
+                ep = info.get("episode")
+                if ep is not None:
+                    log.episode(float(ep["r"]), bool(info.get("is_success", False)), int(ep["l"]))
+                    if log.episodes % 20 == 0:
+                        log.flush(self.model.num_timesteps)
+            if self.model.num_timesteps >= self.next_ckpt:
+                self.model.save(ckpt)
+                self.next_ckpt += args.checkpoint_every
+            return True
+
+        def _on_training_end(self) -> None:
+            self.bar.close()
+
+    if args.resume and ckpt.exists():
+        model = cls.load(ckpt, env=venv)
+        if args.algo != "ppo" and (out / "replay_buffer.pkl").exists():
+            model.load_replay_buffer(out / "replay_buffer.pkl")  # type: ignore[union-attr]
+    else:
+        kw: dict[str, Any] = {"seed": args.seed, "verbose": 0, "tensorboard_log": str(out / "tb"), "device": "cpu"}
+        if args.algo in ("td3", "ddpg"):
+            kw |= {"learning_starts": min(args.learning_starts, args.steps), "batch_size": args.batch_size, "buffer_size": args.buffer_size,
+                   "gamma": 0.99, "learning_rate": 3e-4, "tau": 0.005,
+                   "action_noise": NormalActionNoise(np.zeros(2), 0.1 * np.ones(2)), "policy_kwargs": {"net_arch": [256, 256]}}
+        else:
+            kw |= {"n_steps": max(16, min(2048, args.steps // args.num_envs)), "batch_size": 64, "gamma": 0.99, "learning_rate": 3e-4}
+        model = cls("MlpPolicy", venv, **kw)
+    t0 = time.time()
+    model.learn(total_timesteps=args.steps, callback=Progress(), reset_num_timesteps=not args.resume)
+    model.save(ckpt)
+    if args.algo != "ppo":
+        model.save_replay_buffer(out / "replay_buffer.pkl")  # type: ignore[union-attr]
+    log.flush(model.num_timesteps)
+    log.close()
+    (out / "throughput.json").write_text(json.dumps({"env_steps": model.num_timesteps, "wall_s": time.time() - t0}))
+    if args.algo == "ppo":
+        pol = model.policy
+        linears = policy_io.linears_of(pol.mlp_extractor.policy_net) + [pol.action_net]  # type: ignore[attr-defined,operator]
+        activation, output = "tanh", "clip"
+    else:
+        linears = policy_io.linears_of(model.policy.actor.mu)  # type: ignore[union-attr]
+        activation, output = "relu", "tanh"
+    return policy_io.export_policy(out / "policy.safetensors", linears, activation=activation, output=output, algo=args.algo,
+                                   env_id=args.env, context=args.context, steps=int(model.num_timesteps), extra={"seed": str(args.seed)})
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    torch.set_num_threads(max(1, args.torch_threads))
+    torch.manual_seed(args.seed)
+    if args.context == "model" and args.classifier is None:
+        print("--context model needs --classifier module:attr", file=sys.stderr)
+        return 2
+    classifier = load_classifier(args.classifier)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "config.json").write_text(json.dumps({k: str(v) for k, v in vars(args).items()} | {"argv": sys.argv}, indent=2))
+    t0 = time.time()
+    path = train_sac(args, classifier) if args.algo == "sac" else train_sb3(args, classifier)
+    print(json.dumps({"policy": str(path), "algo": args.algo, "context": args.context, "env": args.env, "steps": args.steps, "wall_s": round(time.time() - t0, 1)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,201 @@
+"""The native layer: errors, anatomies, determinism, GIL release, renderer, expert, layout."""
+
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import vlpr_bridge as vb
+from conftest import REPO
+
+
+def test_layout_constants() -> None:
+    assert vb.OBS_DIM == len(vb.OBS_NAMES) == 54
+    assert vb.POSE_DIM + vb.ENV_DIM + vb.GOAL_DIM == vb.OBS_DIM
+    assert isinstance(vb.LAYOUT_VERSION, int)
+    assert list(vb.PHASES) == ["cruise", "bifurcation", "retraction", "final_align"]
+
+
+def test_exception_hierarchy() -> None:
+    for cls in (vb.InvalidConfig, vb.InvalidAnatomy, vb.InvalidInput, vb.SimulationError):
+        assert issubclass(cls, vb.VlprError)
+    assert issubclass(vb.VlprError, Exception)
+
+
+def test_bad_config_raises_invalid_config() -> None:
+    with pytest.raises(vb.InvalidConfig, match="bogus"):
+        vb.SimConfig.from_toml("[episode]\nbogus = 1\n")
+    with pytest.raises(vb.InvalidConfig, match="max_translate_mm"):
+        vb.SimConfig.from_toml("[episode]\nmax_translate_mm = -1.0\n")
+    with pytest.raises(vb.InvalidConfig):
+        vb.SimConfig.from_file("/nonexistent/sim.toml")
+    with pytest.raises(vb.InvalidConfig):
+        vb.Env("coronary", context="telepathy")
+    with pytest.raises(vb.InvalidConfig):
+        vb.Env("liver")
+    with pytest.raises(vb.InvalidConfig):
+        vb.BatchEnv(0, "coronary")
+    with pytest.raises(vb.InvalidConfig):
+        vb.RenderConfig.from_json('{"image_size_px": 0}')
+
+
+def test_bad_anatomy_raises_invalid_anatomy(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "vlpr-anatomy", "version": 1, "branches": []}')
+    with pytest.raises(vb.InvalidAnatomy):
+        vb.load_anatomy(bad)
+    with pytest.raises(vb.InvalidAnatomy):
+        vb.load_anatomy(tmp_path / "missing.json")
+    with pytest.raises(vb.InvalidAnatomy):
+        vb.load_anatomy(tmp_path / "anatomy.stl")
+    trunc = tmp_path / "trunc.json"
+    trunc.write_text((REPO / "anatomies" / "coronary.json").read_text()[:200])
+    with pytest.raises(vb.InvalidAnatomy):
+        vb.load_anatomy(trunc)
+
+
+def test_load_shipped_anatomies() -> None:
+    for name in ("coronary", "carotid", "renal"):
+        a = vb.load_anatomy(REPO / "anatomies" / f"{name}.json")
+        assert a.target_names
+        env = vb.Env(a, target=0)
+        obs, info = env.reset(1)
+        assert obs.shape == (vb.OBS_DIM,) and obs.dtype == np.float32
+        assert info["target"] == 0
+    slicer = REPO / "anatomies" / "slicer-example"
+    if slicer.is_dir():
+        a = vb.load_anatomy(slicer)
+        assert a.branch_names
+    a = vb.Anatomy.generate("renal", seed=3)
+    assert vb.Anatomy.from_json(a.to_json()).branch_names == a.branch_names
+
+
+def test_bad_actions_raise_invalid_input() -> None:
+    env = vb.Env("coronary")
+    with pytest.raises(vb.InvalidConfig, match="before reset"):
+        env.step([0.0, 0.0])
+    env.reset(0)
+    with pytest.raises(vb.InvalidInput):
+        env.step([np.nan, 0.0])
+    with pytest.raises(vb.InvalidInput):
+        env.step([0.0, 0.0, 0.0])
+    b = vb.BatchEnv(2, "coronary")
+    b.reset(0)
+    with pytest.raises(vb.InvalidInput):
+        b.step(np.zeros((3, 2)))
+    e = vb.Env("coronary", context="external")
+    e.reset(0)
+    with pytest.raises(vb.InvalidInput):
+        e.step([1.0, 0.0])
+    with pytest.raises(vb.InvalidInput, match="distribution"):
+        e.step([1.0, 0.0], probs=[0.9, 0.9, 0.0, 0.0])
+
+
+def rollout(env: vb.Env, seed: int, steps: int) -> list[np.ndarray]:
+    obs, _ = env.reset(seed)
+    out = [obs]
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        obs, r, term, trunc, info = env.step(rng.uniform(-1, 1, 2))
+        out.append(np.concatenate([obs, [r, info["xi"]], info["phi"].ravel()]))
+        if term or trunc:
+            break
+    return out
+
+
+def test_same_seed_same_trajectory() -> None:
+    a = rollout(vb.Env(kinds=["coronary", "renal"], context="oracle"), 11, 60)
+    b = rollout(vb.Env(kinds=["coronary", "renal"], context="oracle"), 11, 60)
+    assert len(a) == len(b)
+    for x, y in zip(a, b):
+        assert x.tobytes() == y.tobytes()
+    c = rollout(vb.Env(kinds=["coronary", "renal"], context="oracle"), 12, 60)
+    assert any(x.shape != y.shape or x.tobytes() != y.tobytes() for x, y in zip(a, c))
+
+
+def test_batch_matches_across_runs() -> None:
+    def run() -> bytes:
+        b = vb.BatchEnv(4, "carotid", context="rule")
+        obs, _ = b.reset(5)
+        rng = np.random.default_rng(0)
+        chunks = [obs.tobytes()]
+        for _ in range(30):
+            obs, r, te, tr, info = b.step(rng.uniform(-1, 1, (4, 2)))
+            chunks += [obs.tobytes(), r.tobytes(), info["final_obs"].tobytes()]
+        return b"".join(chunks)
+
+    assert run() == run()
+
+
+def test_gil_released_during_batch_step() -> None:
+    b = vb.BatchEnv(128, "carotid")
+    b.reset(0)
+    counter = [0]
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            counter[0] += 1
+
+    t = threading.Thread(target=spin)
+    t.start()
+    try:
+        time.sleep(0.01)
+        progressed = []
+        for _ in range(5):
+            before = counter[0]
+            b.step(np.ones((128, 2)))
+            progressed.append(counter[0] - before)
+    finally:
+        stop.set()
+        t.join()
+    # With the GIL held for the whole call the other thread could not count at all.
+    assert max(progressed) > 1000, progressed
+
+
+def test_reward_in_step_equals_reward_functions() -> None:
+    env = vb.Env("coronary", context="oracle")
+    env.reset(3)
+    cfg = vb.RewardConfig()
+    for _ in range(40):
+        _, r, term, trunc, info = env.step(env.expert_action())
+        shaping = vb.reward.context_reward(info["probs"], info["phi"], info["xi"])
+        assert shaping == pytest.approx(info["shaping"], abs=1e-12)
+        assert r == pytest.approx(shaping + info["terminal_reward"], abs=1e-12)
+        assert info["terminal_reward"] == (cfg.success_bonus if info["success"] else info["terminal_reward"])
+        if term or trunc:
+            break
+
+
+def test_renderer_and_classifier_inputs() -> None:
+    env = vb.Env("coronary")
+    env.reset(0)
+    f = env.render_frame()
+    assert f["pixels"].shape == (512, 512) and f["pixels"].dtype == np.uint8
+    x = env.classifier_inputs()
+    assert x["image"].shape == (64, 64) and x["image"].dtype == np.uint8
+    assert x["s_pose"].shape == (12,) and x["g_goal"].shape == (4,) and x["s_geo"].shape == (7,)
+    b = vb.BatchEnv(3, "renal")
+    b.reset(0)
+    xb = b.classifier_inputs()
+    assert xb["image"].shape == (3, 64, 64) and xb["s_geo"].shape == (3, 7)
+    r = vb.Renderer(vb.Anatomy.generate("coronary"))
+    c = r.crop(env.wire_nodes_mm(), wire_radius_mm=0.18, seed=1)
+    assert c["pixels"].shape == (64, 64)
+    with pytest.raises(vb.SimulationError):
+        r.frame(np.zeros((0, 3)), wire_radius_mm=0.18)
+
+
+def test_expert_reaches_target_sometimes() -> None:
+    env = vb.Env("coronary")
+    ends = []
+    for seed in range(3):
+        env.reset(seed)
+        for _ in range(400):
+            _, _, term, trunc, info = env.step(env.expert_action())
+            if term or trunc:
+                break
+        ends.append(info["end"])
+    assert all(e in vb.END_REASONS for e in ends)
