@@ -52,3 +52,27 @@ def test_reward_errors() -> None:
     with pytest.raises(vb.InvalidConfig, match="nope"):
         vb.RewardConfig.from_toml("[risk]\nnope = 1\n")
     assert issubclass(vb.InvalidInput, vb.VlprError)
+
+
+def test_config_may_be_a_path(tmp_path):
+    from vlpr_bridge import reward
+
+    p = tmp_path / "reward.toml"
+    p.write_text("[risk]\nlambda_tau = 0.5\nlambda_e = 0.0\nlambda_kappa = 0.0\n")
+    xi = reward.risk(2.0, 0.0, 0.0, config=p)
+    assert abs(xi - (1.0 - __import__("math").exp(-1.0))) < 1e-12
+    assert abs(reward.risk(2.0, 0.0, 0.0, config=str(p)) - xi) < 1e-15
+    w = reward.weights("cruise", 0.25, config=p)
+    assert w.shape == (2, 2)
+
+
+def test_config_path_errors_are_typed(tmp_path):
+    import pytest
+
+    import vlpr_bridge
+    from vlpr_bridge import reward
+
+    p = tmp_path / "bad.toml"
+    p.write_text("[risk]\nbogus = 1\n")
+    with pytest.raises(vlpr_bridge.InvalidConfig):
+        reward.risk(1.0, 0.0, 0.0, config=p)
