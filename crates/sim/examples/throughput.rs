@@ -53,7 +53,7 @@ fn main() -> anyhow::Result<()> {
     let segment_mm = cfg.wire_config(preset).segment_mm;
     let scenario = Scenario::fixed(anatomy.clone(), TargetChoice::Random);
     let mut rng = SplitMix64::new(seed);
-    let mut action = |rng: &mut SplitMix64| [rng.range(-0.4, 1.0), rng.range(-1.0, 1.0)];
+    let action = |rng: &mut SplitMix64| [rng.range(-0.4, 1.0), rng.range(-1.0, 1.0)];
     let mut segments_sum = 0.0;
     let mut physics_steps = 1u32;
     let (elapsed, total_steps) = if envs == 1 {

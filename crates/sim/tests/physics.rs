@@ -1,4 +1,5 @@
 //! Validation of the wire model against numbers from physics (not snapshots of our own output).
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
 use nalgebra::Vector3;
 use vlpr_sim::anatomy::{Anatomy, Branch, Target};

@@ -1,5 +1,6 @@
 //! The rapier rigid-chain baseline behind the `WireModel` trait: pushability in a straight tube, lumen
 //! containment, determinism, deep copies, and a full env run on the coronary reference.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
 use nalgebra::Vector3;
 use vlpr_sim::anatomy::{Anatomy, AnatomyKind, Branch, Target};
