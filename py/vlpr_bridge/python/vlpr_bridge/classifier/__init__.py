@@ -1,0 +1,59 @@
+"""Procedural classifier p(g | o_t) over ``PHASES`` = (cruise, bifurcation, retraction, final_align).
+
+Two backends behind one callable interface (a batch o_t = ``{"image": uint8 [N, 64, 64], "s_pose":
+float32 [N, 12], "g_goal": float32 [N, 4], "s_geo": float32 [N, 7]}`` → float64 [N, 4], rows summing
+to 1), which is what the env's ``model`` context calls:
+
+- ``compact`` (default, :mod:`.compact`): small CNN + MLP, CPU-fast, weights shipped in ``models/``;
+- ``qwen2.5-vl`` (:mod:`.qwen`): Qwen2.5-VL-3B-Instruct with LoRA and the same softmax head.
+
+``python -m vlpr_bridge.train --context model --classifier vlpr_bridge.classifier:default_classifier``
+loads the shipped default (``$VLPR_CLASSIFIER`` overrides its folder). CLI: ``python -m
+vlpr_bridge.classifier {train,eval,bench,table2}`` (see ``docs/classifier.md``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from vlpr_bridge import _native
+
+REPO_ROOT = Path(__file__).resolve().parents[5]
+DEFAULT_MODEL = REPO_ROOT / "models" / "phase-compact"
+
+
+def default_model_path() -> Path:
+    env = os.environ.get("VLPR_CLASSIFIER")
+    return Path(env) if env else DEFAULT_MODEL
+
+
+def load_classifier(path: str | os.PathLike[str]) -> Any:
+    """The classifier saved in ``path`` (backend read from its ``config.json``)."""
+    p = Path(path)
+    cfg_file = p / "config.json"
+    if not cfg_file.exists():
+        raise _native.InvalidConfig(f"{p}: no config.json (not a saved classifier)")
+    backend = json.loads(cfg_file.read_text()).get("backend")
+    if backend == "compact":
+        from vlpr_bridge.classifier import compact
+
+        return compact.load(p)
+    if backend == "qwen2.5-vl":
+        from vlpr_bridge.classifier import qwen
+
+        return qwen.load(p)
+    raise _native.InvalidConfig(f"{p}: unknown backend {backend!r}")
+
+
+def default_classifier() -> Any:
+    """The shipped default classifier (the callable ``--context model`` uses)."""
+    p = default_model_path()
+    if not (p / "config.json").exists():
+        raise _native.InvalidConfig(f"no shipped classifier at {p}: train one with `python -m vlpr_bridge.classifier train`")
+    return load_classifier(p)
+
+
+__all__ = ["DEFAULT_MODEL", "default_classifier", "default_model_path", "load_classifier"]

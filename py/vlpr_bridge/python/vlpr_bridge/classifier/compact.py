@@ -1,0 +1,128 @@
+"""The compact multimodal procedural classifier (the default backend).
+
+A small CNN on the 64×64 tip crop I_t and an MLP on (s_pose, g_goal, s_geo), concatenated and fused
+by one linear layer into z_t (``z_dim``), then ``p(g | o_t) = Softmax(W z_t + b)``. Saved as
+``model.safetensors`` (the state dict) + ``config.json`` (architecture, phases, layout version, the
+training data's episode seeds and metrics).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from vlpr_bridge import _native
+
+VEC_DIM = _native.POSE_DIM + _native.GOAL_DIM + _native.GEO_DIM
+PHASES = list(_native.PHASES)
+
+
+@dataclass
+class CompactConfig:
+    crop_px: int = 64
+    channels: tuple[int, int, int] = (16, 32, 32)
+    vec_hidden: int = 64
+    z_dim: int = 64
+    n_classes: int = 4
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["channels"] = list(self.channels)
+        return d
+
+    @staticmethod
+    def from_json(d: Mapping[str, Any]) -> CompactConfig:
+        d = dict(d)
+        d["channels"] = tuple(d["channels"])
+        return CompactConfig(**{k: d[k] for k in ("crop_px", "channels", "vec_hidden", "z_dim", "n_classes")},
+                             extra=d.get("extra", {}))
+
+
+class CompactNet(nn.Module):
+    """forward(image uint8/float [N, S, S], vec float [N, 23]) → (logits [N, 4], z [N, z_dim])."""
+
+    def __init__(self, cfg: CompactConfig | None = None) -> None:
+        super().__init__()
+        self.cfg = cfg or CompactConfig()
+        c1, c2, c3 = self.cfg.channels
+        self.cnn = nn.Sequential(
+            nn.Conv2d(1, c1, 5, stride=2, padding=2), nn.ReLU(),
+            nn.Conv2d(c1, c2, 3, stride=2, padding=1), nn.ReLU(),
+            nn.Conv2d(c2, c3, 3, stride=2, padding=1), nn.ReLU(),
+            nn.AdaptiveAvgPool2d(4), nn.Flatten(),
+        )
+        self.mlp = nn.Sequential(nn.Linear(VEC_DIM, self.cfg.vec_hidden), nn.ReLU(),
+                                 nn.Linear(self.cfg.vec_hidden, self.cfg.vec_hidden), nn.ReLU())
+        self.fuse = nn.Sequential(nn.Linear(c3 * 16 + self.cfg.vec_hidden, self.cfg.z_dim), nn.ReLU())
+        self.head = nn.Linear(self.cfg.z_dim, self.cfg.n_classes)
+
+    def encode(self, image: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
+        x = image.float().unsqueeze(1) * (1.0 / 255.0) - 0.5
+        return self.fuse(torch.cat([self.cnn(x), self.mlp(vec.float())], dim=-1))
+
+    def forward(self, image: torch.Tensor, vec: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        z = self.encode(image, vec)
+        return self.head(z), z
+
+
+def vec_of(o: Mapping[str, Any]) -> np.ndarray:
+    """(s_pose, g_goal, s_geo) concatenated, float32 [N, 23]."""
+    return np.concatenate([np.asarray(o["s_pose"], np.float32), np.asarray(o["g_goal"], np.float32),
+                           np.asarray(o["s_geo"], np.float32)], axis=-1)
+
+
+class CompactClassifier:
+    """The callable the env's ``model`` context expects: batch o_t → p(g | o_t) float64 [N, 4]."""
+
+    def __init__(self, net: CompactNet, meta: dict[str, Any] | None = None) -> None:
+        self.net = net.eval()
+        self.meta = meta or {}
+
+    @torch.inference_mode()
+    def logits(self, o: Mapping[str, Any]) -> torch.Tensor:
+        img = torch.as_tensor(np.asarray(o["image"], np.uint8))
+        if img.ndim == 2:
+            img = img[None]
+        vec = torch.as_tensor(vec_of(o)).reshape(img.shape[0], VEC_DIM)
+        return self.net(img, vec)[0]
+
+    def __call__(self, o: Mapping[str, Any]) -> np.ndarray:
+        return torch.softmax(self.logits(o).double(), dim=-1).numpy()
+
+    def save(self, out: str | Path, **meta: Any) -> Path:
+        return save(self.net, out, **(self.meta | meta))
+
+
+def save(net: CompactNet, out: str | Path, **meta: Any) -> Path:
+    from safetensors.torch import save_file
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    save_file({k: v.detach().contiguous() for k, v in net.state_dict().items()}, str(out / "model.safetensors"),
+              metadata={"format": "vlpr-phase-classifier", "backend": "compact"})
+    cfg = {"backend": "compact", "format_version": 1, "phases": PHASES, "layout_version": int(_native.LAYOUT_VERSION),
+           "architecture": net.cfg.to_json(), **meta}
+    (out / "config.json").write_text(json.dumps(cfg, indent=1) + "\n")
+    return out
+
+
+def load(path: str | Path) -> CompactClassifier:
+    from safetensors.torch import load_file
+
+    path = Path(path)
+    cfg = json.loads((path / "config.json").read_text())
+    if cfg.get("backend") != "compact":
+        raise _native.InvalidConfig(f"{path}: backend {cfg.get('backend')!r} is not 'compact'")
+    if cfg.get("phases") != PHASES:
+        raise _native.InvalidConfig(f"{path}: phases {cfg.get('phases')} differ from {PHASES}")
+    net = CompactNet(CompactConfig.from_json(cfg["architecture"]))
+    net.load_state_dict(load_file(str(path / "model.safetensors")))
+    return CompactClassifier(net, cfg)

@@ -1,0 +1,120 @@
+"""Table II in simulation: rule classifier vs model, per procedural state, on unseen anatomies.
+
+The held-out set is recorded like the training data (:mod:`vlpr_bridge.dataset`, same behaviour mix)
+but from episode seeds ``episode_seed(seed, k)`` that the model's training data never used (checked
+against the seeds stored in the model's ``config.json``); each episode seed draws its own randomised
+anatomy and target, so the anatomies are unseen. Episodes are recorded until every class has at least
+``oversample`` × its quota, then each class is subsampled without replacement to exactly the paper's
+N (cruise 300, bifurcation 170, retraction 130, final_align 100). The rule column is the env's rule
+label (observable features only), the model column the classifier's argmax; both are scored against
+the oracle label.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vlpr_bridge import _native, dataset
+from vlpr_bridge.classifier.metrics import ece
+
+PHASES = list(_native.PHASES)
+QUOTA = {"cruise": 300, "bifurcation": 170, "retraction": 130, "final_align": 100}
+PAPER = {"rule": {"cruise": (80, 300), "bifurcation": (42, 170), "retraction": (36, 130), "final_align": (22, 100)},
+         "model": {"cruise": (277, 300), "bifurcation": (155, 170), "retraction": (121, 130), "final_align": (94, 100)}}
+
+
+def held_out(seed: int, *, exclude_seeds: set[int] | None = None, quota: dict[str, int] | None = None,
+             oversample: float = 2.0, max_episodes: int = 3000, progress: bool = False) -> dataset.Dataset:
+    """The subsampled held-out set (exactly ``quota`` per class)."""
+    quota = dict(quota or QUOTA)
+    exclude = exclude_seeds or set()
+    need = {PHASES.index(p): int(np.ceil(oversample * n)) for p, n in quota.items()}
+    have = np.zeros(4, np.int64)
+    parts = []
+    used = 0
+    from tqdm import tqdm
+
+    bar = tqdm(total=None, disable=not progress, unit="ep", desc="held-out episodes")
+    ep = 0
+    while used < max_episodes and any(have[c] < n for c, n in need.items()):
+        if dataset.episode_seed(seed, ep) in exclude:
+            ep += 1
+            continue
+        part = next(dataset.record_episodes([ep], seed=seed))
+        parts.append(part)
+        have += np.bincount(part["oracle"].astype(np.int64), minlength=4)
+        ep += 1
+        used += 1
+        bar.update(1)
+    bar.close()
+    a = dataset.concat(parts)
+    rng = np.random.default_rng(seed)
+    idx = []
+    for p, n in quota.items():
+        c = np.nonzero(a["oracle"] == PHASES.index(p))[0]
+        if c.size < n:
+            raise _native.SimulationError(f"only {c.size} {p} samples after {used} episodes (need {n}); raise --max-episodes")
+        idx.append(np.sort(rng.choice(c, size=n, replace=False)))
+    sel = np.concatenate(idx)
+    return dataset.Dataset({k: v[sel] for k, v in a.items()}, {"episodes": used, "seed": seed})
+
+
+def training_seeds(model: str | Path) -> set[int]:
+    cfg_file = Path(model) / "config.json"
+    if not cfg_file.exists():
+        return set()
+    cfg = json.loads(cfg_file.read_text())
+    return {int(s) for s in cfg.get("training", {}).get("episode_seeds", [])}
+
+
+def run(seed: int, model: str | Path, *, max_episodes: int = 3000, progress: bool = False, classifier: Any = None) -> dict[str, Any]:
+    from vlpr_bridge.classifier import load_classifier
+    from vlpr_bridge.classifier.training import predict
+
+    train_seeds = training_seeds(model)
+    ds = held_out(seed, exclude_seeds=train_seeds, max_episodes=max_episodes, progress=progress)
+    clf = classifier if classifier is not None else load_classifier(model)
+    probs = predict(clf, ds, np.arange(len(ds)))
+    lab = ds["oracle"].astype(np.int64)
+    pred = probs.argmax(axis=1)
+    rule = ds["rule"].astype(np.int64)
+    per = {}
+    for i, p in enumerate(PHASES):
+        m = lab == i
+        per[p] = {"n": int(m.sum()), "rule_correct": int((rule[m] == i).sum()), "model_correct": int((pred[m] == i).sum())}
+    overlap = train_seeds & {int(s) for s in np.unique(ds["episode_seed"])}
+    return {"per_class": per, "ece": ece(probs, lab), "seed": seed, "episodes": ds.meta["episodes"], "model": str(model),
+            "anatomies": {k: int((ds["anatomy"] == j).sum()) for j, k in enumerate(dataset.KINDS)},
+            "seen_seed_overlap": len(overlap)}
+
+
+def _cell(k: int, n: int) -> str:
+    return f"{k}/{n} ({100.0 * k / max(n, 1):.1f}%)"
+
+
+def format_table(res: dict[str, Any]) -> str:
+    per = res["per_class"]
+    head = ["Method"] + [f"{p.capitalize()} (N={per[p]['n']})" for p in PHASES]
+    rows = [head,
+            ["Rule-based"] + [_cell(per[p]["rule_correct"], per[p]["n"]) for p in PHASES],
+            ["Model"] + [_cell(per[p]["model_correct"], per[p]["n"]) for p in PHASES],
+            ["Paper rule-based"] + [_cell(*PAPER["rule"][p]) for p in PHASES],
+            ["Paper MLLM"] + [_cell(*PAPER["model"][p]) for p in PHASES]]
+    w = [max(len(r[i]) for r in rows) for i in range(len(head))]
+    lines = [" | ".join(c.ljust(w[i]) for i, c in enumerate(r)) for r in rows]
+    lines.insert(1, "-+-".join("-" * x for x in w))
+    lines.append(f"model ECE {res['ece']:.4f}; held-out: {res['episodes']} episodes from seed {res['seed']} "
+                 f"(samples per anatomy {res['anatomies']}), overlap with training seeds: {res['seen_seed_overlap']}")
+    return "\n".join(lines)
+
+
+def json_of(res: dict[str, Any]) -> dict[str, Any]:
+    per = res["per_class"]
+    return {"per_class": {p: {"rule": v["rule_correct"] / max(v["n"], 1), "model": v["model_correct"] / max(v["n"], 1), "n": v["n"]}
+                          for p, v in per.items()},
+            "n": {p: v["n"] for p, v in per.items()}, "ece": res["ece"], "seed": res["seed"], "episodes": res["episodes"],
+            "model": res["model"]}
