@@ -77,7 +77,15 @@ class Dataset:
     def inputs(self, idx: np.ndarray | slice | None = None) -> dict[str, np.ndarray]:
         """o_t of the selected samples as the env's ``model`` context batches it."""
         sel = slice(None) if idx is None else idx
-        return {k: self.arrays[k][sel] for k in INPUTS}
+        return {k: self.arrays[k][sel] for k in INPUTS + ("history",) if k in self.arrays}
+
+    def with_history(self, k: int) -> Dataset:
+        """Adds ``history`` [N, k+1, 23]: (s_pose, g_goal, s_geo) of steps t, t-1, ..., t-k of each episode."""
+        if k > 0:
+            from vlpr_bridge.classifier.compact import dataset_history, vec_of
+
+            self.arrays["history"] = dataset_history(self.arrays["episode"], self.arrays["step"], vec_of(self.arrays), k)
+        return self
 
     def subset(self, idx: np.ndarray) -> Dataset:
         return Dataset({k: v[idx] for k, v in self.arrays.items()}, dict(self.meta))

@@ -35,7 +35,10 @@ def cmd_train(a: argparse.Namespace) -> int:
         from vlpr_bridge.classifier.compact_train import train_compact
 
         cfg = TrainConfig(steps=a.steps or 3000, batch_pairs=a.batch_pairs or 128, lr=a.lr or 2e-3, seed=a.seed)
-        summary = train_compact(ds, a.out, cfg, _weights(a), data_path=a.data, progress=not a.no_progress)
+        from vlpr_bridge.classifier.compact import CompactConfig
+
+        summary = train_compact(ds, a.out, cfg, _weights(a), data_path=a.data, progress=not a.no_progress,
+                                arch=CompactConfig(history=a.history))
     else:
         from vlpr_bridge.classifier import qwen
 
@@ -53,8 +56,8 @@ def cmd_eval(a: argparse.Namespace) -> int:
     from vlpr_bridge.classifier.metrics import format_report, report
     from vlpr_bridge.classifier.training import predict
 
-    ds = dataset.load(a.data)
     clf = load_classifier(a.model or default_model_path())
+    ds = dataset.load(a.data).with_history(int(getattr(clf, "history", 0)))
     idx = np.arange(len(ds))
     r = report(predict(clf, ds, idx, batch=a.batch), ds["oracle"].astype(np.int64))
     rule = report(np.eye(4)[ds["rule"].astype(np.int64)], ds["oracle"].astype(np.int64))
@@ -116,6 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--lambda-ent", type=float, default=0.05)
     t.add_argument("--paper-entropy-sign", action="store_true", help="add +λ3·H as printed in the paper (rewards overconfidence)")
     t.add_argument("--quantize", choices=["auto", "4bit", "none"], default="auto", help="qwen2.5-vl: 4-bit QLoRA when CUDA+bitsandbytes")
+    t.add_argument("--history", type=int, default=3, help="compact: previous steps the MLP sees as differences (0: o_t only)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2)
     t.add_argument("--no-progress", action="store_true")

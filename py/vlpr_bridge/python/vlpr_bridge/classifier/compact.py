@@ -31,6 +31,10 @@ class CompactConfig:
     vec_hidden: int = 64
     z_dim: int = 64
     n_classes: int = 4
+    # k > 0: the MLP also sees the k previous steps' (s_pose, g_goal, s_geo) as differences
+    # v_t - v_{t-1}, ..., v_{t-k+1} - v_{t-k} (zero before the episode start): stalls and buckling
+    # are defined over steps, not by one frame.
+    history: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
@@ -43,11 +47,11 @@ class CompactConfig:
         d = dict(d)
         d["channels"] = tuple(d["channels"])
         return CompactConfig(**{k: d[k] for k in ("crop_px", "channels", "vec_hidden", "z_dim", "n_classes")},
-                             extra=d.get("extra", {}))
+                             history=int(d.get("history", 0)), extra=d.get("extra", {}))
 
 
 class CompactNet(nn.Module):
-    """forward(image uint8/float [N, S, S], vec float [N, 23]) → (logits [N, 4], z [N, z_dim])."""
+    """forward(image uint8/float [N, S, S], vec float [N, 23·(1+history)]) → (logits [N, 4], z [N, z_dim])."""
 
     def __init__(self, cfg: CompactConfig | None = None) -> None:
         super().__init__()
@@ -59,7 +63,7 @@ class CompactNet(nn.Module):
             nn.Conv2d(c2, c3, 3, stride=2, padding=1), nn.ReLU(),
             nn.AdaptiveAvgPool2d(4), nn.Flatten(),
         )
-        self.mlp = nn.Sequential(nn.Linear(VEC_DIM, self.cfg.vec_hidden), nn.ReLU(),
+        self.mlp = nn.Sequential(nn.Linear(VEC_DIM * (1 + self.cfg.history), self.cfg.vec_hidden), nn.ReLU(),
                                  nn.Linear(self.cfg.vec_hidden, self.cfg.vec_hidden), nn.ReLU())
         self.fuse = nn.Sequential(nn.Linear(c3 * 16 + self.cfg.vec_hidden, self.cfg.z_dim), nn.ReLU())
         self.head = nn.Linear(self.cfg.z_dim, self.cfg.n_classes)
@@ -79,19 +83,73 @@ def vec_of(o: Mapping[str, Any]) -> np.ndarray:
                            np.asarray(o["s_geo"], np.float32)], axis=-1)
 
 
+def history_features(vecs: np.ndarray, history: int) -> np.ndarray:
+    """[N, k+1, 23] (v_t, v_{t-1}, ..., v_{t-k}) → [N, 23·(1+k)]: v_t then the k successive differences."""
+    if history == 0:
+        return vecs[:, 0]
+    diffs = [vecs[:, j] - vecs[:, j + 1] for j in range(history)]
+    return np.concatenate([vecs[:, 0], *diffs], axis=-1).astype(np.float32)
+
+
+def dataset_history(episode: np.ndarray, step: np.ndarray, vec: np.ndarray, history: int) -> np.ndarray:
+    """[N, k+1, 23] of a recorded dataset (samples of one episode contiguous, in step order); before an
+    episode's first step the first observation is repeated (differences 0, as at a reset)."""
+    n = vec.shape[0]
+    out = np.empty((n, history + 1, vec.shape[1]), np.float32)
+    idx = np.arange(n)
+    out[:, 0] = vec
+    cur = idx.copy()
+    for j in range(1, history + 1):
+        prev = np.maximum(cur - 1, 0)
+        same = (episode[prev] == episode[cur]) & (step[prev] == step[cur] - 1) & (cur > 0)
+        cur = np.where(same, prev, cur)
+        out[:, j] = vec[cur]
+    return out
+
+
 class CompactClassifier:
-    """The callable the env's ``model`` context expects: batch o_t → p(g | o_t) float64 [N, 4]."""
+    """The callable the env's ``model`` context expects: batch o_t → p(g | o_t) float64 [N, 4].
+
+    With ``history`` k > 0 the classifier is stateful when called without a ``"history"`` entry: it
+    keeps the last k observations per batch row (the env's fixed env order) and starts a row afresh
+    where ``o["reset"]`` is true or, without that entry, where the last action in s_pose is exactly
+    (0, 0), which is how every episode starts. ``reset_state()`` forgets everything.
+    """
 
     def __init__(self, net: CompactNet, meta: dict[str, Any] | None = None) -> None:
         self.net = net.eval()
         self.meta = meta or {}
+        self.history = int(net.cfg.history)
+        self._hist: np.ndarray | None = None
+
+    def reset_state(self) -> None:
+        self._hist = None
+
+    def _vec_hist(self, o: Mapping[str, Any], n: int) -> np.ndarray:
+        v = vec_of(o).reshape(n, VEC_DIM)
+        if self.history == 0:
+            return v[:, None]
+        if "history" in o:
+            return np.asarray(o["history"], np.float32).reshape(n, self.history + 1, VEC_DIM)
+        if "reset" in o:
+            new = np.asarray(o["reset"], bool).reshape(n)
+        else:
+            new = np.all(np.asarray(o["s_pose"], np.float32).reshape(n, -1)[:, 10:12] == 0.0, axis=1)
+        if self._hist is None or self._hist.shape[0] != n:
+            self._hist = np.repeat(v[:, None], self.history + 1, axis=1)
+            new = np.ones(n, bool)
+        h = np.concatenate([v[:, None], self._hist[:, :-1]], axis=1)
+        h[new] = v[new][:, None]
+        self._hist = h
+        return h
 
     @torch.inference_mode()
     def logits(self, o: Mapping[str, Any]) -> torch.Tensor:
         img = torch.as_tensor(np.asarray(o["image"], np.uint8))
         if img.ndim == 2:
             img = img[None]
-        vec = torch.as_tensor(vec_of(o)).reshape(img.shape[0], VEC_DIM)
+        n = img.shape[0]
+        vec = torch.as_tensor(history_features(self._vec_hist(o, n), self.history))
         return self.net(img, vec)[0]
 
     def __call__(self, o: Mapping[str, Any]) -> np.ndarray:

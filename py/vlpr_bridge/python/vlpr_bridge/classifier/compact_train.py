@@ -20,7 +20,10 @@ def train_compact(ds: Dataset, out: str | Path, cfg: TrainConfig, weights: LossW
     torch.manual_seed(cfg.seed)
     net = compact.CompactNet(arch)
     img = torch.as_tensor(ds["image"])
-    vec = torch.as_tensor(compact.vec_of(ds.arrays))
+    k = net.cfg.history
+    hist = compact.dataset_history(ds["episode"], ds["step"], compact.vec_of(ds.arrays), k)
+    vec = torch.as_tensor(compact.history_features(hist, k))
+    ds.arrays["history"] = hist
     clf = compact.CompactClassifier(net)
 
     def forward(idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:

@@ -28,7 +28,7 @@ PAPER = {"rule": {"cruise": (80, 300), "bifurcation": (42, 170), "retraction": (
 
 
 def held_out(seed: int, *, exclude_seeds: set[int] | None = None, quota: dict[str, int] | None = None,
-             oversample: float = 2.0, max_episodes: int = 3000, progress: bool = False) -> dataset.Dataset:
+             oversample: float = 2.0, max_episodes: int = 3000, progress: bool = False, history: int = 0) -> dataset.Dataset:
     """The subsampled held-out set (exactly ``quota`` per class)."""
     quota = dict(quota or QUOTA)
     exclude = exclude_seeds or set()
@@ -51,7 +51,7 @@ def held_out(seed: int, *, exclude_seeds: set[int] | None = None, quota: dict[st
         used += 1
         bar.update(1)
     bar.close()
-    a = dataset.concat(parts)
+    a = dataset.Dataset(dataset.concat(parts)).with_history(history).arrays
     rng = np.random.default_rng(seed)
     idx = []
     for p, n in quota.items():
@@ -76,8 +76,9 @@ def run(seed: int, model: str | Path, *, max_episodes: int = 3000, progress: boo
     from vlpr_bridge.classifier.training import predict
 
     train_seeds = training_seeds(model)
-    ds = held_out(seed, exclude_seeds=train_seeds, max_episodes=max_episodes, progress=progress)
     clf = classifier if classifier is not None else load_classifier(model)
+    ds = held_out(seed, exclude_seeds=train_seeds, max_episodes=max_episodes, progress=progress,
+                  history=int(getattr(clf, "history", 0)))
     probs = predict(clf, ds, np.arange(len(ds)))
     lab = ds["oracle"].astype(np.int64)
     pred = probs.argmax(axis=1)

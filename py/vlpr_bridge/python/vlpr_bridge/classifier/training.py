@@ -26,6 +26,7 @@ class TrainConfig:
     val_fraction: float = 0.1
     seed: int = 0
     balance: bool = True
+    val_max: int | None = None
 
 
 def pair_starts(ds: Dataset, idx: np.ndarray | None = None) -> np.ndarray:
@@ -74,6 +75,8 @@ def train_loop(
     torch.manual_seed(cfg.seed)
     rng = np.random.default_rng(cfg.seed)
     tr, va = split_episodes(ds, cfg.val_fraction, cfg.seed)
+    if cfg.val_max is not None and va.size > cfg.val_max:
+        va = np.sort(rng.choice(va, size=cfg.val_max, replace=False))
     starts = pair_starts(ds, tr)
     lab = ds["oracle"].astype(np.int64)
     if cfg.balance:
