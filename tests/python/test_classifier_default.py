@@ -1,0 +1,51 @@
+"""The shipped default classifier: loads, classifies a stored observation deterministically, plugs into
+the `model` context, and the compact backend's save → load keeps its probabilities."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from vlpr_bridge import dataset
+from vlpr_bridge.classifier import compact, default_classifier, default_model_path, load_classifier
+from vlpr_bridge.envs import VlprVectorEnv
+
+
+def test_default_classifies_the_stored_example() -> None:
+    clf = default_classifier()
+    ex = np.load(default_model_path() / "example.npz")
+    o = {k: ex[k] for k in ("image", "s_pose", "g_goal", "s_geo", "history")}
+    p1, p2 = clf(o), clf(o)
+    np.testing.assert_array_equal(p1, p2)
+    np.testing.assert_allclose(p1, ex["probs"], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(p1.argmax(axis=1), ex["oracle"])
+    assert p1.dtype == np.float64 and np.allclose(p1.sum(axis=1), 1.0)
+
+
+def test_default_runs_in_the_model_context() -> None:
+    venv = VlprVectorEnv(3, "coronary", context="model", classifier=default_classifier())
+    venv.reset(seed=5)
+    for _ in range(4):
+        _, _, _, _, info = venv.step(venv.expert_actions())
+        assert info["probs"].shape == (3, 4) and np.allclose(info["probs"].sum(axis=1), 1.0)
+
+
+def test_stateful_history_matches_dataset_history() -> None:
+    clf = default_classifier()
+    if clf.history == 0:
+        return
+    parts = list(dataset.record_episodes(range(1), seed=21, max_steps=8))
+    ds = dataset.Dataset(dataset.concat(parts)).with_history(clf.history)
+    clf.reset_state()
+    online = np.concatenate([clf({k: ds[k][t:t + 1] for k in dataset.INPUTS}) for t in range(len(ds))])
+    offline = clf(ds.inputs())
+    np.testing.assert_allclose(online, offline, atol=1e-9)
+
+
+def test_compact_save_load_same_probs(tmp_path: Path) -> None:
+    net = compact.CompactNet(compact.CompactConfig(history=2))
+    a = dataset.Dataset(dataset.concat(list(dataset.record_episodes(range(1), seed=2, max_steps=5)))).with_history(2)
+    p = compact.CompactClassifier(net)(a.inputs())
+    q = load_classifier(compact.save(net, tmp_path / "m"))(a.inputs())
+    np.testing.assert_array_equal(p, q)
