@@ -402,6 +402,8 @@ fn measure(
                 .attach
                 .as_ref()
                 .is_some_and(|a| tip_arc > a.arc_mm + ep.overshoot_margin_mm)
+                // A tip already inside the next branch's tube (near its ostium) is not overshooting.
+                && !s.world.lumen.inside_branch(next, &tip.tip_mm, 0.0)
         }
         Some(_) => false,
     };

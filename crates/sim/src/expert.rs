@@ -26,6 +26,10 @@ pub struct ExpertConfig {
     pub backoff_mm: f64,
     /// Most consecutive steps spent rotating in place before advancing anyway.
     pub max_hold_steps: u32,
+    /// Withdrawal command while hooking an ostium (fraction of the maximum).
+    pub hook_translate: f64,
+    /// Keep steering into a child branch for this far past its take-off, mm.
+    pub follow_through_mm: f64,
 }
 
 impl Default for ExpertConfig {
@@ -38,6 +42,8 @@ impl Default for ExpertConfig {
             stall_steps: 3,
             backoff_mm: 6.0,
             max_hold_steps: 4,
+            hook_translate: 0.3,
+            follow_through_mm: 8.0,
         }
     }
 }
@@ -45,6 +51,13 @@ impl Default for ExpertConfig {
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Mode {
     Advance,
+    /// Past a take-off in the parent: withdraw slowly with the bend toward `child` until the tip
+    /// drops into it.
+    Hook {
+        child: usize,
+        attach_arc_mm: f64,
+        steps_left: u32,
+    },
     /// Withdraw until the tip's path arc is below this value.
     Backoff {
         until_arc_mm: f64,
@@ -59,7 +72,11 @@ pub struct Expert {
     mode: Mode,
     stall: u32,
     held: u32,
+    retries: u32,
 }
+
+/// Steering offsets tried on successive attempts at a bifurcation, rad.
+const RETRY_OFFSETS_RAD: [f64; 7] = [0.0, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5];
 
 impl Default for Expert {
     fn default() -> Self {
@@ -75,6 +92,35 @@ fn signed_angle(a: &Vector3<f64>, b: &Vector3<f64>, axis: &Vector3<f64>) -> Opti
         return None;
     }
     Some(pa.cross(&pb).dot(axis).atan2(pa.dot(&pb)))
+}
+
+/// Arc length of the tip's projection on the branch that hosts it, mm.
+fn tip_branch_arc(env: &Env) -> f64 {
+    let (Some(world), Some(wire)) = (env.world(), env.wire()) else {
+        return 0.0;
+    };
+    let Some(seg) = world.lumen.segments().get(wire.hosts()[0] as usize) else {
+        return 0.0;
+    };
+    let d = seg.b_mm - seg.a_mm;
+    let len = d.norm().max(1e-12);
+    seg.arc_a_mm + ((wire.nodes_mm()[0] - seg.a_mm).dot(&d) / len).clamp(0.0, len)
+}
+
+/// If the tip is still in an ancestor of the target branch but past the take-off of the next path
+/// branch, that branch and its attach arc.
+fn overshoot(env: &Env) -> Option<(usize, f64)> {
+    let world = env.world()?;
+    let wire = env.wire()?;
+    let anatomy = &world.anatomy;
+    let tgt = anatomy.targets.get(world.path.target)?;
+    let lineage = anatomy.lineage(tgt.branch);
+    let tip_branch = world.lumen.branch_of(wire.hosts()[0]);
+    let k = lineage.iter().position(|&b| b == tip_branch)?;
+    let next = *lineage.get(k + 1)?;
+    let att = anatomy.branches[next].attach.as_ref()?;
+    let inside_next = world.lumen.inside_branch(next, &wire.nodes_mm()[0], 0.0);
+    (tip_branch_arc(env) > att.arc_mm && !inside_next).then_some((next, att.arc_mm))
 }
 
 /// Whether the path leaves its current branch for a child at this bifurcation.
@@ -93,6 +139,7 @@ impl Expert {
             mode: Mode::Advance,
             stall: 0,
             held: 0,
+            retries: 0,
         }
     }
 
@@ -101,6 +148,7 @@ impl Expert {
         self.mode = Mode::Advance;
         self.stall = 0;
         self.held = 0;
+        self.retries = 0;
     }
 
     /// The action for the env's current state; [0, 0] if the env has not been reset.
@@ -114,7 +162,17 @@ impl Expert {
         let s = info.progress_mm;
         // Wrong branch: withdraw behind the bifurcation we passed.
         if let Mode::Advance = self.mode {
-            if info.wrong_branch {
+            if info.wrong_branch
+                && let Some((child, attach)) = overshoot(env)
+            {
+                // Past the take-off but still in the parent: hook the ostium on withdrawal.
+                self.mode = Mode::Hook {
+                    child,
+                    attach_arc_mm: attach,
+                    steps_left: 30,
+                };
+            } else if info.wrong_branch {
+                self.retries += 1;
                 let bif = path.prev_bifurcation(s + 2.0).map_or(s, |b| b.arc_mm);
                 self.mode = Mode::Backoff {
                     until_arc_mm: bif - self.cfg.backoff_mm,
@@ -125,6 +183,36 @@ impl Expert {
                     until_arc_mm: s - 3.0,
                     steps_left: 3,
                 };
+            }
+        }
+        if let Mode::Hook {
+            child,
+            attach_arc_mm,
+            steps_left,
+        } = self.mode
+        {
+            let tip_branch = world.lumen.branch_of(wire.hosts()[0]);
+            let tip_arc = tip_branch_arc(env);
+            if tip_branch == child || world.lumen.inside_branch(child, &wire.nodes_mm()[0], 0.0) {
+                self.mode = Mode::Advance;
+            } else if steps_left == 0 || tip_arc < attach_arc_mm - self.cfg.backoff_mm {
+                self.retries += 1;
+                self.mode = Mode::Advance;
+            } else {
+                self.mode = Mode::Hook {
+                    child,
+                    attach_arc_mm,
+                    steps_left: steps_left - 1,
+                };
+                let nodes = wire.nodes_mm();
+                let k = nodes.len().saturating_sub(2).min(4);
+                let shaft = (nodes[k] - nodes[k + 1])
+                    .try_normalize(1e-12)
+                    .unwrap_or(Vector3::from(info.tip_dir));
+                let want = world.anatomy.branches[child].tangent_at_arc(2.0);
+                let a1 = signed_angle(&Vector3::from(info.bend_dir), &want, &shaft)
+                    .map_or(0.0, |a| (a / max_rot).clamp(-1.0, 1.0));
+                return [-self.cfg.hook_translate, a1];
             }
         }
         if let Mode::Backoff {
@@ -154,9 +242,16 @@ impl Expert {
             .try_normalize(1e-12)
             .unwrap_or(Vector3::from(info.tip_dir));
         let bend = Vector3::from(info.bend_dir);
+        // The bifurcation ahead within the steering window, or one just passed into a child branch
+        // (keep steering into the child until the tip is well inside it).
         let near_bif = path
             .next_bifurcation(s)
-            .filter(|b| b.arc_mm - s <= self.cfg.steer_window_mm);
+            .filter(|b| b.arc_mm - s <= self.cfg.steer_window_mm)
+            .or_else(|| {
+                path.prev_bifurcation(s).filter(|b| {
+                    s - b.arc_mm <= self.cfg.follow_through_mm && turns_into_child(path, b)
+                })
+            });
         // A bifurcation where the path turns into a child: point the bend into it. One where the path
         // stays in the parent: point the bend away from the side branch(es).
         let (desired, turning) = match near_bif {
@@ -173,7 +268,12 @@ impl Expert {
                 ((p - tip).try_normalize(1e-9).unwrap_or(shaft), false)
             }
         };
-        let angle = signed_angle(&bend, &desired, &shaft);
+        // After a failed attempt, aim off by a growing offset on alternating sides (an expert varies
+        // the approach instead of repeating it) and approach more slowly.
+        let offset = RETRY_OFFSETS_RAD[(self.retries as usize) % RETRY_OFFSETS_RAD.len()];
+        let angle =
+            signed_angle(&bend, &desired, &shaft).map(|a| a + if turning { offset } else { 0.0 });
+        let slow = self.cfg.slow_translate / (1.0 + 0.5 * self.retries.min(4) as f64);
         let a1 = angle.map_or(0.0, |a| (a / max_rot).clamp(-1.0, 1.0));
         let err_deg = angle.map_or(0.0, |a| a.abs().to_degrees());
         let a0 = if turning {
@@ -182,10 +282,10 @@ impl Expert {
                 0.0
             } else {
                 self.held = 0;
-                self.cfg.slow_translate
+                slow
             }
         } else if near_bif.is_some() {
-            self.cfg.slow_translate
+            slow
         } else if info.remaining_mm < 6.0 {
             0.5
         } else {

@@ -242,6 +242,13 @@ impl Lumen {
         best
     }
 
+    /// Whether `p` lies inside (clearance ≤ 0 with `margin_mm`) any tube segment of `branch`.
+    pub fn inside_branch(&self, branch: usize, p: &Vector3<f64>, margin_mm: f64) -> bool {
+        (0..self.segments.len() as u32)
+            .filter(|&s| self.segments[s as usize].branch == branch)
+            .any(|s| self.against(s, p, margin_mm).0 <= 0.0)
+    }
+
     /// Branch of a segment.
     pub fn branch_of(&self, segment: u32) -> usize {
         self.segments.get(segment as usize).map_or(0, |s| s.branch)

@@ -629,13 +629,13 @@ fn reference_geometry_matches_the_brief() {
     let k = generate(AnatomyKind::Carotid, None);
     let a = deg(-parent_dir(&k, "LCCA"), start_dir(&k, "LCCA"));
     assert!(
-        (60.0..=80.0).contains(&a),
+        (90.0..=110.0).contains(&a),
         "LCCA take-off {a} from the backward tangent"
     );
     let r = generate(AnatomyKind::Renal, None);
     for renal in ["LRA", "RRA"] {
         let a = deg(-parent_dir(&r, renal), start_dir(&r, renal));
-        assert!((75.0..=90.0).contains(&a), "{renal} {a}");
+        assert!((90.0..=110.0).contains(&a), "{renal} {a}");
     }
     let a = deg(-parent_dir(&r, "SMA"), start_dir(&r, "SMA"));
     assert!((30.0..=45.0 + 1e-6).contains(&a), "SMA {a}");

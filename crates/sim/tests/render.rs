@@ -149,6 +149,7 @@ fn projection_round_trip_and_default_view() -> Result<()> {
 #[test]
 fn lateral_view_basis() -> Result<()> {
     let cfg = RenderConfig {
+        auto_view: false,
         view_right: [0.0, 0.0, 1.0],
         view_down: [0.0, -1.0, 0.0],
         ..RenderConfig::default()
@@ -302,6 +303,7 @@ fn bad_config_names_the_field() {
     );
     assert_eq!(
         config_field(RenderConfig {
+            auto_view: false,
             view_right: [1.0, 1.0, 0.0],
             ..d()
         }),

@@ -395,7 +395,7 @@ impl CoronaryParams {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CarotidParams {
-    /// Descending aorta length, mm. Default 100; randomised ±15 %.
+    /// Descending aorta length, mm. Default 40; randomised ±15 %.
     pub desc_length_mm: f64,
     /// Descending aorta radius, mm. Default 12; randomised ±10 %.
     pub desc_radius_mm: f64,
@@ -419,8 +419,9 @@ pub struct CarotidParams {
     pub lsa_radius_mm: f64,
     /// Left common carotid position on the arch, degrees. Default 85; randomised ±5°.
     pub lcca_arch_deg: f64,
-    /// Angle between the LCCA axis and the arch's backward tangent (toward the incoming wire),
-    /// degrees. Default 70; randomised ±10° (so 60–80°).
+    /// Angle between the LCCA axis and the arch's backward tangent, degrees: above 90 the LCCA
+    /// leans toward the wire's direction of travel over the arch, so a pre-bent tip catches it on
+    /// push. Default 100; randomised ±10° (so 90–110°).
     pub lcca_tangent_deg: f64,
     /// LCCA length to the carotid bifurcation, mm. Default 90; randomised ±15 %.
     pub lcca_length_mm: f64,
@@ -465,7 +466,7 @@ pub struct CarotidParams {
 impl Default for CarotidParams {
     fn default() -> Self {
         Self {
-            desc_length_mm: 100.0,
+            desc_length_mm: 40.0,
             desc_radius_mm: 12.0,
             arch_curve_radius_mm: 35.0,
             arch_radius_start_mm: 12.5,
@@ -477,7 +478,7 @@ impl Default for CarotidParams {
             lsa_length_mm: 70.0,
             lsa_radius_mm: 4.5,
             lcca_arch_deg: 85.0,
-            lcca_tangent_deg: 70.0,
+            lcca_tangent_deg: 100.0,
             lcca_length_mm: 90.0,
             lcca_radius_mm: 4.0,
             ica_length_mm: 60.0,
@@ -748,17 +749,18 @@ fn tilt_from(from: &Vector3<f64>, toward: &Vector3<f64>, angle_deg: f64) -> Vect
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct RenalParams {
-    /// Aorta length, mm. Default 150; randomised ±15 %.
+    /// Aorta length, mm. Default 120; randomised ±15 %.
     pub aorta_length_mm: f64,
     /// Aorta radius at the lower end, mm. Default 10; randomised ±10 %.
     pub aorta_radius_start_mm: f64,
     /// Aorta radius at the upper end, mm. Default 9; randomised ±10 %.
     pub aorta_radius_end_mm: f64,
-    /// Left renal artery origin, mm up the aorta. Default 88; randomised ±10 %.
+    /// Left renal artery origin, mm up the aorta. Default 58; randomised ±10 %.
     pub lra_attach_mm: f64,
-    /// Right renal artery origin, mm up the aorta. Default 84; randomised ±10 %.
+    /// Right renal artery origin, mm up the aorta. Default 55; randomised ±10 %.
     pub rra_attach_mm: f64,
-    /// Renal take-off angle from the caudal aorta axis, degrees. Default 80; randomised ±10°.
+    /// Renal take-off angle from the caudal aorta axis, degrees (above 90 the renal leans cranially,
+    /// toward the wire's direction of travel from a femoral approach). Default 100; randomised ±10°.
     pub renal_takeoff_deg: f64,
     /// Renal artery length, mm. Default 40; randomised ±15 %.
     pub renal_length_mm: f64,
@@ -770,7 +772,7 @@ pub struct RenalParams {
     pub segmental_radius_mm: f64,
     /// Segmental deviation from the renal axis (anterior / posterior), degrees. Default 35; ±10°.
     pub segmental_angle_deg: f64,
-    /// SMA origin, mm up the aorta. Default 105; randomised ±10 %.
+    /// SMA origin, mm up the aorta. Default 75; randomised ±10 %.
     pub sma_attach_mm: f64,
     /// SMA take-off angle from the caudal aorta axis (anterior), degrees. Default 40; ±10°.
     pub sma_takeoff_deg: f64,
@@ -778,7 +780,7 @@ pub struct RenalParams {
     pub sma_length_mm: f64,
     /// SMA radius, mm. Default 3.5; randomised ±10 %.
     pub sma_radius_mm: f64,
-    /// Lumbar branch origin, mm up the aorta. Default 45; randomised ±10 %.
+    /// Lumbar branch origin, mm up the aorta. Default 25; randomised ±10 %.
     pub lumbar_attach_mm: f64,
     /// Lumbar length, mm. Default 30; randomised ±15 %.
     pub lumbar_length_mm: f64,
@@ -795,22 +797,22 @@ pub struct RenalParams {
 impl Default for RenalParams {
     fn default() -> Self {
         Self {
-            aorta_length_mm: 150.0,
+            aorta_length_mm: 120.0,
             aorta_radius_start_mm: 10.0,
             aorta_radius_end_mm: 9.0,
-            lra_attach_mm: 88.0,
-            rra_attach_mm: 84.0,
-            renal_takeoff_deg: 80.0,
+            lra_attach_mm: 58.0,
+            rra_attach_mm: 55.0,
+            renal_takeoff_deg: 100.0,
             renal_length_mm: 40.0,
             renal_radius_mm: 3.0,
             segmental_length_mm: 25.0,
             segmental_radius_mm: 2.0,
             segmental_angle_deg: 35.0,
-            sma_attach_mm: 105.0,
+            sma_attach_mm: 75.0,
             sma_takeoff_deg: 40.0,
             sma_length_mm: 60.0,
             sma_radius_mm: 3.5,
-            lumbar_attach_mm: 45.0,
+            lumbar_attach_mm: 25.0,
             lumbar_length_mm: 30.0,
             lumbar_radius_mm: 1.5,
             tortuosity: 1.0,

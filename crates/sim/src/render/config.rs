@@ -18,6 +18,11 @@ pub struct RenderConfig {
     /// Field of view of the tip crop, mm (crop pixel spacing = `crop_fov_mm / crop_size_px`).
     /// Default 16 mm.
     pub crop_fov_mm: f64,
+    /// Choose the view from the anatomy (default `true`): look along the axis of the anatomy's
+    /// smallest bounding-box extent, which is the AP view of every built-in anatomy (world y for the
+    /// RAS carotid and renal trees, with superior up; world z for the coronary tree). When `false`,
+    /// `view_right` and `view_down` are used as given.
+    pub auto_view: bool,
     /// World direction of the image +x axis (left to right). Default `[1, 0, 0]`.
     pub view_right: [f64; 3],
     /// World direction of the image +y axis (top to bottom). Default `[0, -1, 0]`: with
@@ -68,6 +73,7 @@ impl Default for RenderConfig {
             image_size_px: 512,
             crop_size_px: 64,
             crop_fov_mm: 16.0,
+            auto_view: true,
             view_right: [1.0, 0.0, 0.0],
             view_down: [0.0, -1.0, 0.0],
             margin_px: 24.0,

@@ -22,10 +22,36 @@ pub(crate) struct Projection {
     pub half_px: f64,
 }
 
+/// View axes for an anatomy: look along the axis of its smallest extent (see `RenderConfig::auto_view`).
+fn auto_axes(anatomy: &Anatomy) -> (Vector3<f64>, Vector3<f64>) {
+    let mut lo = Vector3::repeat(f64::INFINITY);
+    let mut hi = Vector3::repeat(f64::NEG_INFINITY);
+    for b in &anatomy.branches {
+        for p in &b.points_mm {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+    }
+    let ext = hi - lo;
+    if !ext.iter().all(|v| v.is_finite()) {
+        return (Vector3::x(), -Vector3::y());
+    }
+    if ext.y <= ext.x && ext.y <= ext.z {
+        (Vector3::x(), -Vector3::z())
+    } else if ext.x <= ext.y && ext.x <= ext.z {
+        (Vector3::y(), -Vector3::z())
+    } else {
+        (Vector3::x(), -Vector3::y())
+    }
+}
+
 impl Projection {
     pub fn fit(anatomy: &Anatomy, cfg: &RenderConfig) -> Result<Self, RenderError> {
-        let right = Vector3::from(cfg.view_right);
-        let down = Vector3::from(cfg.view_down);
+        let (right, down) = if cfg.auto_view {
+            auto_axes(anatomy)
+        } else {
+            (Vector3::from(cfg.view_right), Vector3::from(cfg.view_down))
+        };
         let view = right.cross(&down);
         let mut lo3 = Vector3::repeat(f64::INFINITY);
         let mut hi3 = Vector3::repeat(f64::NEG_INFINITY);

@@ -63,6 +63,8 @@ pub struct CosseratWire {
     fn_anchor: Vec<f64>,
     wall_force: Vec<f64>,
     gap_before_projection: Vec<f64>,
+    x_save: Vec<Vector3<f64>>,
+    hosts_save: Vec<u32>,
     u_edge: Vec<Vector3<f64>>,
     t_edge: Vec<Vector3<f64>>,
 }
@@ -118,6 +120,8 @@ impl CosseratWire {
             fn_anchor: Vec::new(),
             wall_force: Vec::new(),
             gap_before_projection: Vec::new(),
+            x_save: Vec::new(),
+            hosts_save: Vec::new(),
             u_edge: Vec::new(),
             t_edge: Vec::new(),
         }
@@ -265,6 +269,48 @@ impl CosseratWire {
         }
         let qb = lumen.query_local(self.hosts[n], &self.base, r);
         self.hosts[n] = qb.segment;
+    }
+
+    /// Total potential of the current state (frames and lumen queries must be current). Friction
+    /// is the potential of the increment (normal force frozen at its start); drag is the proximal term.
+    fn energy(&self) -> f64 {
+        let n = self.x.len();
+        let reach = self.cfg.preshape_length_mm + self.seg();
+        let mut e = 0.0;
+        for i in 1..=n {
+            let (_, kap, area) = self.kappa_at(i);
+            let sigma = i as f64 * self.seg();
+            let mut resid = kap;
+            if sigma <= reach {
+                let kb = self.rest_kappa(i);
+                if kb != 0.0 {
+                    resid -= self.director(i, self.phi_tip) * kb;
+                }
+            }
+            e += 0.5 * self.cfg.ei_at(sigma) * area * resid.norm_squared();
+        }
+        for k in 0..n {
+            let l0 = self.rest_len(k);
+            let len = (self.pos(k) - self.pos(k + 1)).norm();
+            e += 0.5 * self.cfg.stretch_ea_n / l0 * (len - l0).powi(2);
+        }
+        let shaft = (self.inserted_mm - self.cfg.preshape_length_mm).max(self.seg());
+        e += 0.5 * self.cfg.torsion_gj_nmm2 / shaft * (self.phi_tip - self.theta).powi(2);
+        let kc = self.cfg.contact_stiffness_n_per_mm;
+        let onset = self.cfg.contact_onset_mm;
+        let mu = self.cfg.friction;
+        let eps = self.cfg.friction_stick_mm;
+        for k in 0..n {
+            e += contact_energy(self.clearance[k], kc, onset);
+            e += 0.5 * self.cfg.drag_n_per_mm * (self.x[k] - self.prev[k]).norm_squared();
+            if mu > 0.0 && self.fn_anchor.get(k).copied().unwrap_or(0.0) > 0.0 {
+                let nrm = self.normals[k];
+                let delta = self.x[k] - self.anchors[k];
+                let dt = delta - nrm * nrm.dot(&delta);
+                e += mu * self.fn_anchor[k] * ((dt.norm_squared() + eps * eps).sqrt() - eps);
+            }
+        }
+        e - self.tip_load.dot(&self.x[0])
     }
 
     fn newton_iteration(&mut self, lumen: &Lumen) -> Result<f64, SimError> {
@@ -472,26 +518,32 @@ impl CosseratWire {
         if !max_step.is_finite() || !d_phi.is_finite() {
             return Err(SimError::Diverged("non-finite Newton step".into()));
         }
-        let scale = if max_step > self.solver.max_node_step_mm {
+        let mut scale = if max_step > self.solver.max_node_step_mm {
             self.solver.max_node_step_mm / max_step
         } else {
             1.0
         };
-        for k in 0..n {
-            self.x[k] +=
-                Vector3::new(self.rhs[3 * k], self.rhs[3 * k + 1], self.rhs[3 * k + 2]) * scale;
-        }
-        self.phi_tip += d_phi * scale;
-        self.query_all(lumen);
-        // Projected Newton: iterates stay inside the lumen.
-        self.gap_before_projection.clone_from(&self.clearance);
-        for k in 0..n {
-            let g = self.clearance[k];
-            if g > 0.0 {
-                self.x[k] -= self.normals[k] * g;
-                self.clearance[k] = 0.0;
+        // Backtracking line search on the potential: a step that raises it is halved (up to 6 times).
+        let e0 = self.energy();
+        self.x_save.clone_from(&self.x);
+        self.hosts_save.clone_from(&self.hosts);
+        let phi0 = self.phi_tip;
+        for attempt in 0..7 {
+            for k in 0..n {
+                self.x[k] = self.x_save[k]
+                    + Vector3::new(self.rhs[3 * k], self.rhs[3 * k + 1], self.rhs[3 * k + 2])
+                        * scale;
             }
+            self.phi_tip = phi0 + d_phi * scale;
+            self.hosts.clone_from(&self.hosts_save);
+            self.query_all(lumen);
+            self.compute_frames();
+            if attempt == 6 || self.energy() <= e0 + 1e-12 * (1.0 + e0.abs()) {
+                break;
+            }
+            scale *= 0.5;
         }
+        self.gap_before_projection.clone_from(&self.clearance);
         Ok((max_step * scale).max(d_phi.abs() * scale * self.cfg.preshape_length_mm))
     }
 
@@ -512,6 +564,18 @@ impl CosseratWire {
         loop {
             let step = self.newton_iteration(lumen)?;
             it += 1;
+            if super::DIAGNOSTICS.load(std::sync::atomic::Ordering::Relaxed) {
+                let worst = self
+                    .gap_before_projection
+                    .iter()
+                    .cloned()
+                    .enumerate()
+                    .fold((0, f64::MIN), |m, (i, g)| if g > m.1 { (i, g) } else { m });
+                eprintln!(
+                    "  it {it:2}: step {step:.5} mm, worst gap {worst:?}, phi {:.4}, theta {:.4}",
+                    self.phi_tip, self.theta
+                );
+            }
             self.iterations += 1;
             if it >= self.solver.max_newton_iterations
                 || (it >= self.solver.newton_iterations && step < self.solver.tolerance_mm)
@@ -640,6 +704,23 @@ impl CosseratWire {
     /// Current tip twist relative to the Bishop frame, rad.
     pub fn tip_twist_rad(&self) -> f64 {
         self.phi_tip
+    }
+}
+
+/// Potential of [`contact_law`] (its integral over the gap).
+#[inline]
+fn contact_energy(gap: f64, kc: f64, onset: f64) -> f64 {
+    if onset <= 0.0 {
+        return if gap > 0.0 { 0.5 * kc * gap * gap } else { 0.0 };
+    }
+    let u = gap / onset;
+    if u <= -1.0 {
+        0.0
+    } else if u < 0.0 {
+        let a = u + 1.0;
+        kc * onset * onset * a * a * a / 6.0
+    } else {
+        kc * onset * onset * (1.0 / 6.0 + 0.5 * u + 0.5 * u * u)
     }
 }
 

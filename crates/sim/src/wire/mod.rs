@@ -14,6 +14,9 @@ use crate::SimError;
 use crate::lumen::Lumen;
 use nalgebra::Vector3;
 
+/// When set, the Cosserat solver prints every Newton iteration to stderr (a debugging aid).
+pub static DIAGNOSTICS: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
 /// Which wire model an environment uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
