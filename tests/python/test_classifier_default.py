@@ -49,3 +49,12 @@ def test_compact_save_load_same_probs(tmp_path: Path) -> None:
     p = compact.CompactClassifier(net)(a.inputs())
     q = load_classifier(compact.save(net, tmp_path / "m"))(a.inputs())
     np.testing.assert_array_equal(p, q)
+
+
+def test_train_command_spec_loads_the_default() -> None:
+    from vlpr_bridge.train import load_classifier as load_spec
+
+    clf = load_spec("vlpr_bridge.classifier:default_classifier")
+    ex = np.load(default_model_path() / "example.npz")
+    o = {k: ex[k] for k in ("image", "s_pose", "g_goal", "s_geo", "history")}
+    np.testing.assert_allclose(clf(o), ex["probs"], atol=1e-6)

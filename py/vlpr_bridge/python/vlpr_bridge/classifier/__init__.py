@@ -48,12 +48,29 @@ def load_classifier(path: str | os.PathLike[str]) -> Any:
     raise _native.InvalidConfig(f"{p}: unknown backend {backend!r}")
 
 
-def default_classifier() -> Any:
-    """The shipped default classifier (the callable ``--context model`` uses)."""
-    p = default_model_path()
-    if not (p / "config.json").exists():
-        raise _native.InvalidConfig(f"no shipped classifier at {p}: train one with `python -m vlpr_bridge.classifier train`")
-    return load_classifier(p)
+class DefaultClassifier:
+    """The shipped default classifier (``models/phase-compact`` or ``$VLPR_CLASSIFIER``), loaded on
+    construction; calling it classifies a batch o_t. A class, so that ``--classifier
+    vlpr_bridge.classifier:default_classifier`` (a class is instantiated without arguments) and
+    ``default_classifier()`` both give the callable the env's ``model`` context expects."""
+
+    def __init__(self, path: str | os.PathLike[str] | None = None) -> None:
+        p = Path(path) if path is not None else default_model_path()
+        if not (p / "config.json").exists():
+            raise _native.InvalidConfig(f"no saved classifier at {p}: train one with `python -m vlpr_bridge.classifier train`")
+        self.inner = load_classifier(p)
+        self.path = p
+
+    def __call__(self, o: Any) -> Any:
+        return self.inner(o)
+
+    def __getattr__(self, name: str) -> Any:
+        if name == "inner":
+            raise AttributeError(name)
+        return getattr(self.inner, name)
 
 
-__all__ = ["DEFAULT_MODEL", "default_classifier", "default_model_path", "load_classifier"]
+default_classifier = DefaultClassifier
+
+
+__all__ = ["DEFAULT_MODEL", "DefaultClassifier", "default_classifier", "default_model_path", "load_classifier"]
