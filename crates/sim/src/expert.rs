@@ -43,7 +43,7 @@ impl Default for ExpertConfig {
             backoff_mm: 6.0,
             max_hold_steps: 4,
             hook_translate: 0.3,
-            follow_through_mm: 8.0,
+            follow_through_mm: 15.0,
         }
     }
 }
