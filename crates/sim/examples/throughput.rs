@@ -18,7 +18,7 @@ use vlpr_sim::{EndReason, Env, ModelKind, Scenario, SimConfig, TargetChoice};
 
 fn usage() -> ! {
     eprintln!(
-        "usage: throughput [--anatomy coronary|carotid|renal] [--model cosserat|rapier] [--envs N] [--steps N] [--seed S]"
+        "usage: throughput [--anatomy coronary|carotid|renal] [--model cosserat|rapier] [--envs N] [--steps N] [--seed S] [--config sim.toml]"
     );
     std::process::exit(2)
 }
@@ -29,6 +29,7 @@ fn main() -> anyhow::Result<()> {
     let mut envs = 1usize;
     let mut steps = 2000usize;
     let mut seed = 1u64;
+    let mut config: Option<String> = None;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         let v = args.next().unwrap_or_else(|| usage());
@@ -38,6 +39,7 @@ fn main() -> anyhow::Result<()> {
             "--envs" => envs = v.parse()?,
             "--steps" => steps = v.parse()?,
             "--seed" => seed = v.parse()?,
+            "--config" => config = Some(v),
             _ => usage(),
         }
     }
@@ -45,10 +47,11 @@ fn main() -> anyhow::Result<()> {
         usage();
     }
     let anatomy = generate(kind, None);
-    let cfg = SimConfig {
-        model,
-        ..SimConfig::default()
+    let base = match &config {
+        Some(p) => SimConfig::from_file(p)?,
+        None => SimConfig::default(),
     };
+    let cfg = SimConfig { model, ..base };
     let preset = cfg.wire_preset_for(&anatomy)?;
     let segment_mm = cfg.wire_config(preset).segment_mm;
     let scenario = Scenario::fixed(anatomy.clone(), TargetChoice::Random);
@@ -120,7 +123,9 @@ fn main() -> anyhow::Result<()> {
         crops += 1;
     }
     let cps = crops as f64 / t0.elapsed().as_secs_f64();
+    let iterations = vlpr_sim::wire::ITERATIONS.load(std::sync::atomic::Ordering::Relaxed);
     let out = serde_json::json!({
+        "newton_iterations_per_env_step": iterations as f64 / total_steps as f64,
         "anatomy": kind.to_string(),
         "model": format!("{model:?}").to_lowercase(),
         "envs": envs,

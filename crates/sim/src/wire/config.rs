@@ -193,6 +193,9 @@ pub struct SolverConfig {
     pub tolerance_mm: f64,
     /// Largest displacement of one node in one Newton iteration, mm (a trust region).
     pub max_node_step_mm: f64,
+    /// Newton steps whose largest node displacement exceeds this are checked by a backtracking
+    /// line search on the potential; smaller ones are taken as they are, mm.
+    pub line_search_above_mm: f64,
     /// Rapier baseline only: rigid-body steps per actuation.
     pub rapier_steps: u32,
 }
@@ -205,6 +208,7 @@ impl Default for SolverConfig {
             max_newton_iterations: 40,
             tolerance_mm: 0.005,
             max_node_step_mm: 1.5,
+            line_search_above_mm: 0.0,
             rapier_steps: 20,
         }
     }
@@ -236,6 +240,12 @@ impl SolverConfig {
             return Err(SimError::InvalidConfig(format!(
                 "solver.tolerance_mm must be finite and > 0, got {}",
                 self.tolerance_mm
+            )));
+        }
+        if !self.line_search_above_mm.is_finite() || self.line_search_above_mm < 0.0 {
+            return Err(SimError::InvalidConfig(format!(
+                "solver.line_search_above_mm must be finite and >= 0, got {}",
+                self.line_search_above_mm
             )));
         }
         if !self.max_node_step_mm.is_finite() || self.max_node_step_mm <= 0.0 {

@@ -524,7 +524,9 @@ impl CosseratWire {
             1.0
         };
         // Backtracking line search on the potential: a step that raises it is halved (up to 6 times).
-        let e0 = self.energy();
+        // Small steps (near convergence) are taken as they are.
+        let check = max_step * scale > self.solver.line_search_above_mm;
+        let e0 = if check { self.energy() } else { 0.0 };
         self.x_save.clone_from(&self.x);
         self.hosts_save.clone_from(&self.hosts);
         let phi0 = self.phi_tip;
@@ -538,7 +540,7 @@ impl CosseratWire {
             self.hosts.clone_from(&self.hosts_save);
             self.query_all(lumen);
             self.compute_frames();
-            if attempt == 6 || self.energy() <= e0 + 1e-12 * (1.0 + e0.abs()) {
+            if !check || attempt == 6 || self.energy() <= e0 + 1e-12 * (1.0 + e0.abs()) {
                 break;
             }
             scale *= 0.5;
@@ -577,6 +579,7 @@ impl CosseratWire {
                 );
             }
             self.iterations += 1;
+            super::ITERATIONS.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             if it >= self.solver.max_newton_iterations
                 || (it >= self.solver.newton_iterations && step < self.solver.tolerance_mm)
             {

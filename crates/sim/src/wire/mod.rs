@@ -17,6 +17,9 @@ use nalgebra::Vector3;
 /// When set, the Cosserat solver prints every Newton iteration to stderr (a debugging aid).
 pub static DIAGNOSTICS: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
 
+/// Newton iterations done by every Cosserat wire in this process (a cost counter for benchmarks).
+pub static ITERATIONS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
 /// Which wire model an environment uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
