@@ -9,6 +9,10 @@ impl SplitMix64 {
     pub fn new(seed: u64) -> Self {
         Self(seed ^ 0x9E37_79B9_7F4A_7C15)
     }
+    /// A generator whose internal state is exactly `state` (no seed mixing).
+    pub fn from_state(state: u64) -> Self {
+        Self(state)
+    }
     /// Next 64 random bits.
     #[inline]
     pub fn next_u64(&mut self) -> u64 {
@@ -27,6 +31,22 @@ impl SplitMix64 {
     #[inline]
     pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
         lo + (hi - lo) * self.uniform()
+    }
+    /// `x` scaled by a uniform factor in `[1 - frac, 1 + frac)`.
+    pub fn scale(&mut self, x: f64, frac: f64) -> f64 {
+        x * self.range(1.0 - frac, 1.0 + frac)
+    }
+    /// `x` plus a uniform offset in `[-amp, amp)`.
+    pub fn offset(&mut self, x: f64, amp: f64) -> f64 {
+        x + self.range(-amp, amp)
+    }
+    /// A vector with components uniform in `[-amp, amp)`.
+    pub fn vector(&mut self, amp: f64) -> nalgebra::Vector3<f64> {
+        nalgebra::Vector3::new(
+            self.range(-amp, amp),
+            self.range(-amp, amp),
+            self.range(-amp, amp),
+        )
     }
     /// Standard normal (Box–Muller).
     pub fn normal(&mut self) -> f64 {

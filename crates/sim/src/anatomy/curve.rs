@@ -10,56 +10,7 @@ pub const SAMPLE_SPACING_MM: f64 = 1.0;
 /// Most samples one piece may have (guards absurd parameter values against huge allocations).
 const MAX_SAMPLES_PER_PIECE: f64 = 100_000.0;
 
-/// SplitMix64: a small, fast, deterministic generator (Steele, Lea & Flood 2014).
-#[derive(Debug, Clone)]
-pub struct SplitMix64 {
-    state: u64,
-}
-
-impl SplitMix64 {
-    /// A generator seeded with `seed`.
-    pub fn new(seed: u64) -> Self {
-        Self { state: seed }
-    }
-
-    /// Next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in `[0, 1)`.
-    pub fn unit(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-
-    /// Uniform in `[lo, hi)`.
-    pub fn range(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * self.unit()
-    }
-
-    /// `x` scaled by a uniform factor in `[1 - frac, 1 + frac)`.
-    pub fn scale(&mut self, x: f64, frac: f64) -> f64 {
-        x * self.range(1.0 - frac, 1.0 + frac)
-    }
-
-    /// `x` plus a uniform offset in `[-amp, amp)`.
-    pub fn offset(&mut self, x: f64, amp: f64) -> f64 {
-        x + self.range(-amp, amp)
-    }
-
-    /// A vector with components uniform in `[-amp, amp)`.
-    pub fn vector(&mut self, amp: f64) -> Vector3<f64> {
-        Vector3::new(
-            self.range(-amp, amp),
-            self.range(-amp, amp),
-            self.range(-amp, amp),
-        )
-    }
-}
+pub use crate::rng::SplitMix64;
 
 /// Any unit vector perpendicular to `t`.
 pub fn any_perpendicular(t: &Vector3<f64>) -> Vector3<f64> {
@@ -279,11 +230,11 @@ mod tests {
 
     #[test]
     fn rng_is_deterministic_and_in_range() {
-        let mut a = SplitMix64::new(7);
-        let mut b = SplitMix64::new(7);
+        let mut a = SplitMix64::from_state(7);
+        let mut b = SplitMix64::from_state(7);
         for _ in 0..1000 {
-            let x = a.unit();
-            assert_eq!(x.to_bits(), b.unit().to_bits());
+            let x = a.uniform();
+            assert_eq!(x.to_bits(), b.uniform().to_bits());
             assert!((0.0..1.0).contains(&x));
         }
     }

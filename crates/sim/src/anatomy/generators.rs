@@ -236,7 +236,7 @@ impl Default for CoronaryParams {
 impl CoronaryParams {
     /// The reference parameters jittered deterministically by `seed`.
     pub fn randomized(seed: u64) -> Self {
-        let mut r = SplitMix64::new(seed ^ 0xC0_0000_0001);
+        let mut r = SplitMix64::from_state(seed ^ 0xC0_0000_0001);
         let d = Self::default();
         Self {
             lm_length_mm: r.scale(d.lm_length_mm, LEN_JITTER),
@@ -505,7 +505,7 @@ impl Default for CarotidParams {
 impl CarotidParams {
     /// The reference parameters jittered deterministically by `seed`.
     pub fn randomized(seed: u64) -> Self {
-        let mut r = SplitMix64::new(seed ^ 0xCA_0000_0002);
+        let mut r = SplitMix64::from_state(seed ^ 0xCA_0000_0002);
         let d = Self::default();
         Self {
             desc_length_mm: r.scale(d.desc_length_mm, LEN_JITTER),
@@ -825,7 +825,7 @@ impl Default for RenalParams {
 impl RenalParams {
     /// The reference parameters jittered deterministically by `seed`.
     pub fn randomized(seed: u64) -> Self {
-        let mut r = SplitMix64::new(seed ^ 0x5E_0000_0003);
+        let mut r = SplitMix64::from_state(seed ^ 0x5E_0000_0003);
         let d = Self::default();
         let aorta_length_mm = r.scale(d.aorta_length_mm, LEN_JITTER);
         let k = aorta_length_mm / d.aorta_length_mm;
