@@ -44,6 +44,19 @@ fn main() -> anyhow::Result<()> {
                 w.nodes_mm().len(),
             )
         });
+        let rot = env.wire().map_or(0.0, |w| w.rotation_rad());
+        let bd = info.bend_dir;
+        let td = info.tip_dir;
+        print!(
+            "rot={:7.2} bend=({:5.2},{:5.2},{:5.2}) tip=({:5.2},{:5.2},{:5.2}) ",
+            rot.to_degrees(),
+            bd[0],
+            bd[1],
+            bd[2],
+            td[0],
+            td[1],
+            td[2]
+        );
         println!(
             "{:3} a=({:5.2},{:5.2}) s={:6.1} e={:4.2} br={} wrong={} ins={:6.1} fmax={:?} tipc={} rem={:6.1} nb={:?}",
             info.step,

@@ -30,6 +30,9 @@ pub struct ExpertConfig {
     pub hook_translate: f64,
     /// Keep steering into a child branch for this far past its take-off, mm.
     pub follow_through_mm: f64,
+    /// Lumen radius above which the expert steers along the path's curvature instead of at the
+    /// centreline ahead, mm.
+    pub wide_lumen_mm: f64,
 }
 
 impl Default for ExpertConfig {
@@ -44,6 +47,7 @@ impl Default for ExpertConfig {
             max_hold_steps: 4,
             hook_translate: 0.3,
             follow_through_mm: 15.0,
+            wide_lumen_mm: 3.5,
         }
     }
 }
@@ -73,6 +77,7 @@ pub struct Expert {
     stall: u32,
     held: u32,
     retries: u32,
+    last_deviation_mm: f64,
 }
 
 /// Steering offsets tried on successive attempts at a bifurcation, rad.
@@ -92,6 +97,19 @@ fn signed_angle(a: &Vector3<f64>, b: &Vector3<f64>, axis: &Vector3<f64>) -> Opti
         return None;
     }
     Some(pa.cross(&pb).dot(axis).atan2(pa.dot(&pb)))
+}
+
+/// Index of the first node proximal of the pre-shaped tip: the shaft axis is measured there.
+fn shaft_node(env: &Env, n_nodes: usize) -> usize {
+    let cfg = env.config();
+    let k = env
+        .world()
+        .and_then(|w| cfg.wire_preset_for(&w.anatomy).ok())
+        .map_or(4, |p| {
+            let wc = cfg.wire_config(p);
+            (wc.preshape_length_mm / wc.segment_mm).ceil() as usize + 1
+        });
+    k.min(n_nodes.saturating_sub(2))
 }
 
 /// Arc length of the tip's projection on the branch that hosts it, mm.
@@ -140,6 +158,7 @@ impl Expert {
             stall: 0,
             held: 0,
             retries: 0,
+            last_deviation_mm: f64::INFINITY,
         }
     }
 
@@ -149,6 +168,7 @@ impl Expert {
         self.stall = 0;
         self.held = 0;
         self.retries = 0;
+        self.last_deviation_mm = f64::INFINITY;
     }
 
     /// The action for the env's current state; [0, 0] if the env has not been reset.
@@ -205,7 +225,7 @@ impl Expert {
                     steps_left: steps_left - 1,
                 };
                 let nodes = wire.nodes_mm();
-                let k = nodes.len().saturating_sub(2).min(4);
+                let k = shaft_node(env, nodes.len());
                 let shaft = (nodes[k] - nodes[k + 1])
                     .try_normalize(1e-12)
                     .unwrap_or(Vector3::from(info.tip_dir));
@@ -237,7 +257,7 @@ impl Expert {
         }
         // Shaft axis just proximal of the pre-shaped tip.
         let tip = nodes[0];
-        let k = nodes.len().saturating_sub(2).min(4);
+        let k = shaft_node(env, nodes.len());
         let shaft = (nodes[k] - nodes[k + 1])
             .try_normalize(1e-12)
             .unwrap_or(Vector3::from(info.tip_dir));
@@ -264,8 +284,16 @@ impl Expert {
                 (away.try_normalize(1e-9).unwrap_or(b.path_dir), false)
             }
             None => {
-                let (p, _, _) = path.at_arc(s + self.cfg.lookahead_mm);
-                ((p - tip).try_normalize(1e-9).unwrap_or(shaft), false)
+                // Where the path bends ahead: the change of its tangent. In a straight wide vessel
+                // this vanishes and the bend is left alone (aiming at the centreline there only
+                // chases the tip round the wall it leans on).
+                let (p, r, t_ahead) = path.at_arc(s + self.cfg.lookahead_mm);
+                if r > self.cfg.wide_lumen_mm {
+                    let (_, _, t_here) = path.at_arc(s);
+                    ((t_ahead - t_here) * 10.0 + t_here, false)
+                } else {
+                    ((p - tip).try_normalize(1e-9).unwrap_or(shaft), false)
+                }
             }
         };
         // After a failed attempt, aim off by a growing offset on alternating sides (an expert varies
@@ -295,9 +323,14 @@ impl Expert {
     }
 
     fn stalled(&mut self, info: &StepInfo) -> bool {
+        // Stalled: the wire goes in, the tip neither advances along the path nor closes in on its
+        // centreline (closing in is what a tip entering an ostium does).
+        let closing_in = info.deviation_mm < self.last_deviation_mm - 0.3;
+        self.last_deviation_mm = info.deviation_mm;
         if info.tip_contact
             && info.inserted_delta_mm > 0.5
             && info.progress_delta_mm < 0.3 * info.inserted_delta_mm
+            && !closing_in
         {
             self.stall += 1;
         } else {
