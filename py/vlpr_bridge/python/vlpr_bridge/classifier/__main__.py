@@ -4,6 +4,9 @@
 - ``eval --data data/NAME --model models/NAME``: per-class accuracy, confusion matrix, ECE
 - ``bench [--model ...] [--batch 64]``: inference time per sample on one CPU thread
 - ``table2 --seed S [--json] [--model ...]``: Table II on a held-out set from unseen anatomy seeds
+- ``example --data data/NAME --model models/NAME``: writes ``example.npz`` into the model folder: two
+  correctly classified samples per phase with the model's probabilities (the shipped default's
+  regression reference, checked by the tests)
 """
 
 from __future__ import annotations
@@ -102,6 +105,36 @@ def cmd_table2(a: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_example(a: argparse.Namespace) -> int:
+    from vlpr_bridge import dataset
+    from vlpr_bridge.classifier.training import predict
+
+    model = a.model or default_model_path()
+    clf = load_classifier(model)
+    ds = dataset.load(a.data).with_history(int(getattr(clf, "history", 0)))
+    rng = np.random.default_rng(a.seed)
+    oracle = ds["oracle"].astype(np.int64)
+    chosen: list[int] = []
+    for g in range(4):
+        cand = rng.permutation(np.flatnonzero(oracle == g))[:512]
+        if cand.size == 0:
+            raise SystemExit(f"no samples of phase {g} in {a.data}")
+        p = predict(clf, ds, cand, batch=256)
+        ok = cand[p.argmax(axis=1) == g]
+        if ok.size < 2:
+            raise SystemExit(f"fewer than two correctly classified samples of phase {g}")
+        chosen.extend(int(i) for i in ok[:2])
+    idx = np.asarray(chosen)
+    batch = ds.inputs(idx)
+    probs = clf(batch)
+    out = Path(model) / "example.npz"
+    tmp = out.with_suffix(".tmp.npz")
+    np.savez(tmp, **batch, probs=np.asarray(probs, np.float64), oracle=oracle[idx])
+    tmp.replace(out)
+    print(json.dumps({"example": str(out), "samples": int(idx.size)}))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m vlpr_bridge.classifier", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -142,6 +175,11 @@ def main(argv: list[str] | None = None) -> int:
     tb.add_argument("--json", action="store_true")
     tb.add_argument("--no-progress", action="store_true")
     tb.set_defaults(fn=cmd_table2)
+    ex = sub.add_parser("example", help="write the model's regression example (two samples per phase)")
+    ex.add_argument("--data", type=Path, required=True)
+    ex.add_argument("--model", type=Path, default=None)
+    ex.add_argument("--seed", type=int, default=0)
+    ex.set_defaults(fn=cmd_example)
     a = p.parse_args(argv)
     return int(a.fn(a))
 
