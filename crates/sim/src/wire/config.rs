@@ -206,7 +206,7 @@ impl Default for SolverConfig {
             substeps: 3,
             newton_iterations: 2,
             max_newton_iterations: 40,
-            tolerance_mm: 0.005,
+            tolerance_mm: 0.01,
             max_node_step_mm: 1.5,
             line_search_above_mm: 0.0,
             rapier_steps: 20,
