@@ -2,27 +2,12 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
 use nalgebra::Vector3;
-use vlpr_sim::anatomy::{Anatomy, Branch, Target};
+use vlpr_sim::anatomy::Anatomy;
 use vlpr_sim::lumen::Lumen;
 use vlpr_sim::wire::{self, ModelKind, SolverConfig, WireConfig, WirePreset};
 
 fn straight_tube(len_mm: f64, radius_mm: f64) -> Anatomy {
-    let pts: Vec<Vector3<f64>> = (0..=(len_mm as usize))
-        .map(|i| Vector3::new(i as f64, 0.0, 0.0))
-        .collect();
-    let n = pts.len();
-    Anatomy {
-        name: "tube".into(),
-        branches: vec![Branch::new("main", pts, vec![radius_mm; n], None)],
-        insertion_mm: Vector3::zeros(),
-        insertion_dir: Vector3::x(),
-        targets: vec![Target {
-            name: "end".into(),
-            branch: 0,
-            arc_mm: len_mm - 5.0,
-        }],
-        wire: "0.014".into(),
-    }
+    Anatomy::straight_tube(len_mm, radius_mm, "0.014")
 }
 
 #[test]

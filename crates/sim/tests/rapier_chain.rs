@@ -9,22 +9,7 @@ use vlpr_sim::wire::{self, ModelKind, SolverConfig, WireConfig, WireModel, WireP
 use vlpr_sim::{Env, Scenario, SimConfig, TargetChoice};
 
 fn straight_tube(len_mm: f64, radius_mm: f64) -> Anatomy {
-    let pts: Vec<Vector3<f64>> = (0..=(len_mm as usize))
-        .map(|i| Vector3::new(i as f64, 0.0, 0.0))
-        .collect();
-    let n = pts.len();
-    Anatomy {
-        name: "tube".into(),
-        branches: vec![Branch::new("main", pts, vec![radius_mm; n], None)],
-        insertion_mm: Vector3::zeros(),
-        insertion_dir: Vector3::x(),
-        targets: vec![Target {
-            name: "end".into(),
-            branch: 0,
-            arc_mm: len_mm - 5.0,
-        }],
-        wire: "0.014".into(),
-    }
+    Anatomy::straight_tube(len_mm, radius_mm, "0.014")
 }
 
 fn rapier_wire() -> Box<dyn WireModel> {

@@ -143,6 +143,28 @@ pub struct Anatomy {
 }
 
 impl Anatomy {
+    /// A straight tube along +x from the origin, `length_mm` long with a constant lumen radius, the
+    /// insertion at its start and one target 5 mm before its end: the fixture of the wire-model
+    /// validation tests (cantilever, torsion, pushability).
+    pub fn straight_tube(length_mm: f64, radius_mm: f64, wire: &str) -> Self {
+        let points: Vec<Vector3<f64>> = (0..=(length_mm.max(1.0) as usize))
+            .map(|i| Vector3::new(i as f64, 0.0, 0.0))
+            .collect();
+        let n = points.len();
+        Self {
+            name: "tube".into(),
+            branches: vec![Branch::new("main", points, vec![radius_mm; n], None)],
+            insertion_mm: Vector3::zeros(),
+            insertion_dir: Vector3::x(),
+            targets: vec![Target {
+                name: "end".into(),
+                branch: 0,
+                arc_mm: (length_mm - 5.0).max(0.0),
+            }],
+            wire: wire.into(),
+        }
+    }
+
     /// Index of a branch by name.
     pub fn branch_index(&self, name: &str) -> Option<usize> {
         self.branches.iter().position(|b| b.name == name)
