@@ -61,8 +61,6 @@ pub struct CosseratWire {
     border: Vec<f64>,
     border_raw: Vec<f64>,
     fn_anchor: Vec<f64>,
-    wall_force: Vec<f64>,
-    gap_before_projection: Vec<f64>,
     x_save: Vec<Vector3<f64>>,
     hosts_save: Vec<u32>,
     u_edge: Vec<Vector3<f64>>,
@@ -118,8 +116,6 @@ impl CosseratWire {
             border: Vec::new(),
             border_raw: Vec::new(),
             fn_anchor: Vec::new(),
-            wall_force: Vec::new(),
-            gap_before_projection: Vec::new(),
             x_save: Vec::new(),
             hosts_save: Vec::new(),
             u_edge: Vec::new(),
@@ -316,8 +312,6 @@ impl CosseratWire {
     fn newton_iteration(&mut self, lumen: &Lumen) -> Result<f64, SimError> {
         let n = self.x.len();
         let dim = 3 * n;
-        self.wall_force.clear();
-        self.wall_force.resize(n, 0.0);
         self.h.reset(dim);
         self.rhs.clear();
         self.rhs.resize(dim, 0.0);
@@ -394,18 +388,6 @@ impl CosseratWire {
                 row[d] += eta + 1e-9;
             }
             let gap = self.clearance[k];
-            // The force the elastic wire (and any external load) presses on the wall with: the
-            // outward normal component of the internal force. At equilibrium it equals the penalty
-            // force; it is what the wall reports, never a penetration artefact.
-            let mut f_int = Vector3::new(self.rhs[3 * k], self.rhs[3 * k + 1], self.rhs[3 * k + 2]);
-            if k == 0 {
-                f_int += self.tip_load;
-            }
-            self.wall_force[k] = if gap > -self.cfg.contact_onset_mm {
-                f_int.dot(&self.normals[k]).max(0.0)
-            } else {
-                0.0
-            };
             let (fnorm, kn) = contact_law(gap, kc, self.cfg.contact_onset_mm);
             if fnorm > 0.0 {
                 let nrm = self.normals[k];
@@ -545,7 +527,6 @@ impl CosseratWire {
             }
             scale *= 0.5;
         }
-        self.gap_before_projection.clone_from(&self.clearance);
         Ok((max_step * scale).max(d_phi.abs() * scale * self.cfg.preshape_length_mm))
     }
 
@@ -568,7 +549,7 @@ impl CosseratWire {
             it += 1;
             if super::DIAGNOSTICS.load(std::sync::atomic::Ordering::Relaxed) {
                 let worst = self
-                    .gap_before_projection
+                    .clearance
                     .iter()
                     .cloned()
                     .enumerate()
@@ -612,11 +593,10 @@ impl CosseratWire {
         let kc = self.cfg.contact_stiffness_n_per_mm;
         self.forces.clear();
         for k in 0..n {
+            // Wall force of the converged state; then nodes still outside are put back inside.
             let g = self.clearance[k];
-            let touching = g > -self.cfg.contact_onset_mm;
-            let _ = touching;
             self.forces
-                .push(contact_law(self.gap_before_projection[k], kc, self.cfg.contact_onset_mm).0);
+                .push(contact_law(g, kc, self.cfg.contact_onset_mm).0);
             if g > 0.0 {
                 self.x[k] -= self.normals[k] * g;
             }
