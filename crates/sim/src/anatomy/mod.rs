@@ -106,6 +106,29 @@ impl Branch {
         )
     }
 
+    /// Nearest point of the centreline to `p`: (arc length, distance), mm.
+    pub fn project(&self, p: &Vector3<f64>) -> (f64, f64) {
+        if self.points_mm.len() == 1 {
+            return (0.0, (p - self.points_mm[0]).norm());
+        }
+        let mut best = (0.0, f64::INFINITY);
+        for j in 0..self.points_mm.len().saturating_sub(1) {
+            let a = self.points_mm[j];
+            let d = self.points_mm[j + 1] - a;
+            let l2 = d.norm_squared();
+            let t = if l2 > 0.0 {
+                ((p - a).dot(&d) / l2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let dist = (p - (a + d * t)).norm();
+            if dist < best.1 {
+                best = (self.cum_arc_mm[j] + t * l2.sqrt(), dist);
+            }
+        }
+        best
+    }
+
     /// Unit tangent at an arc length.
     pub fn tangent_at_arc(&self, arc_mm: f64) -> Vector3<f64> {
         let (a, _) = self.at_arc(arc_mm - 0.5);

@@ -45,7 +45,7 @@ impl TargetPath {
         let chain = anatomy.lineage(tgt.branch);
         // Arc ranges on each branch of the chain.
         let root = anatomy.branches.get(chain[0])?;
-        let start_arc = nearest_arc_on_branch(root, &anatomy.insertion_mm);
+        let start_arc = root.project(&anatomy.insertion_mm).0;
         let mut pieces: Vec<(usize, f64, f64)> = Vec::new();
         for (k, &b) in chain.iter().enumerate() {
             let br = &anatomy.branches[b];
@@ -194,23 +194,4 @@ impl TargetPath {
     pub fn prev_bifurcation(&self, arc_mm: f64) -> Option<&Bifurcation> {
         self.bifurcations.iter().rev().find(|b| b.arc_mm <= arc_mm)
     }
-}
-
-fn nearest_arc_on_branch(br: &super::Branch, p: &Vector3<f64>) -> f64 {
-    let mut best = (0.0, f64::INFINITY);
-    for j in 0..br.points_mm.len().saturating_sub(1) {
-        let a = br.points_mm[j];
-        let d = br.points_mm[j + 1] - a;
-        let l2 = d.norm_squared();
-        let t = if l2 > 0.0 {
-            ((p - a).dot(&d) / l2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let dist = (p - (a + d * t)).norm();
-        if dist < best.1 {
-            best = (br.cum_arc_mm[j] + t * l2.sqrt(), dist);
-        }
-    }
-    best.0
 }

@@ -220,29 +220,6 @@ fn strip_suffix_ci<'a>(s: &'a str, suffix: &str) -> &'a str {
     s
 }
 
-/// Nearest point on a polyline: (arc length, distance).
-fn project(br: &Branch, p: &Vector3<f64>) -> (f64, f64) {
-    let mut best = (0.0, f64::INFINITY);
-    for j in 0..br.points_mm.len().saturating_sub(1) {
-        let a = br.points_mm[j];
-        let d = br.points_mm[j + 1] - a;
-        let l2 = d.norm_squared();
-        let t = if l2 > 0.0 {
-            ((p - a).dot(&d) / l2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let dist = (p - (a + d * t)).norm();
-        if dist < best.1 {
-            best = (br.cum_arc_mm[j] + t * l2.sqrt(), dist);
-        }
-    }
-    if br.points_mm.len() == 1 {
-        best = (0.0, (p - br.points_mm[0]).norm());
-    }
-    best
-}
-
 /// Loads a Slicer folder (see the module docs). Errors name the file (or the folder).
 pub fn load_slicer_folder(
     dir: impl AsRef<Path>,
@@ -348,7 +325,7 @@ pub fn load_slicer_folder(
             if i == j || o.points_mm.is_empty() {
                 continue;
             }
-            let (arc, dist) = project(o, p0);
+            let (arc, dist) = o.project(p0);
             if dist.is_nan() || dist > tol {
                 continue;
             }
