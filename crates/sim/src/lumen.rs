@@ -77,8 +77,16 @@ impl Lumen {
         let n = segments.len();
         let mut adj: Vec<Vec<(u32, f64)>> = vec![Vec::new(); n];
         for bi in 0..anatomy.branches.len() {
+            // A child branch starts on its parent's centreline, so its first millimetres run inside
+            // the parent's lumen. That stretch costs no topological distance: otherwise, in a wide
+            // parent (the aorta), the ostium would lie outside the neighbourhood of the parent
+            // segments the tip rides on, and the tip would meet a closed wall where the branch opens.
+            let inside_mm = Self::inside_parent_mm(&segments, &first_of_branch, anatomy, bi);
+            let free = |arc: f64| (arc - inside_mm).max(0.0);
             for s in first_of_branch[bi]..first_of_branch[bi + 1].saturating_sub(1) {
-                let w = (segments[s].b_mm - segments[s].a_mm).norm();
+                let seg = &segments[s];
+                let len = (seg.b_mm - seg.a_mm).norm();
+                let w = free(seg.arc_a_mm + len) - free(seg.arc_a_mm);
                 adj[s].push((s as u32 + 1, w));
                 adj[s + 1].push((s as u32, w));
             }
@@ -143,6 +151,40 @@ impl Lumen {
             neighbours,
             bvh,
         }
+    }
+
+    /// Arc length along branch `bi` from its start to where its centreline leaves the parent's
+    /// lumen, mm (0 for the root).
+    fn inside_parent_mm(
+        segments: &[TubeSegment],
+        first_of_branch: &[usize],
+        anatomy: &Anatomy,
+        bi: usize,
+    ) -> f64 {
+        let Some(att) = &anatomy.branches[bi].attach else {
+            return 0.0;
+        };
+        let parent = first_of_branch[att.parent]..first_of_branch[att.parent + 1];
+        let inside = |p: &Vector3<f64>| {
+            parent.clone().any(|s| {
+                let seg = &segments[s];
+                let d = seg.b_mm - seg.a_mm;
+                let l2 = d.norm_squared();
+                let t = if l2 > 0.0 {
+                    ((p - seg.a_mm).dot(&d) / l2).clamp(0.0, 1.0)
+                } else {
+                    0.0
+                };
+                let r = seg.ra_mm + (seg.rb_mm - seg.ra_mm) * t;
+                (p - (seg.a_mm + d * t)).norm() < r
+            })
+        };
+        let br = &anatomy.branches[bi];
+        br.points_mm
+            .iter()
+            .zip(&br.cum_arc_mm)
+            .find(|(p, _)| !inside(p))
+            .map_or_else(|| br.length_mm(), |(_, &arc)| arc)
     }
 
     /// All tube segments.
@@ -252,5 +294,77 @@ impl Lumen {
     /// Branch of a segment.
     pub fn branch_of(&self, segment: u32) -> usize {
         self.segments.get(segment as usize).map_or(0, |s| s.branch)
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+    use crate::anatomy::{AnatomyKind, generate};
+
+    /// Segment of `branch` whose arc interval holds `arc_mm`.
+    fn segment_at(lumen: &Lumen, branch: usize, arc_mm: f64) -> u32 {
+        lumen
+            .segments()
+            .iter()
+            .position(|s| s.branch == branch && s.arc_a_mm + (s.b_mm - s.a_mm).norm() >= arc_mm)
+            .unwrap() as u32
+    }
+
+    #[test]
+    fn an_ostium_in_a_wide_parent_is_open_to_the_parent_segment_beside_it() {
+        // The renal artery starts on the aortic centreline, 10 mm inside the aorta; its ostium (where
+        // it leaves the aortic wall) must be in the neighbourhood of the aortic segment at the
+        // attach, or a tip riding the aortic wall meets a closed wall where the renal opens.
+        for kind in [AnatomyKind::Renal, AnatomyKind::Carotid] {
+            let anatomy = generate(kind, None);
+            let lumen = Lumen::new(&anatomy);
+            for (bi, br) in anatomy.branches.iter().enumerate() {
+                let Some(att) = &br.attach else { continue };
+                let parent_r = anatomy.branches[att.parent].at_arc(att.arc_mm).1;
+                if parent_r < 5.0 {
+                    continue;
+                }
+                let host = segment_at(&lumen, att.parent, att.arc_mm);
+                // A point on the child's centreline 2 mm outside the parent's wall.
+                let inside = Lumen::inside_parent_mm(
+                    &lumen.segments,
+                    &first_segments(&anatomy),
+                    &anatomy,
+                    bi,
+                );
+                assert!(inside > 0.5 * parent_r, "{}: {inside}", br.name);
+                let (p, _) = br.at_arc(inside + 2.0);
+                let q = lumen.query_local(host, &p, 0.0);
+                assert!(
+                    q.clearance_mm < 0.0 && lumen.branch_of(q.segment) == bi,
+                    "{} {}: ostium point not reachable from the parent (clearance {:.2} mm)",
+                    anatomy.name,
+                    br.name,
+                    q.clearance_mm
+                );
+            }
+        }
+    }
+
+    fn first_segments(anatomy: &Anatomy) -> Vec<usize> {
+        let mut out = vec![0];
+        for br in &anatomy.branches {
+            out.push(out.last().unwrap() + br.points_mm.len().saturating_sub(1));
+        }
+        out
+    }
+
+    #[test]
+    fn a_point_in_a_neighbouring_vessel_is_not_reachable_through_the_wall() {
+        // The topology still holds: from the aorta's first segment, the renal ostium 55 mm up is not
+        // in the neighbourhood.
+        let anatomy = generate(AnatomyKind::Renal, None);
+        let lumen = Lumen::new(&anatomy);
+        let lra = anatomy.branch_index("LRA").unwrap();
+        let (p, _) = anatomy.branches[lra].at_arc(20.0);
+        let q = lumen.query_local(0, &p, 0.0);
+        assert!(q.clearance_mm > 0.0 && lumen.branch_of(q.segment) == 0);
     }
 }
