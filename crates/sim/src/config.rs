@@ -19,7 +19,8 @@ pub struct EpisodeConfig {
     pub max_rotate_deg: f64,
     /// Step limit (truncation).
     pub max_steps: u32,
-    /// Success: tip within this distance of the target, inside the target branch, mm.
+    /// Success: tip within this distance of the target (or within the lumen radius at the target
+    /// where that is larger), inside the target branch, mm.
     pub success_radius_mm: f64,
     /// Inserted length at reset, mm.
     pub initial_inserted_mm: f64,

@@ -412,10 +412,13 @@ fn measure(
     } else {
         0.0
     };
-    let target_pt = anatomy.branches[tgt.branch].at_arc(tgt.arc_mm).0;
+    let (target_pt, target_radius) = anatomy.branches[tgt.branch].at_arc(tgt.arc_mm);
     let target_distance = (tip.tip_mm - target_pt).norm();
     let contact_steps = tau_prev + u32::from(contact && step > 0);
-    let success = target_distance <= ep.success_radius_mm && tip_branch == tgt.branch;
+    // Within the success radius, or within the target's lumen radius where the vessel is wider (a
+    // tip on the wall of a 4 mm carotid beside the target has reached it).
+    let success = target_distance <= ep.success_radius_mm.max(target_radius)
+        && tip_branch == tgt.branch;
     let end = if step == 0 {
         EndReason::Running
     } else if success {

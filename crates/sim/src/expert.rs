@@ -47,7 +47,7 @@ impl Default for ExpertConfig {
             max_hold_steps: 4,
             hook_translate: 0.3,
             follow_through_mm: 15.0,
-            wide_lumen_mm: 3.5,
+            wide_lumen_mm: 4.5,
         }
     }
 }
@@ -78,6 +78,8 @@ pub struct Expert {
     held: u32,
     retries: u32,
     last_deviation_mm: f64,
+    /// Sign of the last rotation command (for the hysteresis at ±180°).
+    last_turn: f64,
 }
 
 /// Steering offsets tried on successive attempts at a bifurcation, rad.
@@ -159,6 +161,7 @@ impl Expert {
             held: 0,
             retries: 0,
             last_deviation_mm: f64::INFINITY,
+            last_turn: 0.0,
         }
     }
 
@@ -169,6 +172,7 @@ impl Expert {
         self.held = 0;
         self.retries = 0;
         self.last_deviation_mm = f64::INFINITY;
+        self.last_turn = 0.0;
     }
 
     /// The action for the env's current state; [0, 0] if the env has not been reset.
@@ -268,8 +272,14 @@ impl Expert {
             .next_bifurcation(s)
             .filter(|b| b.arc_mm - s <= self.cfg.steer_window_mm)
             .or_else(|| {
+                // Not once the tip leans on the child's wall: steering on into the child's take-off
+                // direction there only digs the tip into that wall.
+                let (_, r_here, _) = path.at_arc(s);
+                let on_wall = info.tip_contact && info.deviation_mm > 0.6 * r_here;
                 path.prev_bifurcation(s).filter(|b| {
-                    s - b.arc_mm <= self.cfg.follow_through_mm && turns_into_child(path, b)
+                    !(on_wall && info.tip_branch == b.path_branch)
+                        && s - b.arc_mm <= self.cfg.follow_through_mm
+                        && turns_into_child(path, b)
                 })
             });
         // A bifurcation where the path turns into a child: point the bend into it. One where the path
@@ -302,7 +312,20 @@ impl Expert {
         let angle =
             signed_angle(&bend, &desired, &shaft).map(|a| a + if turning { offset } else { 0.0 });
         let slow = self.cfg.slow_translate / (1.0 + 0.5 * self.retries.min(4) as f64);
+        // Near ±180° the sign of the error flips from one step to the next; keep turning the way we
+        // were turning, or the tip only rocks in place.
+        let angle = angle.map(|a| {
+            if a.abs() > 150f64.to_radians() && a.signum() != self.last_turn && self.last_turn != 0.0
+            {
+                a.abs() * self.last_turn
+            } else {
+                a
+            }
+        });
         let a1 = angle.map_or(0.0, |a| (a / max_rot).clamp(-1.0, 1.0));
+        if a1.abs() > 0.05 {
+            self.last_turn = a1.signum();
+        }
         let err_deg = angle.map_or(0.0, |a| a.abs().to_degrees());
         let a0 = if turning {
             if err_deg > self.cfg.hold_angle_deg && self.held < self.cfg.max_hold_steps {
