@@ -203,6 +203,18 @@ impl Expert {
                     steps_left: 40,
                 };
             } else if self.stalled(info) {
+                // Jammed at a take-off the path turns into: the next attempt varies the approach.
+                let at_turn = path
+                    .next_bifurcation(s)
+                    .filter(|b| b.arc_mm - s <= self.cfg.steer_window_mm)
+                    .or_else(|| {
+                        path.prev_bifurcation(s)
+                            .filter(|b| s - b.arc_mm <= self.cfg.follow_through_mm)
+                    })
+                    .is_some_and(|b| turns_into_child(path, b));
+                if at_turn {
+                    self.retries += 1;
+                }
                 self.mode = Mode::Backoff {
                     until_arc_mm: s - 3.0,
                     steps_left: 3,
@@ -217,7 +229,16 @@ impl Expert {
         {
             let tip_branch = world.lumen.branch_of(wire.hosts()[0]);
             let tip_arc = tip_branch_arc(env);
-            if tip_branch == child || world.lumen.inside_branch(child, &wire.nodes_mm()[0], 0.0) {
+            let tip = wire.nodes_mm()[0];
+            let parent = world.anatomy.branches[child]
+                .attach
+                .as_ref()
+                .map_or(tip_branch, |a| a.parent);
+            // Hooked once the tip is in the child's lumen and out of the parent's.
+            if tip_branch == child
+                || (world.lumen.inside_branch(child, &tip, 0.0)
+                    && !world.lumen.inside_branch(parent, &tip, 0.0))
+            {
                 self.mode = Mode::Advance;
             } else if steps_left == 0 || tip_arc < attach_arc_mm - self.cfg.backoff_mm {
                 self.retries += 1;
