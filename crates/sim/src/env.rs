@@ -417,8 +417,8 @@ fn measure(
     let contact_steps = tau_prev + u32::from(contact && step > 0);
     // Within the success radius, or within the target's lumen radius where the vessel is wider (a
     // tip on the wall of a 4 mm carotid beside the target has reached it).
-    let success = target_distance <= ep.success_radius_mm.max(target_radius)
-        && tip_branch == tgt.branch;
+    let success =
+        target_distance <= ep.success_radius_mm.max(target_radius) && tip_branch == tgt.branch;
     let end = if step == 0 {
         EndReason::Running
     } else if success {

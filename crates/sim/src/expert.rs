@@ -293,12 +293,10 @@ impl Expert {
             .next_bifurcation(s)
             .filter(|b| b.arc_mm - s <= self.cfg.steer_window_mm)
             .or_else(|| {
-                // Not once the tip leans on the child's wall: steering on into the child's take-off
-                // direction there only digs the tip into that wall.
-                let (_, r_here, _) = path.at_arc(s);
-                let on_wall = info.tip_contact && info.deviation_mm > 0.6 * r_here;
+                // Only until the tip is in the child: from there on it follows the child's lumen
+                // (steering on into the take-off direction digs the tip into the child's wall).
                 path.prev_bifurcation(s).filter(|b| {
-                    !(on_wall && info.tip_branch == b.path_branch)
+                    info.tip_branch != b.path_branch
                         && s - b.arc_mm <= self.cfg.follow_through_mm
                         && turns_into_child(path, b)
                 })
@@ -336,7 +334,9 @@ impl Expert {
         // Near ±180° the sign of the error flips from one step to the next; keep turning the way we
         // were turning, or the tip only rocks in place.
         let angle = angle.map(|a| {
-            if a.abs() > 150f64.to_radians() && a.signum() != self.last_turn && self.last_turn != 0.0
+            if a.abs() > 150f64.to_radians()
+                && a.signum() != self.last_turn
+                && self.last_turn != 0.0
             {
                 a.abs() * self.last_turn
             } else {
