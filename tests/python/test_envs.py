@@ -101,3 +101,30 @@ def test_sb3_vecenv_adapter() -> None:
         if done_seen:
             break
     assert done_seen
+
+
+def test_model_hook_tells_the_classifier_where_episodes_start() -> None:
+    seen: list[np.ndarray] = []
+
+    def clf(o: dict[str, np.ndarray]) -> np.ndarray:
+        seen.append(np.array(o["reset"], bool))
+        n = o["s_pose"].shape[0]
+        return np.full((n, 4), 0.25)
+
+    v = vb.VlprVectorEnv(2, "coronary", context="model", classifier=clf)
+    v.reset(seed=3)
+    assert seen[-1].tolist() == [True, True]
+    rng = np.random.default_rng(1)
+    any_reset = False
+    for _ in range(400):
+        _, _, _, _, info = v.step(rng.uniform(-1, 1, (2, 2)))
+        np.testing.assert_array_equal(seen[-1], info["reset"])
+        any_reset |= bool(info["reset"].any())
+        if any_reset:
+            break
+    assert any_reset
+    single = vb.VlprEnv("coronary", context="model", classifier=clf)
+    single.reset(seed=0)
+    assert seen[-1].tolist() == [True]
+    single.step(np.array([0.5, 0.0], np.float32))
+    assert seen[-1].tolist() == [False]

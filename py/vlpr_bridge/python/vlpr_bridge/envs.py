@@ -125,10 +125,12 @@ class VlprEnv(gym.Env[np.ndarray, np.ndarray]):
         """The native environment."""
         return self._env
 
-    def _classify(self) -> None:
+    def _classify(self, new_episode: bool) -> None:
         if self.classifier is not None and self.context == "model":
             x = self._env.classifier_inputs()
             batch = {k: v[None] for k, v in x.items()}
+            # Where an episode starts, so that a classifier with a temporal history starts afresh.
+            batch["reset"] = np.array([new_episode])
             self._probs = _probs_of(self.classifier, batch, 1)[0]
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
@@ -136,12 +138,12 @@ class VlprEnv(gym.Env[np.ndarray, np.ndarray]):
         super().reset(seed=seed)
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**63 - 1))
         obs, info = self._env.reset(episode_seed)
-        self._classify()
+        self._classify(True)
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self._env.step(np.asarray(action, dtype=np.float64), probs=self._probs)
-        self._classify()
+        self._classify(False)
         return obs, reward, terminated, truncated, info
 
     def expert_action(self) -> np.ndarray:
@@ -205,9 +207,13 @@ class VlprVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """The native batch environment."""
         return self._batch
 
-    def _classify(self) -> None:
+    def _classify(self, new_episode: np.ndarray) -> None:
         if self.classifier is not None and self.context == "model":
-            self._probs = _probs_of(self.classifier, self._batch.classifier_inputs(), self.num_envs)
+            x = dict(self._batch.classifier_inputs())
+            # Which envs start an episode (all at reset; the autoreset ones after a step), so that a
+            # classifier with a temporal history starts those afresh.
+            x["reset"] = np.asarray(new_episode, bool).reshape(self.num_envs)
+            self._probs = _probs_of(self.classifier, x, self.num_envs)
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
         """Resets every env; ``seed`` (an int, or a list whose first entry is used) is the base seed."""
@@ -217,13 +223,13 @@ class VlprVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             self._np_random, self._np_random_seed = gym.utils.seeding.np_random(int(seed))
         base = int(seed) if seed is not None else int(self.np_random.integers(0, 2**63 - 1))
         obs, info = self._batch.reset(base)
-        self._classify()
+        self._classify(np.ones(self.num_envs, bool))
         return obs, info
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self._batch.step(np.asarray(actions, dtype=np.float64), probs=self._probs)
         info["_final_obs"] = info["reset"]
-        self._classify()
+        self._classify(info["reset"])
         return obs, reward, terminated, truncated, info
 
     def expert_actions(self) -> np.ndarray:
