@@ -40,6 +40,7 @@
 #![warn(missing_docs)]
 
 mod config;
+mod episode;
 mod error;
 mod oracle;
 mod phase;
@@ -50,6 +51,7 @@ pub use config::{
     BaseWeights, DEFAULT_TOML, OracleParams, PhaseWeights, RewardConfig, RiskParams, RuleParams,
     TerminalParams,
 };
+pub use episode::{Context, ContextStep, EpisodeError, PhaseTracker, rule_input};
 pub use error::RewardError;
 pub use oracle::OracleLabeller;
 pub use phase::Phase;

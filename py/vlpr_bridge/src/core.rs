@@ -1,62 +1,31 @@
-//! Per-environment companions of a `vlpr_sim::Env`: the context source, the stateful oracle
-//! labeller, the rule classifier, the scripted expert and a cached renderer. Every number here is
-//! computed by `vlpr-sim` and `vlpr-reward`; this module only sequences the calls.
-//!
-//! Timing convention (documented in the package): the reward of the step t → t+1 is
-//! `r_t = Σ_g p(g | o_t) ⟨W_g(ξ_t), Φ_{t+1}⟩ + terminal(end_{t+1})`, so the phase distribution is the
-//! one of the state the action was taken from. For the `oracle` and `rule` sources it is the one-hot
-//! label of state t (computed after the step that led to it, or after reset); for `external` it is
-//! passed with the action. The labels reported with a step are those of the state after it (the
-//! state of the returned observation).
+//! Per-environment companions of a `vlpr_sim::Env`: the phase tracker of `vlpr-reward` (context
+//! source, oracle labeller, rule classifier and the reward's timing convention, see
+//! `vlpr_reward::PhaseTracker`), the scripted expert and a cached renderer. This module only adds
+//! the flat observation buffers and the autoreset of the batch env.
 
 use std::sync::Arc;
 
-use vlpr_reward::{
-    ContextSource, OracleLabeller, Phase, RewardConfig, RuleClassifier, RuleInput, StepReward,
-    step_reward,
-};
+use vlpr_reward::{Context, EpisodeError, Phase, PhaseTracker, RewardConfig, StepReward};
 use vlpr_sim::anatomy::Anatomy;
 use vlpr_sim::expert::Expert;
-use vlpr_sim::features::{OBS_DIM, Observation};
+use vlpr_sim::features::OBS_DIM;
 use vlpr_sim::render::{Crop, Frame, RenderConfig, Renderer};
 use vlpr_sim::{EndReason, Env, StepInfo};
 
 use crate::errors::{BResult, BridgeError};
 
-/// Where p(g | o_t) comes from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Context {
-    /// The baselines' static reward ⟨W_static, Φ⟩ (no phase).
-    Static,
-    /// One-hot of the privileged oracle label.
-    Oracle,
-    /// One-hot of the observable-feature rule classifier.
-    Rule,
-    /// Probabilities passed with each step (a learned classifier in Python).
-    External,
+/// Parses a context name into the bridge's error type.
+pub fn parse_context(s: &str) -> BResult<Context> {
+    s.parse().map_err(BridgeError::from)
 }
 
-impl Context {
-    /// Parses `static`, `oracle`, `rule`, `external` (alias `model`).
-    pub fn parse(s: &str) -> BResult<Self> {
-        match s {
-            "static" => Ok(Self::Static),
-            "oracle" => Ok(Self::Oracle),
-            "rule" => Ok(Self::Rule),
-            "external" | "model" => Ok(Self::External),
-            _ => Err(BridgeError::Config(format!(
-                "unknown context `{s}` (expected static, oracle, rule or external)"
-            ))),
-        }
-    }
-
-    /// The name.
-    pub fn name(self) -> &'static str {
-        match self {
-            Self::Static => "static",
-            Self::Oracle => "oracle",
-            Self::Rule => "rule",
-            Self::External => "external",
+impl From<EpisodeError> for BridgeError {
+    fn from(e: EpisodeError) -> Self {
+        match e {
+            EpisodeError::Sim(e) => Self::Sim(e),
+            EpisodeError::Reward(e) => Self::Reward(e),
+            EpisodeError::MissingProbabilities => Self::Input(e.to_string()),
+            EpisodeError::UnknownContext(_) => Self::Config(e.to_string()),
         }
     }
 }
@@ -87,40 +56,19 @@ pub type Image = (Vec<u8>, Vec<u8>, [f64; 2], usize);
 
 /// The companions of one env.
 pub struct Slot {
-    oracle: OracleLabeller,
-    rule: RuleClassifier,
+    phases: PhaseTracker,
     expert: Expert,
-    /// p(g | o_t) of the current state (oracle/rule sources).
-    probs: [f64; 4],
-    oracle_label: Phase,
-    rule_label: Phase,
     renderer: Option<(Arc<Anatomy>, Renderer)>,
     frame: Frame,
     crop: Crop,
 }
 
-fn rule_input(info: &StepInfo, lumen_radius_mm: f64) -> RuleInput {
-    RuleInput {
-        next_bifurcation_mm: info.next_bifurcation_mm,
-        since_bifurcation_mm: info.since_bifurcation_mm,
-        remaining_mm: info.remaining_mm,
-        deviation_mm: info.deviation_mm,
-        tip_advance_mm: info.progress_delta_mm,
-        commanded_insert_mm: info.inserted_delta_mm,
-        lumen_radius_mm,
-    }
-}
-
 impl Slot {
-    /// New companions configured from the reward config.
-    pub fn new(cfg: &RewardConfig) -> Self {
+    /// New companions for `ctx`, configured from the reward config.
+    pub fn new(ctx: Context, cfg: &RewardConfig) -> Self {
         Self {
-            oracle: OracleLabeller::new(cfg.oracle),
-            rule: RuleClassifier::new(cfg.rule),
+            phases: PhaseTracker::new(ctx, cfg),
             expert: Expert::default(),
-            probs: Phase::Cruise.one_hot(),
-            oracle_label: Phase::Cruise,
-            rule_label: Phase::Cruise,
             renderer: None,
             frame: Frame::new(),
             crop: Crop::new(),
@@ -129,32 +77,20 @@ impl Slot {
 
     /// Oracle label of the current state.
     pub fn oracle_label(&self) -> Phase {
-        self.oracle_label
+        self.phases.oracle_label()
     }
 
     /// Rule label of the current state.
     pub fn rule_label(&self) -> Phase {
-        self.rule_label
-    }
-
-    fn label(&mut self, ctx: Context, info: &StepInfo, obs: &Observation) {
-        self.oracle_label = self.oracle.label(info);
-        self.rule_label = self.rule.classify(&rule_input(info, obs.lumen_radius_mm));
-        self.probs = match ctx {
-            Context::Rule => self.rule_label.one_hot(),
-            _ => self.oracle_label.one_hot(),
-        };
+        self.phases.rule_label()
     }
 
     /// After `env.reset`: resets the labeller and the expert, labels the first state and writes its
     /// observation into `obs`.
-    pub fn on_reset(&mut self, env: &Env, ctx: Context, obs: &mut [f32]) -> BResult<()> {
-        self.oracle.reset();
+    pub fn on_reset(&mut self, env: &Env, obs: &mut [f32]) -> BResult<()> {
         self.expert.reset();
-        let o = env.observation()?;
+        let o = self.phases.on_reset(env)?;
         o.write_flat(obs)?;
-        let info = env.info()?.clone();
-        self.label(ctx, &info, &o);
         Ok(())
     }
 
@@ -164,49 +100,29 @@ impl Slot {
         &mut self,
         env: &mut Env,
         action: [f64; 2],
-        ctx: Context,
         external: Option<[f64; 4]>,
         cfg: &RewardConfig,
         autoreset_seed: Option<u64>,
     ) -> BResult<StepOut> {
-        let prev = env.info()?.clone();
-        let (source, probs) = match ctx {
-            Context::Static => (ContextSource::Static, [0.0; 4]),
-            Context::Oracle | Context::Rule => {
-                (ContextSource::Probabilities(self.probs), self.probs)
-            }
-            Context::External => {
-                let p = external.ok_or_else(|| {
-                    BridgeError::Input(
-                        "context `external` needs probabilities with every step".into(),
-                    )
-                })?;
-                (ContextSource::Probabilities(p), p)
-            }
-        };
-        let info = env.step(action)?.clone();
-        let reward = step_reward(&prev, &info, &source, cfg)?;
-        let o = env.observation()?;
+        let st = self.phases.step(env, action, external, cfg)?;
         let mut obs = [0f32; OBS_DIM];
-        o.write_flat(&mut obs)?;
-        self.label(ctx, &info, &o);
-        let (oracle, rule) = (self.oracle_label, self.rule_label);
+        st.observation.write_flat(&mut obs)?;
         let mut final_obs = None;
         let mut reset = false;
         if let Some(seed) = autoreset_seed
-            && info.end != EndReason::Running
+            && st.info.end != EndReason::Running
         {
             env.reset(seed)?;
             final_obs = Some(obs);
-            self.on_reset(env, ctx, &mut obs)?;
+            self.on_reset(env, &mut obs)?;
             reset = true;
         }
         Ok(StepOut {
-            info,
-            reward,
-            probs,
-            oracle,
-            rule,
+            info: st.info,
+            reward: st.reward,
+            probs: st.probs,
+            oracle: st.oracle,
+            rule: st.rule,
             obs,
             final_obs,
             reset,

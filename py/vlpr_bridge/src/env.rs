@@ -15,8 +15,9 @@ use vlpr_sim::{BatchEnv, EndReason, Env, Scenario, SimConfig, StepInfo, TargetCh
 
 use crate::anatomy::{PyAnatomy, parse_kind};
 use crate::config::{PyRenderConfig, PyRewardConfig, PySimConfig};
-use crate::core::{Context, Slot, StepOut};
+use crate::core::{Slot, StepOut, parse_context};
 use crate::errors::{BResult, BridgeError, detached};
+use vlpr_reward::Context;
 
 /// Names of the end reasons, indexed by the `end` code in batch infos.
 pub const END_REASONS: [&str; 5] = [
@@ -173,7 +174,7 @@ fn common(
     render_config: Option<PyRef<'_, PyRenderConfig>>,
 ) -> PyResult<Common> {
     Ok(Common {
-        ctx: Context::parse(context)?,
+        ctx: parse_context(context)?,
         reward: reward_config.map(|r| r.inner.clone()).unwrap_or_default(),
         render: render_config.map(|r| r.inner.clone()).unwrap_or_default(),
     })
@@ -220,7 +221,7 @@ impl PyEnv {
         let env = Env::new(cfg, sc).map_err(BridgeError::from)?;
         Ok(Self {
             env,
-            slot: Slot::new(&c.reward),
+            slot: Slot::new(c.ctx, &c.reward),
             c,
         })
     }
@@ -231,11 +232,11 @@ impl PyEnv {
         py: Python<'py>,
         seed: u64,
     ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyDict>)> {
-        let (env, slot, ctx) = (&mut self.env, &mut self.slot, self.c.ctx);
+        let (env, slot) = (&mut self.env, &mut self.slot);
         let (obs, info) = detached(py, move || {
             env.reset(seed)?;
             let mut obs = vec![0f32; OBS_DIM];
-            slot.on_reset(env, ctx, &mut obs)?;
+            slot.on_reset(env, &mut obs)?;
             Ok((obs, env.info()?.clone()))
         })?;
         let target = self.env.world().map_or(0, |w| w.target());
@@ -280,7 +281,7 @@ impl PyEnv {
             None => None,
         };
         let (env, slot, c) = (&mut self.env, &mut self.slot, &self.c);
-        let out: StepOut = detached(py, move || slot.step(env, a, c.ctx, p, &c.reward, None))?;
+        let out: StepOut = detached(py, move || slot.step(env, a, p, &c.reward, None))?;
         let target = self.env.world().map_or(0, |w| w.target());
         let d = info_dict(
             py,
@@ -437,7 +438,7 @@ impl PyBatchEnv {
         let cfg: SimConfig = sim_config.map(|s| s.inner.clone()).unwrap_or_default();
         let batch =
             BatchEnv::new(cfg, sc, num_envs, Autoreset::Disabled).map_err(BridgeError::from)?;
-        let slots = (0..num_envs).map(|_| Slot::new(&c.reward)).collect();
+        let slots = (0..num_envs).map(|_| Slot::new(c.ctx, &c.reward)).collect();
         Ok(Self {
             batch,
             slots,
@@ -466,7 +467,6 @@ impl PyBatchEnv {
         seed: u64,
     ) -> PyResult<(Bound<'py, numpy::PyArray2<f32>>, Bound<'py, PyDict>)> {
         let n = self.batch.len();
-        let ctx = self.c.ctx;
         let (batch, slots) = (&mut self.batch, &mut self.slots);
         let obs = detached(py, move || {
             batch.reset(seed)?;
@@ -474,7 +474,7 @@ impl PyBatchEnv {
             obs.par_chunks_mut(OBS_DIM)
                 .zip(slots.par_iter_mut())
                 .zip(batch.envs().par_iter())
-                .try_for_each(|((o, s), e)| s.on_reset(e, ctx, o))?;
+                .try_for_each(|((o, s), e)| s.on_reset(e, o))?;
             Ok(obs)
         })?;
         self.base_seed = seed;
@@ -581,14 +581,8 @@ impl PyBatchEnv {
                 .enumerate()
                 .map(|(i, ((env, slot), ep))| {
                     let seed = auto.then(|| episode_seed(base, i, *ep + 1));
-                    let out = slot.step(
-                        env,
-                        acts[i],
-                        c.ctx,
-                        ps.as_ref().map(|p| p[i]),
-                        &c.reward,
-                        seed,
-                    )?;
+                    let out =
+                        slot.step(env, acts[i], ps.as_ref().map(|p| p[i]), &c.reward, seed)?;
                     if out.reset {
                         *ep += 1;
                     }
