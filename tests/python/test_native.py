@@ -180,7 +180,7 @@ def test_renderer_and_classifier_inputs() -> None:
     b = vb.BatchEnv(3, "renal")
     b.reset(0)
     xb = b.classifier_inputs()
-    assert xb["image"].shape == (3, 64, 64) and xb["s_geo"].shape == (3, 7)
+    assert xb["image"].shape == (3, 64, 64) and xb["s_geo"].shape == (3, 8)
     r = vb.Renderer(vb.Anatomy.generate("coronary"))
     c = r.crop(env.wire_nodes_mm(), wire_radius_mm=0.18, seed=1)
     assert c["pixels"].shape == (64, 64)

@@ -8,22 +8,22 @@ from vlpr_bridge import reward
 
 
 def test_risk_golden() -> None:
-    assert reward.risk(10.0, 1.0, 0.5) == pytest.approx(0.5276334472589853, abs=1e-12)
-    assert reward.risk(10.0, 1.0, -0.5) == pytest.approx(0.5276334472589853, abs=1e-12)
+    assert reward.risk(10.0, 1.0, 0.5) == pytest.approx(0.29531191028128656, abs=1e-12)
+    assert reward.risk(10.0, 1.0, -0.5) == pytest.approx(0.29531191028128656, abs=1e-12)
     assert reward.risk(0.0, 0.0, 0.0) == 0.0
     cfg = vb.RewardConfig.from_toml("[risk]\nlambda_tau = 0.1\nlambda_e = 0.5\nlambda_kappa = 2.0\n")
     assert reward.risk(5.0, 2.0, 0.5, config=cfg) == pytest.approx(0.8646647167633873, abs=1e-12)
     arr = reward.risk([10.0, 0.0], [1.0, 0.0], 0.5)
     assert isinstance(arr, np.ndarray) and arr.dtype == np.float64
-    np.testing.assert_allclose(arr, [0.5276334472589853, 1 - np.exp(-0.25)], rtol=1e-12)
+    np.testing.assert_allclose(arr, [0.29531191028128656, 1 - np.exp(-0.25)], rtol=1e-12)
 
 
 def test_weights_golden() -> None:
-    np.testing.assert_array_equal(reward.weights("cruise", 0.5), [[0.5, 0.0075], [0.1, 0.2]])
+    np.testing.assert_allclose(reward.weights("cruise", 0.5), [[0.5, 0.00375], [0.02, 0.2]], rtol=1e-12)
     b = reward.weights(1, 0.5)
-    np.testing.assert_allclose(b, [[0.3, 0.015], [0.45, 0.75]], rtol=1e-12)
+    np.testing.assert_allclose(b, [[0.3, 0.0075], [0.09, 0.75]], rtol=1e-12)
     assert reward.weights("retraction", 0.5)[0, 0] == 0.0
-    np.testing.assert_allclose(reward.weights("final_align", 0.5)[:, 0], [0.25, 0.75], rtol=1e-12)
+    np.testing.assert_allclose(reward.weights("final_align", 0.5)[:, 0], [0.25, 0.15], rtol=1e-12)
     assert reward.weights("cruise", 0.5).shape == (2, 2)
 
 
@@ -32,8 +32,8 @@ def test_context_reward_golden() -> None:
     np.testing.assert_allclose(phi, [[2.0, -11.0], [-0.5, -0.04]], rtol=1e-12)
     eye = np.eye(4)
     r = reward.context_reward(eye, np.stack([phi] * 4), np.full(4, 0.5))
-    np.testing.assert_allclose(r, [0.8595, 0.18, -0.333, -0.037], rtol=1e-12, atol=1e-12)
-    assert reward.context_reward([0.4, 0.3, 0.2, 0.1], phi, 0.5) == pytest.approx(0.3275, abs=1e-12)
+    np.testing.assert_allclose(r, [0.94075, 0.4425, -0.1305, 0.329], rtol=1e-12, atol=1e-12)
+    assert reward.context_reward([0.4, 0.3, 0.2, 0.1], phi, 0.5) == pytest.approx(0.51585, abs=1e-12)
     assert reward.static_reward(phi) == pytest.approx(1.833, abs=1e-12)
     assert reward.terminal_reward("success") == 50.0
     assert reward.terminal_reward("unsafe_force") == -50.0

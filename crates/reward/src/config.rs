@@ -144,8 +144,8 @@ pub struct RuleParams {
 impl Default for RiskParams {
     fn default() -> Self {
         Self {
-            lambda_tau: 0.02,
-            lambda_e: 0.3,
+            lambda_tau: 0.005,
+            lambda_e: 0.05,
             lambda_kappa: 1.0,
         }
     }
@@ -156,26 +156,26 @@ impl Default for PhaseWeights {
         Self {
             cruise: BaseWeights {
                 prog: 1.0,
-                safe: 0.005,
-                dev: 0.1,
+                safe: 0.0025,
+                dev: 0.02,
                 bend: 0.2,
             },
             bifurcation: BaseWeights {
                 prog: 0.6,
-                safe: 0.01,
-                dev: 0.3,
+                safe: 0.005,
+                dev: 0.06,
                 bend: 0.5,
             },
             retraction: BaseWeights {
                 prog: 0.0,
-                safe: 0.01,
-                dev: 0.2,
+                safe: 0.005,
+                dev: 0.04,
                 bend: 0.3,
             },
             final_align: BaseWeights {
                 prog: 0.5,
-                safe: 0.008,
-                dev: 0.5,
+                safe: 0.004,
+                dev: 0.1,
                 bend: 0.5,
             },
         }

@@ -10,18 +10,18 @@ fn close(a: f64, b: f64) {
 
 #[test]
 fn xi_with_default_lambdas() {
-    // λ = (0.02, 0.3, 1.0); τ = 10, e = 1 mm, κ = 0.5 /mm
-    // exponent = 0.02·10 + 0.3·1 + 1.0·0.25 = 0.2 + 0.3 + 0.25 = 0.75
-    // ξ = 1 − e^−0.75 = 1 − 0.4723665527410147 = 0.5276334472589853
+    // λ = (0.005, 0.05, 1.0); τ = 10, e = 1 mm, κ = 0.5 /mm
+    // exponent = 0.005·10 + 0.05·1 + 1.0·0.25 = 0.05 + 0.05 + 0.25 = 0.35
+    // ξ = 1 − e^−0.35 = 1 − 0.7046880897187134 = 0.29531191028128656
     let cfg = RewardConfig::default();
     close(
         risk(10.0, 1.0, 0.5, &cfg.risk).unwrap(),
-        0.527_633_447_258_985_3,
+        0.295_311_910_281_286_56,
     );
     // sign of κ does not matter (it enters squared)
     close(
         risk(10.0, 1.0, -0.5, &cfg.risk).unwrap(),
-        0.527_633_447_258_985_3,
+        0.295_311_910_281_286_56,
     );
     assert_eq!(risk(0.0, 0.0, 0.0, &cfg.risk).unwrap(), 0.0);
 }
@@ -45,35 +45,39 @@ fn weights_at_half_risk() {
     // ξ = 0.5: (1 − ξ) = 0.5, (1 + ξ) = 1.5, default w0
     let cfg = RewardConfig::default();
     let w = |g| weights(g, 0.5, &cfg).unwrap();
-    assert_eq!(w(Phase::Cruise), [[0.5, 0.0075], [0.1, 0.2]]); // 1·0.5, 0.005·1.5, 0.1, 0.2
+    let c = w(Phase::Cruise); // 1·0.5, 0.0025·1.5, 0.02, 0.2
+    close(c[0][0], 0.5);
+    close(c[0][1], 0.00375);
+    close(c[1][0], 0.02);
+    close(c[1][1], 0.2);
     close(w(Phase::Bifurcation)[0][0], 0.3); // 0.6·0.5
-    close(w(Phase::Bifurcation)[0][1], 0.015); // 0.01·1.5
-    close(w(Phase::Bifurcation)[1][0], 0.45); // 0.3·1.5
+    close(w(Phase::Bifurcation)[0][1], 0.0075); // 0.005·1.5
+    close(w(Phase::Bifurcation)[1][0], 0.09); // 0.06·1.5
     close(w(Phase::Bifurcation)[1][1], 0.75); // 0.5·1.5
     assert_eq!(w(Phase::Retraction)[0][0], 0.0);
-    close(w(Phase::Retraction)[1][0], 0.3); // 0.2·1.5
+    close(w(Phase::Retraction)[1][0], 0.06); // 0.04·1.5
     close(w(Phase::Retraction)[1][1], 0.45); // 0.3·1.5
-    close(w(Phase::FinalAlign)[0][1], 0.012); // 0.008·1.5
-    close(w(Phase::FinalAlign)[1][0], 0.75); // 0.5·1.5
+    close(w(Phase::FinalAlign)[0][1], 0.006); // 0.004·1.5
+    close(w(Phase::FinalAlign)[1][0], 0.15); // 0.1·1.5
 }
 
 #[test]
 fn context_reward_for_a_mixed_distribution() {
     // Φ = [[2, −11], [−0.5, −0.04]] (advance 2 mm, τ = 11, e = 0.5, κ = 0.2), ξ = 0.5, default w0.
-    // cruise      0.5·2 + 0.0075·(−11) + 0.1·(−0.5)  + 0.2·(−0.04)  = 1 − 0.0825 − 0.05 − 0.008 = 0.8595
-    // bifurcation 0.3·2 + 0.015·(−11)  + 0.45·(−0.5) + 0.75·(−0.04) = 0.6 − 0.165 − 0.225 − 0.03 = 0.18
-    // retraction  0·2   + 0.015·(−11)  + 0.3·(−0.5)  + 0.45·(−0.04) = −0.165 − 0.15 − 0.018   = −0.333
-    // final_align 0.25·2 + 0.012·(−11) + 0.75·(−0.5) + 0.75·(−0.04) = 0.5 − 0.132 − 0.375 − 0.03 = −0.037
-    // p = (0.4, 0.3, 0.2, 0.1): r = 0.34380 + 0.054 − 0.0666 − 0.0037 = 0.3275
+    // cruise      0.5·2  + 0.00375·(−11) + 0.02·(−0.5) + 0.2·(−0.04)  = 1 − 0.04125 − 0.01 − 0.008 = 0.94075
+    // bifurcation 0.3·2  + 0.0075·(−11)  + 0.09·(−0.5) + 0.75·(−0.04) = 0.6 − 0.0825 − 0.045 − 0.03 = 0.4425
+    // retraction  0·2    + 0.0075·(−11)  + 0.06·(−0.5) + 0.45·(−0.04) = −0.0825 − 0.03 − 0.018    = −0.1305
+    // final_align 0.25·2 + 0.006·(−11)   + 0.15·(−0.5) + 0.75·(−0.04) = 0.5 − 0.066 − 0.075 − 0.03 = 0.329
+    // p = (0.4, 0.3, 0.2, 0.1): r = 0.3763 + 0.13275 − 0.0261 + 0.0329 = 0.51585
     let cfg = RewardConfig::default();
     let phi = Phi::new(2.0, 11.0, 0.5, 0.2);
     assert_eq!(phi.0, [[2.0, -11.0], [-0.5, -0.04000000000000001]]);
     let r = |p: [f64; 4]| context_reward(&p, &phi, 0.5, &cfg).unwrap();
-    close(r(Phase::Cruise.one_hot()), 0.8595);
-    close(r(Phase::Bifurcation.one_hot()), 0.18);
-    close(r(Phase::Retraction.one_hot()), -0.333);
-    close(r(Phase::FinalAlign.one_hot()), -0.037);
-    close(r([0.4, 0.3, 0.2, 0.1]), 0.3275);
+    close(r(Phase::Cruise.one_hot()), 0.94075);
+    close(r(Phase::Bifurcation.one_hot()), 0.4425);
+    close(r(Phase::Retraction.one_hot()), -0.1305);
+    close(r(Phase::FinalAlign.one_hot()), 0.329);
+    close(r([0.4, 0.3, 0.2, 0.1]), 0.51585);
 
     let mut out = [0.0; 2];
     context_reward_batch(
@@ -84,8 +88,8 @@ fn context_reward_for_a_mixed_distribution() {
         &mut out,
     )
     .unwrap();
-    close(out[0], 0.3275);
-    close(out[1], 0.8595);
+    close(out[0], 0.51585);
+    close(out[1], 0.94075);
 }
 
 #[test]
@@ -118,9 +122,9 @@ fn info(
 
 #[test]
 fn full_step_uses_xi_at_t_and_phi_at_t_plus_1() {
-    // t:   s = 10, τ = 10, e = 1, κ = 0.5  → ξ_t = 0.5276334472589853 (see above)
+    // t:   s = 10, τ = 10, e = 1, κ = 0.5  → ξ_t = 0.29531191028128656 (see above)
     // t+1: s = 12, τ = 11, e = 0.5, κ = 0.2 → Φ = [[2, −11], [−0.5, −0.04]]
-    // cruise: 2(1 − ξ) − 0.005·11·(1 + ξ) − 0.1·0.5 − 0.2·0.04 = 1.887 − 2.055 ξ = 0.8027132658827851
+    // cruise: 2(1 − ξ) − 0.0025·11·(1 + ξ) − 0.02·0.5 − 0.2·0.04 = 1.9545 − 2.0275 ξ = 1.3557551019046914
     // terminal: success, +50
     let cfg = RewardConfig::default();
     let prev = info(10.0, 10, 1.0, 0.5, EndReason::Running);
@@ -129,11 +133,11 @@ fn full_step_uses_xi_at_t_and_phi_at_t_plus_1() {
     let s = model
         .step(&prev, &next, &ContextSource::Phase(Phase::Cruise))
         .unwrap();
-    close(s.xi, 0.527_633_447_258_985_3);
+    close(s.xi, 0.295_311_910_281_286_56);
     assert_eq!(s.phi, Phi::new(2.0, 11.0, 0.5, 0.2));
-    close(s.shaping, 0.802_713_265_882_785_1);
+    close(s.shaping, 1.355_755_101_904_691_4);
     assert_eq!(s.terminal, 50.0);
-    close(s.total, 50.802_713_265_882_79);
+    close(s.total, 51.355_755_101_904_69);
     // the same step as a distribution equals the hard label
     let d = model
         .step(

@@ -19,7 +19,7 @@ pub const ENV_DIM: usize = 38;
 /// Length of g_goal.
 pub const GOAL_DIM: usize = 4;
 /// Length of s_geo (classifier cues).
-pub const GEO_DIM: usize = 7;
+pub const GEO_DIM: usize = 8;
 /// Length of the policy observation.
 pub const OBS_DIM: usize = POSE_DIM + ENV_DIM + GOAL_DIM;
 /// Arc offsets of the path samples ahead of the tip, mm.
@@ -54,7 +54,8 @@ pub struct Observation {
     pub g_goal: [f32; GOAL_DIM],
     /// s_geo (classifier cues): path curvature at the tip ×10 mm (1), lumen radius /5 mm (1), next
     /// bifurcation /20 mm clamped to 5 (1), since the last one /20 mm clamped to 5 (1), remaining /100 mm
-    /// (1), angle between tip and path tangent /π (1), branches at the next bifurcation /4 (1).
+    /// (1), angle between tip and path tangent /π (1), branches at the next bifurcation /4 (1),
+    /// deviation from the path centreline over the local radius, clamped to 10 (1).
     pub s_geo: [f32; GEO_DIM],
     /// Projected arc length on the path, mm.
     pub progress_mm: f64,
@@ -222,6 +223,7 @@ pub fn features(
         (remaining / 100.0) as f32,
         (angle / std::f64::consts::PI) as f32,
         (n_branches as f64 / 4.0) as f32,
+        s_env[37],
     ];
     Observation {
         s_pose,

@@ -6,7 +6,9 @@ episode seeds are hashed from the training seed). The last line printed is one J
 ``env``, ``policy``, ``trials``, ``successes``, ``success_rate``, ``steps_mean`` and ``steps_std``
 (over successful episodes; null if none), ``contact_fraction`` (mean over episodes of the fraction
 of steps with wall contact), ``peak_force_n`` (mean over episodes of the largest contact force) and
-``peak_force_max_n`` (the largest over all trials).
+``peak_force_max_n`` (the largest over all trials), ``context`` and ``return_mean`` (mean episode
+return under that context's reward: ``--context static|rule|oracle``, default static; the policy's
+actions do not depend on it).
 """
 
 from __future__ import annotations
@@ -21,8 +23,8 @@ import numpy as np
 from vlpr_bridge.envs import ENV_IDS, make_env
 
 
-def run(policy: str, env_id: str, trials: int, seed: int) -> dict[str, Any]:
-    env = make_env(env_id, context="static")
+def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static") -> dict[str, Any]:
+    env = make_env(env_id, context=context)
     act: Any
     if policy == "expert":
         act = lambda _obs: env.expert_action()  # noqa: E731
@@ -34,12 +36,14 @@ def run(policy: str, env_id: str, trials: int, seed: int) -> dict[str, Any]:
     succ_steps: list[int] = []
     contact_frac: list[float] = []
     peaks: list[float] = []
+    returns: list[float] = []
     for k in range(trials):
         obs, _ = env.reset(seed=seed + k)
         steps = contacts = 0
-        peak = 0.0
+        peak = ret = 0.0
         while True:
-            obs, _, term, trunc, info = env.step(act(obs))
+            obs, r, term, trunc, info = env.step(act(obs))
+            ret += float(r)
             steps += 1
             contacts += int(info["contact"])
             peak = max(peak, float(info["max_contact_force_n"]))
@@ -49,6 +53,7 @@ def run(policy: str, env_id: str, trials: int, seed: int) -> dict[str, Any]:
             succ_steps.append(steps)
         contact_frac.append(contacts / steps)
         peaks.append(peak)
+        returns.append(ret)
     n = len(succ_steps)
     return {
         "env": env_id,
@@ -61,6 +66,8 @@ def run(policy: str, env_id: str, trials: int, seed: int) -> dict[str, Any]:
         "contact_fraction": float(np.mean(contact_frac)) if trials else 0.0,
         "peak_force_n": float(np.mean(peaks)) if trials else 0.0,
         "peak_force_max_n": float(np.max(peaks)) if trials else 0.0,
+        "context": context,
+        "return_mean": float(np.mean(returns)) if trials else 0.0,
     }
 
 
@@ -70,9 +77,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--env", choices=ENV_IDS, default="vlpr/Coronary-v0")
     p.add_argument("--trials", type=int, default=30)
     p.add_argument("--seed", type=int, default=5000)
+    p.add_argument("--context", choices=["static", "rule", "oracle"], default="static", help="reward reported as return_mean")
     p.add_argument("--json", action="store_true", help="print only the JSON line")
     a = p.parse_args(argv)
-    r = run(a.policy, a.env, a.trials, a.seed)
+    r = run(a.policy, a.env, a.trials, a.seed, a.context)
     if not a.json:
         sm = "n/a" if r["steps_mean"] is None else f"{r['steps_mean']:.1f} ± {r['steps_std']:.1f}"
         print(f"{a.env} {a.policy}: {r['successes']}/{r['trials']} success, steps {sm}, contact {r['contact_fraction']:.2f}, peak force {r['peak_force_n']:.3f} N")

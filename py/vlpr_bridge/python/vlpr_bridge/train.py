@@ -57,9 +57,16 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--checkpoint-every", type=int, default=50_000)
     p.add_argument("--no-buffer-checkpoint", action="store_true", help="do not save the replay buffer with SAC checkpoints")
     p.add_argument("--resume", action="store_true")
+    p.add_argument("--reward-config", type=Path, default=None, help="reward TOML (default: the shipped crates/reward/reward.toml)")
     p.add_argument("--torch-threads", type=int, default=1)
     p.add_argument("--no-progress", action="store_true")
     return p.parse_args(argv)
+
+
+def _reward_kwargs(args: argparse.Namespace) -> dict[str, Any]:
+    if args.reward_config is None:
+        return {}
+    return {"reward_config": vlpr_bridge.RewardConfig.from_file(args.reward_config)}
 
 
 class Log:
@@ -109,7 +116,7 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
     from vlpr_bridge.sac import SAC, SACConfig, SuccessReplayBuffer
 
     out: Path = args.out
-    venv = make_vector_env(args.env, args.num_envs, context=args.context, classifier=classifier)
+    venv = make_vector_env(args.env, args.num_envs, context=args.context, classifier=classifier, **_reward_kwargs(args))
     cfg = SACConfig(batch_size=args.batch_size, buffer_size=args.buffer_size, success_replay=args.success_replay,
                     learning_starts=args.learning_starts, updates_per_step=args.updates_per_step)
     agent = SAC(vlpr_bridge.OBS_DIM, 2, cfg)
@@ -197,7 +204,8 @@ def train_sb3(args: argparse.Namespace, classifier: Any) -> Path:
     from vlpr_bridge.sb3 import VlprSB3VecEnv
 
     out: Path = args.out
-    venv = VecMonitor(VlprSB3VecEnv(make_vector_env(args.env, args.num_envs, context=args.context, classifier=classifier)), info_keywords=("is_success",))
+    venv = VecMonitor(VlprSB3VecEnv(make_vector_env(args.env, args.num_envs, context=args.context, classifier=classifier,
+                                                    **_reward_kwargs(args))), info_keywords=("is_success",))
     venv.seed(args.seed)
     ckpt = out / "checkpoint_sb3.zip"
     classes = {"td3": TD3, "ddpg": DDPG, "ppo": PPO}

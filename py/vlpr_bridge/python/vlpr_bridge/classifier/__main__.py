@@ -41,7 +41,7 @@ def cmd_train(a: argparse.Namespace) -> int:
         from vlpr_bridge.classifier.compact import CompactConfig
 
         summary = train_compact(ds, a.out, cfg, _weights(a), data_path=a.data, progress=not a.no_progress,
-                                arch=CompactConfig(history=a.history))
+                                arch=CompactConfig(history=a.history, diff_scale=a.diff_scale))
     else:
         from vlpr_bridge.classifier import qwen
 
@@ -153,6 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--paper-entropy-sign", action="store_true", help="add +λ3·H as printed in the paper (rewards overconfidence)")
     t.add_argument("--quantize", choices=["auto", "4bit", "none"], default="auto", help="qwen2.5-vl: 4-bit QLoRA when CUDA+bitsandbytes")
     t.add_argument("--history", type=int, default=3, help="compact: previous steps the MLP sees as differences (0: o_t only)")
+    t.add_argument("--diff-scale", type=float, default=25.0, help="compact: factor on those differences")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2)
     t.add_argument("--no-progress", action="store_true")

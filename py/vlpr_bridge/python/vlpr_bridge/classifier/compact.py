@@ -35,6 +35,10 @@ class CompactConfig:
     # v_t - v_{t-1}, ..., v_{t-k+1} - v_{t-k} (zero before the episode start): stalls and buckling
     # are defined over steps, not by one frame.
     history: int = 0
+    # The differences are multiplied by this before the MLP: per-step changes of the normalised
+    # features are ~0.001-0.03 (a 0.2 mm stall threshold is 0.002 of remaining/100 mm), too small
+    # for the first layer to resolve at unit scale.
+    diff_scale: float = 1.0
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
@@ -47,7 +51,8 @@ class CompactConfig:
         d = dict(d)
         d["channels"] = tuple(d["channels"])
         return CompactConfig(**{k: d[k] for k in ("crop_px", "channels", "vec_hidden", "z_dim", "n_classes")},
-                             history=int(d.get("history", 0)), extra=d.get("extra", {}))
+                             history=int(d.get("history", 0)), diff_scale=float(d.get("diff_scale", 1.0)),
+                             extra=d.get("extra", {}))
 
 
 class CompactNet(nn.Module):
@@ -83,11 +88,12 @@ def vec_of(o: Mapping[str, Any]) -> np.ndarray:
                            np.asarray(o["s_geo"], np.float32)], axis=-1)
 
 
-def history_features(vecs: np.ndarray, history: int) -> np.ndarray:
-    """[N, k+1, 23] (v_t, v_{t-1}, ..., v_{t-k}) → [N, 23·(1+k)]: v_t then the k successive differences."""
+def history_features(vecs: np.ndarray, history: int, diff_scale: float = 1.0) -> np.ndarray:
+    """[N, k+1, 23] (v_t, v_{t-1}, ..., v_{t-k}) → [N, 23·(1+k)]: v_t then the k successive differences,
+    each multiplied by ``diff_scale``."""
     if history == 0:
         return vecs[:, 0]
-    diffs = [vecs[:, j] - vecs[:, j + 1] for j in range(history)]
+    diffs = [(vecs[:, j] - vecs[:, j + 1]) * diff_scale for j in range(history)]
     return np.concatenate([vecs[:, 0], *diffs], axis=-1).astype(np.float32)
 
 
@@ -149,7 +155,7 @@ class CompactClassifier:
         if img.ndim == 2:
             img = img[None]
         n = img.shape[0]
-        vec = torch.as_tensor(history_features(self._vec_hist(o, n), self.history))
+        vec = torch.as_tensor(history_features(self._vec_hist(o, n), self.history, self.net.cfg.diff_scale))
         return self.net(img, vec)[0]
 
     def __call__(self, o: Mapping[str, Any]) -> np.ndarray:

@@ -53,7 +53,7 @@ PROMPT = ("Endovascular guidewire navigation. The image is the fluoroscopy crop 
           "s_pose (tip position, tip direction, bend direction, inserted length, last action) = {s_pose} ; "
           "g_goal (target in the tip frame, distance) = {g_goal} ; "
           "s_geo (path curvature, lumen radius, next bifurcation, since last bifurcation, remaining path, "
-          "tip angle, branches) = {s_geo} . Which procedural state is this: cruise, bifurcation, retraction or final_align?")
+          "tip angle, branches, deviation over radius) = {s_geo} . Which procedural state is this: cruise, bifurcation, retraction or final_align?")
 PROMPT_VERSION = 1
 
 
