@@ -176,7 +176,7 @@ def test_renderer_and_classifier_inputs() -> None:
     assert f["pixels"].shape == (512, 512) and f["pixels"].dtype == np.uint8
     x = env.classifier_inputs()
     assert x["image"].shape == (64, 64) and x["image"].dtype == np.uint8
-    assert x["s_pose"].shape == (12,) and x["g_goal"].shape == (4,) and x["s_geo"].shape == (7,)
+    assert x["s_pose"].shape == (12,) and x["g_goal"].shape == (4,) and x["s_geo"].shape == (8,)
     b = vb.BatchEnv(3, "renal")
     b.reset(0)
     xb = b.classifier_inputs()

@@ -15,7 +15,7 @@ class TinyClassifier(nn.Module):
     def __init__(self) -> None:
         super().__init__()
         torch.manual_seed(0)
-        self.head = nn.Linear(1 + 12 + 4 + 7, 4)
+        self.head = nn.Linear(1 + 12 + 4 + 8, 4)
         self.calls = 0
 
     @torch.no_grad()
