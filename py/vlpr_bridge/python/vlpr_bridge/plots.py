@@ -67,9 +67,12 @@ def curves(runs: list[Path], out: Path) -> None:
     ax_s.set_xlabel("env steps")
     ax_s.set_ylabel("success rate")
     ax_s.set_ylim(-0.02, 1.02)
+    from matplotlib.ticker import FuncFormatter
+
     for ax in (ax_r, ax_s):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _pos: f"{x / 1000:g}k" if x else "0"))
     _save(fig, out)
 
 
