@@ -53,9 +53,12 @@ pub struct Observation {
     /// g_goal: target relative to the tip in the tip frame /50 mm (3), distance /100 mm (1).
     pub g_goal: [f32; GOAL_DIM],
     /// s_geo (classifier cues): path curvature at the tip ×10 mm (1), lumen radius /5 mm (1), next
-    /// bifurcation /20 mm clamped to 5 (1), since the last one /20 mm clamped to 5 (1), remaining /100 mm
-    /// (1), angle between tip and path tangent /π (1), branches at the next bifurcation /4 (1),
-    /// deviation from the path centreline over the local radius, clamped to 10 (1).
+    /// bifurcation /10 mm clamped to 3 (1), since the last one /5 mm clamped to 3 (1), remaining
+    /// /15 mm clamped to 5 (1), angle between tip and path tangent /π (1), branches at the next
+    /// bifurcation /4 (1), deviation from the path centreline over the local radius, clamped to 10
+    /// (1). The distances are scaled so that 1.0 falls on the phase boundaries of the default oracle
+    /// (10 mm before a bifurcation, 5 mm after it, 15 mm before the target), where a classifier needs
+    /// its resolution.
     pub s_geo: [f32; GEO_DIM],
     /// Projected arc length on the path, mm.
     pub progress_mm: f64,
@@ -218,9 +221,9 @@ pub fn features(
     let s_geo = [
         (curv * 10.0) as f32,
         (r_here / 5.0) as f32,
-        next_mm.map_or(5.0, |d| (d / 20.0).min(5.0)) as f32,
-        since.map_or(5.0, |d| (d / 20.0).min(5.0)) as f32,
-        (remaining / 100.0) as f32,
+        next_mm.map_or(3.0, |d| (d / 10.0).min(3.0)) as f32,
+        since.map_or(3.0, |d| (d / 5.0).min(3.0)) as f32,
+        (remaining / 15.0).min(5.0) as f32,
         (angle / std::f64::consts::PI) as f32,
         (n_branches as f64 / 4.0) as f32,
         s_env[37],
