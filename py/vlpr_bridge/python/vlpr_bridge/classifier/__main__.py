@@ -37,7 +37,11 @@ def cmd_train(a: argparse.Namespace) -> int:
     if a.backend == "compact":
         from vlpr_bridge.classifier.compact_train import train_compact
 
-        cfg = TrainConfig(steps=a.steps or 3000, batch_pairs=a.batch_pairs or 128, lr=a.lr or 2e-3, seed=a.seed)
+        boost = tuple(float(x) for x in a.class_boost.split(","))
+        if len(boost) != 4 or min(boost) <= 0:
+            raise SystemExit(f"--class-boost needs 4 positive numbers (cruise,bifurcation,retraction,final_align), got {a.class_boost!r}")
+        cfg = TrainConfig(steps=a.steps or 3000, batch_pairs=a.batch_pairs or 128, lr=a.lr or 2e-3, seed=a.seed,
+                          class_boost=boost)  # type: ignore[arg-type]
         from vlpr_bridge.classifier.compact import CompactConfig
 
         summary = train_compact(ds, a.out, cfg, _weights(a), data_path=a.data, progress=not a.no_progress,
@@ -154,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--quantize", choices=["auto", "4bit", "none"], default="auto", help="qwen2.5-vl: 4-bit QLoRA when CUDA+bitsandbytes")
     t.add_argument("--history", type=int, default=3, help="compact: previous steps the MLP sees as differences (0: o_t only)")
     t.add_argument("--diff-scale", type=float, default=25.0, help="compact: factor on those differences")
+    t.add_argument("--class-boost", default="1,1,1,1", help="compact: sampling multipliers per class after balancing (cruise,bifurcation,retraction,final_align)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2)
     t.add_argument("--no-progress", action="store_true")

@@ -27,6 +27,8 @@ class TrainConfig:
     seed: int = 0
     balance: bool = True
     val_max: int | None = None
+    # Multipliers on the (balanced) sampling weight per class, in PHASES order.
+    class_boost: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
 
 
 def pair_starts(ds: Dataset, idx: np.ndarray | None = None) -> np.ndarray:
@@ -82,9 +84,10 @@ def train_loop(
     if cfg.balance:
         cnt = np.bincount(lab[starts], minlength=4).astype(np.float64)
         w = 1.0 / np.maximum(cnt, 1.0)[lab[starts]]
-        w /= w.sum()
     else:
-        w = None
+        w = np.ones(starts.size)
+    w = w * np.asarray(cfg.class_boost, np.float64)[lab[starts]]
+    w /= w.sum()
     opt = torch.optim.AdamW(params if params is not None else [p for p in model.parameters() if p.requires_grad],
                             lr=cfg.lr, weight_decay=cfg.weight_decay)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=max(cfg.steps, 1), pct_start=0.1)
