@@ -29,6 +29,25 @@ pub struct TubeSegment {
     pub arc_a_mm: f64,
 }
 
+impl TubeSegment {
+    /// Projection of `p` on the segment's axis: (parameter t ∈ [0, 1], axis point, lumen radius there).
+    #[inline]
+    fn project(&self, p: &Vector3<f64>) -> (f64, Vector3<f64>, f64) {
+        let d = self.b_mm - self.a_mm;
+        let l2 = d.norm_squared();
+        let t = if l2 > 0.0 {
+            ((p - self.a_mm).dot(&d) / l2).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (
+            t,
+            self.a_mm + d * t,
+            self.ra_mm + (self.rb_mm - self.ra_mm) * t,
+        )
+    }
+}
+
 /// Result of a lumen query for one point.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LumenQuery {
@@ -167,16 +186,8 @@ impl Lumen {
         let parent = first_of_branch[att.parent]..first_of_branch[att.parent + 1];
         let inside = |p: &Vector3<f64>| {
             parent.clone().any(|s| {
-                let seg = &segments[s];
-                let d = seg.b_mm - seg.a_mm;
-                let l2 = d.norm_squared();
-                let t = if l2 > 0.0 {
-                    ((p - seg.a_mm).dot(&d) / l2).clamp(0.0, 1.0)
-                } else {
-                    0.0
-                };
-                let r = seg.ra_mm + (seg.rb_mm - seg.ra_mm) * t;
-                (p - (seg.a_mm + d * t)).norm() < r
+                let (_, c, r) = segments[s].project(p);
+                (p - c).norm() < r
             })
         };
         let br = &anatomy.branches[bi];
@@ -196,17 +207,9 @@ impl Lumen {
     #[inline]
     fn against(&self, s: u32, p: &Vector3<f64>, margin_mm: f64) -> (f64, Vector3<f64>, f64, f64) {
         let seg = &self.segments[s as usize];
-        let d = seg.b_mm - seg.a_mm;
-        let l2 = d.norm_squared();
-        let t = if l2 > 0.0 {
-            ((p - seg.a_mm).dot(&d) / l2).clamp(0.0, 1.0)
-        } else {
-            0.0
-        };
-        let c = seg.a_mm + d * t;
+        let (t, c, r) = seg.project(p);
         let off = p - c;
         let dist = off.norm();
-        let r = seg.ra_mm + (seg.rb_mm - seg.ra_mm) * t;
         let normal = if dist > 1e-12 {
             off / dist
         } else {
@@ -216,7 +219,7 @@ impl Lumen {
             dist - (r - margin_mm),
             normal,
             r,
-            seg.arc_a_mm + t * l2.sqrt(),
+            seg.arc_a_mm + t * (seg.b_mm - seg.a_mm).norm(),
         )
     }
 
