@@ -101,3 +101,15 @@ def test_bench_json() -> None:
     last = run_module("vlpr_bridge.bench", "--envs", "4", "--steps", "50")
     r = json.loads(last.strip().splitlines()[-1])
     assert r["raw_env_steps_per_s"] > 0 and r["vector_env_steps_per_s"] > 0
+
+
+def test_evaluate_return_follows_context_and_reward_config(tmp_path) -> None:
+    from vlpr_bridge import evaluate
+
+    base = evaluate.run("expert", "vlpr/Coronary-v0", 1, 5000, "oracle")
+    assert base["successes"] == 1 and base["context"] == "oracle"
+    cfg = tmp_path / "reward.toml"
+    cfg.write_text("[terminal]\nsuccess_bonus = 0.0\nfailure_penalty = 50.0\n")
+    no_bonus = evaluate.run("expert", "vlpr/Coronary-v0", 1, 5000, "oracle", str(cfg))
+    assert no_bonus["return_mean"] == pytest.approx(base["return_mean"] - 50.0, abs=1e-9)
+    assert evaluate.run("expert", "vlpr/Coronary-v0", 1, 5000, "static")["return_mean"] != base["return_mean"]
