@@ -3,6 +3,7 @@ the `model` context, and the compact backend's save → load keeps its probabili
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -58,3 +59,19 @@ def test_train_command_spec_loads_the_default() -> None:
     ex = np.load(default_model_path() / "example.npz")
     o = {k: ex[k] for k in ("image", "s_pose", "g_goal", "s_geo", "history")}
     np.testing.assert_allclose(clf(o), ex["probs"], atol=1e-6)
+
+
+def test_the_package_imports_outside_the_checkout(tmp_path: Path) -> None:
+    """A copy of the package away from the repository (as a wheel in site-packages) imports, and its
+    default model is looked up under the working directory."""
+    import shutil
+    import subprocess
+    import sys
+
+    import vlpr_bridge
+
+    shutil.copytree(Path(vlpr_bridge.__file__).parent, tmp_path / "pkg" / "vlpr_bridge")
+    env = {k: v for k, v in os.environ.items() if k != "VLPR_CLASSIFIER"} | {"PYTHONPATH": str(tmp_path / "pkg")}
+    out = subprocess.run([sys.executable, "-c", "import vlpr_bridge.classifier as c; print(c.DEFAULT_MODEL)"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
+    assert Path(out.stdout.strip()) == tmp_path / "models" / "phase-compact"

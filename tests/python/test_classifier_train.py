@@ -25,3 +25,44 @@ def test_class_boost_is_recorded_and_validated(tmp_path: Path) -> None:
     assert arch["diff_scale"] == 25.0 and arch["history"] == 1
     with pytest.raises(SystemExit, match="4 positive numbers"):
         main(["train", "--data", str(tmp_path / "d"), "--out", str(tmp_path / "m2"), "--class-boost", "1,1"])
+
+
+def test_standardization_uses_the_training_inputs_and_survives_save_load(tmp_path: Path) -> None:
+    import numpy as np
+    import torch
+
+    from vlpr_bridge.classifier import compact, load_classifier
+
+    parts = list(dataset.record_episodes(range(4), seed=9, max_steps=25))
+    ds = dataset.load(dataset.write(tmp_path / "d", parts, command="test"))
+    arch = CompactConfig(history=2, diff_scale=25.0, standardize=True, edges=True, vec_hidden=32, z_dim=16)
+    train_compact(ds, tmp_path / "m", TrainConfig(steps=2, batch_pairs=8), LossWeights(), arch=arch, progress=False)
+    clf = load_classifier(tmp_path / "m")
+    assert clf.net.cfg.standardize and clf.net.cfg.vec_hidden == 32
+    hist = compact.dataset_history(ds["episode"], ds["step"], compact.vec_of(ds.arrays), 2)
+    vec = compact.history_features(hist, 2, 25.0, edges=True).astype(np.float64)
+    assert vec.shape[1] == 3 * compact.VEC_DIM + 3
+    np.testing.assert_allclose(clf.net.vec_mean.numpy(), vec.mean(axis=0), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(clf.net.vec_std.numpy(), np.maximum(vec.std(axis=0, ddof=1), 0.01), rtol=1e-4, atol=1e-6)
+    # inputs far outside the training range are clipped, not passed on as huge activations
+    x = torch.as_tensor(vec[:3] + 1e6, dtype=torch.float32)
+    v = ((x - clf.net.vec_mean) / clf.net.vec_std).clamp(-10.0, 10.0)
+    assert float(v.abs().max()) == 10.0
+    d = ds.with_history(2)
+    p1 = clf(d.inputs(np.arange(10)))
+    p2 = load_classifier(tmp_path / "m")(d.inputs(np.arange(10)))
+    np.testing.assert_allclose(p1, p2)
+    with pytest.raises(Exception, match="standardize=False"):
+        compact.CompactNet(CompactConfig()).set_standardization(torch.zeros(3, compact.VEC_DIM))
+
+
+def test_edge_features_are_sharp_around_the_oracle_boundaries() -> None:
+    import numpy as np
+
+    from vlpr_bridge.classifier import compact
+
+    v = np.zeros((4, 1, compact.VEC_DIM), np.float32)
+    v[:, 0, compact.EDGE_INDEX[2]] = [0.5, 0.99, 1.01, 4.0]  # remaining /15 mm: 7.5, 14.85, 15.15, 60 mm
+    e = compact.history_features(v, 0, edges=True)[:, -3:]
+    np.testing.assert_allclose(e[:, 2], [-3.0, -0.2, 0.2, 3.0], atol=1e-5)
+    np.testing.assert_allclose(compact.history_features(v, 0)[:, :compact.VEC_DIM], v[:, 0])

@@ -300,11 +300,12 @@ impl Env {
             .as_ref()
             .ok_or_else(|| SimError::InvalidConfig("env used before reset".into()))?;
         let tip = tip_state(s);
-        Ok(features::features(
+        Ok(features::features_at(
             &tip,
             &s.world.anatomy,
             &s.world.path,
-            Some(s.info.progress_mm),
+            s.info.progress_mm,
+            s.info.deviation_mm,
         ))
     }
 

@@ -54,7 +54,7 @@ pub struct Observation {
     pub g_goal: [f32; GOAL_DIM],
     /// s_geo (classifier cues): path curvature at the tip ×10 mm (1), lumen radius /5 mm (1), next
     /// bifurcation /10 mm clamped to 3 (1), since the last one /5 mm clamped to 3 (1), remaining
-    /// /15 mm clamped to 5 (1), angle between tip and path tangent /π (1), branches at the next
+    /// /15 mm clamped to 20 (1), angle between tip and path tangent /π (1), branches at the next
     /// bifurcation /4 (1), deviation from the path centreline over the local radius, clamped to 10
     /// (1). The distances are scaled so that 1.0 falls on the phase boundaries of the default oracle
     /// (10 mm before a bifurcation, 5 mm after it, 15 mm before the target), where a classifier needs
@@ -160,8 +160,24 @@ pub fn features(
     path: &TargetPath,
     progress_hint_mm: Option<f64>,
 ) -> Observation {
-    let frame = tip_frame(tip);
     let (s, e) = path.project(&tip.tip_mm, progress_hint_mm.map(|h| (h, 12.0)));
+    features_at(tip, anatomy, path, s, e)
+}
+
+/// The features of a tip whose projection on the path is already known: arc `progress_mm`, distance
+/// `deviation_mm` from the centreline. The env passes its [`crate::StepInfo`]'s projection, so that the
+/// observation and the step info (and the oracle labels computed from it) never disagree about where
+/// on the path the tip is; projecting again, even near the same arc, can pick another local minimum
+/// on a tortuous path.
+pub fn features_at(
+    tip: &TipState,
+    anatomy: &Anatomy,
+    path: &TargetPath,
+    progress_mm: f64,
+    deviation_mm: f64,
+) -> Observation {
+    let frame = tip_frame(tip);
+    let (s, e) = (progress_mm, deviation_mm);
     let mut s_pose = [0f32; POSE_DIM];
     let rel = (tip.tip_mm - anatomy.insertion_mm) / 100.0;
     let vals = [
@@ -223,7 +239,7 @@ pub fn features(
         (r_here / 5.0) as f32,
         next_mm.map_or(3.0, |d| (d / 10.0).min(3.0)) as f32,
         since.map_or(3.0, |d| (d / 5.0).min(3.0)) as f32,
-        (remaining / 15.0).min(5.0) as f32,
+        (remaining / 15.0).min(20.0) as f32,
         (angle / std::f64::consts::PI) as f32,
         (n_branches as f64 / 4.0) as f32,
         s_env[37],

@@ -658,3 +658,46 @@ fn default_toml_equals_default_config() {
     let parsed = SimConfig::from_toml_str(vlpr_sim::config::DEFAULT_TOML).unwrap();
     assert_eq!(parsed, SimConfig::default());
 }
+
+/// The classifier cues in s_geo are the step info's distances (the oracle labels from those): next
+/// bifurcation /10 mm (clamped to 3), since the last one /5 mm (clamped to 3), remaining path /15 mm
+/// (clamped to 20, so that progress stays visible on every reference path, the longest carotid one
+/// included). The observation uses the step info's projection, so the two never disagree.
+#[test]
+fn s_geo_distances_are_the_step_infos() {
+    for kind in ALL_KINDS {
+        for seed in 0..4u64 {
+            let mut env = fixed_env(kind, TargetChoice::Random);
+            env.reset(seed).unwrap();
+            let mut rng = SplitMix64::new(seed + 11);
+            for step in 0..120 {
+                let o = env.observation().unwrap();
+                let info = env.info().unwrap().clone();
+                let g = o.s_geo;
+                assert!(
+                    info.remaining_mm < 300.0,
+                    "{kind:?}: a path beyond the clamp"
+                );
+                let rem = (info.remaining_mm / 15.0).min(20.0) as f32;
+                let next = info
+                    .next_bifurcation_mm
+                    .map_or(3.0, |d| (d / 10.0).min(3.0)) as f32;
+                let since = info
+                    .since_bifurcation_mm
+                    .map_or(3.0, |d| (d / 5.0).min(3.0)) as f32;
+                assert_eq!(
+                    (g[2], g[3], g[4]),
+                    (next, since, rem),
+                    "{kind:?} seed {seed} step {step}: s_geo distances differ from the step info"
+                );
+                assert_eq!(
+                    (o.progress_mm, o.deviation_mm),
+                    (info.progress_mm, info.deviation_mm)
+                );
+                if env.step(biased_action(&mut rng)).unwrap().end != EndReason::Running {
+                    break;
+                }
+            }
+        }
+    }
+}

@@ -330,7 +330,7 @@ impl PyEnv {
         Ok(d)
     }
 
-    /// The classifier's o_t: dict(image uint8 [S, S], s_pose [12], g_goal [4], s_geo [7]) float32.
+    /// The classifier's o_t: dict(image uint8 [S, S], s_pose [12], g_goal [4], s_geo [8]) float32.
     fn classifier_inputs<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let s = self.c.render.crop_size_px;
         let (env, slot, cfg) = (&self.env, &mut self.slot, &self.c.render);
@@ -639,7 +639,7 @@ impl PyBatchEnv {
     }
 
     /// The classifier's o_t for every env: dict(image uint8 [N, S, S], s_pose [N, 12], g_goal [N, 4],
-    /// s_geo [N, 7]) float32; rendered across cores with the GIL released.
+    /// s_geo [N, 8]) float32; rendered across cores with the GIL released.
     fn classifier_inputs<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let n = self.batch.len();
         let s = self.c.render.crop_size_px;

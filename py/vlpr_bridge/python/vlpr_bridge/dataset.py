@@ -293,13 +293,32 @@ def load(path: str | Path) -> Dataset:
     return Dataset(concat(parts), index)
 
 
+def _record_chunk(args: tuple[list[int], int, list[str] | None, int, str | None]) -> list[dict[str, np.ndarray]]:
+    eps, seed, kinds, max_steps, policy = args
+    return list(record_episodes(eps, seed=seed, kinds=kinds, max_steps=max_steps, policy=policy))
+
+
 def generate(episodes: int, seed: int, *, first_episode: int = 0, kinds: list[str] | None = None, max_steps: int = 200,
-             policy: str | Path | None = None, progress: bool = True) -> list[dict[str, np.ndarray]]:
+             policy: str | Path | None = None, progress: bool = True, workers: int = 1) -> list[dict[str, np.ndarray]]:
+    """Records episodes ``first_episode ..`` in order. Each episode depends only on (seed, episode id), so
+    ``workers`` > 1 (processes, chunks of 8 episodes) gives the same arrays as one worker."""
     from tqdm import tqdm
 
-    eps = range(first_episode, first_episode + episodes)
-    gen = record_episodes(eps, seed=seed, kinds=kinds, max_steps=max_steps, policy=policy)
-    return list(tqdm(gen, total=episodes, disable=not progress, unit="ep", dynamic_ncols=True))
+    eps = list(range(first_episode, first_episode + episodes))
+    if workers <= 1:
+        gen = record_episodes(eps, seed=seed, kinds=kinds, max_steps=max_steps, policy=policy)
+        return list(tqdm(gen, total=episodes, disable=not progress, unit="ep", dynamic_ncols=True))
+    import multiprocessing as mp
+
+    chunks = [eps[i:i + 8] for i in range(0, len(eps), 8)]
+    pol = str(policy) if policy is not None else None
+    out: list[dict[str, np.ndarray]] = []
+    with mp.get_context("spawn").Pool(workers) as pool, \
+            tqdm(total=episodes, disable=not progress, unit="ep", dynamic_ncols=True) as bar:
+        for part in pool.imap(_record_chunk, [(c, seed, kinds, max_steps, pol) for c in chunks]):
+            out.extend(part)
+            bar.update(len(part))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -311,13 +330,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-steps", type=int, default=200, help="steps recorded per episode at most")
     p.add_argument("--policy", type=Path, default=None, help="policy.safetensors of a trained policy to add as a behaviour")
     p.add_argument("--shard-size", type=int, default=8192)
+    p.add_argument("--workers", type=int, default=1, help="recording processes (the arrays do not depend on it)")
     p.add_argument("--no-progress", action="store_true")
     a = p.parse_args(argv)
     argv_s = sys.argv[1:] if argv is None else argv
     command = "python -m vlpr_bridge.dataset " + " ".join(shlex.quote(x) for x in argv_s)
     t0 = time.time()
     parts = generate(a.episodes, a.seed, kinds=a.kinds.split(","), max_steps=a.max_steps, policy=a.policy,
-                     progress=not a.no_progress)
+                     progress=not a.no_progress, workers=a.workers)
     out = write(a.out, parts, command=command, shard_size=a.shard_size, extra={"seed": a.seed})
     c = counts_of(concat(parts))
     print(json.dumps({"out": str(out), **{k: c[k] for k in ("samples", "episodes", "per_class")}, "wall_s": round(time.time() - t0, 1)}))

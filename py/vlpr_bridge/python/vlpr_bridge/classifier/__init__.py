@@ -1,7 +1,7 @@
 """Procedural classifier p(g | o_t) over ``PHASES`` = (cruise, bifurcation, retraction, final_align).
 
 Two backends behind one callable interface (a batch o_t = ``{"image": uint8 [N, 64, 64], "s_pose":
-float32 [N, 12], "g_goal": float32 [N, 4], "s_geo": float32 [N, 7]}`` → float64 [N, 4], rows summing
+float32 [N, 12], "g_goal": float32 [N, 4], "s_geo": float32 [N, 8]}`` → float64 [N, 4], rows summing
 to 1), which is what the env's ``model`` context calls:
 
 - ``compact`` (default, :mod:`.compact`): small CNN + MLP, CPU-fast, weights shipped in ``models/``;
@@ -21,8 +21,20 @@ from typing import Any
 
 from vlpr_bridge import _native
 
-REPO_ROOT = Path(__file__).resolve().parents[5]
-DEFAULT_MODEL = REPO_ROOT / "models" / "phase-compact"
+_SHIPPED = Path("models") / "phase-compact"
+
+
+def _shipped_model() -> Path:
+    """``models/phase-compact`` of the checkout this package lives in (an editable install,
+    ``py/vlpr_bridge/python/vlpr_bridge/classifier/``), else of the working directory (a wheel
+    installed elsewhere, run from a checkout)."""
+    for parent in Path(__file__).resolve().parents:
+        if (parent / _SHIPPED / "config.json").is_file():
+            return parent / _SHIPPED
+    return Path.cwd() / _SHIPPED
+
+
+DEFAULT_MODEL = _shipped_model()
 
 
 def default_model_path() -> Path:

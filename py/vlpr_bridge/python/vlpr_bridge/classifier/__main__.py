@@ -45,7 +45,8 @@ def cmd_train(a: argparse.Namespace) -> int:
         from vlpr_bridge.classifier.compact import CompactConfig
 
         summary = train_compact(ds, a.out, cfg, _weights(a), data_path=a.data, progress=not a.no_progress,
-                                arch=CompactConfig(history=a.history, diff_scale=a.diff_scale))
+                                arch=CompactConfig(history=a.history, diff_scale=a.diff_scale, standardize=not a.no_standardize, edges=a.edges,
+                                                   vec_hidden=a.vec_hidden, z_dim=a.z_dim))
     else:
         from vlpr_bridge.classifier import qwen
 
@@ -158,6 +159,10 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--quantize", choices=["auto", "4bit", "none"], default="auto", help="qwen2.5-vl: 4-bit QLoRA when CUDA+bitsandbytes")
     t.add_argument("--history", type=int, default=3, help="compact: previous steps the MLP sees as differences (0: o_t only)")
     t.add_argument("--diff-scale", type=float, default=25.0, help="compact: factor on those differences")
+    t.add_argument("--no-standardize", action="store_true", help="compact: feed the MLP raw features (no per-entry mean/std)")
+    t.add_argument("--edges", action="store_true", help="compact: add sharp features of s_geo's distances around the oracle's boundaries")
+    t.add_argument("--vec-hidden", type=int, default=64, help="compact: width of the (s_pose, g_goal, s_geo) MLP")
+    t.add_argument("--z-dim", type=int, default=64, help="compact: width of the fused z_t")
     t.add_argument("--class-boost", default="1,1,1,1", help="compact: sampling multipliers per class after balancing (cruise,bifurcation,retraction,final_align)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2)

@@ -21,6 +21,8 @@ from torch import nn
 from vlpr_bridge import _native
 
 VEC_DIM = _native.POSE_DIM + _native.GOAL_DIM + _native.GEO_DIM
+# s_geo's next-bifurcation, since-bifurcation and remaining entries within (s_pose, g_goal, s_geo)
+EDGE_INDEX = [_native.POSE_DIM + _native.GOAL_DIM + j for j in (2, 3, 4)]
 PHASES = list(_native.PHASES)
 
 
@@ -39,6 +41,15 @@ class CompactConfig:
     # features are ~0.001-0.03 (a 0.2 mm stall threshold is 0.002 of remaining/100 mm), too small
     # for the first layer to resolve at unit scale.
     diff_scale: float = 1.0
+    # True: the MLP input is standardised per entry, (x - mean) / std with the training set's mean and
+    # std (std floored at 0.01), then clipped to ±10; mean and std are buffers saved with the weights.
+    # The features differ in scale by three orders (a 0.2 mm stall is 0.05 after diff_scale, a
+    # branch count change 6): unit steps let the first layer see every one.
+    standardize: bool = False
+    # True: the MLP also gets clip(20·(x − 1), −3, 3) of s_geo's three boundary distances x (next
+    # bifurcation /10 mm, since the last /5 mm, remaining /15 mm): 1.0 is where the default oracle's
+    # label changes, and this puts a unit step at ±0.75 mm around it (a 0.2 mm change is 0.27).
+    edges: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
@@ -52,11 +63,12 @@ class CompactConfig:
         d["channels"] = tuple(d["channels"])
         return CompactConfig(**{k: d[k] for k in ("crop_px", "channels", "vec_hidden", "z_dim", "n_classes")},
                              history=int(d.get("history", 0)), diff_scale=float(d.get("diff_scale", 1.0)),
+                             standardize=bool(d.get("standardize", False)), edges=bool(d.get("edges", False)),
                              extra=d.get("extra", {}))
 
 
 class CompactNet(nn.Module):
-    """forward(image uint8/float [N, S, S], vec float [N, 23·(1+history)]) → (logits [N, 4], z [N, z_dim])."""
+    """forward(image uint8/float [N, S, S], vec float [N, 24·(1+history) (+3 with edges)]) → (logits [N, 4], z [N, z_dim])."""
 
     def __init__(self, cfg: CompactConfig | None = None) -> None:
         super().__init__()
@@ -68,14 +80,29 @@ class CompactNet(nn.Module):
             nn.Conv2d(c2, c3, 3, stride=2, padding=1), nn.ReLU(),
             nn.AdaptiveAvgPool2d(4), nn.Flatten(),
         )
-        self.mlp = nn.Sequential(nn.Linear(VEC_DIM * (1 + self.cfg.history), self.cfg.vec_hidden), nn.ReLU(),
+        vin = VEC_DIM * (1 + self.cfg.history) + (len(EDGE_INDEX) if self.cfg.edges else 0)
+        if self.cfg.standardize:
+            self.register_buffer("vec_mean", torch.zeros(vin))
+            self.register_buffer("vec_std", torch.ones(vin))
+        self.mlp = nn.Sequential(nn.Linear(vin, self.cfg.vec_hidden), nn.ReLU(),
                                  nn.Linear(self.cfg.vec_hidden, self.cfg.vec_hidden), nn.ReLU())
         self.fuse = nn.Sequential(nn.Linear(c3 * 16 + self.cfg.vec_hidden, self.cfg.z_dim), nn.ReLU())
         self.head = nn.Linear(self.cfg.z_dim, self.cfg.n_classes)
 
     def encode(self, image: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
         x = image.float().unsqueeze(1) * (1.0 / 255.0) - 0.5
-        return self.fuse(torch.cat([self.cnn(x), self.mlp(vec.float())], dim=-1))
+        v = vec.float()
+        if self.cfg.standardize:
+            v = ((v - self.vec_mean) / self.vec_std).clamp(-10.0, 10.0)
+        return self.fuse(torch.cat([self.cnn(x), self.mlp(v)], dim=-1))
+
+    def set_standardization(self, vec: torch.Tensor) -> None:
+        """Sets the input mean and std (floored at 0.01) from MLP inputs ``vec`` [N, D]."""
+        if not self.cfg.standardize:
+            raise _native.InvalidConfig("set_standardization on a CompactNet built with standardize=False")
+        v = vec.double()
+        self.vec_mean.copy_(v.mean(dim=0).float())
+        self.vec_std.copy_(v.std(dim=0).clamp_min(0.01).float())
 
     def forward(self, image: torch.Tensor, vec: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z = self.encode(image, vec)
@@ -83,22 +110,24 @@ class CompactNet(nn.Module):
 
 
 def vec_of(o: Mapping[str, Any]) -> np.ndarray:
-    """(s_pose, g_goal, s_geo) concatenated, float32 [N, 23]."""
+    """(s_pose, g_goal, s_geo) concatenated, float32 [N, 24]."""
     return np.concatenate([np.asarray(o["s_pose"], np.float32), np.asarray(o["g_goal"], np.float32),
                            np.asarray(o["s_geo"], np.float32)], axis=-1)
 
 
-def history_features(vecs: np.ndarray, history: int, diff_scale: float = 1.0) -> np.ndarray:
-    """[N, k+1, 23] (v_t, v_{t-1}, ..., v_{t-k}) → [N, 23·(1+k)]: v_t then the k successive differences,
-    each multiplied by ``diff_scale``."""
-    if history == 0:
-        return vecs[:, 0]
-    diffs = [(vecs[:, j] - vecs[:, j + 1]) * diff_scale for j in range(history)]
-    return np.concatenate([vecs[:, 0], *diffs], axis=-1).astype(np.float32)
+def history_features(vecs: np.ndarray, history: int, diff_scale: float = 1.0, edges: bool = False) -> np.ndarray:
+    """[N, k+1, 24] (v_t, v_{t-1}, ..., v_{t-k}) → [N, 24·(1+k) (+3)]: v_t, the k successive differences
+    each multiplied by ``diff_scale``, and with ``edges`` clip(20·(x − 1), −3, 3) of v_t's boundary
+    distances (:data:`EDGE_INDEX`)."""
+    parts = [vecs[:, 0]]
+    parts += [(vecs[:, j] - vecs[:, j + 1]) * diff_scale for j in range(history)]
+    if edges:
+        parts.append(np.clip(20.0 * (vecs[:, 0, EDGE_INDEX] - 1.0), -3.0, 3.0))
+    return np.concatenate(parts, axis=-1).astype(np.float32)
 
 
 def dataset_history(episode: np.ndarray, step: np.ndarray, vec: np.ndarray, history: int) -> np.ndarray:
-    """[N, k+1, 23] of a recorded dataset (samples of one episode contiguous, in step order); before an
+    """[N, k+1, 24] of a recorded dataset (samples of one episode contiguous, in step order); before an
     episode's first step the first observation is repeated (differences 0, as at a reset)."""
     n = vec.shape[0]
     out = np.empty((n, history + 1, vec.shape[1]), np.float32)
@@ -155,7 +184,8 @@ class CompactClassifier:
         if img.ndim == 2:
             img = img[None]
         n = img.shape[0]
-        vec = torch.as_tensor(history_features(self._vec_hist(o, n), self.history, self.net.cfg.diff_scale))
+        vec = torch.as_tensor(history_features(self._vec_hist(o, n), self.history, self.net.cfg.diff_scale,
+                                                    self.net.cfg.edges))
         return self.net(img, vec)[0]
 
     def __call__(self, o: Mapping[str, Any]) -> np.ndarray:

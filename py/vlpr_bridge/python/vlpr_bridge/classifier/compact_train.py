@@ -22,8 +22,10 @@ def train_compact(ds: Dataset, out: str | Path, cfg: TrainConfig, weights: LossW
     img = torch.as_tensor(ds["image"])
     k = net.cfg.history
     hist = compact.dataset_history(ds["episode"], ds["step"], compact.vec_of(ds.arrays), k)
-    vec = torch.as_tensor(compact.history_features(hist, k, net.cfg.diff_scale))
+    vec = torch.as_tensor(compact.history_features(hist, k, net.cfg.diff_scale, net.cfg.edges))
     ds.arrays["history"] = hist
+    if net.cfg.standardize:
+        net.set_standardization(vec)
     clf = compact.CompactClassifier(net)
 
     def forward(idx: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:

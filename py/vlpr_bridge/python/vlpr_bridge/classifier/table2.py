@@ -5,7 +5,8 @@ but from episode seeds ``episode_seed(seed, k)`` that the model's training data 
 against the seeds stored in the model's ``config.json``); each episode seed draws its own randomised
 anatomy and target, so the anatomies are unseen. Episodes are recorded until every class has at least
 ``oversample`` × its quota, then each class is subsampled without replacement to exactly the paper's
-N (cruise 300, bifurcation 170, retraction 130, final_align 100). The rule column is the env's rule
+N (cruise 300, bifurcation 170, retraction 130, final_align 100). The accuracies on every sample of
+those episodes (a few thousand, steadier than the subsample) are reported beside (``all_samples``). The rule column is the env's rule
 label (observable features only), the model column the classifier's argmax; both are scored against
 the oracle label.
 """
@@ -30,6 +31,16 @@ PAPER = {"rule": {"cruise": (80, 300), "bifurcation": (42, 170), "retraction": (
 def held_out(seed: int, *, exclude_seeds: set[int] | None = None, quota: dict[str, int] | None = None,
              oversample: float = 2.0, max_episodes: int = 3000, progress: bool = False, history: int = 0) -> dataset.Dataset:
     """The subsampled held-out set (exactly ``quota`` per class)."""
+    full, sel = held_out_episodes(seed, exclude_seeds=exclude_seeds, quota=quota, oversample=oversample,
+                                  max_episodes=max_episodes, progress=progress, history=history)
+    return full.subset(sel)
+
+
+def held_out_episodes(seed: int, *, exclude_seeds: set[int] | None = None, quota: dict[str, int] | None = None,
+                      oversample: float = 2.0, max_episodes: int = 3000, progress: bool = False,
+                      history: int = 0) -> tuple[dataset.Dataset, np.ndarray]:
+    """Every sample of the held-out episodes, and the indices of the subsampled set (exactly ``quota``
+    per class) in it."""
     quota = dict(quota or QUOTA)
     exclude = exclude_seeds or set()
     need = {PHASES.index(p): int(np.ceil(oversample * n)) for p, n in quota.items()}
@@ -59,8 +70,7 @@ def held_out(seed: int, *, exclude_seeds: set[int] | None = None, quota: dict[st
         if c.size < n:
             raise _native.SimulationError(f"only {c.size} {p} samples after {used} episodes (need {n}); raise --max-episodes")
         idx.append(np.sort(rng.choice(c, size=n, replace=False)))
-    sel = np.concatenate(idx)
-    return dataset.Dataset({k: v[sel] for k, v in a.items()}, {"episodes": used, "seed": seed})
+    return dataset.Dataset(a, {"episodes": used, "seed": seed}), np.concatenate(idx)
 
 
 def training_seeds(model: str | Path) -> set[int]:
@@ -71,24 +81,32 @@ def training_seeds(model: str | Path) -> set[int]:
     return {int(s) for s in cfg.get("training", {}).get("episode_seeds", [])}
 
 
-def run(seed: int, model: str | Path, *, max_episodes: int = 3000, progress: bool = False, classifier: Any = None) -> dict[str, Any]:
+def run(seed: int, model: str | Path, *, max_episodes: int = 3000, progress: bool = False, classifier: Any = None,
+        quota: dict[str, int] | None = None) -> dict[str, Any]:
     from vlpr_bridge.classifier import load_classifier
     from vlpr_bridge.classifier.training import predict
 
     train_seeds = training_seeds(model)
     clf = classifier if classifier is not None else load_classifier(model)
-    ds = held_out(seed, exclude_seeds=train_seeds, max_episodes=max_episodes, progress=progress,
-                  history=int(getattr(clf, "history", 0)))
-    probs = predict(clf, ds, np.arange(len(ds)))
+    full, sel = held_out_episodes(seed, exclude_seeds=train_seeds, max_episodes=max_episodes, progress=progress,
+                                  history=int(getattr(clf, "history", 0)), quota=quota)
+    probs_all = predict(clf, full, np.arange(len(full)))
+    ds = full.subset(sel)
+    probs = probs_all[sel]
     lab = ds["oracle"].astype(np.int64)
     pred = probs.argmax(axis=1)
     rule = ds["rule"].astype(np.int64)
+    lab_all, pred_all, rule_all = full["oracle"].astype(np.int64), probs_all.argmax(axis=1), full["rule"].astype(np.int64)
     per = {}
+    every = {}
     for i, p in enumerate(PHASES):
         m = lab == i
         per[p] = {"n": int(m.sum()), "rule_correct": int((rule[m] == i).sum()), "model_correct": int((pred[m] == i).sum())}
+        m = lab_all == i
+        every[p] = {"n": int(m.sum()), "rule_correct": int((rule_all[m] == i).sum()),
+                    "model_correct": int((pred_all[m] == i).sum())}
     overlap = train_seeds & {int(s) for s in np.unique(ds["episode_seed"])}
-    return {"per_class": per, "ece": ece(probs, lab), "seed": seed, "episodes": ds.meta["episodes"], "model": str(model),
+    return {"per_class": per, "all_samples": every, "ece": ece(probs, lab), "seed": seed, "episodes": ds.meta["episodes"], "model": str(model),
             "anatomies": {k: int((ds["anatomy"] == j).sum()) for j, k in enumerate(dataset.KINDS)},
             "seen_seed_overlap": len(overlap)}
 
@@ -108,6 +126,9 @@ def format_table(res: dict[str, Any]) -> str:
     w = [max(len(r[i]) for r in rows) for i in range(len(head))]
     lines = [" | ".join(c.ljust(w[i]) for i, c in enumerate(r)) for r in rows]
     lines.insert(1, "-+-".join("-" * x for x in w))
+    every = res["all_samples"]
+    lines.append("every sample of those episodes, model: " + ", ".join(
+        f"{p} {_cell(every[p]['model_correct'], every[p]['n'])}" for p in PHASES))
     lines.append(f"model ECE {res['ece']:.4f}; held-out: {res['episodes']} episodes from seed {res['seed']} "
                  f"(samples per anatomy {res['anatomies']}), overlap with training seeds: {res['seen_seed_overlap']}")
     return "\n".join(lines)
@@ -117,5 +138,8 @@ def json_of(res: dict[str, Any]) -> dict[str, Any]:
     per = res["per_class"]
     return {"per_class": {p: {"rule": v["rule_correct"] / max(v["n"], 1), "model": v["model_correct"] / max(v["n"], 1), "n": v["n"]}
                           for p, v in per.items()},
-            "n": {p: v["n"] for p, v in per.items()}, "ece": res["ece"], "seed": res["seed"], "episodes": res["episodes"],
+            "n": {p: v["n"] for p, v in per.items()},
+            "all_samples": {p: {"rule": v["rule_correct"] / max(v["n"], 1), "model": v["model_correct"] / max(v["n"], 1),
+                                "n": v["n"]} for p, v in res["all_samples"].items()},
+            "ece": res["ece"], "seed": res["seed"], "episodes": res["episodes"],
             "model": res["model"]}
