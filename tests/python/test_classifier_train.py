@@ -66,3 +66,17 @@ def test_edge_features_are_sharp_around_the_oracle_boundaries() -> None:
     e = compact.history_features(v, 0, edges=True)[:, -3:]
     np.testing.assert_allclose(e[:, 2], [-3.0, -0.2, 0.2, 3.0], atol=1e-5)
     np.testing.assert_allclose(compact.history_features(v, 0)[:, :compact.VEC_DIM], v[:, 0])
+
+
+def test_train_defaults_are_the_shipped_recipe(tmp_path: Path) -> None:
+    from vlpr_bridge.classifier import default_model_path
+
+    parts = list(dataset.record_episodes(range(3), seed=6, max_steps=15))
+    dataset.write(tmp_path / "d", parts, command="test")
+    assert main(["train", "--data", str(tmp_path / "d"), "--out", str(tmp_path / "m"), "--steps", "2", "--no-progress"]) == 0
+    mine = json.loads((tmp_path / "m" / "config.json").read_text())
+    shipped = json.loads((default_model_path() / "config.json").read_text())
+    assert mine["architecture"] == shipped["architecture"]
+    keep = ("batch_pairs", "lr", "weight_decay", "class_boost", "balance", "val_fraction")
+    assert {k: mine["training"]["train_config"][k] for k in keep} == {k: shipped["training"]["train_config"][k] for k in keep}
+    assert shipped["training"]["train_config"]["steps"] == 12000

@@ -40,12 +40,12 @@ def cmd_train(a: argparse.Namespace) -> int:
         boost = tuple(float(x) for x in a.class_boost.split(","))
         if len(boost) != 4 or min(boost) <= 0:
             raise SystemExit(f"--class-boost needs 4 positive numbers (cruise,bifurcation,retraction,final_align), got {a.class_boost!r}")
-        cfg = TrainConfig(steps=a.steps or 3000, batch_pairs=a.batch_pairs or 128, lr=a.lr or 2e-3, seed=a.seed,
+        cfg = TrainConfig(steps=a.steps or 12000, batch_pairs=a.batch_pairs or 128, lr=a.lr or 2e-3, seed=a.seed,
                           class_boost=boost)  # type: ignore[arg-type]
         from vlpr_bridge.classifier.compact import CompactConfig
 
         summary = train_compact(ds, a.out, cfg, _weights(a), data_path=a.data, progress=not a.no_progress,
-                                arch=CompactConfig(history=a.history, diff_scale=a.diff_scale, standardize=not a.no_standardize, edges=a.edges,
+                                arch=CompactConfig(history=a.history, diff_scale=a.diff_scale, standardize=a.standardize, edges=a.edges,
                                                    vec_hidden=a.vec_hidden, z_dim=a.z_dim))
     else:
         from vlpr_bridge.classifier import qwen
@@ -148,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--out", type=Path, required=True)
     t.add_argument("--backend", choices=["compact", "qwen2.5-vl"], default="compact")
     t.add_argument("--model-path", default="Qwen/Qwen2.5-VL-3B-Instruct", help="qwen2.5-vl: local folder or hub id")
-    t.add_argument("--steps", type=int, default=None, help="optimiser steps (compact: default 3000; qwen: cap)")
+    t.add_argument("--steps", type=int, default=None, help="optimiser steps (compact: default 12000; qwen: cap)")
     t.add_argument("--epochs", type=int, default=3, help="qwen2.5-vl: epochs over the pairs")
     t.add_argument("--batch-pairs", type=int, default=None, help="consecutive pairs per batch (compact 128, qwen 4)")
     t.add_argument("--lr", type=float, default=None, help="compact 2e-3, qwen 2e-4")
@@ -159,11 +159,13 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--quantize", choices=["auto", "4bit", "none"], default="auto", help="qwen2.5-vl: 4-bit QLoRA when CUDA+bitsandbytes")
     t.add_argument("--history", type=int, default=3, help="compact: previous steps the MLP sees as differences (0: o_t only)")
     t.add_argument("--diff-scale", type=float, default=25.0, help="compact: factor on those differences")
-    t.add_argument("--no-standardize", action="store_true", help="compact: feed the MLP raw features (no per-entry mean/std)")
-    t.add_argument("--edges", action="store_true", help="compact: add sharp features of s_geo's distances around the oracle's boundaries")
-    t.add_argument("--vec-hidden", type=int, default=64, help="compact: width of the (s_pose, g_goal, s_geo) MLP")
-    t.add_argument("--z-dim", type=int, default=64, help="compact: width of the fused z_t")
-    t.add_argument("--class-boost", default="1,1,1,1", help="compact: sampling multipliers per class after balancing (cruise,bifurcation,retraction,final_align)")
+    t.add_argument("--standardize", action=argparse.BooleanOptionalAction, default=True,
+                   help="compact: standardise the MLP's inputs with the training set's mean/std")
+    t.add_argument("--edges", action=argparse.BooleanOptionalAction, default=True,
+                   help="compact: add sharp features of s_geo's distances around the oracle's boundaries")
+    t.add_argument("--vec-hidden", type=int, default=128, help="compact: width of the (s_pose, g_goal, s_geo) MLP")
+    t.add_argument("--z-dim", type=int, default=128, help="compact: width of the fused z_t")
+    t.add_argument("--class-boost", default="1,1,2,1", help="compact: sampling multipliers per class after balancing (cruise,bifurcation,retraction,final_align)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=2)
     t.add_argument("--no-progress", action="store_true")
