@@ -75,3 +75,22 @@ def test_the_package_imports_outside_the_checkout(tmp_path: Path) -> None:
     out = subprocess.run([sys.executable, "-c", "import vlpr_bridge.classifier as c; print(c.DEFAULT_MODEL)"],
                          cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
     assert Path(out.stdout.strip()) == tmp_path / "models" / "phase-compact"
+
+
+def test_non_finite_inputs_are_typed_errors_and_keep_the_history() -> None:
+    import pytest
+
+    from vlpr_bridge import _native
+
+    clf = default_classifier()
+    ex = np.load(default_model_path() / "example.npz")
+    o = {k: ex[k][:3].copy() for k in ("image", "s_pose", "g_goal", "s_geo")}
+    o["reset"] = np.ones(3, bool)
+    clf.inner.reset_state()
+    clf(o)
+    before = clf.inner._hist.copy()
+    o["s_geo"][1, 4] = np.nan
+    o["reset"] = np.zeros(3, bool)
+    with pytest.raises(_native.InvalidInput, match=r"s_geo.*rows \[1\]"):
+        clf(o)
+    np.testing.assert_array_equal(clf.inner._hist, before)

@@ -184,6 +184,11 @@ class CompactClassifier:
         if img.ndim == 2:
             img = img[None]
         n = img.shape[0]
+        for k in ("s_pose", "g_goal", "s_geo"):
+            bad = ~np.isfinite(np.asarray(o[k], np.float32).reshape(n, -1)).all(axis=1)
+            if bad.any():
+                # before the history is touched: a rejected batch changes no state
+                raise _native.InvalidInput(f"o_t[{k!r}] is not finite in batch rows {np.flatnonzero(bad).tolist()[:8]}")
         vec = torch.as_tensor(history_features(self._vec_hist(o, n), self.history, self.net.cfg.diff_scale,
                                                     self.net.cfg.edges))
         return self.net(img, vec)[0]
