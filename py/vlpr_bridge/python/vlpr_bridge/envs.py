@@ -7,7 +7,7 @@ Ids (registered by ``import vlpr_bridge``): ``vlpr/Coronary-v0``, ``vlpr/Carotid
 
 Keyword options: ``context`` in ``static | rule | oracle | model``; ``classifier`` for ``model``: a
 callable that takes a batch o_t = ``{"image": uint8 [N, S, S], "s_pose": float32 [N, 12], "g_goal":
-float32 [N, 4], "s_geo": float32 [N, 7]}`` and returns p(g | o_t) as [N, 4] (rows summing to 1, in
+float32 [N, 4], "s_geo": float32 [N, 8]}`` and returns p(g | o_t) as [N, 4] (rows summing to 1, in
 the order of :data:`vlpr_bridge.PHASES`); ``render_mode="rgb_array"`` (the fluoroscopy frame as
 H×W×3 uint8); ``sim_config``, ``reward_config``, ``render_config``.
 
