@@ -80,6 +80,24 @@ def test_vector_env_model_context() -> None:
     assert clf.calls == 2
 
 
+def test_model_phase_is_the_argmax_that_weights_the_next_reward() -> None:
+    v = vb.VlprVectorEnv(3, "mixed", context="model", classifier=TinyClassifier())
+    v.reset(seed=4)
+    _, _, _, _, info = v.step(np.zeros((3, 2)))
+    for _ in range(5):
+        _, _, _, _, nxt = v.step(np.full((3, 2), 0.5))
+        np.testing.assert_array_equal(info["model_phase"], np.argmax(nxt["probs"], axis=1))
+        info = nxt
+    e = vb.VlprEnv("coronary", context="model", classifier=TinyClassifier())
+    e.reset(seed=2)
+    _, _, _, _, i1 = e.step(np.zeros(2))
+    _, _, _, _, i2 = e.step(np.zeros(2))
+    assert i1["model_phase"] == int(np.argmax(i2["probs"]))
+    o = vb.VlprVectorEnv(1, "mixed", context="oracle")
+    o.reset(seed=1)
+    assert "model_phase" not in o.step(np.zeros((1, 2)))[4]
+
+
 def test_sb3_vecenv_adapter() -> None:
     from stable_baselines3.common.vec_env import VecEnv
 

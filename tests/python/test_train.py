@@ -51,6 +51,12 @@ def test_model_context_training(tmp_path: Path) -> None:
                "--env", "vlpr/Renal-v0", "--steps", "128", "--num-envs", "2", "--learning-starts", "64", "--batch-size", "32",
                "--buffer-size", "2000", "--out", str(out), "--no-progress")
     assert (out / "policy.safetensors").exists()
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ea = EventAccumulator(str(out / "tb"))
+    ea.Reload()
+    agreement = [e.value for e in ea.Scalars("context/model_oracle_agreement")]
+    assert agreement and all(0.0 <= a <= 1.0 for a in agreement)
 
 
 def test_exported_sac_policy_reloads_with_identical_actions(tmp_path: Path) -> None:

@@ -16,6 +16,9 @@ Reward of the step t → t+1: ``r_t = Σ_g p(g | o_t) ⟨W_g(ξ_t), Φ_{t+1}⟩_
 ``model`` the classifier is called on each new observation and its output weights the next step.
 ``info`` carries ``phi`` [2, 2], ``xi``, ``probs`` (the p(g | o_t) used), ``oracle`` and ``rule``
 (phase indices of the state after the step), ``contact``, ``success`` and every simulator field.
+With ``model``, ``info["model_phase"]`` is the classifier's argmax on that state (the vector env: on the
+state each env shows now, so for the envs that just autoreset it is the new episode's first state
+while ``oracle`` is the final one's; compare where ``info["reset"]`` is false).
 """
 
 from __future__ import annotations
@@ -144,6 +147,8 @@ class VlprEnv(gym.Env[np.ndarray, np.ndarray]):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self._env.step(np.asarray(action, dtype=np.float64), probs=self._probs)
         self._classify(False)
+        if self._probs is not None and self.context == "model":
+            info["model_phase"] = int(np.argmax(self._probs))
         return obs, reward, terminated, truncated, info
 
     def expert_action(self) -> np.ndarray:
@@ -230,6 +235,8 @@ class VlprVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         obs, reward, terminated, truncated, info = self._batch.step(np.asarray(actions, dtype=np.float64), probs=self._probs)
         info["_final_obs"] = info["reset"]
         self._classify(info["reset"])
+        if self._probs is not None and self.context == "model":
+            info["model_phase"] = np.argmax(self._probs, axis=1).astype(np.int64)
         return obs, reward, terminated, truncated, info
 
     def expert_actions(self) -> np.ndarray:

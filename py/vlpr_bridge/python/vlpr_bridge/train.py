@@ -138,6 +138,9 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
     ep_len = np.zeros(args.num_envs, np.int64)
     debt = 0.0
     last: dict[str, float] = {}
+    # --context model: how often the classifier's argmax matches the oracle label (envs that did not
+    # just reset, whose info["oracle"] is the classified state's), since the last log flush
+    agree = np.zeros(2, np.int64)
     next_ckpt = (step // args.checkpoint_every + 1) * args.checkpoint_every
     t_start, step0, upd0 = time.time(), step, agent.updates
     bar = tqdm(total=args.steps, initial=step, disable=args.no_progress, unit="step", dynamic_ncols=True)
@@ -159,6 +162,9 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
         real_next = nobs.copy()
         real_next[done_mask] = info["final_obs"][done_mask]
         buf.add(obs, act, rew, real_next, term.astype(np.float32))
+        if "model_phase" in info:
+            keep = ~done_mask
+            agree += (int((info["model_phase"][keep] == info["oracle"][keep]).sum()), int(keep.sum()))
         ep_ret += rew
         ep_len += 1
         for i in np.flatnonzero(done_mask):
@@ -176,6 +182,9 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
         if done_mask.any() and log.episodes % 20 < done_mask.sum():
             el = max(time.time() - t_start, 1e-9)
             perf = {"perf/env_steps_per_s": (step - step0) / el, "perf/updates_per_s": (agent.updates - upd0) / el}
+            if agree[1]:
+                perf["context/model_oracle_agreement"] = agree[0] / agree[1]
+                agree[:] = 0
             log.flush(step, {f"losses/{k}": v for k, v in last.items()} | perf)
             if log.successes:
                 bar.set_postfix(ret=f"{np.mean(log.returns):.1f}", succ=f"{np.mean(log.successes):.2f}")
@@ -185,7 +194,10 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
     bar.close()
     save()
     el = max(time.time() - t_start, 1e-9)
-    log.flush(step, {"perf/env_steps_per_s": (step - step0) / el, "perf/updates_per_s": (agent.updates - upd0) / el})
+    final = {"perf/env_steps_per_s": (step - step0) / el, "perf/updates_per_s": (agent.updates - upd0) / el}
+    if agree[1]:
+        final["context/model_oracle_agreement"] = agree[0] / agree[1]
+    log.flush(step, final)
     log.close()
     (out / "throughput.json").write_text(json.dumps({"env_steps": step - step0, "updates": agent.updates - upd0, "wall_s": el,
                                                      "env_steps_per_s": (step - step0) / el, "updates_per_s": (agent.updates - upd0) / el}))
