@@ -309,13 +309,17 @@ impl CosseratWire {
         e - self.tip_load.dot(&self.x[0])
     }
 
-    fn newton_iteration(&mut self, lumen: &Lumen) -> Result<f64, SimError> {
+    /// One Newton step with line search. `frames_current`: the Bishop frames already belong to the
+    /// current nodes (true after a previous iteration, whose line search ends by computing them).
+    fn newton_iteration(&mut self, lumen: &Lumen, frames_current: bool) -> Result<f64, SimError> {
         let n = self.x.len();
         let dim = 3 * n;
         self.h.reset(dim);
         self.rhs.clear();
         self.rhs.resize(dim, 0.0);
-        self.compute_frames();
+        if !frames_current {
+            self.compute_frames();
+        }
         // Bending, nodes 1..=n (node n is the clamped base; its curvature involves the ghost node).
         let reach = self.cfg.preshape_length_mm + self.seg();
         for i in 1..=n {
@@ -545,7 +549,7 @@ impl CosseratWire {
     fn solve(&mut self, lumen: &Lumen) -> Result<(), SimError> {
         let mut it = 0;
         loop {
-            let step = self.newton_iteration(lumen)?;
+            let step = self.newton_iteration(lumen, it > 0)?;
             it += 1;
             if super::DIAGNOSTICS.load(std::sync::atomic::Ordering::Relaxed) {
                 let worst = self
