@@ -152,23 +152,11 @@ fn in_frame(f: &[Vector3<f64>; 3], v: &Vector3<f64>) -> [f64; 3] {
     [f[0].dot(v), f[1].dot(v), f[2].dot(v)]
 }
 
-/// Computes the features. `progress_hint_mm` (the previous projection) keeps the projection from
-/// jumping between distant parts of a tortuous path; `None` searches the whole path.
-pub fn features(
-    tip: &TipState,
-    anatomy: &Anatomy,
-    path: &TargetPath,
-    progress_hint_mm: Option<f64>,
-) -> Observation {
-    let (s, e) = path.project(&tip.tip_mm, progress_hint_mm.map(|h| (h, 12.0)));
-    features_at(tip, anatomy, path, s, e)
-}
-
-/// The features of a tip whose projection on the path is already known: arc `progress_mm`, distance
-/// `deviation_mm` from the centreline. The env passes its [`crate::StepInfo`]'s projection, so that the
-/// observation and the step info (and the oracle labels computed from it) never disagree about where
-/// on the path the tip is; projecting again, even near the same arc, can pick another local minimum
-/// on a tortuous path.
+/// The features of a tip whose projection on the path is known: arc `progress_mm`, distance
+/// `deviation_mm` from the centreline (`TargetPath::project`). The env passes its
+/// [`crate::StepInfo`]'s projection, so that the observation and the step info (and the oracle labels
+/// computed from it) never disagree about where on the path the tip is; projecting again, even near
+/// the same arc, can pick another local minimum on a tortuous path.
 pub fn features_at(
     tip: &TipState,
     anatomy: &Anatomy,

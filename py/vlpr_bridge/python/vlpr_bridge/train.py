@@ -145,6 +145,15 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
     t_start, step0, upd0 = time.time(), step, agent.updates
     bar = tqdm(total=args.steps, initial=step, disable=args.no_progress, unit="step", dynamic_ncols=True)
 
+    def perf() -> dict[str, float]:
+        """Throughput since the start, and the classifier's agreement since the last call."""
+        el = max(time.time() - t_start, 1e-9)
+        d = {"perf/env_steps_per_s": (step - step0) / el, "perf/updates_per_s": (agent.updates - upd0) / el}
+        if agree[1]:
+            d["context/model_oracle_agreement"] = agree[0] / agree[1]
+            agree[:] = 0
+        return d
+
     def save() -> None:
         state = {"agent": agent.state_dict(), "step": step, "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
                  "buffer_rng": buf.rng.bit_generator.state}
@@ -180,12 +189,7 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
                 last = agent.update(buf.sample(cfg.batch_size, cfg.success_replay))
                 debt -= 1.0
         if done_mask.any() and log.episodes % 20 < done_mask.sum():
-            el = max(time.time() - t_start, 1e-9)
-            perf = {"perf/env_steps_per_s": (step - step0) / el, "perf/updates_per_s": (agent.updates - upd0) / el}
-            if agree[1]:
-                perf["context/model_oracle_agreement"] = agree[0] / agree[1]
-                agree[:] = 0
-            log.flush(step, {f"losses/{k}": v for k, v in last.items()} | perf)
+            log.flush(step, {f"losses/{k}": v for k, v in last.items()} | perf())
             if log.successes:
                 bar.set_postfix(ret=f"{np.mean(log.returns):.1f}", succ=f"{np.mean(log.successes):.2f}")
         if step >= next_ckpt:
@@ -193,12 +197,9 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
             next_ckpt += args.checkpoint_every
     bar.close()
     save()
-    el = max(time.time() - t_start, 1e-9)
-    final = {"perf/env_steps_per_s": (step - step0) / el, "perf/updates_per_s": (agent.updates - upd0) / el}
-    if agree[1]:
-        final["context/model_oracle_agreement"] = agree[0] / agree[1]
-    log.flush(step, final)
+    log.flush(step, perf())
     log.close()
+    el = max(time.time() - t_start, 1e-9)
     (out / "throughput.json").write_text(json.dumps({"env_steps": step - step0, "updates": agent.updates - upd0, "wall_s": el,
                                                      "env_steps_per_s": (step - step0) / el, "updates_per_s": (agent.updates - upd0) / el}))
     return policy_io.export_policy(out / "policy.safetensors", agent.actor.export_linears(), activation="relu", output="tanh",
