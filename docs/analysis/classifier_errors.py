@@ -1,0 +1,94 @@
+"""The classifier's errors on Table II's held-out set, with the privileged step info behind each label.
+
+    .venv/bin/python docs/analysis/classifier_errors.py --seed 1 [--model models/phase-compact]
+
+Rebuilds the held-out set exactly as ``vlpr_bridge.classifier table2`` draws it (same episodes, same
+subsample), while keeping every step's info, then prints the confusion matrix, one line per error
+(label, prediction, behaviour, anatomy, wrong_branch, tip contact, progress and insertion deltas,
+distances) and, as the last line, a JSON summary: errors, the errors that involve retraction, and how
+many of those lie more than 75 mm from the target. It uses only APIs that every committed version
+since 2026-12-14 has, so it also runs on an older checkout (docs/RESULTS.md names the commit behind
+each figure).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from typing import Any
+
+import numpy as np
+
+from vlpr_bridge import _native, dataset
+from vlpr_bridge.classifier import load_classifier, table2
+from vlpr_bridge.classifier.training import predict
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--model", default="models/phase-compact")
+    a = p.parse_args()
+    infos: list[dict[str, Any]] = []
+    real_env = _native.Env
+
+    class Recording:
+        """The native env, recording every info it returns (reset and step) in order."""
+
+        def __init__(self, *args: Any, **kw: Any) -> None:
+            self.e = real_env(*args, **kw)
+
+        def reset(self, s: int) -> Any:
+            o, i = self.e.reset(s)
+            infos.append(i)
+            return o, i
+
+        def step(self, act: Any) -> Any:
+            r = self.e.step(act)
+            infos.append(r[4])
+            return r
+
+        def __getattr__(self, n: str) -> Any:
+            return getattr(self.e, n)
+
+    dataset._native.Env = Recording  # type: ignore[misc]
+    clf = load_classifier(a.model)
+    phases = table2.PHASES
+    need = {phases.index(k): int(np.ceil(2 * n)) for k, n in table2.QUOTA.items()}
+    have = np.zeros(4, np.int64)
+    parts, ep = [], 0
+    exclude = table2.training_seeds(a.model)
+    while any(have[c] < n for c, n in need.items()):
+        if dataset.episode_seed(a.seed, ep) not in exclude:
+            part = next(dataset.record_episodes([ep], seed=a.seed))
+            parts.append(part)
+            have += np.bincount(part["oracle"].astype(np.int64), minlength=4)
+        ep += 1
+    arr = dataset.Dataset(dataset.concat(parts)).with_history(int(getattr(clf, "history", 0))).arrays
+    assert len(infos) == arr["oracle"].size
+    rng = np.random.default_rng(a.seed)
+    sel = np.concatenate([np.sort(rng.choice(np.nonzero(arr["oracle"] == phases.index(k))[0], size=n, replace=False))
+                          for k, n in table2.QUOTA.items()])
+    ds = dataset.Dataset({k: v[sel] for k, v in arr.items()})
+    probs = predict(clf, ds, np.arange(len(ds)))
+    pred, lab = probs.argmax(1), ds["oracle"].astype(int)
+    cm = np.zeros((4, 4), int)
+    np.add.at(cm, (lab, pred), 1)
+    print(f"{len(parts)} episodes; confusion (rows oracle, columns model, order {phases}):\n{cm}")
+    retr = phases.index("retraction")
+    errors = np.nonzero(pred != lab)[0]
+    involved = [j for j in errors if retr in (lab[j], pred[j])]
+    far = [j for j in involved if infos[sel[j]]["remaining_mm"] > 75.0]
+    for j in errors:
+        i = infos[sel[j]]
+        print(f"oracle {phases[lab[j]]:12s} model {phases[pred[j]]:12s} p={np.round(probs[j], 2)} "
+              f"{dataset.BEHAVIOURS[ds['behaviour'][j]]:7s} {dataset.KINDS[ds['anatomy'][j]]:8s} ep {ds['episode'][j]} "
+              f"step {ds['step'][j]} wrong_branch={i['wrong_branch']} tip_contact={i['tip_contact']} "
+              f"d_progress={i['progress_delta_mm']:.2f} d_inserted={i['inserted_delta_mm']:.2f} "
+              f"next_bif={i['next_bifurcation_mm']} since_bif={i['since_bifurcation_mm']} remaining={i['remaining_mm']:.1f}")
+    print(json.dumps({"seed": a.seed, "model": a.model, "errors": int(errors.size), "retraction_involved": len(involved),
+                      "retraction_involved_beyond_75mm": len(far)}))
+
+
+if __name__ == "__main__":
+    main()
