@@ -14,7 +14,9 @@ from conftest import REPO
 def test_layout_constants() -> None:
     assert vb.OBS_DIM == len(vb.OBS_NAMES) == 54
     assert vb.POSE_DIM + vb.ENV_DIM + vb.GOAL_DIM == vb.OBS_DIM
-    assert isinstance(vb.LAYOUT_VERSION, int)
+    assert vb.LAYOUT_VERSION.startswith("route-") and vb._native.CLASSIFIER_LAYOUT_VERSION.startswith("classifier-")
+    assert vb._native.LAYOUTS["route"]["names"] == list(vb.OBS_NAMES)
+    assert len(vb._native.CLASSIFIER_NAMES) == vb.POSE_DIM + vb.GOAL_DIM + vb.GEO_DIM
     assert list(vb.PHASES) == ["cruise", "bifurcation", "retraction", "final_align"]
 
 

@@ -33,7 +33,7 @@ def test_smoke_training_exports(algo: str, tmp_path: Path) -> None:
     last = run_module("vlpr_bridge.train", *args).strip().splitlines()[-1]
     assert json.loads(last)["algo"] == algo
     pol, meta = policy_io.load_policy(out / "policy.safetensors")
-    assert meta["algo"] == algo and int(meta["layout_version"]) == vb.LAYOUT_VERSION
+    assert meta["algo"] == algo and meta["layout_version"] == vb.LAYOUT_VERSION and meta["layout"] == "route"
     assert json.loads(meta["obs_names"]) == list(vb.OBS_NAMES)
     assert json.loads(meta["action_scale"])["max_translate_mm"] > 0
     a = pol.act(np.zeros((3, vb.OBS_DIM), np.float32))

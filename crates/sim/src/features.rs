@@ -2,16 +2,17 @@
 //! and, later, by the deployed daemon on the perceived tip, so that the policy sees the same state
 //! layout in training and deployment.
 //!
-//! Layout (version [`LAYOUT_VERSION`], names in [`OBS_NAMES`]): the policy observation is
-//! `s_pose (12) ‖ s_env (38) ‖ g_goal (4)` = [`OBS_DIM`] floats. Vectors are in the tip frame
+//! Layout ([`ROUTE`] in [`crate::layout`]: every entry named, scaled through its table entry, version
+//! derived from the table): the policy observation is `s_pose (12) ‖ s_env (38) ‖ g_goal (4)` =
+//! [`OBS_DIM`] floats; the classifier's vector input ([`CLASSIFIER`]) is `s_pose ‖ g_goal ‖ s_geo`. Vectors are in the tip frame
 //! (x along the tip direction, y along the bend direction, z = x × y) unless named `world`.
 
 use crate::SimError;
 use crate::anatomy::{Anatomy, TargetPath};
+use crate::layout;
+pub use crate::layout::{CLASSIFIER, Layout, ROUTE};
 use nalgebra::Vector3;
 
-/// Version of the observation layout; exported policies carry it and the runtime checks it.
-pub const LAYOUT_VERSION: u32 = 1;
 /// Length of s_pose.
 pub const POSE_DIM: usize = 12;
 /// Length of s_env.
@@ -22,6 +23,8 @@ pub const GOAL_DIM: usize = 4;
 pub const GEO_DIM: usize = 8;
 /// Length of the policy observation.
 pub const OBS_DIM: usize = POSE_DIM + ENV_DIM + GOAL_DIM;
+/// Length of the classifier's vector input `s_pose ‖ g_goal ‖ s_geo`.
+pub const CLASSIFIER_VEC_DIM: usize = POSE_DIM + GOAL_DIM + GEO_DIM;
 /// Arc offsets of the path samples ahead of the tip, mm.
 pub const LOOKAHEAD_MM: [f64; 8] = [2.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0];
 
@@ -74,64 +77,6 @@ pub struct Observation {
     pub lumen_radius_mm: f64,
 }
 
-/// Names of the policy observation entries, in order.
-pub const OBS_NAMES: [&str; OBS_DIM] = [
-    "tip_x",
-    "tip_y",
-    "tip_z",
-    "dir_x",
-    "dir_y",
-    "dir_z",
-    "bend_x",
-    "bend_y",
-    "bend_z",
-    "inserted",
-    "last_a0",
-    "last_a1",
-    "ahead2_x",
-    "ahead2_y",
-    "ahead2_z",
-    "ahead4_x",
-    "ahead4_y",
-    "ahead4_z",
-    "ahead6_x",
-    "ahead6_y",
-    "ahead6_z",
-    "ahead8_x",
-    "ahead8_y",
-    "ahead8_z",
-    "ahead12_x",
-    "ahead12_y",
-    "ahead12_z",
-    "ahead16_x",
-    "ahead16_y",
-    "ahead16_z",
-    "ahead24_x",
-    "ahead24_y",
-    "ahead24_z",
-    "ahead32_x",
-    "ahead32_y",
-    "ahead32_z",
-    "radius2",
-    "radius4",
-    "radius6",
-    "radius8",
-    "radius12",
-    "radius16",
-    "radius24",
-    "radius32",
-    "next_bif",
-    "bif_dir_x",
-    "bif_dir_y",
-    "bif_dir_z",
-    "remaining",
-    "deviation_ratio",
-    "goal_x",
-    "goal_y",
-    "goal_z",
-    "goal_dist",
-];
-
 /// Tip frame: rows are the frame axes in world coordinates.
 fn tip_frame(t: &TipState) -> [Vector3<f64>; 3] {
     let x = t.tip_dir.try_normalize(1e-12).unwrap_or_else(Vector3::x);
@@ -166,9 +111,8 @@ pub fn features_at(
 ) -> Observation {
     let frame = tip_frame(tip);
     let (s, e) = (progress_mm, deviation_mm);
-    let mut s_pose = [0f32; POSE_DIM];
-    let rel = (tip.tip_mm - anatomy.insertion_mm) / 100.0;
-    let vals = [
+    let rel = tip.tip_mm - anatomy.insertion_mm;
+    let pose_raw = [
         rel.x,
         rel.y,
         rel.z,
@@ -178,60 +122,64 @@ pub fn features_at(
         frame[1].x,
         frame[1].y,
         frame[1].z,
-        tip.inserted_mm / 100.0,
+        tip.inserted_mm,
         tip.last_action[0],
         tip.last_action[1],
-    ];
-    for (o, v) in s_pose.iter_mut().zip(vals) {
-        *o = v as f32;
-    }
-    let mut s_env = [0f32; ENV_DIM];
+    ]
+    .map(Some);
+    let mut s_pose = [0f32; POSE_DIM];
+    layout::S_POSE.encode_into(&pose_raw, &mut s_pose);
+
+    let mut env_raw: [Option<f64>; ENV_DIM] = [None; ENV_DIM];
     for (k, off) in LOOKAHEAD_MM.iter().enumerate() {
         let (p, r, _) = path.at_arc(s + off);
         let v = in_frame(&frame, &(p - tip.tip_mm));
         for d in 0..3 {
-            s_env[3 * k + d] = (v[d] / 10.0) as f32;
+            env_raw[3 * k + d] = Some(v[d]);
         }
-        s_env[24 + k] = (r / 5.0) as f32;
+        env_raw[24 + k] = Some(r);
     }
     let next = path.next_bifurcation(s);
     let next_mm = next.map(|b| b.arc_mm - s);
-    s_env[32] = next_mm.map_or(5.0, |d| (d / 20.0).min(5.0)) as f32;
+    env_raw[32] = next_mm;
     if let Some(b) = next {
         let v = in_frame(&frame, &b.path_dir);
         for d in 0..3 {
-            s_env[33 + d] = v[d] as f32;
+            env_raw[33 + d] = Some(v[d]);
         }
     }
     let remaining = (path.length_mm() - s).max(0.0);
-    s_env[36] = (remaining / 100.0) as f32;
+    env_raw[36] = Some(remaining);
     let (_, r_here, tan_here) = path.at_arc(s);
-    s_env[37] = (e / r_here.max(1e-6)).min(10.0) as f32;
+    let deviation_ratio = e / r_here.max(1e-6);
+    env_raw[37] = Some(deviation_ratio);
+    let mut s_env = [0f32; ENV_DIM];
+    layout::S_ENV_ROUTE.encode_into(&env_raw, &mut s_env);
+
     let tgt_pt = path.points_mm.last().copied().unwrap_or(tip.tip_mm);
     let g = in_frame(&frame, &(tgt_pt - tip.tip_mm));
     let dist = (tgt_pt - tip.tip_mm).norm();
-    let g_goal = [
-        (g[0] / 50.0) as f32,
-        (g[1] / 50.0) as f32,
-        (g[2] / 50.0) as f32,
-        (dist / 100.0) as f32,
-    ];
+    let mut g_goal = [0f32; GOAL_DIM];
+    layout::G_GOAL.encode_into(&[g[0], g[1], g[2], dist].map(Some), &mut g_goal);
+
     let (_, _, t_a) = path.at_arc(s - 2.0);
     let (_, _, t_b) = path.at_arc(s + 2.0);
     let curv = t_a.dot(&t_b).clamp(-1.0, 1.0).acos() / 4.0;
     let since = path.prev_bifurcation(s).map(|b| s - b.arc_mm);
     let angle = tip.tip_dir.dot(&tan_here).clamp(-1.0, 1.0).acos();
     let n_branches = next.map_or(0, |b| 1 + b.other_branches.len());
-    let s_geo = [
-        (curv * 10.0) as f32,
-        (r_here / 5.0) as f32,
-        next_mm.map_or(3.0, |d| (d / 10.0).min(3.0)) as f32,
-        since.map_or(3.0, |d| (d / 5.0).min(3.0)) as f32,
-        (remaining / 15.0).min(20.0) as f32,
-        (angle / std::f64::consts::PI) as f32,
-        (n_branches as f64 / 4.0) as f32,
-        s_env[37],
+    let geo_raw = [
+        Some(curv),
+        Some(r_here),
+        next_mm,
+        since,
+        Some(remaining),
+        Some(angle),
+        Some(n_branches as f64),
+        Some(deviation_ratio),
     ];
+    let mut s_geo = [0f32; GEO_DIM];
+    layout::S_GEO.encode_into(&geo_raw, &mut s_geo);
     Observation {
         s_pose,
         s_env,

@@ -19,6 +19,7 @@ pub mod episode_types;
 mod error;
 pub mod expert;
 pub mod features;
+pub mod layout;
 pub mod lumen;
 pub mod render;
 pub mod rng;

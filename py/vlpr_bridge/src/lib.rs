@@ -6,6 +6,7 @@
 #![allow(missing_docs)]
 
 use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
 
 mod anatomy;
 mod config;
@@ -13,6 +14,42 @@ mod core;
 mod env;
 mod errors;
 mod reward;
+
+/// `{layout name: {"version", "names", "blocks": {block: names}, "entries": [{name, block, raw,
+/// scale, clamp_max, absent}]}}` of every layout of `vlpr_sim::layout`.
+fn layouts(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    use vlpr_sim::layout::{LAYOUTS, Scale};
+    let out = PyDict::new(py);
+    for l in LAYOUTS {
+        let d = PyDict::new(py);
+        d.set_item("version", l.version())?;
+        d.set_item("names", l.names())?;
+        let blocks = PyDict::new(py);
+        let entries = PyList::empty(py);
+        for b in l.blocks {
+            blocks.set_item(b.name, b.entries.iter().map(|e| e.name).collect::<Vec<_>>())?;
+            for e in b.entries {
+                let ed = PyDict::new(py);
+                ed.set_item("name", e.name)?;
+                ed.set_item("block", b.name)?;
+                ed.set_item("raw", e.raw)?;
+                let scale = match e.scale {
+                    Scale::Identity => ("identity", 1.0),
+                    Scale::Div(v) => ("div", v),
+                    Scale::Mul(v) => ("mul", v),
+                };
+                ed.set_item("scale", scale)?;
+                ed.set_item("clamp_max", e.clamp_max)?;
+                ed.set_item("absent", e.absent)?;
+                entries.append(ed)?;
+            }
+        }
+        d.set_item("blocks", blocks)?;
+        d.set_item("entries", entries)?;
+        out.set_item(l.name, d)?;
+    }
+    Ok(out)
+}
 
 /// The native module.
 #[pymodule]
@@ -34,8 +71,14 @@ fn native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ENV_DIM", vlpr_sim::features::ENV_DIM)?;
     m.add("GOAL_DIM", vlpr_sim::features::GOAL_DIM)?;
     m.add("GEO_DIM", vlpr_sim::features::GEO_DIM)?;
-    m.add("LAYOUT_VERSION", vlpr_sim::features::LAYOUT_VERSION)?;
-    m.add("OBS_NAMES", vlpr_sim::features::OBS_NAMES.to_vec())?;
+    m.add("LAYOUT_VERSION", vlpr_sim::layout::ROUTE.version())?;
+    m.add("OBS_NAMES", vlpr_sim::layout::ROUTE.names())?;
+    m.add(
+        "CLASSIFIER_LAYOUT_VERSION",
+        vlpr_sim::layout::CLASSIFIER.version(),
+    )?;
+    m.add("CLASSIFIER_NAMES", vlpr_sim::layout::CLASSIFIER.names())?;
+    m.add("LAYOUTS", layouts(m.py())?)?;
     m.add(
         "PHASES",
         vlpr_reward::Phase::ALL

@@ -6,7 +6,7 @@ from typing import Any, Final, final
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["VlprError", "InvalidConfig", "InvalidAnatomy", "InvalidInput", "SimulationError", "SimConfig", "RewardConfig", "RenderConfig", "Anatomy", "Env", "BatchEnv", "Renderer", "load_anatomy", "bench_raw", "risk", "risk_batch", "weights", "phi", "context_reward", "static_reward", "terminal_reward", "OBS_DIM", "POSE_DIM", "ENV_DIM", "GOAL_DIM", "GEO_DIM", "LAYOUT_VERSION", "OBS_NAMES", "PHASES", "END_REASONS", "ANATOMY_KINDS", "__version__"]
+__all__ = ["VlprError", "InvalidConfig", "InvalidAnatomy", "InvalidInput", "SimulationError", "SimConfig", "RewardConfig", "RenderConfig", "Anatomy", "Env", "BatchEnv", "Renderer", "load_anatomy", "bench_raw", "risk", "risk_batch", "weights", "phi", "context_reward", "static_reward", "terminal_reward", "OBS_DIM", "POSE_DIM", "ENV_DIM", "GOAL_DIM", "GEO_DIM", "LAYOUT_VERSION", "OBS_NAMES", "CLASSIFIER_LAYOUT_VERSION", "CLASSIFIER_NAMES", "LAYOUTS", "PHASES", "END_REASONS", "ANATOMY_KINDS", "__version__"]
 
 __version__: Final[str]
 OBS_DIM: Final[int]
@@ -14,8 +14,11 @@ POSE_DIM: Final[int]
 ENV_DIM: Final[int]
 GOAL_DIM: Final[int]
 GEO_DIM: Final[int]
-LAYOUT_VERSION: Final[int]
+LAYOUT_VERSION: Final[str]
 OBS_NAMES: Final[list[str]]
+CLASSIFIER_LAYOUT_VERSION: Final[str]
+CLASSIFIER_NAMES: Final[list[str]]
+LAYOUTS: Final[dict[str, dict[str, Any]]]
 PHASES: Final[list[str]]
 END_REASONS: Final[list[str]]
 ANATOMY_KINDS: Final[list[str]]

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from vlpr_bridge import _native
+from vlpr_bridge import layout as _layout
 
 FORMAT = "vlpr-procedural-dataset"
 FORMAT_VERSION = 1
@@ -236,7 +237,7 @@ def write(out: str | Path, parts: list[dict[str, np.ndarray]], *, command: str, 
     flush()
     allc = counts_of(concat(parts))
     index = {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "layout_version": int(_native.LAYOUT_VERSION),
+        "format": FORMAT, "format_version": FORMAT_VERSION, "layout": _layout.CLASSIFIER, "layout_version": _layout.version(_layout.CLASSIFIER),
         "phases": PHASES, "anatomy_kinds": KINDS, "behaviours": BEHAVIOURS,
         "fields": {k: {"dtype": d, "shape": list(s)} for k, (d, s) in FIELDS.items()},
         "shards": shards, "counts": allc, "command": command, **(extra or {}),
@@ -286,6 +287,7 @@ def load(path: str | Path) -> Dataset:
     index = json.loads((path / "index.json").read_text())
     if index.get("format") != FORMAT:
         raise _native.InvalidInput(f"{path}: not a {FORMAT} folder")
+    _layout.check(index.get("layout_version"), _layout.CLASSIFIER, path=path)
     parts = []
     for s in index["shards"]:
         with np.load(path / s["file"]) as z:

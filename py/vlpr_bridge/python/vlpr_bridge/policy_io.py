@@ -2,11 +2,14 @@
 
 Tensors ``layers.{k}.weight`` [out, in] and ``layers.{k}.bias`` [out], k = 0..L-1, applied as
 ``x → act(W_k x + b_k)`` for the hidden layers and ``out(W_{L-1} x + b_{L-1})`` last. Metadata
-(all strings): ``format`` = ``vlpr-policy``, ``format_version`` = ``1``, ``layout_version``,
-``obs_dim``, ``obs_names`` (JSON list), ``action_dim``, ``action_names`` (JSON), ``action_scale``
+(all strings): ``format`` = ``vlpr-policy``, ``format_version`` = ``1``, ``layout`` (the
+observation mode, ``route``), ``layout_version`` (derived from the layout's names and scales, see
+:mod:`vlpr_bridge.layout`), ``obs_dim``, ``obs_names`` (JSON list), ``action_dim``, ``action_names`` (JSON), ``action_scale``
 (JSON: ``max_translate_mm``, ``max_rotate_deg`` — the action is in [-1, 1]² and multiplied by
 these), ``activation`` (``relu`` | ``tanh``), ``output`` (``tanh`` | ``clip``), ``algo``, ``env``,
-``context``, ``steps``. The Rust policy runtime refuses a file whose layout does not match.
+``context``, ``steps``. :func:`load_policy` refuses a file whose layout version or entry names are
+not this build's (:class:`vlpr_bridge.layout.LayoutMismatch`, naming both versions); a runtime that
+loads these files elsewhere must do the same. Files are written atomically.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ import torch
 from torch import nn
 
 from vlpr_bridge import _native
+from vlpr_bridge import layout as _layout
+from vlpr_bridge.atomic import atomic_write_bytes
 
 FORMAT = "vlpr-policy"
 FORMAT_VERSION = 1
@@ -65,7 +70,7 @@ def export_policy(
     extra: dict[str, str] | None = None,
 ) -> Path:
     """Writes the MLP given by its Linear layers (input first) to ``path``."""
-    from safetensors.torch import save_file
+    from safetensors.torch import save
 
     cfg = sim_config or _native.SimConfig()
     if linears[0].in_features != _native.OBS_DIM or linears[-1].out_features != 2:
@@ -77,7 +82,8 @@ def export_policy(
     meta = {
         "format": FORMAT,
         "format_version": str(FORMAT_VERSION),
-        "layout_version": str(_native.LAYOUT_VERSION),
+        "layout": _layout.ROUTE,
+        "layout_version": _layout.version(_layout.ROUTE),
         "obs_dim": str(_native.OBS_DIM),
         "obs_names": json.dumps(list(_native.OBS_NAMES)),
         "action_dim": "2",
@@ -93,8 +99,7 @@ def export_policy(
     }
     meta.update(extra or {})
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    save_file(tensors, str(p), metadata=meta)
+    atomic_write_bytes(p, save(tensors, metadata=meta))
     return p
 
 
@@ -107,14 +112,15 @@ def read_metadata(path: str | Path) -> dict[str, str]:
 
 
 def load_policy(path: str | Path) -> tuple[MlpPolicy, dict[str, str]]:
-    """Loads an exported policy; raises ``InvalidConfig`` if its layout does not match this build."""
+    """Loads an exported policy; raises :class:`~vlpr_bridge.layout.LayoutMismatch` (an ``InvalidConfig``) if its
+    observation layout is not this build's."""
     from safetensors.torch import load_file
 
     meta = read_metadata(path)
     if meta.get("format") != FORMAT:
         raise _native.InvalidConfig(f"{path}: not a {FORMAT} file")
-    if meta.get("layout_version") != str(_native.LAYOUT_VERSION) or json.loads(meta.get("obs_names", "[]")) != list(_native.OBS_NAMES):
-        raise _native.InvalidConfig(f"{path}: observation layout {meta.get('layout_version')} does not match this build ({_native.LAYOUT_VERSION})")
+    _layout.check(meta.get("layout_version"), meta.get("layout", _layout.ROUTE), path=path,
+                  names_found=json.loads(meta.get("obs_names", "[]")))
     t = load_file(str(path))
     layers = []
     for k in range(int(meta["num_layers"])):

@@ -19,10 +19,15 @@ import torch
 from torch import nn
 
 from vlpr_bridge import _native
+from vlpr_bridge import layout as _layout
+from vlpr_bridge.atomic import atomic_path, atomic_write_text
 
-VEC_DIM = _native.POSE_DIM + _native.GOAL_DIM + _native.GEO_DIM
+# The MLP's input is the classifier layout s_pose ‖ g_goal ‖ s_geo (vlpr_bridge.layout "classifier").
+VEC_DIM = len(_layout.names(_layout.CLASSIFIER))
 # s_geo's next-bifurcation, since-bifurcation and remaining entries within (s_pose, g_goal, s_geo)
-EDGE_INDEX = [_native.POSE_DIM + _native.GOAL_DIM + j for j in (2, 3, 4)]
+EDGE_INDEX = _layout.indices(_layout.CLASSIFIER, ["geo_next_bif", "geo_since_bif", "geo_remaining"])
+# the last action within s_pose (exactly (0, 0) at every episode start)
+LAST_ACTION_INDEX = _layout.indices(_layout.ROUTE, ["last_a0", "last_a1"], block="s_pose")
 PHASES = list(_native.PHASES)
 
 
@@ -169,7 +174,7 @@ class CompactClassifier:
         if "reset" in o:
             new = np.asarray(o["reset"], bool).reshape(n)
         else:
-            new = np.all(np.asarray(o["s_pose"], np.float32).reshape(n, -1)[:, 10:12] == 0.0, axis=1)
+            new = np.all(np.asarray(o["s_pose"], np.float32).reshape(n, -1)[:, LAST_ACTION_INDEX] == 0.0, axis=1)
         if self._hist is None or self._hist.shape[0] != n:
             self._hist = np.repeat(v[:, None], self.history + 1, axis=1)
             new = np.ones(n, bool)
@@ -205,11 +210,12 @@ def save(net: CompactNet, out: str | Path, **meta: Any) -> Path:
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    save_file({k: v.detach().contiguous() for k, v in net.state_dict().items()}, str(out / "model.safetensors"),
-              metadata={"format": "vlpr-phase-classifier", "backend": "compact"})
-    cfg = {"backend": "compact", "format_version": 1, "phases": PHASES, "layout_version": int(_native.LAYOUT_VERSION),
-           "architecture": net.cfg.to_json(), **meta}
-    (out / "config.json").write_text(json.dumps(cfg, indent=1) + "\n")
+    with atomic_path(out / "model.safetensors") as tmp:
+        save_file({k: v.detach().contiguous() for k, v in net.state_dict().items()}, str(tmp),
+                  metadata={"format": "vlpr-phase-classifier", "backend": "compact"})
+    cfg = {"backend": "compact", "format_version": 1, "phases": PHASES, "layout": _layout.CLASSIFIER,
+           "layout_version": _layout.version(_layout.CLASSIFIER), "architecture": net.cfg.to_json(), **meta}
+    atomic_write_text(out / "config.json", json.dumps(cfg, indent=1, default=str) + "\n")
     return out
 
 
@@ -222,6 +228,7 @@ def load(path: str | Path) -> CompactClassifier:
         raise _native.InvalidConfig(f"{path}: backend {cfg.get('backend')!r} is not 'compact'")
     if cfg.get("phases") != PHASES:
         raise _native.InvalidConfig(f"{path}: phases {cfg.get('phases')} differ from {PHASES}")
+    _layout.check(cfg.get("layout_version"), _layout.CLASSIFIER, path=path)
     net = CompactNet(CompactConfig.from_json(cfg["architecture"]))
     net.load_state_dict(load_file(str(path / "model.safetensors")))
     return CompactClassifier(net, cfg)

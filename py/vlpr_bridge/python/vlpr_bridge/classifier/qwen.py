@@ -41,6 +41,8 @@ import torch
 from torch import nn
 
 from vlpr_bridge import _native
+from vlpr_bridge import layout as _layout
+from vlpr_bridge.atomic import atomic_path, atomic_write_text
 from vlpr_bridge.classifier.loss import LossWeights
 
 PHASES = list(_native.PHASES)
@@ -209,12 +211,13 @@ def save(model: QwenPhaseModel, inputs: QwenInputs, out: str | Path, *, model_pa
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     model.backbone.save_pretrained(str(out / "adapter"))
-    save_file({k: v.detach().float().cpu().contiguous() for k, v in model.head.state_dict().items()}, str(out / "head.safetensors"))
-    cfg = {"backend": "qwen2.5-vl", "format_version": 1, "phases": PHASES, "layout_version": int(_native.LAYOUT_VERSION),
-           "model_path": str(model_path), "lora": asdict(lora), "target_modules": list(TARGET_MODULES),
+    with atomic_path(out / "head.safetensors") as tmp:
+        save_file({k: v.detach().float().cpu().contiguous() for k, v in model.head.state_dict().items()}, str(tmp))
+    cfg = {"backend": "qwen2.5-vl", "format_version": 1, "phases": PHASES, "layout": _layout.CLASSIFIER,
+           "layout_version": _layout.version(_layout.CLASSIFIER), "model_path": str(model_path), "lora": asdict(lora), "target_modules": list(TARGET_MODULES),
            "prompt_version": PROMPT_VERSION, "image_px": inputs.image_px,
            "hidden_size": int(model.head.in_features), **meta}
-    (out / "config.json").write_text(json.dumps(cfg, indent=1) + "\n")
+    atomic_write_text(out / "config.json", json.dumps(cfg, indent=1, default=str) + "\n")
     return out
 
 
@@ -227,6 +230,7 @@ def load(path: str | Path, *, quantize: str = "auto", model_path: str | None = N
     cfg = json.loads((path / "config.json").read_text())
     if cfg.get("backend") != "qwen2.5-vl":
         raise _native.InvalidConfig(f"{path}: backend {cfg.get('backend')!r} is not 'qwen2.5-vl'")
+    _layout.check(cfg.get("layout_version"), _layout.CLASSIFIER, path=path)
     base, tok, _ = load_base(model_path or cfg["model_path"], quantize)
     peft_model = PeftModel.from_pretrained(base, str(path / "adapter"))
     model = QwenPhaseModel(peft_model, int(cfg["hidden_size"]))
