@@ -15,7 +15,7 @@ DEPS_STAMP := $(VENV)/.deps-stamp
 # `--no-deps` torch without the nvidia wheels does not import (libcudart/libcublasLt missing), so
 # there is no smaller install. pip's cache (~/.cache/pip) makes a rebuilt venv much faster.
 
-.PHONY: test demo rust-test rust-lint toolchain bench clean venv py-develop py-stubtest py-test py-bench
+.PHONY: test demo rust-build rust-test rust-lint toolchain bench clean venv py-develop py-stubtest py-test py-bench
 
 toolchain:
 	@command -v $(CARGO) >/dev/null || { echo "cargo not found: install Rust (rustup) first"; exit 1; }
@@ -26,8 +26,7 @@ rust-lint: toolchain
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --release --all-targets -- -D warnings
 
-rust-test: toolchain
-	$(CARGO) build --workspace --release --all-targets
+rust-test: rust-build
 	$(CARGO) test --workspace --release
 
 $(DEPS_STAMP): requirements-dev.txt
@@ -53,14 +52,23 @@ py-bench: py-develop
 test: rust-lint rust-test py-test
 	@echo "all tests passed"
 
-demo: toolchain
-	$(CARGO) run --release -p vlpr-sim --example expert -- --anatomy coronary --target all --trials 3 --seed 1 --episodes --frames out/demo
-	$(CARGO) run --release -p vlpr-sim --example expert -- --anatomy carotid --target all --trials 3 --seed 1 --episodes --frames out/demo
-	$(CARGO) run --release -p vlpr-sim --example expert -- --anatomy renal --target all --trials 3 --seed 1 --episodes --frames out/demo
+# `demo` and `bench` build exactly what `rust-test` builds (`--workspace --release --all-targets`, so
+# the features resolve the same way and a tested tree recompiles nothing) and run the example
+# binaries from target/release/examples. `cargo run -p vlpr-sim` would resolve features for that
+# package alone and recompile about 20 crates (4 minutes on a built tree).
+EXAMPLES := target/release/examples
+
+rust-build: toolchain
+	$(CARGO) build --workspace --release --all-targets
+
+demo: rust-build
+	$(EXAMPLES)/expert --anatomy coronary --target all --trials 3 --seed 1 --episodes --frames out/demo
+	$(EXAMPLES)/expert --anatomy carotid --target all --trials 3 --seed 1 --episodes --frames out/demo
+	$(EXAMPLES)/expert --anatomy renal --target all --trials 3 --seed 1 --episodes --frames out/demo
 	@echo "frames written under out/demo"
 
-bench: toolchain
-	$(CARGO) run --release -p vlpr-sim --example throughput -- --anatomy coronary --model cosserat --envs 1 --steps 2000
+bench: rust-build
+	$(EXAMPLES)/throughput --anatomy coronary --model cosserat --envs 1 --steps 2000
 
 clean:
 	$(CARGO) clean

@@ -35,7 +35,7 @@ def test_default_runs_in_the_model_context() -> None:
 def test_stateful_history_matches_dataset_history() -> None:
     clf = default_classifier()
     if clf.history == 0:
-        return
+        pytest.skip("the classifier has no temporal history")
     parts = list(dataset.record_episodes(range(1), seed=21, max_steps=8))
     ds = dataset.Dataset(dataset.concat(parts)).with_history(clf.history)
     clf.reset_state()

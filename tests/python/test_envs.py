@@ -1,5 +1,7 @@
 """Gymnasium envs, the vector env, the SB3 adapter and the model-context hook."""
 
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -51,23 +53,68 @@ def test_model_hook_uses_classifier_output_of_previous_observation() -> None:
 
 
 def test_vector_env_matches_single_env_first_episode() -> None:
-    v = gym.make_vec("vlpr/Carotid-v0", num_envs=3, vectorization_mode="vector_entry_point", context="rule")
+    """Env i of the vector env runs, until its first reset, exactly the single env reset with its
+    episode seed ``episode_seed(seed, i, 0)``: same observations, rewards and flags, bit for bit."""
+    n = 3
+    v = gym.make_vec("vlpr/Carotid-v0", num_envs=n, vectorization_mode="vector_entry_point", context="rule")
     assert isinstance(v.unwrapped, vb.VlprVectorEnv)
-    obs, _ = v.reset(seed=9)
-    assert obs.shape == (3, vb.OBS_DIM) and obs.dtype == np.float32
     assert v.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    obs, _ = v.reset(seed=9)
+    assert obs.shape == (n, vb.OBS_DIM) and obs.dtype == np.float32
+    seeds = vb._native.episode_seeds(9, n, 1)
+    singles = [vb.VlprEnv("carotid", context="rule") for _ in range(n)]
+    single_obs = [s.reset(seed=int(seeds[i]))[0] for i, s in enumerate(singles)]
+    for i in range(n):
+        np.testing.assert_array_equal(obs[i], single_obs[i])
     rng = np.random.default_rng(0)
+    live = np.ones(n, bool)
     seen_reset = False
     for _ in range(400):
-        obs, r, te, tr, info = v.step(rng.uniform(-1, 1, (3, 2)).astype(np.float32))
-        assert r.shape == (3,) and te.dtype == bool
-        if info["reset"].any():
-            i = int(np.flatnonzero(info["reset"])[0])
-            assert te[i] or tr[i]
-            assert not np.array_equal(info["final_obs"][i], obs[i])
-            seen_reset = True
+        act = rng.uniform(-1, 1, (n, 2))
+        obs, r, te, tr, info = v.step(act)
+        assert r.shape == (n,) and te.dtype == bool
+        for i in np.flatnonzero(live):
+            o1, r1, te1, tr1, _ = singles[i].step(act[i])
+            final = info["final_obs"][i] if info["reset"][i] else obs[i]
+            np.testing.assert_array_equal(final, o1)
+            assert r[i] == r1 and te[i] == te1 and tr[i] == tr1
+            if info["reset"][i]:
+                assert te1 or tr1
+                assert not np.array_equal(info["final_obs"][i], obs[i])
+                live[i] = False
+                seen_reset = True
+        if not live.any():
             break
     assert seen_reset
+
+
+def test_vector_env_is_independent_of_the_rayon_thread_count() -> None:
+    """The training path (vector env, oracle context, same-step autoreset) gives the same bytes with
+    RAYON_NUM_THREADS=1 and 2 (each a fresh process: rayon reads it once)."""
+    import hashlib
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import hashlib, numpy as np, vlpr_bridge as vb\n"
+        "v = vb.VlprVectorEnv(4, 'mixed', context='oracle')\n"
+        "o, _ = v.reset(seed=3)\n"
+        "h = hashlib.sha256(o.tobytes())\n"
+        "rng = np.random.default_rng(1)\n"
+        "for _ in range(60):\n"
+        "    o, r, te, tr, info = v.step(rng.uniform(-1, 1, (4, 2)))\n"
+        "    for a in (o, r, te, tr, info['final_obs'], info['reset'], info['oracle'], info['rule']):\n"
+        "        h.update(np.ascontiguousarray(a).tobytes())\n"
+        "print(h.hexdigest())\n"
+    )
+    out = []
+    for threads in ("1", "2"):
+        env = dict(os.environ, RAYON_NUM_THREADS=threads)
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=600, check=True)
+        out.append(res.stdout.strip().splitlines()[-1])
+    assert out[0] == out[1] and len(out[0]) == 64
+    assert hashlib.sha256(b"").hexdigest() not in out
 
 
 def test_vector_env_model_context() -> None:
@@ -146,3 +193,53 @@ def test_model_hook_tells_the_classifier_where_episodes_start() -> None:
     assert seen[-1].tolist() == [True]
     single.step(np.array([0.5, 0.0], np.float32))
     assert seen[-1].tolist() == [False]
+
+
+def test_make_env_with_an_unknown_id_is_invalid_config() -> None:
+    from vlpr_bridge.envs import make_env, make_vector_env
+
+    with pytest.raises(vb.InvalidConfig, match="unknown env id"):
+        make_env("vlpr/Liver-v0")
+    with pytest.raises(vb.InvalidConfig, match="unknown env id"):
+        make_vector_env("vlpr/Liver-v0", 2)
+
+
+def test_wilson_interval() -> None:
+    from vlpr_bridge.evaluate import wilson
+
+    lo, hi = wilson(30, 30)
+    assert hi == pytest.approx(1.0) and lo == pytest.approx(0.8865, abs=1e-4)
+    lo, hi = wilson(15, 30)
+    assert lo == pytest.approx(0.3315, abs=1e-4) and hi == pytest.approx(0.6685, abs=1e-4)
+    assert wilson(0, 0) == (0.0, 1.0)
+
+
+def test_evaluate_random_anatomies_are_checked_against_training(tmp_path: Path) -> None:
+    import json
+
+    import torch
+
+    from vlpr_bridge import evaluate, policy_io
+
+    lins = [torch.nn.Linear(vb.OBS_DIM, 8), torch.nn.Linear(8, 2)]
+    pol = policy_io.export_policy(tmp_path / "policy.safetensors", lins, activation="relu", output="tanh", algo="sac",
+                                  env_id="vlpr/Mixed-v0", context="static", steps=1)
+    # no training config: refused, not assumed
+    with pytest.raises(vb.InvalidConfig, match="training config"):
+        evaluate.run(str(pol), "vlpr/Coronary-v0", 2, 5000)
+    cfg = {"args": {"env": "vlpr/Mixed-v0", "seed": 1, "num_envs": 2, "steps": 40, "resume": False}}
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
+    r = evaluate.run(str(pol), "vlpr/Coronary-v0", 2, 5000)
+    assert r["anatomies"] == "random" and r["trials"] == 2 and len(r["success_ci95"]) == 2
+    # evaluation seeds that are training episode seeds draw training anatomies: refused
+    train_seeds = vb._native.episode_seeds(1, 2, 40 // 2 + 1)
+    kinds, aseeds = vb._native.anatomy_draws(list(vb.ANATOMY_KINDS), [train_seeds[0]])
+    env_id = {"coronary": "vlpr/Coronary-v0", "carotid": "vlpr/Carotid-v0", "renal": "vlpr/Renal-v0"}[kinds[0]]
+    # a Mixed evaluation draws the kind the same way as training
+    with pytest.raises(vb.InvalidConfig, match="drawn in training"):
+        evaluate.run(str(pol), "vlpr/Mixed-v0", 1, int(train_seeds[0]))
+    assert env_id in evaluate.ENV_IDS
+    ref = evaluate.run("expert", "vlpr/Coronary-v0", 1, 5000, anatomies="reference")
+    assert ref["anatomies"] == "reference"
+    with pytest.raises(vb.InvalidConfig, match="no reference"):
+        evaluate.run("expert", "vlpr/Mixed-v0", 1, 5000, anatomies="reference")

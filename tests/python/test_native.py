@@ -76,8 +76,10 @@ def test_load_shipped_anatomies() -> None:
 
 def test_bad_actions_raise_invalid_input() -> None:
     env = vb.Env("coronary")
-    with pytest.raises(vb.InvalidConfig, match="before reset"):
+    with pytest.raises(vb.StateError, match="reset"):
         env.step([0.0, 0.0])
+    with pytest.raises(vb.StateError):
+        env.expert_action()
     env.reset(0)
     with pytest.raises(vb.InvalidInput):
         env.step([np.nan, 0.0])
@@ -85,14 +87,79 @@ def test_bad_actions_raise_invalid_input() -> None:
         env.step([0.0, 0.0, 0.0])
     b = vb.BatchEnv(2, "coronary")
     b.reset(0)
-    with pytest.raises(vb.InvalidInput):
+    with pytest.raises(vb.InvalidInput, match=r"actions must have shape \[2, 2\], got \[3, 2\]") as ex:
         b.step(np.zeros((3, 2)))
+    assert ex.value.field == "actions" and ex.value.env_index is None
+    with pytest.raises(vb.InvalidInput, match="probs must have shape"):
+        b.step(np.zeros((2, 2)), probs=np.zeros((2, 3)))
     e = vb.Env("coronary", context="external")
     e.reset(0)
     with pytest.raises(vb.InvalidInput):
         e.step([1.0, 0.0])
-    with pytest.raises(vb.InvalidInput, match="distribution"):
+    with pytest.raises(vb.InvalidInput, match="distribution") as ex:
         e.step([1.0, 0.0], probs=[0.9, 0.9, 0.0, 0.0])
+    assert ex.value.row == 0
+    be = vb.BatchEnv(3, "coronary", context="external")
+    be.reset(0)
+    p = np.full((3, 4), 0.25)
+    p[2] = [0.9, 0.9, 0.0, 0.0]
+    with pytest.raises(vb.InvalidInput, match="env 2") as ex:
+        be.step(np.zeros((3, 2)), probs=p)
+    assert ex.value.env_index == 2
+    with pytest.raises(vb.InvalidConfig) as ex2:
+        vb.RewardConfig.from_toml("[risk]\nlambda_tau = -1.0\n")
+    assert ex2.value.field is not None
+
+
+def test_stepping_an_ended_episode_is_a_state_error() -> None:
+    cfg = vb.SimConfig.from_toml("[episode]\nmax_steps = 2\n")
+    env = vb.Env("coronary", sim_config=cfg)
+    env.reset(0)
+    env.step([0.5, 0.0])
+    _, _, _, trunc, _ = env.step([0.5, 0.0])
+    assert trunc
+    with pytest.raises(vb.StateError):
+        env.step([0.5, 0.0])
+
+
+def test_an_injected_divergence_truncates_one_env_and_the_batch_goes_on() -> None:
+    b = vb.BatchEnv(3, "coronary", context="oracle")
+    ref = vb.BatchEnv(3, "coronary", context="oracle")
+    b.reset(4)
+    ref.reset(4)
+    acts = np.array([[0.6, 0.1], [0.5, 0.0], [0.8, -0.1]])
+    for _ in range(3):
+        b.step(acts)
+        ref.step(acts)
+    b.inject_fault(1, "diverge")
+    obs, r, te, tr, info = b.step(acts)
+    obs_ref, r_ref, *_ = ref.step(acts)
+    assert info["diverged"].tolist() == [False, True, False]
+    assert tr[1] and not te[1] and info["reset"][1] and vb.END_REASONS[info["end"][1]] == "diverged"
+    assert r[1] == 0.0 and b.diverged_episodes == 1
+    np.testing.assert_array_equal(obs[[0, 2]], obs_ref[[0, 2]])
+    np.testing.assert_array_equal(r[[0, 2]], r_ref[[0, 2]])
+    b.step(acts)  # the reset env steps on
+    single = vb.Env("coronary")
+    single.reset(1)
+    single.inject_fault("panic")
+    _, rr, term, trunc, inf = single.step([0.5, 0.0])
+    assert trunc and not term and inf["end"] == "diverged" and inf["diverged"] and single.diverged_episodes == 1
+    with pytest.raises(vb.StateError):
+        single.step([0.5, 0.0])
+    single.reset(2)
+    single.step([0.5, 0.0])
+
+
+def test_batch_and_single_env_agree_on_none() -> None:
+    e = vb.Env("coronary", target=0)
+    _, info = e.reset(1)
+    b = vb.BatchEnv(1, "coronary", target=0)
+    _, binfo = b.reset(1)
+    for k in ("next_bifurcation_mm", "since_bifurcation_mm"):
+        assert (info[k] is None) == (binfo[k][0] is None), k
+    assert set(info) <= set(binfo)
+    assert info["since_bifurcation_mm"] is None and binfo["since_bifurcation_mm"][0] is None
 
 
 def rollout(env: vb.Env, seed: int, steps: int) -> list[np.ndarray]:
@@ -132,29 +199,38 @@ def test_batch_matches_across_runs() -> None:
 
 
 def test_gil_released_during_batch_step() -> None:
-    b = vb.BatchEnv(128, "carotid")
+    """No timing: with a switch interval far longer than the test, a thread holding the GIL keeps it
+    until it blocks or calls code that releases it. The worker passes a barrier with the main thread
+    and then yields until the main thread has entered ``step`` (state 1). It can read the state
+    only when the main thread lets go of the GIL: inside ``step`` if ``step`` releases it (it sees
+    1), else only after ``step`` returned (it sees 2)."""
+    import sys
+
+    b = vb.BatchEnv(16, "carotid")
     b.reset(0)
-    counter = [0]
-    stop = threading.Event()
+    barrier = threading.Barrier(2)
+    state = [0]
+    seen: list[int] = []
 
-    def spin() -> None:
-        while not stop.is_set():
-            counter[0] += 1
+    def worker() -> None:
+        barrier.wait()
+        while state[0] == 0:
+            time.sleep(0)  # releases the GIL
+        seen.append(state[0])
 
-    t = threading.Thread(target=spin)
-    t.start()
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1000.0)
     try:
-        time.sleep(0.01)
-        progressed = []
-        for _ in range(5):
-            before = counter[0]
-            b.step(np.ones((128, 2)))
-            progressed.append(counter[0] - before)
-    finally:
-        stop.set()
+        t = threading.Thread(target=worker)
+        t.start()
+        barrier.wait()
+        state[0] = 1
+        b.step(np.ones((16, 2)))
+        state[0] = 2
         t.join()
-    # With the GIL held for the whole call the other thread could not count at all.
-    assert max(progressed) > 1000, progressed
+    finally:
+        sys.setswitchinterval(old)
+    assert seen == [1]
 
 
 def test_reward_in_step_equals_reward_functions() -> None:
@@ -166,7 +242,9 @@ def test_reward_in_step_equals_reward_functions() -> None:
         shaping = vb.reward.context_reward(info["probs"], info["phi"], info["xi"])
         assert shaping == pytest.approx(info["shaping"], abs=1e-12)
         assert r == pytest.approx(shaping + info["terminal_reward"], abs=1e-12)
-        assert info["terminal_reward"] == (cfg.success_bonus if info["success"] else info["terminal_reward"])
+        unsafe = info["end"] in ("unsafe_force", "unsafe_penetration")
+        want = cfg.success_bonus if info["success"] else (-cfg.failure_penalty if unsafe else 0.0)
+        assert info["terminal_reward"] == want
         if term or trunc:
             break
 
@@ -190,7 +268,7 @@ def test_renderer_and_classifier_inputs() -> None:
         r.frame(np.zeros((0, 3)), wire_radius_mm=0.18)
 
 
-def test_expert_reaches_target_sometimes() -> None:
+def test_expert_reaches_the_target() -> None:
     env = vb.Env("coronary")
     ends = []
     for seed in range(3):
@@ -200,4 +278,5 @@ def test_expert_reaches_target_sometimes() -> None:
             if term or trunc:
                 break
         ends.append(info["end"])
-    assert all(e in vb.END_REASONS for e in ends)
+    # the expert is measured at >= 95 % per coronary target (docs/RESULTS.md); 3 of 3 here
+    assert ends == ["success"] * 3, ends

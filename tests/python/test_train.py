@@ -42,6 +42,14 @@ def test_smoke_training_exports(algo: str, tmp_path: Path) -> None:
     if algo == "sac":
         resumed = run_module("vlpr_bridge.train", *[x if x != "256" else "320" for x in args], "--resume").strip().splitlines()[-1]
         assert json.loads(resumed)["steps"] == 320
+        cfg = json.loads((out / "config.json").read_text())
+        assert cfg["args"]["seed"] == 1 and cfg["args"]["reward_config"] is None and cfg["package_version"] == vb.__version__
+        assert "[risk]" in cfg["reward_toml"] and "episode" in cfg["sim_config"] and "git_commit" in cfg
+        env = os.environ | {"PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])}
+        bad = [x if x != "1" else "2" for x in args]  # another --seed
+        r = subprocess.run([sys.executable, "-m", "vlpr_bridge.train", *bad, "--resume"], capture_output=True, text=True,
+                           timeout=240, env=env)
+        assert r.returncode != 0 and "differ" in r.stderr
 
 
 @pytest.mark.slow

@@ -80,6 +80,48 @@ pub enum EpisodeError {
     /// A context name that is none of `static`, `oracle`, `rule`, `external`.
     #[error("unknown context `{0}` (expected static, oracle, rule or external)")]
     UnknownContext(String),
+    /// The env was never reset, or its episode ended (a divergence included) and it was not reset.
+    #[error("the env must be reset first (never reset, or its episode ended)")]
+    NeedsReset,
+    /// An input has the wrong length.
+    #[error("{what} has {got} entries, expected {expected}")]
+    Shape {
+        /// Which input.
+        what: &'static str,
+        /// Expected length.
+        expected: usize,
+        /// Given length.
+        got: usize,
+    },
+    /// The renderer failed.
+    #[error(transparent)]
+    Render(#[from] vlpr_sim::render::RenderError),
+    /// The error of one env of a batch.
+    #[error("env {env_index}: {source}")]
+    InEnv {
+        /// Index of the env in its batch.
+        env_index: usize,
+        /// Its error.
+        source: Box<EpisodeError>,
+    },
+}
+
+impl EpisodeError {
+    /// The env index where this is the error of one env of a batch.
+    pub fn env_index(&self) -> Option<usize> {
+        match self {
+            Self::InEnv { env_index, .. } => Some(*env_index),
+            _ => None,
+        }
+    }
+
+    /// The innermost error (without the env index).
+    pub fn root(&self) -> &EpisodeError {
+        match self {
+            Self::InEnv { source, .. } => source.root(),
+            e => e,
+        }
+    }
 }
 
 /// One sequenced step.

@@ -39,6 +39,7 @@
 //! ```
 #![warn(missing_docs)]
 
+pub mod batch;
 mod config;
 mod episode;
 mod error;
@@ -47,6 +48,7 @@ mod phase;
 mod reward;
 mod rule;
 
+pub use batch::{ContextBatch, EpisodeEnv, EpisodeStep, Fault, ObservationSource, render_seed};
 pub use config::{
     BaseWeights, DEFAULT_TOML, OracleParams, PhaseWeights, RewardConfig, RiskParams, RuleParams,
     TerminalParams,

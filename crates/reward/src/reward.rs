@@ -329,12 +329,12 @@ pub fn static_reward(phi: &Phi, cfg: &RewardConfig) -> Result<f64, RewardError> 
 }
 
 /// The terminal term, shared by every method: `+success_bonus` on success, `−failure_penalty` on an
-/// unsafe end (force or penetration), 0 while running and on step-limit truncation.
+/// unsafe end (force or penetration), 0 while running and on truncation (step limit, divergence).
 pub fn terminal_reward(end: EndReason, cfg: &RewardConfig) -> f64 {
     match end {
         EndReason::Success => cfg.terminal.success_bonus,
         EndReason::UnsafeForce | EndReason::UnsafePenetration => -cfg.terminal.failure_penalty,
-        EndReason::Running | EndReason::StepLimit => 0.0,
+        EndReason::Running | EndReason::StepLimit | EndReason::Diverged => 0.0,
     }
 }
 

@@ -34,6 +34,12 @@ pub struct EpisodeConfig {
     pub max_inserted_mm: f64,
     /// A tip this far past the take-off of the next path branch, still in the parent, is on a wrong way, mm.
     pub overshoot_margin_mm: f64,
+    /// A wire node whose surface lies beyond the lumen wall by more than this many wire radii ends
+    /// the episode as `UnsafePenetration` (the solver keeps every node within 0.1 radii over 10,000
+    /// random actions, `crates/sim/tests/episodes.rs`, so this reports a fault, it shapes nothing).
+    /// A negative value is a safety margin inside the wall (the episode ends before the surface
+    /// reaches it).
+    pub unsafe_penetration_radii: f64,
 }
 
 impl Default for EpisodeConfig {
@@ -49,6 +55,7 @@ impl Default for EpisodeConfig {
             min_inserted_mm: 4.0,
             max_inserted_mm: 500.0,
             overshoot_margin_mm: 4.0,
+            unsafe_penetration_radii: 1.0,
         }
     }
 }
@@ -130,6 +137,12 @@ impl SimConfig {
                     "{name} must be finite and > 0, got {v}"
                 )));
             }
+        }
+        if !e.unsafe_penetration_radii.is_finite() {
+            return Err(SimError::InvalidConfig(format!(
+                "episode.unsafe_penetration_radii must be finite, got {}",
+                e.unsafe_penetration_radii
+            )));
         }
         for (name, v) in [
             (

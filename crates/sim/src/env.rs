@@ -169,8 +169,8 @@ impl Env {
                 }
             }
             Scenario::Randomized { kinds, target } => {
-                let kind = kinds[rng.index(kinds.len())];
-                let anatomy = crate::anatomy::generate(kind, Some(rng.next_u64()));
+                let (kind, anatomy_seed) = randomized_draw(kinds, &mut rng)?;
+                let anatomy = crate::anatomy::generate(kind, Some(anatomy_seed));
                 let t = match target {
                     TargetChoice::Index(i) => (*i).min(anatomy.targets.len().saturating_sub(1)),
                     TargetChoice::Random => rng.index(anatomy.targets.len()),
@@ -211,7 +211,9 @@ impl Env {
             inserted.max(wire_cfg.segment_mm),
             rotation,
         )?;
-        let tip = wire.nodes_mm()[0];
+        let tip = wire
+            .tip_mm()
+            .ok_or_else(|| SimError::Diverged("the wire has no nodes after reset".into()))?;
         let mut state = State {
             world,
             wire,
@@ -251,7 +253,10 @@ impl Env {
             (a[0] * ep.max_translate_mm).clamp(ep.min_inserted_mm - before, max_ins - before);
         let d_rot = a[1] * ep.max_rotate_deg.to_radians();
         state.wire.actuate(&state.world.lumen, d_ins, d_rot)?;
-        let tip = state.wire.nodes_mm()[0];
+        let tip = state
+            .wire
+            .tip_mm()
+            .ok_or_else(|| SimError::Diverged("the wire has no nodes".into()))?;
         state.tip_history = [state.tip_history[1], state.tip_history[2], tip];
         state.tip_history_len = (state.tip_history_len + 1).min(3);
         state.last_action = a;
@@ -329,6 +334,39 @@ impl Env {
     pub fn restore(&mut self, snap: &Snapshot) {
         self.state = Some(snap.0.clone());
     }
+}
+
+/// The anatomy kind and generator seed a randomised scenario draws first from an episode's RNG.
+fn randomized_draw(
+    kinds: &[crate::anatomy::AnatomyKind],
+    rng: &mut SplitMix64,
+) -> Result<(crate::anatomy::AnatomyKind, u64), SimError> {
+    let kind = kinds.get(rng.index(kinds.len())).copied().ok_or_else(|| {
+        SimError::InvalidConfig("a randomised scenario needs at least one kind".into())
+    })?;
+    Ok((kind, rng.next_u64()))
+}
+
+/// The anatomy (kind, generator seed) that episode seed `seed` of `Scenario::Randomized { kinds, .. }`
+/// generates: the same draw as [`Env::reset`]. Evaluation uses it to prove that its anatomies are
+/// disjoint from a training run's.
+pub fn randomized_anatomy_of(
+    kinds: &[crate::anatomy::AnatomyKind],
+    seed: u64,
+) -> Result<(crate::anatomy::AnatomyKind, u64), SimError> {
+    randomized_draw(kinds, &mut SplitMix64::new(seed))
+}
+
+/// The deepest penetration of the wire's surface beyond the lumen wall over all nodes, mm (≤ 0
+/// when the whole wire is inside).
+fn max_penetration_mm(s: &State) -> f64 {
+    let r = s.wire.radius_mm();
+    s.wire
+        .nodes_mm()
+        .iter()
+        .zip(s.wire.hosts())
+        .map(|(p, &h)| s.world.lumen.query_local(h, p, r).clearance_mm)
+        .fold(f64::NEG_INFINITY, f64::max)
 }
 
 fn tip_state(s: &State) -> TipState {
@@ -426,6 +464,8 @@ fn measure(
         EndReason::Success
     } else if max_f > s.unsafe_force_n {
         EndReason::UnsafeForce
+    } else if max_penetration_mm(s) > ep.unsafe_penetration_radii * s.wire.radius_mm() {
+        EndReason::UnsafePenetration
     } else if step >= ep.max_steps {
         EndReason::StepLimit
     } else {

@@ -17,10 +17,15 @@ pub enum EndReason {
     UnsafeForce,
     /// A wire node penetrated the wall beyond the tolerance (should never happen; reported, not hidden).
     UnsafePenetration,
+    /// The simulation diverged (or the step failed); the episode is cut short like a truncation.
+    /// Set by the episode runner (`vlpr_reward::EpisodeEnv`), never by `Env::step`, which returns
+    /// `SimError::Diverged` instead.
+    Diverged,
 }
 
 impl EndReason {
-    /// True for terminal states (success or unsafe), false for running and truncation.
+    /// True for terminal states (success or unsafe), false for running and truncation (step limit,
+    /// divergence).
     pub fn is_terminal(self) -> bool {
         matches!(
             self,

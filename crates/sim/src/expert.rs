@@ -119,12 +119,15 @@ fn tip_branch_arc(env: &Env) -> f64 {
     let (Some(world), Some(wire)) = (env.world(), env.wire()) else {
         return 0.0;
     };
-    let Some(seg) = world.lumen.segments().get(wire.hosts()[0] as usize) else {
+    let Some(seg) = world.lumen.segments().get(wire.tip_host() as usize) else {
         return 0.0;
     };
     let d = seg.b_mm - seg.a_mm;
     let len = d.norm().max(1e-12);
-    seg.arc_a_mm + ((wire.nodes_mm()[0] - seg.a_mm).dot(&d) / len).clamp(0.0, len)
+    let Some(tip) = wire.tip_mm() else {
+        return 0.0;
+    };
+    seg.arc_a_mm + ((tip - seg.a_mm).dot(&d) / len).clamp(0.0, len)
 }
 
 /// If the tip is still in an ancestor of the target branch but past the take-off of the next path
@@ -135,11 +138,11 @@ fn overshoot(env: &Env) -> Option<(usize, f64)> {
     let anatomy = &world.anatomy;
     let tgt = anatomy.targets.get(world.path.target)?;
     let lineage = anatomy.lineage(tgt.branch);
-    let tip_branch = world.lumen.branch_of(wire.hosts()[0]);
+    let tip_branch = world.lumen.branch_of(wire.tip_host());
     let k = lineage.iter().position(|&b| b == tip_branch)?;
     let next = *lineage.get(k + 1)?;
     let att = anatomy.branches[next].attach.as_ref()?;
-    let inside_next = world.lumen.inside_branch(next, &wire.nodes_mm()[0], 0.0);
+    let inside_next = world.lumen.inside_branch(next, &wire.tip_mm()?, 0.0);
     (tip_branch_arc(env) > att.arc_mm && !inside_next).then_some((next, att.arc_mm))
 }
 
@@ -227,9 +230,11 @@ impl Expert {
             steps_left,
         } = self.mode
         {
-            let tip_branch = world.lumen.branch_of(wire.hosts()[0]);
+            let tip_branch = world.lumen.branch_of(wire.tip_host());
             let tip_arc = tip_branch_arc(env);
-            let tip = wire.nodes_mm()[0];
+            let Some(tip) = wire.tip_mm() else {
+                return [0.0, 0.0];
+            };
             let parent = world.anatomy.branches[child]
                 .attach
                 .as_ref()

@@ -27,7 +27,7 @@ pub mod wire;
 
 pub use batch::BatchEnv;
 pub use config::{EpisodeConfig, SimConfig};
-pub use env::{Env, Scenario, Snapshot, TargetChoice, World};
+pub use env::{Env, Scenario, Snapshot, TargetChoice, World, randomized_anatomy_of};
 pub use episode_types::{EndReason, StepInfo};
 pub use error::SimError;
 pub use wire::{ModelKind, WireConfig, WireModel, WirePreset};

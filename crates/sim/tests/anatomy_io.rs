@@ -641,13 +641,30 @@ fn reference_geometry_matches_the_brief() {
     assert!((30.0..=45.0 + 1e-6).contains(&a), "SMA {a}");
 }
 
-/// Prints the reference geometry (`cargo test --test anatomy_io report -- --nocapture`).
+/// The reference geometry is well formed (every branch has length and positive radii, every child
+/// leaves its parent at an angle inside (0°, 180°), every target path is as long as its target's
+/// arc and passes at least one bifurcation when the target is not on the root), and prints it
+/// (`cargo test --test anatomy_io reference_geometry -- --nocapture`).
 #[test]
-fn report_reference_geometry() {
+fn reference_geometry_is_well_formed() {
     for kind in AnatomyKind::ALL {
         let a = generate(kind, None);
         println!("== {kind} (wire {})", a.wire);
         for b in &a.branches {
+            assert!(b.length_mm() > 0.0, "{kind} {}: zero length", b.name);
+            assert!(
+                b.radii_mm.iter().all(|r| r.is_finite() && *r > 0.0),
+                "{kind} {}: radii",
+                b.name
+            );
+            if b.attach.is_some() {
+                let ang = deg(parent_dir(&a, &b.name), start_dir(&a, &b.name));
+                assert!(
+                    ang > 0.0 && ang < 180.0,
+                    "{kind} {}: take-off angle {ang}",
+                    b.name
+                );
+            }
             let parent = b
                 .attach
                 .as_ref()
@@ -670,6 +687,18 @@ fn report_reference_geometry() {
         }
         for (i, t) in a.targets.iter().enumerate() {
             let p = a.target_path(i).unwrap();
+            assert!(
+                p.length_mm() + 1e-9 >= t.arc_mm,
+                "{kind} target {}: path shorter than its arc",
+                t.name
+            );
+            if a.branches[t.branch].attach.is_some() {
+                assert!(
+                    !p.bifurcations.is_empty(),
+                    "{kind} target {}: no bifurcation on its path",
+                    t.name
+                );
+            }
             println!(
                 "  target {:14} on {:14} arc {:5.1} path {:6.1} bifurcations {}",
                 t.name,

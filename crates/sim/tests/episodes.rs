@@ -701,3 +701,31 @@ fn s_geo_distances_are_the_step_infos() {
         }
     }
 }
+
+#[test]
+fn penetration_beyond_the_tolerance_ends_the_episode_as_unsafe_penetration() {
+    let run = |radii: f64| {
+        let mut cfg = SimConfig::default();
+        cfg.episode.unsafe_penetration_radii = radii;
+        let a = generate(AnatomyKind::Coronary, None);
+        let mut env = Env::new(cfg, Scenario::fixed(a, TargetChoice::Index(0))).unwrap();
+        env.reset(2).unwrap();
+        let mut contact_seen = false;
+        for _ in 0..300 {
+            let info = env.step([1.0, 0.4]).unwrap().clone();
+            contact_seen |= info.contact;
+            if info.end != EndReason::Running {
+                return (info.end, contact_seen, info.contact);
+            }
+        }
+        (EndReason::Running, contact_seen, false)
+    };
+    // a margin of half a radius inside the wall: a node pressed against the wall ends it
+    let (end, _, contact) = run(-0.5);
+    assert_eq!(end, EndReason::UnsafePenetration);
+    assert!(contact);
+    // the default tolerance never ends this push (the solver keeps nodes within 0.1 radii)
+    let (end, contact_seen, _) = run(1.0);
+    assert_ne!(end, EndReason::UnsafePenetration);
+    assert!(contact_seen);
+}

@@ -26,22 +26,20 @@ impl PyAnatomy {
     #[pyo3(signature = (kind, *, seed=None))]
     fn generate(kind: &str, seed: Option<u64>) -> PyResult<Self> {
         let k = parse_kind(kind)?;
-        Ok(Self {
-            inner: Arc::new(vlpr_sim::anatomy::generate(k, seed)),
-        })
+        let a = crate::errors::guard(|| Ok(vlpr_sim::anatomy::generate(k, seed)))?;
+        Ok(Self { inner: Arc::new(a) })
     }
 
     /// Parses vlpr-anatomy JSON text.
     #[staticmethod]
     fn from_json(text: &str) -> PyResult<Self> {
-        Ok(Self {
-            inner: Arc::new(Anatomy::from_json_str(text).map_err(BridgeError::from)?),
-        })
+        let a = crate::errors::guard(|| Ok(Anatomy::from_json_str(text)?))?;
+        Ok(Self { inner: Arc::new(a) })
     }
 
     /// The anatomy as vlpr-anatomy JSON text.
     fn to_json(&self) -> PyResult<String> {
-        Ok(self.inner.to_json_string().map_err(BridgeError::from)?)
+        Ok(crate::errors::guard(|| Ok(self.inner.to_json_string()?))?)
     }
 
     /// Name.
@@ -98,4 +96,37 @@ pub fn load_anatomy(py: Python<'_>, path: std::path::PathBuf) -> PyResult<PyAnat
         Ok(a)
     })?;
     Ok(PyAnatomy { inner: Arc::new(a) })
+}
+
+/// The anatomies that `Scenario::Randomized { kinds }` draws for the episode seeds `seeds` (the
+/// same draw as `Env.reset`): (kind names, generator seeds).
+#[pyfunction]
+pub fn anatomy_draws(
+    py: Python<'_>,
+    kinds: Vec<String>,
+    seeds: Vec<u64>,
+) -> PyResult<(Vec<String>, Vec<u64>)> {
+    let ks = kinds
+        .iter()
+        .map(|k| parse_kind(k))
+        .collect::<PyResult<Vec<_>>>()?;
+    crate::errors::detached(py, move || {
+        let mut names = Vec::with_capacity(seeds.len());
+        let mut out = Vec::with_capacity(seeds.len());
+        for s in seeds {
+            let (k, a) = vlpr_sim::randomized_anatomy_of(&ks, s)?;
+            names.push(k.as_str().to_owned());
+            out.push(a);
+        }
+        Ok((names, out))
+    })
+}
+
+/// The episode seeds `vlpr_sim::batch::episode_seed(base, i, k)` of a batch env run: envs
+/// `0..num_envs`, episodes `0..episodes` each, env-major, uint64 [num_envs · episodes].
+#[pyfunction]
+pub fn episode_seeds(base: u64, num_envs: usize, episodes: u64) -> Vec<u64> {
+    (0..num_envs)
+        .flat_map(|i| (0..episodes).map(move |k| vlpr_sim::batch::episode_seed(base, i, k)))
+        .collect()
 }

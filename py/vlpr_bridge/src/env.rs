@@ -1,31 +1,31 @@
-//! `Env` (one environment) and `BatchEnv` (N environments stepped across cores in one call).
+//! `Env` (one environment) and `BatchEnv` (N environments stepped across cores in one call): thin
+//! conversions around `vlpr_reward::EpisodeEnv` and `vlpr_reward::ContextBatch`, which hold the
+//! episode logic (phase tracker, autoreset, divergence handling, render seeding).
 
 use std::sync::Arc;
 
 use numpy::ndarray::{Array2, Array3};
 use numpy::{AllowTypeChange, IntoPyArray, PyArray1, PyArrayLike1, PyArrayLike2};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyList};
 use rayon::prelude::*;
-use vlpr_reward::{RewardConfig, StepReward};
-use vlpr_sim::batch::{Autoreset, episode_seed};
+use vlpr_reward::{Context, ContextBatch, EpisodeEnv, EpisodeStep, Fault, RewardConfig};
 use vlpr_sim::features::{GEO_DIM, GOAL_DIM, OBS_DIM, POSE_DIM};
 use vlpr_sim::render::RenderConfig;
-use vlpr_sim::{BatchEnv, EndReason, Env, Scenario, SimConfig, StepInfo, TargetChoice};
+use vlpr_sim::{EndReason, Scenario, SimConfig, StepInfo, TargetChoice};
 
 use crate::anatomy::{PyAnatomy, parse_kind};
 use crate::config::{PyRenderConfig, PyRewardConfig, PySimConfig};
-use crate::core::{Slot, StepOut, parse_context};
-use crate::errors::{BResult, BridgeError, detached};
-use vlpr_reward::Context;
+use crate::errors::{BResult, BridgeError, detached, guard};
 
 /// Names of the end reasons, indexed by the `end` code in batch infos.
-pub const END_REASONS: [&str; 5] = [
+pub const END_REASONS: [&str; 6] = [
     "running",
     "success",
     "step_limit",
     "unsafe_force",
     "unsafe_penetration",
+    "diverged",
 ];
 
 fn end_code(e: EndReason) -> u8 {
@@ -35,6 +35,29 @@ fn end_code(e: EndReason) -> u8 {
         EndReason::StepLimit => 2,
         EndReason::UnsafeForce => 3,
         EndReason::UnsafePenetration => 4,
+        EndReason::Diverged => 5,
+    }
+}
+
+fn end_name(e: EndReason) -> &'static str {
+    END_REASONS
+        .get(usize::from(end_code(e)))
+        .copied()
+        .unwrap_or("running")
+}
+
+/// Parses a context name into the bridge's error type.
+fn parse_context(s: &str) -> BResult<Context> {
+    s.parse().map_err(BridgeError::from)
+}
+
+fn parse_fault(s: &str) -> BResult<Fault> {
+    match s {
+        "diverge" => Ok(Fault::Diverge),
+        "panic" => Ok(Fault::Panic),
+        other => Err(BridgeError::Input(format!(
+            "unknown fault `{other}` (expected diverge or panic)"
+        ))),
     }
 }
 
@@ -106,59 +129,159 @@ fn scenario(
     }
 }
 
-fn opt_or_none(v: Option<f64>) -> f64 {
-    v.unwrap_or(f64::NAN)
+fn shape_err(array: &'static str, expected: String, got: &[usize]) -> BridgeError {
+    BridgeError::Shape {
+        array,
+        expected,
+        got: got.to_vec(),
+    }
 }
 
-fn info_dict<'py>(
-    py: Python<'py>,
-    info: &StepInfo,
-    reward: Option<&StepReward>,
-    probs: [f64; 4],
+fn arr2<T: numpy::Element>(rows: usize, cols: usize, v: Vec<T>) -> BResult<Array2<T>> {
+    let n = v.len();
+    Array2::from_shape_vec((rows, cols), v)
+        .map_err(|_| shape_err("output", format!("[{rows}, {cols}]"), &[n]))
+}
+
+fn arr3<T: numpy::Element>(a: usize, b: usize, c: usize, v: Vec<T>) -> BResult<Array3<T>> {
+    let n = v.len();
+    Array3::from_shape_vec((a, b, c), v)
+        .map_err(|_| shape_err("output", format!("[{a}, {b}, {c}]"), &[n]))
+}
+
+/// The values of one step that the info dicts report (single and batch share this).
+struct Row<'a> {
+    info: &'a StepInfo,
+    step: Option<&'a EpisodeStep>,
     oracle: usize,
     rule: usize,
     target: usize,
-) -> PyResult<Bound<'py, PyDict>> {
+}
+
+impl Row<'_> {
+    fn phi(&self) -> [[f64; 2]; 2] {
+        self.step.map_or([[0.0; 2]; 2], |s| s.reward.phi.0)
+    }
+    fn xi(&self) -> f64 {
+        self.step.map_or(0.0, |s| s.reward.xi)
+    }
+    fn shaping(&self) -> f64 {
+        self.step.map_or(0.0, |s| s.reward.shaping)
+    }
+    fn terminal(&self) -> f64 {
+        self.step.map_or(0.0, |s| s.reward.terminal)
+    }
+    fn probs(&self) -> [f64; 4] {
+        self.step.map_or([0.0; 4], |s| s.probs)
+    }
+    fn reset(&self) -> bool {
+        self.step.is_some_and(|s| s.reset)
+    }
+    fn diverged(&self) -> bool {
+        self.step.is_some_and(|s| s.diverged.is_some())
+    }
+}
+
+/// The info dict of one env (values) or of a batch (one array per key, `[N, ...]`). The keys are
+/// the same; an optional distance is None in both (the batch: an object array with None entries).
+fn info_dict<'py>(py: Python<'py>, rows: &[Row<'_>], batch: bool) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    d.set_item("step", info.step)?;
-    d.set_item("tip_mm", PyArray1::from_slice(py, &info.tip_mm))?;
-    d.set_item("tip_dir", PyArray1::from_slice(py, &info.tip_dir))?;
-    d.set_item("bend_dir", PyArray1::from_slice(py, &info.bend_dir))?;
-    d.set_item("progress_mm", info.progress_mm)?;
-    d.set_item("progress_delta_mm", info.progress_delta_mm)?;
-    d.set_item("deviation_mm", info.deviation_mm)?;
-    d.set_item("curvature_per_mm", info.curvature_per_mm)?;
-    d.set_item("contact", info.contact)?;
-    d.set_item("tip_contact", info.tip_contact)?;
-    d.set_item("contact_steps", info.contact_steps)?;
-    d.set_item("max_contact_force_n", info.max_contact_force_n)?;
-    d.set_item("total_contact_force_n", info.total_contact_force_n)?;
-    d.set_item("inserted_mm", info.inserted_mm)?;
-    d.set_item("inserted_delta_mm", info.inserted_delta_mm)?;
-    d.set_item("rotate_delta_rad", info.rotate_delta_rad)?;
-    d.set_item("on_target_path", info.on_target_path)?;
-    d.set_item("wrong_branch", info.wrong_branch)?;
-    d.set_item("tip_branch", info.tip_branch)?;
-    d.set_item("next_bifurcation_mm", info.next_bifurcation_mm)?;
-    d.set_item("since_bifurcation_mm", info.since_bifurcation_mm)?;
-    d.set_item("remaining_mm", info.remaining_mm)?;
-    d.set_item("target_distance_mm", info.target_distance_mm)?;
-    d.set_item("end", END_REASONS[end_code(info.end) as usize])?;
-    d.set_item("success", info.end == EndReason::Success)?;
-    d.set_item("target", target)?;
-    let (phi, xi, shaping, terminal) = match reward {
-        Some(r) => (r.phi.0, r.xi, r.shaping, r.terminal),
-        None => ([[0.0; 2]; 2], 0.0, 0.0, 0.0),
-    };
-    let phi = Array2::from_shape_vec((2, 2), phi.iter().flatten().copied().collect())
-        .map_err(|e| BridgeError::Panic(e.to_string()))?;
-    d.set_item("phi", phi.into_pyarray(py))?;
-    d.set_item("xi", xi)?;
-    d.set_item("shaping", shaping)?;
-    d.set_item("terminal_reward", terminal)?;
-    d.set_item("probs", PyArray1::from_slice(py, &probs))?;
-    d.set_item("oracle", oracle)?;
-    d.set_item("rule", rule)?;
+    let n = rows.len();
+    macro_rules! col {
+        ($name:expr, $f:expr) => {
+            if batch {
+                d.set_item(
+                    $name,
+                    rows.iter().map($f).collect::<Vec<_>>().into_pyarray(py),
+                )?;
+            } else if let Some(r) = rows.first() {
+                d.set_item($name, ($f)(r))?;
+            }
+        };
+    }
+    macro_rules! vec3 {
+        ($name:expr, $f:expr) => {
+            if batch {
+                let v: Vec<f64> = rows.iter().flat_map($f).collect();
+                d.set_item($name, arr2(n, 3, v)?.into_pyarray(py))?;
+            } else if let Some(r) = rows.first() {
+                d.set_item($name, PyArray1::from_slice(py, &($f)(r)))?;
+            }
+        };
+    }
+    macro_rules! opt {
+        ($name:expr, $f:expr) => {
+            if batch {
+                let l = PyList::new(py, rows.iter().map($f))?;
+                let np = py.import("numpy")?;
+                let kw = PyDict::new(py);
+                kw.set_item("dtype", py.import("builtins")?.getattr("object")?)?;
+                d.set_item($name, np.call_method("array", (l,), Some(&kw))?)?;
+            } else if let Some(r) = rows.first() {
+                d.set_item($name, ($f)(r))?;
+            }
+        };
+    }
+    col!("step", |r: &Row<'_>| r.info.step);
+    vec3!("tip_mm", |r: &Row<'_>| r.info.tip_mm);
+    vec3!("tip_dir", |r: &Row<'_>| r.info.tip_dir);
+    vec3!("bend_dir", |r: &Row<'_>| r.info.bend_dir);
+    col!("progress_mm", |r: &Row<'_>| r.info.progress_mm);
+    col!("progress_delta_mm", |r: &Row<'_>| r.info.progress_delta_mm);
+    col!("deviation_mm", |r: &Row<'_>| r.info.deviation_mm);
+    col!("curvature_per_mm", |r: &Row<'_>| r.info.curvature_per_mm);
+    col!("contact", |r: &Row<'_>| r.info.contact);
+    col!("tip_contact", |r: &Row<'_>| r.info.tip_contact);
+    col!("contact_steps", |r: &Row<'_>| r.info.contact_steps);
+    col!("max_contact_force_n", |r: &Row<'_>| r
+        .info
+        .max_contact_force_n);
+    col!("total_contact_force_n", |r: &Row<'_>| r
+        .info
+        .total_contact_force_n);
+    col!("inserted_mm", |r: &Row<'_>| r.info.inserted_mm);
+    col!("inserted_delta_mm", |r: &Row<'_>| r.info.inserted_delta_mm);
+    col!("rotate_delta_rad", |r: &Row<'_>| r.info.rotate_delta_rad);
+    col!("on_target_path", |r: &Row<'_>| r.info.on_target_path);
+    col!("wrong_branch", |r: &Row<'_>| r.info.wrong_branch);
+    col!("tip_branch", |r: &Row<'_>| r.info.tip_branch as u32);
+    opt!("next_bifurcation_mm", |r: &Row<'_>| r
+        .info
+        .next_bifurcation_mm);
+    opt!("since_bifurcation_mm", |r: &Row<'_>| r
+        .info
+        .since_bifurcation_mm);
+    col!("remaining_mm", |r: &Row<'_>| r.info.remaining_mm);
+    col!("target_distance_mm", |r: &Row<'_>| r
+        .info
+        .target_distance_mm);
+    if batch {
+        col!("end", |r: &Row<'_>| end_code(r.info.end));
+    } else if let Some(r) = rows.first() {
+        d.set_item("end", end_name(r.info.end))?;
+    }
+    col!("success", |r: &Row<'_>| r.info.end == EndReason::Success);
+    col!("diverged", |r: &Row<'_>| r.diverged());
+    col!("target", |r: &Row<'_>| r.target);
+    col!("xi", |r: &Row<'_>| r.xi());
+    col!("shaping", |r: &Row<'_>| r.shaping());
+    col!("terminal_reward", |r: &Row<'_>| r.terminal());
+    col!("oracle", |r: &Row<'_>| r.oracle);
+    col!("rule", |r: &Row<'_>| r.rule);
+    if batch {
+        col!("reset", |r: &Row<'_>| r.reset());
+        let phi: Vec<f64> = rows
+            .iter()
+            .flat_map(|r| r.phi().into_iter().flatten())
+            .collect();
+        d.set_item("phi", arr3(n, 2, 2, phi)?.into_pyarray(py))?;
+        let probs: Vec<f64> = rows.iter().flat_map(|r| r.probs()).collect();
+        d.set_item("probs", arr2(n, 4, probs)?.into_pyarray(py))?;
+    } else if let Some(r) = rows.first() {
+        let phi: Vec<f64> = r.phi().into_iter().flatten().collect();
+        d.set_item("phi", arr2(2, 2, phi)?.into_pyarray(py))?;
+        d.set_item("probs", PyArray1::from_slice(py, &r.probs()))?;
+    }
     Ok(d)
 }
 
@@ -166,40 +289,91 @@ struct Common {
     ctx: Context,
     reward: RewardConfig,
     render: RenderConfig,
+    sim: SimConfig,
 }
 
 fn common(
     context: &str,
+    sim_config: Option<PyRef<'_, PySimConfig>>,
     reward_config: Option<PyRef<'_, PyRewardConfig>>,
     render_config: Option<PyRef<'_, PyRenderConfig>>,
-) -> PyResult<Common> {
+) -> BResult<Common> {
     Ok(Common {
         ctx: parse_context(context)?,
         reward: reward_config.map(|r| r.inner.clone()).unwrap_or_default(),
         render: render_config.map(|r| r.inner.clone()).unwrap_or_default(),
+        sim: sim_config.map(|s| s.inner.clone()).unwrap_or_default(),
     })
 }
 
-fn probs_row(p: &[f64]) -> BResult<[f64; 4]> {
-    <[f64; 4]>::try_from(p)
-        .map_err(|_| BridgeError::Input(format!("probabilities need 4 entries, got {}", p.len())))
-}
-
-fn action_of(a: &[f64]) -> BResult<[f64; 2]> {
-    let a = <[f64; 2]>::try_from(a)
-        .map_err(|_| BridgeError::Input(format!("an action has 2 entries, got {}", a.len())))?;
+fn action_of(a: &[f64], row: Option<usize>) -> BResult<[f64; 2]> {
+    let a = <[f64; 2]>::try_from(a).map_err(|_| shape_err("action", "[2]".into(), &[a.len()]))?;
     if !a.iter().all(|v| v.is_finite()) {
-        return Err(BridgeError::Input(format!("action {a:?} is not finite")));
+        let at = row.map_or(String::new(), |r| format!(" (row {r})"));
+        return Err(BridgeError::Input(format!(
+            "action {a:?}{at} is not finite"
+        )));
     }
     Ok(a)
+}
+
+fn image_of<'py>(
+    py: Python<'py>,
+    pix: &[u8],
+    mask: &[u8],
+    tip: [f64; 2],
+    side: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    let w = pix.len().checked_div(side).unwrap_or(0);
+    d.set_item("pixels", arr2(side, w, pix.to_vec())?.into_pyarray(py))?;
+    d.set_item("mask", arr2(side, w, mask.to_vec())?.into_pyarray(py))?;
+    d.set_item("tip_px", (tip[0], tip[1]))?;
+    Ok(d)
+}
+
+/// The classifier's o_t of `envs` into flat buffers (rendered across cores).
+type ClassifierBufs = (Vec<u8>, Vec<f32>, Vec<f32>, Vec<f32>);
+fn classifier_bufs(envs: &mut [EpisodeEnv], cfg: &RenderConfig) -> BResult<ClassifierBufs> {
+    let n = envs.len();
+    let s = cfg.crop_size_px;
+    let mut img = vec![0u8; n * s * s];
+    let mut pose = vec![0f32; n * POSE_DIM];
+    let mut goal = vec![0f32; n * GOAL_DIM];
+    let mut geo = vec![0f32; n * GEO_DIM];
+    img.par_chunks_mut(s * s)
+        .zip(pose.par_chunks_mut(POSE_DIM))
+        .zip(goal.par_chunks_mut(GOAL_DIM))
+        .zip(geo.par_chunks_mut(GEO_DIM))
+        .zip(envs.par_iter_mut())
+        .try_for_each(|((((im, p), g), ge), e)| -> BResult<()> {
+            e.crop_into(cfg, im)?;
+            let o = e.env().observation()?;
+            p.copy_from_slice(&o.s_pose);
+            g.copy_from_slice(&o.g_goal);
+            ge.copy_from_slice(&o.s_geo);
+            Ok(())
+        })?;
+    Ok((img, pose, goal, geo))
 }
 
 /// One guidewire navigation environment with the context reward.
 #[pyclass(module = "vlpr_bridge._native", name = "Env")]
 pub struct PyEnv {
-    env: Env,
-    slot: Slot,
+    ep: EpisodeEnv,
     c: Common,
+}
+
+impl PyEnv {
+    fn row<'a>(&'a self, info: &'a StepInfo, step: Option<&'a EpisodeStep>) -> Row<'a> {
+        Row {
+            info,
+            step,
+            oracle: step.map_or(self.ep.oracle_label(), |s| s.oracle).index(),
+            rule: step.map_or(self.ep.rule_label(), |s| s.rule).index(),
+            target: self.ep.target(),
+        }
+    }
 }
 
 #[pymethods]
@@ -216,14 +390,9 @@ impl PyEnv {
         render_config: Option<PyRef<'_, PyRenderConfig>>,
     ) -> PyResult<Self> {
         let sc = scenario(anatomy, kinds, target)?;
-        let c = common(context, reward_config, render_config)?;
-        let cfg: SimConfig = sim_config.map(|s| s.inner.clone()).unwrap_or_default();
-        let env = Env::new(cfg, sc).map_err(BridgeError::from)?;
-        Ok(Self {
-            env,
-            slot: Slot::new(c.ctx, &c.reward),
-            c,
-        })
+        let c = common(context, sim_config, reward_config, render_config)?;
+        let ep = guard(|| Ok(EpisodeEnv::new(c.sim.clone(), sc, c.ctx, &c.reward, 0)?))?;
+        Ok(Self { ep, c })
     }
 
     /// Starts an episode; returns (obs float32 [OBS_DIM], info).
@@ -232,24 +401,13 @@ impl PyEnv {
         py: Python<'py>,
         seed: u64,
     ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyDict>)> {
-        let (env, slot) = (&mut self.env, &mut self.slot);
+        let ep = &mut self.ep;
         let (obs, info) = detached(py, move || {
-            env.reset(seed)?;
-            let mut obs = vec![0f32; OBS_DIM];
-            slot.on_reset(env, &mut obs)?;
-            Ok((obs, env.info()?.clone()))
+            let obs = ep.reset_seed(seed)?;
+            Ok((obs, ep.env().info()?.clone()))
         })?;
-        let target = self.env.world().map_or(0, |w| w.target());
-        let d = info_dict(
-            py,
-            &info,
-            None,
-            [0.0; 4],
-            self.slot.oracle_label().index(),
-            self.slot.rule_label().index(),
-            target,
-        )?;
-        Ok((obs.into_pyarray(py), d))
+        let d = info_dict(py, &[self.row(&info, None)], false)?;
+        Ok((PyArray1::from_slice(py, &obs), d))
     }
 
     /// Applies an action a ∈ [-1, 1]²; `probs` is p(g | o_t) for context `external`.
@@ -268,107 +426,92 @@ impl PyEnv {
         bool,
         Bound<'py, PyDict>,
     )> {
-        let a = action_of(
-            action
-                .as_slice()
-                .map_err(|e| BridgeError::Input(e.to_string()))?,
-        )?;
+        let a = action.as_array();
+        let a = action_of(&a.iter().copied().collect::<Vec<_>>(), None)?;
         let p = match &probs {
-            Some(p) => Some(probs_row(
-                p.as_slice()
-                    .map_err(|e| BridgeError::Input(e.to_string()))?,
-            )?),
+            Some(p) => {
+                let v: Vec<f64> = p.as_array().iter().copied().collect();
+                Some(
+                    <[f64; 4]>::try_from(v.as_slice())
+                        .map_err(|_| shape_err("probs", "[4]".into(), &[v.len()]))?,
+                )
+            }
             None => None,
         };
-        let (env, slot, c) = (&mut self.env, &mut self.slot, &self.c);
-        let out: StepOut = detached(py, move || slot.step(env, a, p, &c.reward, None))?;
-        let target = self.env.world().map_or(0, |w| w.target());
-        let d = info_dict(
-            py,
-            &out.info,
-            Some(&out.reward),
-            out.probs,
-            out.oracle.index(),
-            out.rule.index(),
-            target,
-        )?;
-        let terminated = out.info.end.is_terminal();
-        let truncated = out.info.end == EndReason::StepLimit;
+        let (ep, c) = (&mut self.ep, &self.c);
+        let out = detached(py, move || Ok(ep.step(a, p, &c.reward, false)?))?;
+        let d = info_dict(py, &[self.row(&out.info, Some(&out))], false)?;
         Ok((
-            out.obs.to_vec().into_pyarray(py),
+            PyArray1::from_slice(py, &out.obs),
             out.reward.total,
-            terminated,
-            truncated,
+            out.terminated(),
+            out.truncated(),
             d,
         ))
     }
 
     /// The scripted expert's action for the current state, float32 [2].
-    fn expert_action<'py>(&mut self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
-        let a = self.slot.expert_action(&self.env);
-        vec![a[0] as f32, a[1] as f32].into_pyarray(py)
+    fn expert_action<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let ep = &mut self.ep;
+        let a = detached(py, move || {
+            if ep.env().world().is_none() {
+                return Err(vlpr_reward::EpisodeError::NeedsReset.into());
+            }
+            Ok(ep.expert_action())
+        })?;
+        Ok(PyArray1::from_slice(py, &[a[0] as f32, a[1] as f32]))
     }
 
     /// Full fluoroscopy frame: dict(pixels uint8 [H, W], mask uint8 [H, W], tip_px (x, y)).
     fn render_frame<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let (env, slot, cfg) = (&self.env, &mut self.slot, &self.c.render);
-        let (pix, mask, tip, n) = detached(py, move || slot.frame(env, cfg))?;
-        let d = PyDict::new(py);
-        d.set_item(
-            "pixels",
-            Array2::from_shape_vec((n, n), pix)
-                .map_err(|e| BridgeError::Panic(e.to_string()))?
-                .into_pyarray(py),
-        )?;
-        d.set_item(
-            "mask",
-            Array2::from_shape_vec((n, n), mask)
-                .map_err(|e| BridgeError::Panic(e.to_string()))?
-                .into_pyarray(py),
-        )?;
-        d.set_item("tip_px", (tip[0], tip[1]))?;
-        Ok(d)
+        let (ep, cfg) = (&mut self.ep, &self.c.render);
+        let f = detached(py, move || Ok(ep.frame(cfg)?.clone()))?;
+        image_of(py, &f.pixels, &f.mask, f.tip_px, f.size_px)
     }
 
     /// The classifier's o_t: dict(image uint8 [S, S], s_pose [12], g_goal [4], s_geo [8]) float32.
     fn classifier_inputs<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let s = self.c.render.crop_size_px;
-        let (env, slot, cfg) = (&self.env, &mut self.slot, &self.c.render);
-        let (img, o) = detached(py, move || {
-            let mut img = vec![0u8; s * s];
-            slot.crop_into(env, cfg, &mut img)?;
-            Ok((img, env.observation()?))
-        })?;
+        let (ep, cfg) = (&mut self.ep, &self.c.render);
+        let (img, pose, goal, geo) =
+            detached(py, move || classifier_bufs(std::slice::from_mut(ep), cfg))?;
         let d = PyDict::new(py);
-        d.set_item(
-            "image",
-            Array2::from_shape_vec((s, s), img)
-                .map_err(|e| BridgeError::Panic(e.to_string()))?
-                .into_pyarray(py),
-        )?;
-        d.set_item("s_pose", PyArray1::from_slice(py, &o.s_pose))?;
-        d.set_item("g_goal", PyArray1::from_slice(py, &o.g_goal))?;
-        d.set_item("s_geo", PyArray1::from_slice(py, &o.s_geo))?;
+        d.set_item("image", arr2(s, s, img)?.into_pyarray(py))?;
+        d.set_item("s_pose", PyArray1::from_slice(py, &pose))?;
+        d.set_item("g_goal", PyArray1::from_slice(py, &goal))?;
+        d.set_item("s_geo", PyArray1::from_slice(py, &geo))?;
         Ok(d)
+    }
+
+    /// Makes the next step run into a fault: `diverge` (the solver reports a divergence) or `panic`.
+    /// For fault drills and tests; the episode then ends as `diverged`.
+    fn inject_fault(&mut self, fault: &str) -> PyResult<()> {
+        self.ep.inject_fault(parse_fault(fault)?);
+        Ok(())
+    }
+
+    /// Episodes of this env that ended by divergence.
+    #[getter]
+    fn diverged_episodes(&self) -> u64 {
+        self.ep.diverged_episodes()
     }
 
     /// Wire node positions from the tip, mm, float64 [K, 3].
     fn wire_nodes_mm<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray2<f64>>> {
         let w = self
-            .env
+            .ep
+            .env()
             .wire()
-            .ok_or_else(|| BridgeError::Input("env used before reset".into()))?;
+            .ok_or(BridgeError::Episode(vlpr_reward::EpisodeError::NeedsReset))?;
         let v: Vec<f64> = w.nodes_mm().iter().flat_map(|p| [p.x, p.y, p.z]).collect();
         let n = v.len() / 3;
-        Ok(Array2::from_shape_vec((n, 3), v)
-            .map_err(|e| BridgeError::Panic(e.to_string()))?
-            .into_pyarray(py))
+        Ok(arr2(n, 3, v)?.into_pyarray(py))
     }
 
     /// The anatomy of the running episode (None before reset).
     #[getter]
     fn anatomy(&self) -> Option<PyAnatomy> {
-        self.env.world().map(|w| PyAnatomy {
+        self.ep.env().world().map(|w| PyAnatomy {
             inner: w.anatomy.clone(),
         })
     }
@@ -376,7 +519,7 @@ impl PyEnv {
     /// Target index of the running episode (None before reset).
     #[getter]
     fn target(&self) -> Option<usize> {
-        self.env.world().map(|w| w.target())
+        self.ep.env().world().map(|w| w.target())
     }
 
     /// The context source name.
@@ -389,7 +532,7 @@ impl PyEnv {
     #[getter]
     fn sim_config(&self) -> PySimConfig {
         PySimConfig {
-            inner: self.env.config().clone(),
+            inner: self.ep.env().config().clone(),
         }
     }
 }
@@ -397,23 +540,36 @@ impl PyEnv {
 /// N environments stepped in one call across cores, with autoreset in the same step.
 #[pyclass(module = "vlpr_bridge._native", name = "BatchEnv")]
 pub struct PyBatchEnv {
-    batch: BatchEnv,
-    slots: Vec<Slot>,
-    episodes: Vec<u64>,
-    base_seed: u64,
-    autoreset: bool,
+    batch: ContextBatch,
     c: Common,
 }
 
-type BatchOut = (Vec<StepOut>, Vec<usize>);
-
 impl PyBatchEnv {
-    fn targets(&self) -> Vec<usize> {
-        self.batch
-            .envs()
+    fn rows<'a>(&'a self, infos: &'a [StepInfo], steps: Option<&'a [EpisodeStep]>) -> Vec<Row<'a>> {
+        infos
             .iter()
-            .map(|e| e.world().map_or(0, |w| w.target()))
+            .zip(self.batch.envs())
+            .enumerate()
+            .map(|(i, (info, e))| {
+                let st = steps.and_then(|s| s.get(i));
+                Row {
+                    info,
+                    step: st,
+                    oracle: st.map_or(e.oracle_label(), |s| s.oracle).index(),
+                    rule: st.map_or(e.rule_label(), |s| s.rule).index(),
+                    // for an env reset in this step: the target of the episode just ended is not
+                    // kept; the new one's is reported (as before)
+                    target: e.target(),
+                }
+            })
             .collect()
+    }
+
+    fn env_mut(&mut self, index: usize) -> BResult<&mut EpisodeEnv> {
+        let n = self.batch.len();
+        self.batch.envs_mut().get_mut(index).ok_or_else(|| {
+            BridgeError::Input(format!("env index {index} out of range for {n} envs"))
+        })
     }
 }
 
@@ -434,19 +590,18 @@ impl PyBatchEnv {
         autoreset: bool,
     ) -> PyResult<Self> {
         let sc = scenario(anatomy, kinds, target)?;
-        let c = common(context, reward_config, render_config)?;
-        let cfg: SimConfig = sim_config.map(|s| s.inner.clone()).unwrap_or_default();
-        let batch =
-            BatchEnv::new(cfg, sc, num_envs, Autoreset::Disabled).map_err(BridgeError::from)?;
-        let slots = (0..num_envs).map(|_| Slot::new(c.ctx, &c.reward)).collect();
-        Ok(Self {
-            batch,
-            slots,
-            episodes: vec![0; num_envs],
-            base_seed: 0,
-            autoreset,
-            c,
-        })
+        let c = common(context, sim_config, reward_config, render_config)?;
+        let batch = guard(|| {
+            Ok(ContextBatch::new(
+                c.sim.clone(),
+                sc,
+                num_envs,
+                c.ctx,
+                c.reward.clone(),
+                autoreset,
+            )?)
+        })?;
+        Ok(Self { batch, c })
     }
 
     /// Number of environments.
@@ -467,57 +622,25 @@ impl PyBatchEnv {
         seed: u64,
     ) -> PyResult<(Bound<'py, numpy::PyArray2<f32>>, Bound<'py, PyDict>)> {
         let n = self.batch.len();
-        let (batch, slots) = (&mut self.batch, &mut self.slots);
-        let obs = detached(py, move || {
-            batch.reset(seed)?;
-            let mut obs = vec![0f32; n * OBS_DIM];
-            obs.par_chunks_mut(OBS_DIM)
-                .zip(slots.par_iter_mut())
-                .zip(batch.envs().par_iter())
-                .try_for_each(|((o, s), e)| s.on_reset(e, o))?;
-            Ok(obs)
+        let batch = &mut self.batch;
+        let (obs, infos) = detached(py, move || {
+            let obs = batch.reset(seed)?;
+            let infos = batch
+                .envs()
+                .iter()
+                .map(|e| Ok(e.env().info()?.clone()))
+                .collect::<BResult<Vec<StepInfo>>>()?;
+            Ok((obs, infos))
         })?;
-        self.base_seed = seed;
-        self.episodes.iter_mut().for_each(|e| *e = 0);
-        let infos: BResult<Vec<StepInfo>> = self
-            .batch
-            .envs()
-            .iter()
-            .map(|e| Ok(e.info()?.clone()))
-            .collect();
-        let outs: Vec<StepOut> = infos?
-            .into_iter()
-            .zip(&self.slots)
-            .map(|(info, s)| StepOut {
-                info,
-                reward: StepReward {
-                    phi: vlpr_reward::Phi::default(),
-                    xi: 0.0,
-                    shaping: 0.0,
-                    terminal: 0.0,
-                    total: 0.0,
-                },
-                probs: [0.0; 4],
-                oracle: s.oracle_label(),
-                rule: s.rule_label(),
-                obs: [0.0; OBS_DIM],
-                final_obs: None,
-                reset: false,
-            })
-            .collect();
-        let d = batch_info(py, &outs, &self.targets())?;
-        Ok((
-            Array2::from_shape_vec((n, OBS_DIM), obs)
-                .map_err(|e| BridgeError::Panic(e.to_string()))?
-                .into_pyarray(py),
-            d,
-        ))
+        let d = info_dict(py, &self.rows(&infos, None), true)?;
+        Ok((arr2(n, OBS_DIM, obs)?.into_pyarray(py), d))
     }
 
     /// Steps every environment: `actions` [N, 2]; `probs` [N, 4] is p(g | o_t) for context
     /// `external`. Returns (obs [N, OBS_DIM] float32, reward [N] float64, terminated [N] bool,
     /// truncated [N] bool, info dict of arrays; `final_obs` [N, OBS_DIM] and `reset` [N] bool for
-    /// the environments that ended and were reset in this call).
+    /// the environments that ended and were reset in this call; `diverged` [N] bool where the
+    /// episode ended by divergence, counted in `diverged_episodes`).
     #[pyo3(signature = (actions, *, probs=None))]
     #[allow(clippy::type_complexity)]
     fn step<'py>(
@@ -535,82 +658,48 @@ impl PyBatchEnv {
         let n = self.batch.len();
         let a = actions.as_array();
         if a.shape() != [n, 2] {
-            return Err(BridgeError::Input(format!(
-                "actions must have shape [{n}, 2], got {:?}",
-                a.shape()
-            ))
-            .into());
+            return Err(shape_err("actions", format!("[{n}, 2]"), a.shape()).into());
         }
         let acts: Vec<[f64; 2]> = a
             .rows()
             .into_iter()
-            .map(|r| action_of(&[r[0], r[1]]))
+            .enumerate()
+            .map(|(i, r)| action_of(&r.iter().copied().collect::<Vec<_>>(), Some(i)))
             .collect::<BResult<_>>()?;
         let ps: Option<Vec<[f64; 4]>> = match &probs {
             None => None,
             Some(p) => {
                 let p = p.as_array();
                 if p.shape() != [n, 4] {
-                    return Err(BridgeError::Input(format!(
-                        "probs must have shape [{n}, 4], got {:?}",
-                        p.shape()
-                    ))
-                    .into());
+                    return Err(shape_err("probs", format!("[{n}, 4]"), p.shape()).into());
                 }
                 Some(
                     p.rows()
                         .into_iter()
-                        .map(|r| [r[0], r[1], r[2], r[3]])
+                        .map(|r| {
+                            let v: Vec<f64> = r.iter().copied().collect();
+                            <[f64; 4]>::try_from(v.as_slice()).unwrap_or([f64::NAN; 4])
+                        })
                         .collect(),
                 )
             }
         };
-        let (base, auto) = (self.base_seed, self.autoreset);
-        let (batch, slots, episodes, c) = (
-            &mut self.batch,
-            &mut self.slots,
-            &mut self.episodes,
-            &self.c,
-        );
-        let (outs, targets): BatchOut = detached(py, move || {
-            let outs = batch
-                .envs_mut()
-                .par_iter_mut()
-                .zip(slots.par_iter_mut())
-                .zip(episodes.par_iter_mut())
-                .enumerate()
-                .map(|(i, ((env, slot), ep))| {
-                    let seed = auto.then(|| episode_seed(base, i, *ep + 1));
-                    let out =
-                        slot.step(env, acts[i], ps.as_ref().map(|p| p[i]), &c.reward, seed)?;
-                    if out.reset {
-                        *ep += 1;
-                    }
-                    Ok(out)
-                })
-                .collect::<BResult<Vec<_>>>()?;
-            let targets = batch
-                .envs()
-                .iter()
-                .map(|e| e.world().map_or(0, |w| w.target()))
-                .collect();
-            Ok((outs, targets))
-        })?;
+        let batch = &mut self.batch;
+        let outs = detached(py, move || Ok(batch.step(&acts, ps.as_deref())?))?;
         let mut obs = Vec::with_capacity(n * OBS_DIM);
+        let mut fin = Vec::with_capacity(n * OBS_DIM);
         for o in &outs {
             obs.extend_from_slice(&o.obs);
+            fin.extend_from_slice(&o.final_obs.unwrap_or([0.0; OBS_DIM]));
         }
         let reward: Vec<f64> = outs.iter().map(|o| o.reward.total).collect();
-        let terminated: Vec<bool> = outs.iter().map(|o| o.info.end.is_terminal()).collect();
-        let truncated: Vec<bool> = outs
-            .iter()
-            .map(|o| o.info.end == EndReason::StepLimit)
-            .collect();
-        let d = batch_info(py, &outs, &targets)?;
+        let terminated: Vec<bool> = outs.iter().map(EpisodeStep::terminated).collect();
+        let truncated: Vec<bool> = outs.iter().map(EpisodeStep::truncated).collect();
+        let infos: Vec<StepInfo> = outs.iter().map(|o| o.info.clone()).collect();
+        let d = info_dict(py, &self.rows(&infos, Some(&outs)), true)?;
+        d.set_item("final_obs", arr2(n, OBS_DIM, fin)?.into_pyarray(py))?;
         Ok((
-            Array2::from_shape_vec((n, OBS_DIM), obs)
-                .map_err(|e| BridgeError::Panic(e.to_string()))?
-                .into_pyarray(py),
+            arr2(n, OBS_DIM, obs)?.into_pyarray(py),
             reward.into_pyarray(py),
             terminated.into_pyarray(py),
             truncated.into_pyarray(py),
@@ -623,19 +712,20 @@ impl PyBatchEnv {
         &mut self,
         py: Python<'py>,
     ) -> PyResult<Bound<'py, numpy::PyArray2<f32>>> {
-        let (batch, slots) = (&self.batch, &mut self.slots);
+        let n = self.batch.len();
+        let batch = &mut self.batch;
         let v: Vec<f32> = detached(py, move || {
+            if batch.envs().iter().any(|e| e.env().world().is_none()) {
+                return Err(vlpr_reward::EpisodeError::NeedsReset.into());
+            }
             Ok(batch
-                .envs()
-                .par_iter()
-                .zip(slots.par_iter_mut())
-                .flat_map_iter(|(e, s)| s.expert_action(e).map(|x| x as f32))
+                .expert_actions()
+                .into_iter()
+                .flatten()
+                .map(|x| x as f32)
                 .collect())
         })?;
-        let n = v.len() / 2;
-        Ok(Array2::from_shape_vec((n, 2), v)
-            .map_err(|e| BridgeError::Panic(e.to_string()))?
-            .into_pyarray(py))
+        Ok(arr2(n, 2, v)?.into_pyarray(py))
     }
 
     /// The classifier's o_t for every env: dict(image uint8 [N, S, S], s_pose [N, 12], g_goal [N, 4],
@@ -643,84 +733,35 @@ impl PyBatchEnv {
     fn classifier_inputs<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let n = self.batch.len();
         let s = self.c.render.crop_size_px;
-        let (batch, slots, cfg) = (&self.batch, &mut self.slots, &self.c.render);
-        let (img, pose, goal, geo) = detached(py, move || {
-            let mut img = vec![0u8; n * s * s];
-            let mut pose = vec![0f32; n * POSE_DIM];
-            let mut goal = vec![0f32; n * GOAL_DIM];
-            let mut geo = vec![0f32; n * GEO_DIM];
-            img.par_chunks_mut(s * s)
-                .zip(pose.par_chunks_mut(POSE_DIM))
-                .zip(goal.par_chunks_mut(GOAL_DIM))
-                .zip(geo.par_chunks_mut(GEO_DIM))
-                .zip(batch.envs().par_iter().zip(slots.par_iter_mut()))
-                .try_for_each(|((((im, p), g), ge), (e, sl))| -> BResult<()> {
-                    sl.crop_into(e, cfg, im)?;
-                    let o = e.observation()?;
-                    p.copy_from_slice(&o.s_pose);
-                    g.copy_from_slice(&o.g_goal);
-                    ge.copy_from_slice(&o.s_geo);
-                    Ok(())
-                })?;
-            Ok((img, pose, goal, geo))
-        })?;
+        let (batch, cfg) = (&mut self.batch, &self.c.render);
+        let (img, pose, goal, geo) = detached(py, move || classifier_bufs(batch.envs_mut(), cfg))?;
         let d = PyDict::new(py);
-        let err = |e: numpy::ndarray::ShapeError| BridgeError::Panic(e.to_string());
-        d.set_item(
-            "image",
-            Array3::from_shape_vec((n, s, s), img)
-                .map_err(err)?
-                .into_pyarray(py),
-        )?;
-        d.set_item(
-            "s_pose",
-            Array2::from_shape_vec((n, POSE_DIM), pose)
-                .map_err(err)?
-                .into_pyarray(py),
-        )?;
-        d.set_item(
-            "g_goal",
-            Array2::from_shape_vec((n, GOAL_DIM), goal)
-                .map_err(err)?
-                .into_pyarray(py),
-        )?;
-        d.set_item(
-            "s_geo",
-            Array2::from_shape_vec((n, GEO_DIM), geo)
-                .map_err(err)?
-                .into_pyarray(py),
-        )?;
+        d.set_item("image", arr3(n, s, s, img)?.into_pyarray(py))?;
+        d.set_item("s_pose", arr2(n, POSE_DIM, pose)?.into_pyarray(py))?;
+        d.set_item("g_goal", arr2(n, GOAL_DIM, goal)?.into_pyarray(py))?;
+        d.set_item("s_geo", arr2(n, GEO_DIM, geo)?.into_pyarray(py))?;
         Ok(d)
     }
 
     /// The full frame of env `index`: dict(pixels, mask, tip_px).
     fn render_frame<'py>(&mut self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
-        let env = self
-            .batch
-            .envs()
-            .get(index)
-            .ok_or_else(|| BridgeError::Input(format!("env index {index} out of range")))?;
-        let slot = self
-            .slots
-            .get_mut(index)
-            .ok_or_else(|| BridgeError::Input(format!("env index {index} out of range")))?;
-        let cfg = &self.c.render;
-        let (pix, mask, tip, n) = detached(py, move || slot.frame(env, cfg))?;
-        let d = PyDict::new(py);
-        d.set_item(
-            "pixels",
-            Array2::from_shape_vec((n, n), pix)
-                .map_err(|e| BridgeError::Panic(e.to_string()))?
-                .into_pyarray(py),
-        )?;
-        d.set_item(
-            "mask",
-            Array2::from_shape_vec((n, n), mask)
-                .map_err(|e| BridgeError::Panic(e.to_string()))?
-                .into_pyarray(py),
-        )?;
-        d.set_item("tip_px", (tip[0], tip[1]))?;
-        Ok(d)
+        let cfg = self.c.render.clone();
+        let ep = self.env_mut(index)?;
+        let f = detached(py, move || Ok(ep.frame(&cfg)?.clone()))?;
+        image_of(py, &f.pixels, &f.mask, f.tip_px, f.size_px)
+    }
+
+    /// Makes the next step of env `index` run into a fault (`diverge` or `panic`); see `Env.inject_fault`.
+    fn inject_fault(&mut self, index: usize, fault: &str) -> PyResult<()> {
+        let f = parse_fault(fault)?;
+        self.env_mut(index)?.inject_fault(f);
+        Ok(())
+    }
+
+    /// Episodes that ended by divergence, over all envs.
+    #[getter]
+    fn diverged_episodes(&self) -> u64 {
+        self.batch.diverged_episodes()
     }
 
     /// The context source name.
@@ -733,106 +774,9 @@ impl PyBatchEnv {
     #[getter]
     fn sim_config(&self) -> PySimConfig {
         PySimConfig {
-            inner: self
-                .batch
-                .envs()
-                .first()
-                .map(|e| e.config().clone())
-                .unwrap_or_default(),
+            inner: self.c.sim.clone(),
         }
     }
-}
-
-fn batch_info<'py>(
-    py: Python<'py>,
-    outs: &[StepOut],
-    targets: &[usize],
-) -> PyResult<Bound<'py, PyDict>> {
-    let n = outs.len();
-    let d = PyDict::new(py);
-    macro_rules! col {
-        ($name:expr, $f:expr) => {
-            d.set_item(
-                $name,
-                outs.iter().map($f).collect::<Vec<_>>().into_pyarray(py),
-            )?;
-        };
-    }
-    macro_rules! col3 {
-        ($name:expr, $f:expr) => {
-            let v: Vec<f64> = outs.iter().flat_map($f).collect();
-            d.set_item(
-                $name,
-                Array2::from_shape_vec((n, 3), v)
-                    .map_err(|e| BridgeError::Panic(e.to_string()))?
-                    .into_pyarray(py),
-            )?;
-        };
-    }
-    col!("step", |o| o.info.step);
-    col3!("tip_mm", |o| o.info.tip_mm);
-    col3!("tip_dir", |o| o.info.tip_dir);
-    col3!("bend_dir", |o| o.info.bend_dir);
-    col!("progress_mm", |o| o.info.progress_mm);
-    col!("progress_delta_mm", |o| o.info.progress_delta_mm);
-    col!("deviation_mm", |o| o.info.deviation_mm);
-    col!("curvature_per_mm", |o| o.info.curvature_per_mm);
-    col!("contact", |o| o.info.contact);
-    col!("tip_contact", |o| o.info.tip_contact);
-    col!("contact_steps", |o| o.info.contact_steps);
-    col!("max_contact_force_n", |o| o.info.max_contact_force_n);
-    col!("total_contact_force_n", |o| o.info.total_contact_force_n);
-    col!("inserted_mm", |o| o.info.inserted_mm);
-    col!("inserted_delta_mm", |o| o.info.inserted_delta_mm);
-    col!("rotate_delta_rad", |o| o.info.rotate_delta_rad);
-    col!("on_target_path", |o| o.info.on_target_path);
-    col!("wrong_branch", |o| o.info.wrong_branch);
-    col!("tip_branch", |o| o.info.tip_branch as u32);
-    col!("next_bifurcation_mm", |o| opt_or_none(
-        o.info.next_bifurcation_mm
-    ));
-    col!("since_bifurcation_mm", |o| opt_or_none(
-        o.info.since_bifurcation_mm
-    ));
-    col!("remaining_mm", |o| o.info.remaining_mm);
-    col!("target_distance_mm", |o| o.info.target_distance_mm);
-    col!("end", |o| end_code(o.info.end));
-    col!("success", |o| o.info.end == EndReason::Success);
-    col!("xi", |o| o.reward.xi);
-    col!("shaping", |o| o.reward.shaping);
-    col!("terminal_reward", |o| o.reward.terminal);
-    col!("oracle", |o| o.oracle.index() as u8);
-    col!("rule", |o| o.rule.index() as u8);
-    col!("reset", |o| o.reset);
-    d.set_item("target", targets.to_vec().into_pyarray(py))?;
-    let phi: Vec<f64> = outs
-        .iter()
-        .flat_map(|o| o.reward.phi.0.into_iter().flatten())
-        .collect();
-    d.set_item(
-        "phi",
-        Array3::from_shape_vec((n, 2, 2), phi)
-            .map_err(|e| BridgeError::Panic(e.to_string()))?
-            .into_pyarray(py),
-    )?;
-    let probs: Vec<f64> = outs.iter().flat_map(|o| o.probs).collect();
-    d.set_item(
-        "probs",
-        Array2::from_shape_vec((n, 4), probs)
-            .map_err(|e| BridgeError::Panic(e.to_string()))?
-            .into_pyarray(py),
-    )?;
-    let fin: Vec<f32> = outs
-        .iter()
-        .flat_map(|o| o.final_obs.unwrap_or([0.0; OBS_DIM]))
-        .collect();
-    d.set_item(
-        "final_obs",
-        Array2::from_shape_vec((n, OBS_DIM), fin)
-            .map_err(|e| BridgeError::Panic(e.to_string()))?
-            .into_pyarray(py),
-    )?;
-    Ok(d)
 }
 
 /// A fluoroscopy renderer of one anatomy, for wires given by the caller.
@@ -955,8 +899,10 @@ fn image_dict<'py>(
     Ok(d)
 }
 
-/// Steps a `vlpr_sim::BatchEnv` (autoreset in the same step, random actions from a fixed seed)
-/// `steps` times with the GIL released and no Python in the loop; returns env steps per second.
+/// Steps a `vlpr_reward::ContextBatch` (the vector env's own code path: static context, autoreset
+/// in the same step, random actions from a fixed seed) `steps` times with the GIL released and no
+/// Python in the loop; returns env steps per second. `bench` compares it with the same batch driven
+/// from Python, so the difference is the Python side alone.
 #[pyfunction]
 #[pyo3(signature = (num_envs, steps, *, anatomy="coronary", seed=0))]
 pub fn bench_raw(
@@ -972,7 +918,14 @@ pub fn bench_raw(
             vlpr_sim::anatomy::generate(kind, None),
             TargetChoice::Random,
         );
-        let mut b = BatchEnv::new(SimConfig::default(), sc, num_envs, Autoreset::SameStep)?;
+        let mut b = ContextBatch::new(
+            SimConfig::default(),
+            sc,
+            num_envs,
+            Context::Static,
+            RewardConfig::default(),
+            true,
+        )?;
         b.reset(seed)?;
         let mut rng = vlpr_sim::rng::SplitMix64::new(seed);
         let t0 = std::time::Instant::now();
@@ -980,7 +933,7 @@ pub fn bench_raw(
             let acts: Vec<[f64; 2]> = (0..num_envs)
                 .map(|_| [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)])
                 .collect();
-            b.step(&acts)?;
+            b.step(&acts, None)?;
         }
         Ok((steps * num_envs) as f64 / t0.elapsed().as_secs_f64().max(1e-9))
     })

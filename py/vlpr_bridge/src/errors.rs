@@ -2,13 +2,17 @@
 //!
 //! `VlprError` is the base; callers branch on `InvalidConfig` (a config file or value),
 //! `InvalidAnatomy` (an anatomy that fails validation or cannot be loaded), `InvalidInput` (a bad
-//! argument: a non-finite action, probabilities that are not a distribution, a wrong shape) and
-//! `SimulationError` (the solver diverged, an internal error). A Rust panic inside a call is caught
-//! and raised as `SimulationError`, never as `PanicException`.
+//! argument: a non-finite action, probabilities that are not a distribution, a wrong shape),
+//! `StateError` (stepped before reset, or after the episode ended) and `SimulationError` (the
+//! solver diverged, an internal error). Every exception carries the attributes `field` (the config
+//! field or argument), `row` (the batch row) and `env_index` (the env of a batch), each None where
+//! it does not apply. A Rust panic inside a call is caught and raised as `SimulationError`, never
+//! as `PanicException`: every `#[pymethods]` entry point runs its Rust work in [`guard`] or
+//! [`detached`].
 
 use pyo3::exceptions::PyException;
 use pyo3::prelude::*;
-use vlpr_reward::RewardError;
+use vlpr_reward::{EpisodeError, RewardError};
 use vlpr_sim::SimError;
 use vlpr_sim::anatomy::AnatomyError;
 use vlpr_sim::render::RenderError;
@@ -39,6 +43,12 @@ pyo3::create_exception!(
 );
 pyo3::create_exception!(
     vlpr_bridge,
+    StateError,
+    VlprError,
+    "An operation is not valid in the env's state (stepped before reset or after its episode ended)."
+);
+pyo3::create_exception!(
+    vlpr_bridge,
     SimulationError,
     VlprError,
     "The simulation failed (diverged, internal error)."
@@ -55,8 +65,19 @@ pub enum BridgeError {
     Render(RenderError),
     /// From vlpr-reward.
     Reward(RewardError),
+    /// From the episode runner of vlpr-reward (with the env index for a batch).
+    Episode(EpisodeError),
     /// A bad argument detected in the bridge.
     Input(String),
+    /// An array of the wrong shape: its name, the expected and the given shape.
+    Shape {
+        /// Argument name.
+        array: &'static str,
+        /// Expected shape, as text (`[8, 2]`).
+        expected: String,
+        /// Given shape.
+        got: Vec<usize>,
+    },
     /// A bad configuration detected in the bridge.
     Config(String),
     /// A caught panic.
@@ -83,44 +104,168 @@ impl From<RewardError> for BridgeError {
         Self::Reward(e)
     }
 }
+impl From<EpisodeError> for BridgeError {
+    fn from(e: EpisodeError) -> Self {
+        Self::Episode(e)
+    }
+}
+
+/// Exception class, message and the structured attributes (`field`, `row`, `env_index`).
+struct Mapped {
+    class: fn(String) -> PyErr,
+    message: String,
+    field: Option<String>,
+    row: Option<usize>,
+    env_index: Option<usize>,
+}
+
+fn mapped(class: fn(String) -> PyErr, message: String) -> Mapped {
+    Mapped {
+        class,
+        message,
+        field: None,
+        row: None,
+        env_index: None,
+    }
+}
+
+fn invalid_config(m: String) -> PyErr {
+    InvalidConfig::new_err(m)
+}
+fn invalid_anatomy(m: String) -> PyErr {
+    InvalidAnatomy::new_err(m)
+}
+fn invalid_input(m: String) -> PyErr {
+    InvalidInput::new_err(m)
+}
+fn simulation_error(m: String) -> PyErr {
+    SimulationError::new_err(m)
+}
+fn state_error(m: String) -> PyErr {
+    StateError::new_err(m)
+}
+
+fn map_sim(e: &SimError) -> Mapped {
+    let class = match e {
+        SimError::InvalidConfig(m) if m.contains("before reset") => state_error,
+        SimError::InvalidConfig(_) | SimError::ConfigParse { .. } | SimError::Io { .. } => {
+            invalid_config
+        }
+        SimError::Anatomy(_) => invalid_anatomy,
+        SimError::InvalidAction(m) if m.contains("after the episode ended") => state_error,
+        SimError::InvalidAction(_) => invalid_input,
+        SimError::Diverged(_) | SimError::Render(_) => simulation_error,
+    };
+    mapped(class, e.to_string())
+}
+
+fn map_render(e: &RenderError) -> Mapped {
+    match e {
+        RenderError::InvalidConfig { field, .. } => Mapped {
+            field: Some((*field).to_owned()),
+            ..mapped(invalid_config, e.to_string())
+        },
+        RenderError::InvalidAnatomy(_) => mapped(invalid_anatomy, e.to_string()),
+        _ => mapped(simulation_error, e.to_string()),
+    }
+}
+
+fn map_reward(e: &RewardError) -> Mapped {
+    let m = e.to_string();
+    match e {
+        RewardError::UnknownKey { key, .. } => Mapped {
+            field: Some(key.clone()),
+            ..mapped(invalid_config, m)
+        },
+        RewardError::Parse { .. } | RewardError::Io { .. } => mapped(invalid_config, m),
+        RewardError::NegativeLambda { field, .. } | RewardError::Negative { field, .. } => Mapped {
+            field: Some(field.clone()),
+            ..mapped(invalid_config, m)
+        },
+        RewardError::NonFinite { field, .. } | RewardError::OutOfRange { field, .. } => Mapped {
+            field: Some(field.clone()),
+            ..mapped(invalid_input, m)
+        },
+        RewardError::NotADistribution { row, .. } => Mapped {
+            row: Some(*row),
+            ..mapped(invalid_input, m)
+        },
+        RewardError::LengthMismatch { name, .. } => Mapped {
+            field: Some((*name).to_owned()),
+            ..mapped(invalid_input, m)
+        },
+        RewardError::UnknownPhase(_) => mapped(invalid_input, m),
+    }
+}
+
+fn map_episode(e: &EpisodeError) -> Mapped {
+    match e {
+        EpisodeError::Sim(s) => map_sim(s),
+        EpisodeError::Reward(r) => map_reward(r),
+        EpisodeError::Render(r) => map_render(r),
+        EpisodeError::MissingProbabilities => Mapped {
+            field: Some("probs".into()),
+            ..mapped(invalid_input, e.to_string())
+        },
+        EpisodeError::UnknownContext(_) => Mapped {
+            field: Some("context".into()),
+            ..mapped(invalid_config, e.to_string())
+        },
+        EpisodeError::NeedsReset => mapped(state_error, e.to_string()),
+        EpisodeError::Shape { what, .. } => Mapped {
+            field: Some((*what).to_owned()),
+            ..mapped(invalid_input, e.to_string())
+        },
+        EpisodeError::InEnv { env_index, source } => {
+            let inner = map_episode(source);
+            Mapped {
+                env_index: Some(*env_index),
+                message: format!("env {env_index}: {}", inner.message),
+                ..inner
+            }
+        }
+    }
+}
+
+fn map(e: BridgeError) -> Mapped {
+    match e {
+        BridgeError::Sim(e) => map_sim(&e),
+        BridgeError::Anatomy(e) => mapped(invalid_anatomy, e.to_string()),
+        BridgeError::Render(e) => map_render(&e),
+        BridgeError::Reward(e) => map_reward(&e),
+        BridgeError::Episode(e) => map_episode(&e),
+        BridgeError::Input(m) => mapped(invalid_input, m),
+        BridgeError::Shape {
+            array,
+            expected,
+            got,
+        } => Mapped {
+            field: Some(array.to_owned()),
+            ..mapped(
+                invalid_input,
+                format!("{array} must have shape {expected}, got {got:?}"),
+            )
+        },
+        BridgeError::Config(m) => mapped(invalid_config, m),
+        BridgeError::Panic(m) => mapped(
+            simulation_error,
+            format!("internal error (caught panic): {m}"),
+        ),
+    }
+}
 
 impl From<BridgeError> for PyErr {
     fn from(e: BridgeError) -> Self {
-        match e {
-            BridgeError::Sim(e) => match &e {
-                SimError::InvalidConfig(_) | SimError::ConfigParse { .. } | SimError::Io { .. } => {
-                    InvalidConfig::new_err(e.to_string())
-                }
-                SimError::Anatomy(_) => InvalidAnatomy::new_err(e.to_string()),
-                SimError::InvalidAction(_) => InvalidInput::new_err(e.to_string()),
-                SimError::Diverged(_) | SimError::Render(_) => {
-                    SimulationError::new_err(e.to_string())
-                }
-            },
-            BridgeError::Anatomy(e) => InvalidAnatomy::new_err(e.to_string()),
-            BridgeError::Render(e) => match &e {
-                RenderError::InvalidConfig { .. } => InvalidConfig::new_err(e.to_string()),
-                RenderError::InvalidAnatomy(_) => InvalidAnatomy::new_err(e.to_string()),
-                _ => SimulationError::new_err(e.to_string()),
-            },
-            BridgeError::Reward(e) => match &e {
-                RewardError::UnknownKey { .. }
-                | RewardError::Parse { .. }
-                | RewardError::Io { .. }
-                | RewardError::NegativeLambda { .. }
-                | RewardError::Negative { .. } => InvalidConfig::new_err(e.to_string()),
-                RewardError::NonFinite { .. }
-                | RewardError::OutOfRange { .. }
-                | RewardError::NotADistribution { .. }
-                | RewardError::LengthMismatch { .. }
-                | RewardError::UnknownPhase(_) => InvalidInput::new_err(e.to_string()),
-            },
-            BridgeError::Input(m) => InvalidInput::new_err(m),
-            BridgeError::Config(m) => InvalidConfig::new_err(m),
-            BridgeError::Panic(m) => {
-                SimulationError::new_err(format!("internal error (caught panic): {m}"))
-            }
-        }
+        let m = map(e);
+        let err = (m.class)(m.message);
+        Python::attach(|py| {
+            let v = err.value(py);
+            // Attribute assignment on a fresh exception instance cannot fail but for memory.
+            let _ = v.setattr("field", m.field);
+            let _ = v.setattr("row", m.row);
+            let _ = v.setattr("env_index", m.env_index);
+        });
+        err
     }
 }
 
@@ -155,5 +300,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("InvalidAnatomy", py.get_type::<InvalidAnatomy>())?;
     m.add("InvalidInput", py.get_type::<InvalidInput>())?;
     m.add("SimulationError", py.get_type::<SimulationError>())?;
+    m.add("StateError", py.get_type::<StateError>())?;
     Ok(())
 }

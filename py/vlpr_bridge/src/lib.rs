@@ -10,7 +10,6 @@ use pyo3::types::{PyDict, PyList};
 
 mod anatomy;
 mod config;
-mod core;
 mod env;
 mod errors;
 mod reward;
@@ -64,6 +63,8 @@ fn native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<env::PyBatchEnv>()?;
     m.add_class::<env::PyRenderer>()?;
     m.add_function(wrap_pyfunction!(anatomy::load_anatomy, m)?)?;
+    m.add_function(wrap_pyfunction!(anatomy::anatomy_draws, m)?)?;
+    m.add_function(wrap_pyfunction!(anatomy::episode_seeds, m)?)?;
     m.add_function(wrap_pyfunction!(env::bench_raw, m)?)?;
     reward::register(m)?;
     m.add("OBS_DIM", vlpr_sim::features::OBS_DIM)?;
@@ -79,6 +80,7 @@ fn native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     m.add("CLASSIFIER_NAMES", vlpr_sim::layout::CLASSIFIER.names())?;
     m.add("LAYOUTS", layouts(m.py())?)?;
+    m.add("DEFAULT_REWARD_TOML", vlpr_reward::DEFAULT_TOML)?;
     m.add(
         "PHASES",
         vlpr_reward::Phase::ALL

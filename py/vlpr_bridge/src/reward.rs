@@ -10,7 +10,7 @@ use vlpr_reward::{Phase, Phi, RewardConfig};
 use vlpr_sim::EndReason;
 
 use crate::config::PyRewardConfig;
-use crate::errors::{BridgeError, detached};
+use crate::errors::{BridgeError, detached, guard};
 
 fn cfg(c: Option<PyRef<'_, PyRewardConfig>>) -> RewardConfig {
     c.map(|c| c.inner.clone()).unwrap_or_default()
@@ -32,7 +32,8 @@ fn phase_of(p: &Bound<'_, PyAny>) -> PyResult<Phase> {
 #[pyfunction]
 #[pyo3(signature = (tau, e, kappa, *, config=None))]
 fn risk(tau: f64, e: f64, kappa: f64, config: Option<PyRef<'_, PyRewardConfig>>) -> PyResult<f64> {
-    Ok(vlpr_reward::risk(tau, e, kappa, &cfg(config).risk).map_err(BridgeError::from)?)
+    let c = cfg(config);
+    Ok(guard(|| Ok(vlpr_reward::risk(tau, e, kappa, &c.risk)?))?)
 }
 
 /// ξ of N states (float64 [N]).
@@ -72,7 +73,8 @@ fn weights<'py>(
     xi: f64,
     config: Option<PyRef<'py, PyRewardConfig>>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let w = vlpr_reward::weights(phase_of(phase)?, xi, &cfg(config)).map_err(BridgeError::from)?;
+    let (p, c) = (phase_of(phase)?, cfg(config));
+    let w = guard(|| Ok(vlpr_reward::weights(p, xi, &c)?))?;
     mat(py, &w)
 }
 
@@ -161,11 +163,13 @@ fn static_reward<'py>(
     config: Option<PyRef<'py, PyRewardConfig>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let c = cfg(config);
-    let out = mats(&phi)?
-        .iter()
-        .map(|m| vlpr_reward::static_reward(&Phi(*m), &c))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(BridgeError::from)?;
+    let ms = mats(&phi)?;
+    let out = guard(|| {
+        Ok(ms
+            .iter()
+            .map(|m| vlpr_reward::static_reward(&Phi(*m), &c))
+            .collect::<Result<Vec<_>, _>>()?)
+    })?;
     Ok(out.into_pyarray(py))
 }
 
@@ -179,9 +183,11 @@ fn terminal_reward(end: &str, config: Option<PyRef<'_, PyRewardConfig>>) -> PyRe
         "step_limit" => EndReason::StepLimit,
         "unsafe_force" => EndReason::UnsafeForce,
         "unsafe_penetration" => EndReason::UnsafePenetration,
+        "diverged" => EndReason::Diverged,
         _ => return Err(BridgeError::Input(format!("unknown end reason `{end}`")).into()),
     };
-    Ok(vlpr_reward::terminal_reward(e, &cfg(config)))
+    let c = cfg(config);
+    Ok(guard(|| Ok(vlpr_reward::terminal_reward(e, &c)))?)
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

@@ -69,6 +69,14 @@ pub trait WireModel: Send + Sync {
     fn contact_forces_n(&self) -> &[f64];
     /// Tube segment hosting each node (same order).
     fn hosts(&self) -> &[u32];
+    /// The tip node (`None` only for a wire that has no nodes, i.e. was never reset).
+    fn tip_mm(&self) -> Option<Vector3<f64>> {
+        self.nodes_mm().first().copied()
+    }
+    /// The tube segment hosting the tip (0 for a wire without nodes).
+    fn tip_host(&self) -> u32 {
+        self.hosts().first().copied().unwrap_or(0)
+    }
     /// Unit direction toward which the pre-shaped tip bends, perpendicular to the tip direction.
     fn bend_dir(&self) -> Vector3<f64>;
     /// Inserted length, mm.

@@ -1,8 +1,10 @@
 """``python -m vlpr_bridge.bench --envs 16 --steps 5000``: batch-env throughput.
 
-``raw_env_steps_per_s``: the Rust ``vlpr_sim::BatchEnv`` stepped in a Rust loop (no Python);
-``vector_env_steps_per_s``: the Gymnasium :class:`~vlpr_bridge.envs.VlprVectorEnv` (static context,
-random actions drawn in NumPy). ``--steps`` counts batch steps (each of ``--envs`` env steps).
+``raw_env_steps_per_s``: ``vlpr_reward::ContextBatch`` (static context, same-step autoreset) stepped
+in a Rust loop, no Python; ``vector_env_steps_per_s``: the Gymnasium
+:class:`~vlpr_bridge.envs.VlprVectorEnv` (static context, random actions drawn in NumPy), which steps
+the very same ``ContextBatch``: the difference is the Python side alone (argument conversion, the info
+dict, NumPy). ``--steps`` counts batch steps (each of ``--envs`` env steps).
 The last line printed is the JSON object; ``bridge_overhead`` = 1 − vector/raw.
 """
 

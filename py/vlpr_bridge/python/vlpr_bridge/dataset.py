@@ -33,6 +33,7 @@ import numpy as np
 
 from vlpr_bridge import _native
 from vlpr_bridge import layout as _layout
+from vlpr_bridge.atomic import atomic_path, atomic_write_text
 
 FORMAT = "vlpr-procedural-dataset"
 FORMAT_VERSION = 1
@@ -224,7 +225,8 @@ def write(out: str | Path, parts: list[dict[str, np.ndarray]], *, command: str, 
             return
         a = concat(buf)
         name = f"shard-{len(shards):05d}.npz"
-        np.savez_compressed(out / name, **a)
+        with atomic_path(out / name, suffix=".npz") as tmp:
+            np.savez_compressed(tmp, **a)
         shards.append({"file": name, "samples": int(a["oracle"].size),
                        "episodes": [int(a["episode"].min()), int(a["episode"].max())]})
         buf, nbuf = [], 0
@@ -242,8 +244,9 @@ def write(out: str | Path, parts: list[dict[str, np.ndarray]], *, command: str, 
         "fields": {k: {"dtype": d, "shape": list(s)} for k, (d, s) in FIELDS.items()},
         "shards": shards, "counts": allc, "command": command, **(extra or {}),
     }
-    (out / "index.json").write_text(json.dumps(index, indent=1) + "\n")
-    (out / "README.md").write_text(_card(index))
+    # the shards first, the index last: a reader never sees an index naming a missing shard
+    atomic_write_text(out / "README.md", _card(index))
+    atomic_write_text(out / "index.json", json.dumps(index, indent=1) + "\n")
     return out
 
 

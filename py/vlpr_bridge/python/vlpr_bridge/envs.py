@@ -167,7 +167,9 @@ class VlprVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     Autoreset happens in the same step (``AutoresetMode.SAME_STEP``): an env that ended returns the
     first observation of its next episode, its last one is in ``info["final_obs"][i]`` with
     ``info["_final_obs"][i]`` (= ``info["reset"][i]``) set; the other info arrays describe the step
-    just taken. Env i's k-th episode uses the seed ``episode_seed(seed, i, k)`` of vlpr-sim.
+    just taken. Env i's k-th episode uses the seed ``episode_seed(seed, i, k)`` of vlpr-sim. An env
+whose simulation diverges ends its episode as truncated (``info["diverged"][i]``, end ``diverged``),
+is counted in :attr:`diverged_episodes` and autoresets; the other envs are unaffected.
     """
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.SAME_STEP}
@@ -239,6 +241,11 @@ class VlprVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             info["model_phase"] = np.argmax(self._probs, axis=1).astype(np.int64)
         return obs, reward, terminated, truncated, info
 
+    @property
+    def diverged_episodes(self) -> int:
+        """Episodes that ended by a simulator divergence, over all envs."""
+        return int(self._batch.diverged_episodes)
+
     def expert_actions(self) -> np.ndarray:
         """The scripted expert's actions for the current states, [N, 2]."""
         return self._batch.expert_actions()
@@ -250,19 +257,24 @@ class VlprVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
 
 def make_env(env_id: str, **kwargs: Any) -> VlprEnv:
-    """The single env of a registered id, without Gymnasium's wrappers."""
-    return VlprEnv(_ANATOMY_OF[env_id], **_defaults(env_id, kwargs))
+    """The single env of a registered id, without Gymnasium's wrappers (an unknown id: ``InvalidConfig``)."""
+    kw = _defaults(env_id, kwargs)
+    return VlprEnv(_ANATOMY_OF[env_id], **kw)
 
 
 def make_vector_env(env_id: str, num_envs: int, **kwargs: Any) -> VlprVectorEnv:
-    """The Rust-backed vector env of a registered id."""
-    return VlprVectorEnv(num_envs, _ANATOMY_OF[env_id], **_defaults(env_id, kwargs))
+    """The Rust-backed vector env of a registered id (an unknown id: ``InvalidConfig``)."""
+    kw = _defaults(env_id, kwargs)
+    return VlprVectorEnv(num_envs, _ANATOMY_OF[env_id], **kw)
 
 
 def _defaults(env_id: str, kwargs: dict[str, Any]) -> dict[str, Any]:
     if env_id not in _ANATOMY_OF:
         raise _native.InvalidConfig(f"unknown env id {env_id!r} (expected one of {ENV_IDS})")
-    return dict(kwargs)
+    kw = dict(kwargs)
+    if _ANATOMY_OF[env_id] == "mixed":
+        kw.pop("randomize_anatomy", None)  # Mixed-v0 always draws a randomised anatomy
+    return kw
 
 
 def _vector_entry(anatomy: str) -> Callable[..., VlprVectorEnv]:

@@ -5,8 +5,10 @@ SAC is ours (:mod:`vlpr_bridge.sac`, the paper's hyper-parameters, success-biase
 and PPO are Stable-Baselines3's on the :class:`~vlpr_bridge.sb3.VlprSB3VecEnv` adapter. Every run
 writes under ``--out``: TensorBoard scalars (``tb/``), ``progress.csv`` (one row per finished
 episode batch: env steps, mean return and success rate of the last 100 episodes), ``config.json``,
-checkpoints (``checkpoint.pt`` / ``checkpoint_sb3.zip``, every ``--checkpoint-every`` env steps and at
-the end; ``--resume`` continues from them) and at the end ``policy.safetensors``
+checkpoints (SAC: ``checkpoint-{step}.pt`` and ``buffer-{step}.npz`` written as one pair under
+``checkpoint.json``; SB3: ``checkpoint_sb3.zip``; every ``--checkpoint-every`` env steps and at the end;
+``--resume`` continues from them and refuses arguments that differ from the run's ``config.json``),
+``config.json`` (typed arguments, git commit, package version, reward and sim TOML) and at the end ``policy.safetensors``
 (:mod:`vlpr_bridge.policy_io`). ``--context model`` needs ``--classifier module:attr`` (a callable,
 or a class instantiated without arguments, mapping a batch o_t to p(g | o_t) [N, 4]).
 """
@@ -28,6 +30,7 @@ import torch
 
 import vlpr_bridge
 from vlpr_bridge import policy_io
+from vlpr_bridge.atomic import atomic_path, atomic_write_text
 from vlpr_bridge.envs import CONTEXTS, ENV_IDS, make_vector_env
 
 
@@ -86,6 +89,7 @@ class Log:
         if new:
             self.csv.writerow(["env_steps", "episodes", "return_mean", "success_rate", "length_mean", "wall_s"])
         self.episodes = 0
+        self.diverged = 0
         self.t0 = time.time()
 
     def episode(self, ret: float, success: bool, length: int) -> None:
@@ -102,12 +106,44 @@ class Log:
             self.tb.add_scalar("charts/episode_length", ln, step)
             self.csv.writerow([step, self.episodes, f"{r:.4f}", f"{s:.4f}", f"{ln:.2f}", f"{time.time() - self.t0:.1f}"])
             self.csv_file.flush()
+        self.tb.add_scalar("charts/diverged_episodes", self.diverged, step)
         for k, v in (extra or {}).items():
             self.tb.add_scalar(k, v, step)
 
     def close(self) -> None:
         self.tb.close()
         self.csv_file.close()
+
+
+CHECKPOINT_POINTER = "checkpoint.json"
+
+
+def write_checkpoint_pair(out: Path, step: int, save_agent: Any, buffer: dict[str, np.ndarray] | None) -> None:
+    """Writes the SAC checkpoint and its replay buffer as one pair: ``checkpoint-{step}.pt`` and
+    ``buffer-{step}.npz`` (each atomically), then ``checkpoint.json`` naming both (atomically, last),
+    then removes the previous pair. A writer killed at any point leaves ``checkpoint.json`` naming a
+    complete pair, the old one or the new one."""
+    ck, bf = f"checkpoint-{step}.pt", (f"buffer-{step}.npz" if buffer is not None else None)
+    with atomic_path(out / ck) as tmp:
+        save_agent(tmp)
+    if bf is not None and buffer is not None:
+        with atomic_path(out / bf, suffix=".npz") as tmp:
+            np.savez(tmp, **buffer)
+    old = read_checkpoint_pointer(out)
+    atomic_write_text(out / CHECKPOINT_POINTER, json.dumps({"step": step, "checkpoint": ck, "buffer": bf}))
+    if old is not None:
+        for k in ("checkpoint", "buffer"):
+            if old.get(k) and old[k] not in (ck, bf):
+                (out / old[k]).unlink(missing_ok=True)
+
+
+def read_checkpoint_pointer(out: Path) -> dict[str, Any] | None:
+    """The pair ``checkpoint.json`` names (None where there is none)."""
+    f = out / CHECKPOINT_POINTER
+    if not f.is_file():
+        return None
+    d = json.loads(f.read_text())
+    return d if isinstance(d, dict) else None
 
 
 def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
@@ -122,16 +158,16 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
     agent = SAC(vlpr_bridge.OBS_DIM, 2, cfg)
     buf = SuccessReplayBuffer(cfg.buffer_size, vlpr_bridge.OBS_DIM, 2, args.num_envs, seed=args.seed)
     step = 0
-    ckpt = out / "checkpoint.pt"
     rng = np.random.default_rng(args.seed)
-    if args.resume and ckpt.exists():
-        s = torch.load(ckpt, weights_only=False)
+    latest = read_checkpoint_pointer(out) if args.resume else None
+    if latest is not None:
+        s = torch.load(out / latest["checkpoint"], weights_only=False)
         agent.load_state_dict(s["agent"])
         step = int(s["step"])
         rng.bit_generator.state = s["rng"]
         torch.set_rng_state(s["torch_rng"])
-        if (out / "buffer.npz").exists():
-            buf.load_state_dict(dict(np.load(out / "buffer.npz", allow_pickle=True)) | {"rng": s["buffer_rng"]})
+        if latest.get("buffer"):
+            buf.load_state_dict(dict(np.load(out / latest["buffer"], allow_pickle=True)) | {"rng": s["buffer_rng"]})
     log = Log(out, args.resume)
     obs, _ = venv.reset(seed=args.seed + step)
     ep_ret = np.zeros(args.num_envs)
@@ -157,9 +193,8 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
     def save() -> None:
         state = {"agent": agent.state_dict(), "step": step, "rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state(),
                  "buffer_rng": buf.rng.bit_generator.state}
-        torch.save(state, ckpt)
-        if not args.no_buffer_checkpoint:
-            np.savez(out / "buffer.npz", **{k: v for k, v in buf.state_dict().items() if k != "rng"})
+        buffer = None if args.no_buffer_checkpoint else {k: v for k, v in buf.state_dict().items() if k != "rng"}
+        write_checkpoint_pair(out, step, lambda p: torch.save(state, p), buffer)
 
     while step < args.steps:
         if step < cfg.learning_starts:
@@ -168,6 +203,9 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
             act = agent.act(obs)
         nobs, rew, term, trunc, info = venv.step(act)
         done_mask = info["reset"]
+        for i in np.flatnonzero(info["diverged"]):
+            log.diverged += 1
+            print(f"env {int(i)} diverged at env step {step}: episode truncated and reset", file=sys.stderr)
         real_next = nobs.copy()
         real_next[done_mask] = info["final_obs"][done_mask]
         buf.add(obs, act, rew, real_next, term.astype(np.float32))
@@ -200,8 +238,9 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
     log.flush(step, perf())
     log.close()
     el = max(time.time() - t_start, 1e-9)
-    (out / "throughput.json").write_text(json.dumps({"env_steps": step - step0, "updates": agent.updates - upd0, "wall_s": el,
-                                                     "env_steps_per_s": (step - step0) / el, "updates_per_s": (agent.updates - upd0) / el}))
+    atomic_write_text(out / "throughput.json", json.dumps({"env_steps": step - step0, "updates": agent.updates - upd0, "wall_s": el,
+                                                           "env_steps_per_s": (step - step0) / el,
+                                                           "updates_per_s": (agent.updates - upd0) / el, "diverged_episodes": log.diverged}))
     return policy_io.export_policy(out / "policy.safetensors", agent.actor.export_linears(), activation="relu", output="tanh",
                                    algo="sac", env_id=args.env, context=args.context, steps=step,
                                    extra={"success_replay": str(args.success_replay), "seed": str(args.seed)})
@@ -244,7 +283,8 @@ def train_sb3(args: argparse.Namespace, classifier: Any) -> Path:
                     if log.episodes % 20 == 0:
                         log.flush(self.model.num_timesteps)
             if self.model.num_timesteps >= self.next_ckpt:
-                self.model.save(ckpt)
+                with atomic_path(ckpt, suffix=".zip") as tmp:
+                    self.model.save(tmp)
                 self.next_ckpt += args.checkpoint_every
             return True
 
@@ -266,12 +306,15 @@ def train_sb3(args: argparse.Namespace, classifier: Any) -> Path:
         model = cls("MlpPolicy", venv, **kw)
     t0 = time.time()
     model.learn(total_timesteps=args.steps, callback=Progress(), reset_num_timesteps=not args.resume)
-    model.save(ckpt)
+    with atomic_path(ckpt, suffix=".zip") as tmp:
+        model.save(tmp)
     if args.algo != "ppo":
-        model.save_replay_buffer(out / "replay_buffer.pkl")  # type: ignore[union-attr]
+        with atomic_path(out / "replay_buffer.pkl", suffix=".pkl") as tmp:
+            model.save_replay_buffer(tmp)  # type: ignore[union-attr]
     log.flush(model.num_timesteps)
     log.close()
-    (out / "throughput.json").write_text(json.dumps({"env_steps": model.num_timesteps, "wall_s": time.time() - t0}))
+    atomic_write_text(out / "throughput.json", json.dumps({"env_steps": model.num_timesteps, "wall_s": time.time() - t0,
+                                                           "diverged_episodes": int(venv.venv.diverged_episodes)}))
     if args.algo == "ppo":
         pol = model.policy
         linears = policy_io.linears_of(pol.mlp_extractor.policy_net) + [pol.action_net]  # type: ignore[attr-defined,operator]
@@ -283,6 +326,48 @@ def train_sb3(args: argparse.Namespace, classifier: Any) -> Path:
                                    env_id=args.env, context=args.context, steps=int(model.num_timesteps), extra={"seed": str(args.seed)})
 
 
+# Arguments that may differ between a run and its --resume: those that do not change what is trained,
+# and --steps, the total, which a resume may raise to train on.
+RESUME_FREE = ("resume", "no_progress", "torch_threads", "checkpoint_every", "steps")
+
+
+def run_config(args: argparse.Namespace) -> dict[str, Any]:
+    """``config.json``: the arguments with their types (paths as strings, None as null), the git commit,
+    the package version and the reward and sim TOML the run used."""
+    import subprocess
+
+    from vlpr_bridge import _native
+
+    a = {k: (str(v) if isinstance(v, Path) else v) for k, v in vars(args).items()}
+    repo = Path(__file__).resolve().parents[4]
+    try:
+        commit = subprocess.run(["git", "-C", str(repo), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
+                                check=False).stdout.strip() or None
+        dirty = bool(subprocess.run(["git", "-C", str(repo), "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                                    text=True, timeout=10, check=False).stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        commit, dirty = None, None
+    reward_toml = Path(args.reward_config).read_text() if args.reward_config else _native.DEFAULT_REWARD_TOML
+    return {"args": a, "argv": sys.argv, "git_commit": commit, "git_dirty": dirty, "package_version": vlpr_bridge.__version__,
+            "layout_version": vlpr_bridge.LAYOUT_VERSION, "reward_toml": reward_toml,
+            # the training env is built with the default SimConfig; its full JSON (the values of sim.toml)
+            "sim_config": json.loads(_native.SimConfig().to_json())}
+
+
+def check_resume(out: Path, args: argparse.Namespace) -> None:
+    """Raises ``InvalidConfig`` where ``--resume`` is given arguments that differ from the run's."""
+    f = out / "config.json"
+    if not f.is_file():
+        raise vlpr_bridge.InvalidConfig(f"--resume: {f} does not exist")
+    old = json.loads(f.read_text()).get("args")
+    if not isinstance(old, dict):
+        raise vlpr_bridge.InvalidConfig(f"--resume: {f} has no typed 'args' (written by an older version)")
+    new = run_config(args)["args"]
+    diff = {k: (old.get(k), new.get(k)) for k in set(old) | set(new) if k not in RESUME_FREE and old.get(k) != new.get(k)}
+    if diff:
+        raise vlpr_bridge.InvalidConfig(f"--resume with arguments that differ from the checkpoint's run: {diff}")
+
+
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     torch.set_num_threads(max(1, args.torch_threads))
@@ -292,7 +377,10 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     classifier = load_classifier(args.classifier)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "config.json").write_text(json.dumps({k: str(v) for k, v in vars(args).items()} | {"argv": sys.argv}, indent=2))
+    if args.resume:
+        check_resume(args.out, args)
+    else:
+        atomic_write_text(args.out / "config.json", json.dumps(run_config(args), indent=2))
     t0 = time.time()
     path = train_sac(args, classifier) if args.algo == "sac" else train_sb3(args, classifier)
     print(json.dumps({"policy": str(path), "algo": args.algo, "context": args.context, "env": args.env, "steps": args.steps, "wall_s": round(time.time() - t0, 1)}))

@@ -133,9 +133,10 @@ def cmd_example(a: argparse.Namespace) -> int:
     batch = ds.inputs(idx)
     probs = clf(batch)
     out = Path(model) / "example.npz"
-    tmp = out.with_suffix(".tmp.npz")
-    np.savez(tmp, **batch, probs=np.asarray(probs, np.float64), oracle=oracle[idx])
-    tmp.replace(out)
+    from vlpr_bridge.atomic import atomic_path
+
+    with atomic_path(out, suffix=".npz") as tmp:
+        np.savez(tmp, **batch, probs=np.asarray(probs, np.float64), oracle=oracle[idx])
     print(json.dumps({"example": str(out), "samples": int(idx.size)}))
     return 0
 

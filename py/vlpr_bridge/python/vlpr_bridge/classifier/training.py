@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from vlpr_bridge.atomic import atomic_write_text
 from vlpr_bridge.classifier.loss import LossWeights, procedural_loss
 from vlpr_bridge.classifier.metrics import report
 from vlpr_bridge.dataset import Dataset
@@ -124,5 +125,5 @@ def train_loop(
     model.eval()
     summary = {"train_config": asdict(cfg), "loss_weights": asdict(weights), "train_samples": int(tr.size),
                "val_samples": int(va.size), "wall_s": round(time.time() - t0, 1), "val": val}
-    (out / "train_summary.json").write_text(json.dumps(summary, indent=1) + "\n")
+    atomic_write_text(out / "train_summary.json", json.dumps(summary, indent=1, default=str) + "\n")
     return summary
