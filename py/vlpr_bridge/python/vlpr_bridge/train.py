@@ -256,8 +256,8 @@ def train_sb3(args: argparse.Namespace, classifier: Any) -> Path:
     from vlpr_bridge.sb3 import VlprSB3VecEnv
 
     out: Path = args.out
-    venv = VecMonitor(VlprSB3VecEnv(make_vector_env(args.env, args.num_envs, context=args.context, classifier=classifier,
-                                                    **_reward_kwargs(args))), info_keywords=("is_success",))
+    vec = make_vector_env(args.env, args.num_envs, context=args.context, classifier=classifier, **_reward_kwargs(args))
+    venv = VecMonitor(VlprSB3VecEnv(vec), info_keywords=("is_success",))
     venv.seed(args.seed)
     ckpt = out / "checkpoint_sb3.zip"
     classes = {"td3": TD3, "ddpg": DDPG, "ppo": PPO}
@@ -314,7 +314,7 @@ def train_sb3(args: argparse.Namespace, classifier: Any) -> Path:
     log.flush(model.num_timesteps)
     log.close()
     atomic_write_text(out / "throughput.json", json.dumps({"env_steps": model.num_timesteps, "wall_s": time.time() - t0,
-                                                           "diverged_episodes": int(venv.venv.diverged_episodes)}))
+                                                           "diverged_episodes": vec.diverged_episodes}))
     if args.algo == "ppo":
         pol = model.policy
         linears = policy_io.linears_of(pol.mlp_extractor.policy_net) + [pol.action_net]  # type: ignore[attr-defined,operator]
