@@ -224,7 +224,7 @@ impl Env {
             episode_seed: seed,
             unsafe_force_n: wire_cfg.unsafe_force_n,
         };
-        let info = measure(&state, ep, None, 0, 0.0, 0.0, 0);
+        let info = measure(&state, ep, None, 0, 0.0, 0.0, 0)?;
         state.info = info;
         self.state = Some(state);
         self.info()
@@ -270,7 +270,7 @@ impl Env {
             inserted_delta,
             d_rot,
             prev.contact_steps,
-        );
+        )?;
         state.info = info;
         Ok(&state.info)
     }
@@ -371,7 +371,10 @@ fn max_penetration_mm(s: &State) -> f64 {
 
 fn tip_state(s: &State) -> TipState {
     let nodes = s.wire.nodes_mm();
-    let tip = nodes[0];
+    let tip = nodes
+        .first()
+        .copied()
+        .unwrap_or(s.world.anatomy.insertion_mm);
     let dir = nodes.get(1).map_or(s.world.anatomy.insertion_dir, |p| {
         (tip - p)
             .try_normalize(1e-12)
@@ -406,7 +409,7 @@ fn measure(
     inserted_delta: f64,
     d_rot: f64,
     tau_prev: u32,
-) -> StepInfo {
+) -> Result<StepInfo, SimError> {
     let tip = tip_state(s);
     let path = &s.world.path;
     let anatomy = &s.world.anatomy;
@@ -430,16 +433,22 @@ fn measure(
                     .dot(&(seg.b_mm - seg.a_mm).normalize())
                     .max(0.0)
         });
-    let tgt = &anatomy.targets[path.target];
+    let tgt = anatomy.targets.get(path.target).ok_or_else(|| {
+        SimError::InvalidConfig(format!(
+            "target {} out of range for anatomy {:?}",
+            path.target, anatomy.name
+        ))
+    })?;
     let lineage = anatomy.lineage(tgt.branch);
     let wrong_branch = match lineage.iter().position(|&b| b == tip_branch) {
         None => true,
         Some(k) if k + 1 < lineage.len() => {
             // Overshoot: still in an ancestor but past the take-off of the next path branch.
-            let next = lineage[k + 1];
-            anatomy.branches[next]
-                .attach
-                .as_ref()
+            let next = lineage.get(k + 1).copied().unwrap_or(tip_branch);
+            anatomy
+                .branches
+                .get(next)
+                .and_then(|b| b.attach.as_ref())
                 .is_some_and(|a| tip_arc > a.arc_mm + ep.overshoot_margin_mm)
                 // A tip already inside the next branch's tube (near its ostium) is not overshooting.
                 && !s.world.lumen.inside_branch(next, &tip.tip_mm, 0.0)
@@ -451,7 +460,13 @@ fn measure(
     } else {
         0.0
     };
-    let (target_pt, target_radius) = anatomy.branches[tgt.branch].at_arc(tgt.arc_mm);
+    let (target_pt, target_radius) = anatomy
+        .branches
+        .get(tgt.branch)
+        .map(|b| b.at_arc(tgt.arc_mm))
+        .ok_or_else(|| {
+            SimError::InvalidConfig(format!("target branch {} out of range", tgt.branch))
+        })?;
     let target_distance = (tip.tip_mm - target_pt).norm();
     let contact_steps = tau_prev + u32::from(contact && step > 0);
     // Within the success radius, or within the target's lumen radius where the vessel is wider (a
@@ -471,7 +486,7 @@ fn measure(
     } else {
         EndReason::Running
     };
-    StepInfo {
+    Ok(StepInfo {
         step,
         tip_mm: tip.tip_mm.into(),
         tip_dir: tip.tip_dir.into(),
@@ -496,5 +511,5 @@ fn measure(
         remaining_mm: (path.length_mm() - progress).max(0.0),
         target_distance_mm: target_distance,
         end,
-    }
+    })
 }

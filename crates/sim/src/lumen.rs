@@ -103,7 +103,9 @@ impl Lumen {
             let inside_mm = Self::inside_parent_mm(&segments, &first_of_branch, anatomy, bi);
             let free = |arc: f64| (arc - inside_mm).max(0.0);
             for s in first_of_branch[bi]..first_of_branch[bi + 1].saturating_sub(1) {
-                let seg = &segments[s];
+                let Some(seg) = segments.get(s) else {
+                    continue;
+                };
                 let len = (seg.b_mm - seg.a_mm).norm();
                 let w = free(seg.arc_a_mm + len) - free(seg.arc_a_mm);
                 adj[s].push((s as u32 + 1, w));
@@ -115,7 +117,9 @@ impl Lumen {
                     continue;
                 }
                 for s in first_of_branch[att.parent]..first_of_branch[att.parent + 1] {
-                    let seg = &segments[s];
+                    let Some(seg) = segments.get(s) else {
+                        continue;
+                    };
                     let len = (seg.b_mm - seg.a_mm).norm();
                     if att.arc_mm >= seg.arc_a_mm - 1e-9 && att.arc_mm <= seg.arc_a_mm + len + 1e-9
                     {
@@ -186,8 +190,10 @@ impl Lumen {
         let parent = first_of_branch[att.parent]..first_of_branch[att.parent + 1];
         let inside = |p: &Vector3<f64>| {
             parent.clone().any(|s| {
-                let (_, c, r) = segments[s].project(p);
-                (p - c).norm() < r
+                segments.get(s).is_some_and(|seg| {
+                    let (_, c, r) = seg.project(p);
+                    (p - c).norm() < r
+                })
             })
         };
         let br = &anatomy.branches[bi];

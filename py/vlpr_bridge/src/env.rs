@@ -862,16 +862,16 @@ impl PyRenderer {
 fn wire_nodes(w: &PyArrayLike2<'_, f64, AllowTypeChange>) -> PyResult<Vec<nalgebra::Vector3<f64>>> {
     let a = w.as_array();
     if a.shape().get(1) != Some(&3) {
-        return Err(BridgeError::Input(format!(
-            "wire_mm must have shape [K, 3], got {:?}",
-            a.shape()
-        ))
-        .into());
+        return Err(shape_err("wire_mm", "[K, 3]".into(), a.shape()).into());
     }
-    Ok(a.rows()
-        .into_iter()
-        .map(|r| nalgebra::Vector3::new(r[0], r[1], r[2]))
-        .collect())
+    let mut out = Vec::with_capacity(a.nrows());
+    for r in a.rows() {
+        let v: Vec<f64> = r.iter().copied().collect();
+        let p = <[f64; 3]>::try_from(v.as_slice())
+            .map_err(|_| shape_err("wire_mm", "[K, 3]".into(), a.shape()))?;
+        out.push(nalgebra::Vector3::from(p));
+    }
+    Ok(out)
 }
 
 fn image_dict<'py>(

@@ -101,33 +101,44 @@ fn phi<'py>(
     )
 }
 
+fn shape_error(array: &'static str, expected: &str, got: &[usize]) -> PyErr {
+    BridgeError::Shape {
+        array,
+        expected: expected.to_owned(),
+        got: got.to_vec(),
+    }
+    .into()
+}
+
 fn rows4(p: &PyArrayLike2<'_, f64, AllowTypeChange>) -> PyResult<Vec<[f64; 4]>> {
     let a = p.as_array();
     if a.shape().get(1) != Some(&4) {
-        return Err(BridgeError::Input(format!(
-            "probs must have shape [N, 4], got {:?}",
-            a.shape()
-        ))
-        .into());
+        return Err(shape_error("probs", "[N, 4]", a.shape()));
     }
-    Ok(a.rows()
-        .into_iter()
-        .map(|r| [r[0], r[1], r[2], r[3]])
-        .collect())
+    let mut out = Vec::with_capacity(a.nrows());
+    for r in a.rows() {
+        let v: Vec<f64> = r.iter().copied().collect();
+        out.push(
+            <[f64; 4]>::try_from(v.as_slice())
+                .map_err(|_| shape_error("probs", "[N, 4]", a.shape()))?,
+        );
+    }
+    Ok(out)
 }
 
 fn mats(p: &PyArrayLike3<'_, f64, AllowTypeChange>) -> PyResult<Vec<[[f64; 2]; 2]>> {
     let a = p.as_array();
-    if a.shape()[1..] != [2, 2] {
-        return Err(BridgeError::Input(format!(
-            "phi must have shape [N, 2, 2], got {:?}",
-            a.shape()
-        ))
-        .into());
+    if a.shape().get(1..) != Some(&[2, 2][..]) {
+        return Err(shape_error("phi", "[N, 2, 2]", a.shape()));
     }
-    Ok(a.outer_iter()
-        .map(|m| [[m[[0, 0]], m[[0, 1]]], [m[[1, 0]], m[[1, 1]]]])
-        .collect())
+    let mut out = Vec::with_capacity(a.len_of(numpy::ndarray::Axis(0)));
+    for m in a.outer_iter() {
+        let v: Vec<f64> = m.iter().copied().collect();
+        let f = <[f64; 4]>::try_from(v.as_slice())
+            .map_err(|_| shape_error("phi", "[N, 2, 2]", a.shape()))?;
+        out.push([[f[0], f[1]], [f[2], f[3]]]);
+    }
+    Ok(out)
 }
 
 /// r = Σ_g p_g ⟨W_g(ξ), Φ⟩_F per row: probs [N, 4], phi [N, 2, 2], xi [N] → float64 [N].
