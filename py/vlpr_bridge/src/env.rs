@@ -900,19 +900,32 @@ fn image_dict<'py>(
 }
 
 /// Steps a `vlpr_reward::ContextBatch` (the vector env's own code path: static context, autoreset
-/// in the same step, random actions from a fixed seed) `steps` times with the GIL released and no
-/// Python in the loop; returns env steps per second. `bench` compares it with the same batch driven
-/// from Python, so the difference is the Python side alone.
+/// in the same step) `steps` times with the GIL released and no Python in the loop; returns env
+/// steps per second. `actions` [steps, N, 2] gives the actions (the same ones `bench` then feeds the
+/// vector env, so both run the same episodes); without it they are drawn from `seed`.
 #[pyfunction]
-#[pyo3(signature = (num_envs, steps, *, anatomy="coronary", seed=0))]
+#[pyo3(signature = (num_envs, steps, *, anatomy="coronary", seed=0, actions=None))]
 pub fn bench_raw(
     py: Python<'_>,
     num_envs: usize,
     steps: usize,
     anatomy: &str,
     seed: u64,
+    actions: Option<numpy::PyArrayLike3<'_, f64, AllowTypeChange>>,
 ) -> PyResult<f64> {
     let kind = parse_kind(anatomy)?;
+    let given: Option<Vec<f64>> = match &actions {
+        None => None,
+        Some(a) => {
+            let v = a.as_array();
+            if v.shape() != [steps, num_envs, 2] {
+                return Err(
+                    shape_err("actions", format!("[{steps}, {num_envs}, 2]"), v.shape()).into(),
+                );
+            }
+            Some(v.iter().copied().collect())
+        }
+    };
     detached(py, move || {
         let sc = Scenario::fixed(
             vlpr_sim::anatomy::generate(kind, None),
@@ -928,12 +941,15 @@ pub fn bench_raw(
         )?;
         b.reset(seed)?;
         let mut rng = vlpr_sim::rng::SplitMix64::new(seed);
-        let t0 = std::time::Instant::now();
-        for _ in 0..steps {
-            let acts: Vec<[f64; 2]> = (0..num_envs)
+        let all: Vec<[f64; 2]> = match given {
+            Some(v) => v.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+            None => (0..steps * num_envs)
                 .map(|_| [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)])
-                .collect();
-            b.step(&acts, None)?;
+                .collect(),
+        };
+        let t0 = std::time::Instant::now();
+        for acts in all.chunks_exact(num_envs.max(1)) {
+            b.step(acts, None)?;
         }
         Ok((steps * num_envs) as f64 / t0.elapsed().as_secs_f64().max(1e-9))
     })
