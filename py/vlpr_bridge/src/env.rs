@@ -73,7 +73,10 @@ fn scenario(
             if let Ok(a) = a.extract::<PyRef<'_, PyAnatomy>>() {
                 Some(a.inner.clone())
             } else if let Ok(s) = a.extract::<String>() {
-                Some(Arc::new(vlpr_sim::anatomy::generate(parse_kind(&s)?, None)))
+                let k = parse_kind(&s)?;
+                Some(Arc::new(guard(|| {
+                    Ok(vlpr_sim::anatomy::generate(k, None))
+                })?))
             } else {
                 return Err(
                     BridgeError::Input("anatomy must be an Anatomy or a kind name".into()).into(),
