@@ -1,0 +1,1032 @@
+//! Wire segmentation, sub-pixel tip detection and tracking on gray frames.
+//!
+//! # Method
+//! 1. **Line response.** A radiopaque wire is a thin line darker than the field on *both* sides; a
+//!    vessel edge, a rib band or a soft blob is darker on one side only, or wider than the probe. For
+//!    each pixel, over four directions (horizontal, vertical, two diagonals), take the darker of the two
+//!    pixels `line_offset_px` away on either side; the brightest of the four is the local field level
+//!    `b` across the line, and the response is `1 - I / b` (0 where `I >= b`). Being a ratio, it is
+//!    independent of the local transmission (a wire inside the dark arch of the aorta responds as one
+//!    in a thin coronary), of the contrast drift's gain, and of the vignette.
+//! 2. **Segmentation.** Hysteresis: seeds with response `>= seed_response`, grown 8-connected through
+//!    `>= grow_response`, inside the vessel prior when one is set (the projected lumen of the
+//!    registered vessel map: the wire is inside a vessel, a distractor mostly is not). Components
+//!    smaller than `min_wire_px` are noise.
+//! 3. **The wire and its tip.** Full frame: the component of largest response mass, preferring one
+//!    that reaches the insertion (the prior's entry pixel). Tracked: the component nearest the last tip
+//!    in a square region of half-side `track_half_size_px` around it. A geodesic distance transform
+//!    (chamfer 5-7) over the component from its proximal end (the entry pixel in full frame, the
+//!    pixels where the wire crosses the region's border when tracked) gives the tip pixel (the farthest
+//!    one) and the centreline (centroids of geodesic level bands, tip first).
+//! 4. **Sub-pixel tip and direction.** A response-weighted principal axis of the distal
+//!    `tip_fit_px` of wire gives the tip direction. Along it the response profile falls to half the
+//!    wire's level one half-width (at half maximum, measured across the wire) beyond the tip node, since
+//!    the wire's rounded end has the same profile as its cross-section; so tip = half-maximum point
+//!    along the axis minus the measured half-width. The signed turn of the distal wire gives the
+//!    in-image bend direction.
+//! 5. **Confidence** in [0, 1]: the product of a contrast term (the wire's response over the
+//!    background response's spread, a signal-to-noise ratio), a length term, a term for a sharp wire end,
+//!    and a consistency term (the step from the last tip when tracked; the margin over the second-best
+//!    component in full frame). No component: no tip, confidence 0.
+//!
+//! Tracking is lost (and the same frame is re-detected in full) when no component lies within
+//! `max_track_jump_px` of the last tip, when the tip found sits on the region's border (the tip may
+//! have left it), or when the confidence falls under `min_track_confidence`.
+
+use crate::{GrayFrame, PerceptionError};
+use serde::{Deserialize, Serialize};
+
+/// Tuning of the detection pipeline. Defaults suit the renderer's 512x512 frames of every built-in
+/// anatomy; a config file may give any subset (unknown keys are rejected).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PerceptionConfig {
+    /// Distance from a pixel to the two side probes of the line response, px: about the wire's
+    /// half-width after blur, plus one. Default 3.
+    pub line_offset_px: usize,
+    /// Response (`1 - I / b`) a seed pixel reaches. Default 0.22.
+    pub seed_response: f32,
+    /// Response a grown pixel reaches. Default 0.10.
+    pub grow_response: f32,
+    /// Components with fewer pixels are noise. Default 8.
+    pub min_wire_px: usize,
+    /// Half-side of the tracking region around the last tip, px. Default 40.
+    pub track_half_size_px: usize,
+    /// Largest distance from the last tip to the wire in the tracking region, px. Default 24.
+    pub max_track_jump_px: f64,
+    /// Below this confidence a tracked frame is re-detected in full. Default 0.3.
+    pub min_track_confidence: f64,
+    /// Length of the distal wire fitted for the tip direction, px. Default 8.
+    pub tip_fit_px: f64,
+    /// Spacing of the centreline polyline, px. Default 3.
+    pub centreline_step_px: f64,
+    /// Signal-to-noise ratio of the wire's response at which the contrast term reaches 1.
+    /// Default 8.
+    pub full_confidence_snr: f64,
+    /// Signal-to-noise ratio under which the contrast term is 0. Default 3.
+    pub zero_confidence_snr: f64,
+    /// Smallest turn of the distal `2 * tip_fit_px` of wire that is reported as a bend, degrees.
+    /// Default 12.
+    pub min_bend_turn_deg: f64,
+}
+
+impl Default for PerceptionConfig {
+    fn default() -> Self {
+        Self {
+            line_offset_px: 3,
+            seed_response: 0.22,
+            grow_response: 0.10,
+            min_wire_px: 8,
+            track_half_size_px: 40,
+            max_track_jump_px: 24.0,
+            min_track_confidence: 0.3,
+            tip_fit_px: 8.0,
+            centreline_step_px: 3.0,
+            full_confidence_snr: 8.0,
+            zero_confidence_snr: 3.0,
+            min_bend_turn_deg: 12.0,
+        }
+    }
+}
+
+fn bad(field: &'static str, reason: String) -> PerceptionError {
+    PerceptionError::InvalidConfig { field, reason }
+}
+
+impl PerceptionConfig {
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), PerceptionError> {
+        if !(1..=16).contains(&self.line_offset_px) {
+            return Err(bad(
+                "line_offset_px",
+                format!("must be in [1, 16], got {}", self.line_offset_px),
+            ));
+        }
+        let frac = |v: f32| v.is_finite() && v > 0.0 && v < 1.0;
+        if !frac(self.seed_response) {
+            return Err(bad(
+                "seed_response",
+                format!("must be in (0, 1), got {}", self.seed_response),
+            ));
+        }
+        if !frac(self.grow_response) || self.grow_response > self.seed_response {
+            return Err(bad(
+                "grow_response",
+                format!("must be in (0, seed_response], got {}", self.grow_response),
+            ));
+        }
+        if self.min_wire_px < 2 {
+            return Err(bad(
+                "min_wire_px",
+                format!("must be at least 2, got {}", self.min_wire_px),
+            ));
+        }
+        if self.track_half_size_px < 4 * self.line_offset_px {
+            return Err(bad(
+                "track_half_size_px",
+                format!(
+                    "must be at least 4 x line_offset_px ({}), got {}",
+                    4 * self.line_offset_px,
+                    self.track_half_size_px
+                ),
+            ));
+        }
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        for (field, v) in [
+            ("max_track_jump_px", self.max_track_jump_px),
+            ("tip_fit_px", self.tip_fit_px),
+            ("centreline_step_px", self.centreline_step_px),
+            ("full_confidence_snr", self.full_confidence_snr),
+        ] {
+            if !pos(v) {
+                return Err(bad(field, format!("must be finite and > 0, got {v}")));
+            }
+        }
+        if !(self.zero_confidence_snr.is_finite()
+            && self.zero_confidence_snr >= 0.0
+            && self.zero_confidence_snr < self.full_confidence_snr)
+        {
+            return Err(bad(
+                "zero_confidence_snr",
+                format!(
+                    "must be in [0, full_confidence_snr), got {}",
+                    self.zero_confidence_snr
+                ),
+            ));
+        }
+        if !(self.min_track_confidence.is_finite()
+            && (0.0..=1.0).contains(&self.min_track_confidence))
+        {
+            return Err(bad(
+                "min_track_confidence",
+                format!("must be in [0, 1], got {}", self.min_track_confidence),
+            ));
+        }
+        if !(self.min_bend_turn_deg.is_finite() && self.min_bend_turn_deg >= 0.0) {
+            return Err(bad(
+                "min_bend_turn_deg",
+                format!("must be finite and >= 0, got {}", self.min_bend_turn_deg),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// How a detection was made.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+pub enum DetectionMode {
+    /// The whole frame was searched (first frame, or the track was lost).
+    #[default]
+    FullFrame,
+    /// Only the region around the last tip was searched.
+    Tracked,
+}
+
+/// The tip found in a frame, in pixels (`x` right, `y` down, pixel centres at `i + 0.5`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TipPx {
+    /// Sub-pixel tip position, px.
+    pub tip_px: [f64; 2],
+    /// Unit tip direction in the image (from the shaft toward the tip).
+    pub dir_px: [f64; 2],
+    /// Unit in-image bend direction: perpendicular to `dir_px`, toward the side the distal wire
+    /// turns to; `None` when the imaged turn is under `min_bend_turn_deg` (a straight tip, or a
+    /// bend seen edge-on).
+    pub bend_px: Option<[f64; 2]>,
+    /// Unsigned turn of the distal wire over `2 * tip_fit_px`, rad.
+    pub turn_rad: f64,
+}
+
+/// What the pipeline reports for one frame.
+#[derive(Debug, Clone, Default)]
+pub struct Detection {
+    /// Frame width, px.
+    pub width: usize,
+    /// Frame height, px.
+    pub height: usize,
+    /// Full-frame search or tracked region.
+    pub mode: DetectionMode,
+    /// The searched region `[x0, y0, x1, y1)`, px.
+    pub region_px: [usize; 4],
+    /// The tip, `None` when no wire was found.
+    pub tip: Option<TipPx>,
+    /// Confidence in [0, 1]; 0 when `tip` is `None`.
+    pub confidence: f64,
+    /// Wire centreline, px, tip first (the first point is `tip.tip_px`); empty without a tip. In a
+    /// tracked frame it covers the wire inside the region only.
+    pub centreline_px: Vec<[f64; 2]>,
+    /// Wire mask, `width * height` values 0 or 1, row-major; only the searched region is filled.
+    pub mask: Vec<u8>,
+    /// Number of wire pixels in the mask.
+    pub wire_px: usize,
+    /// The wire's line response near the tip (`1 - I / b`), 0 without a tip.
+    pub contrast: f64,
+    /// Signal-to-noise ratio of that response over the background's response.
+    pub snr: f64,
+}
+
+/// Where the wire may be: a mask of the projected lumen (dilated) and the pixel where the wire
+/// enters (the projected insertion point). Built by [`crate::Registration::vessel_prior`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct VesselPrior {
+    /// Width, px.
+    pub width: usize,
+    /// Height, px.
+    pub height: usize,
+    /// `width * height` values, nonzero inside the allowed region.
+    pub mask: Vec<u8>,
+    /// Where the wire enters the image (its proximal end), px.
+    pub entry_px: Option<[f64; 2]>,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Comp {
+    start: usize,
+    len: usize,
+    mass: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Track {
+    tip_px: [f64; 2],
+}
+
+#[derive(Debug, Default, Clone)]
+struct Scratch {
+    resp: Vec<u8>,
+    label: Vec<u32>,
+    comps: Vec<Comp>,
+    comp_px: Vec<u32>,
+    stack: Vec<u32>,
+    dist: Vec<u32>,
+    buckets: Vec<Vec<u32>>,
+    mask_set: Vec<u32>,
+    bands: Vec<[f64; 3]>,
+    bg: Vec<f32>,
+}
+
+/// The detection pipeline with its tracking state. Reuse one across frames of a sequence: its
+/// buffers are kept, so a frame allocates nothing once the sizes have been seen.
+///
+/// ```
+/// use vlpr_perception::{GrayFrame, Pipeline, PerceptionConfig};
+/// // A bright field with a dark diagonal wire ending at (40.5, 40.5).
+/// let (w, h) = (64, 64);
+/// let mut px = vec![200u8; w * h];
+/// for i in 8..=40 { for k in 0..2 { px[i * w + i + k] = 60; } }
+/// let mut p = Pipeline::new(PerceptionConfig::default())?;
+/// let det = p.process(&GrayFrame::new(w, h, &px)?)?;
+/// let tip = det.tip.expect("a wire");
+/// assert!((tip.tip_px[0] - 41.0).abs() < 1.5 && (tip.tip_px[1] - 40.5).abs() < 1.5);
+/// assert!(det.confidence > 0.5);
+/// # Ok::<(), vlpr_perception::PerceptionError>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct Pipeline {
+    cfg: PerceptionConfig,
+    prior: Option<VesselPrior>,
+    track: Option<Track>,
+    det: Detection,
+    s: Scratch,
+}
+
+const ORTHO: u32 = 5;
+const DIAG: u32 = 7;
+
+impl Pipeline {
+    /// A pipeline with no tracking state and no vessel prior. Errors: an invalid config.
+    pub fn new(cfg: PerceptionConfig) -> Result<Self, PerceptionError> {
+        cfg.validate()?;
+        Ok(Self {
+            cfg,
+            prior: None,
+            track: None,
+            det: Detection::default(),
+            s: Scratch::default(),
+        })
+    }
+
+    /// Sets the vessel prior; frames must then have its size. Errors:
+    /// [`PerceptionError::BufferSize`] when the mask does not hold `width * height` values.
+    pub fn set_prior(&mut self, prior: VesselPrior) -> Result<(), PerceptionError> {
+        if prior.width == 0 || prior.height == 0 {
+            return Err(PerceptionError::EmptyFrame {
+                width: prior.width,
+                height: prior.height,
+            });
+        }
+        if prior.mask.len() != prior.width * prior.height {
+            return Err(PerceptionError::BufferSize {
+                width: prior.width,
+                height: prior.height,
+                channels: 1,
+                expected: prior.width * prior.height,
+                got: prior.mask.len(),
+            });
+        }
+        self.prior = Some(prior);
+        self.track = None;
+        Ok(())
+    }
+
+    /// The config.
+    pub fn config(&self) -> &PerceptionConfig {
+        &self.cfg
+    }
+
+    /// Forgets the track: the next frame is searched in full.
+    pub fn reset(&mut self) {
+        self.track = None;
+    }
+
+    /// Whether the next frame will be tracked (a region around the last tip) rather than searched in
+    /// full.
+    pub fn is_tracking(&self) -> bool {
+        self.track.is_some()
+    }
+
+    /// The last detection.
+    pub fn detection(&self) -> &Detection {
+        &self.det
+    }
+
+    /// Detects the wire in `frame`: in the region around the last tip when tracking, else (or when
+    /// the track is lost) in the full frame. Errors: [`PerceptionError::FrameSizeMismatch`] when a
+    /// prior is set and the frame's size differs.
+    pub fn process(&mut self, frame: &GrayFrame<'_>) -> Result<&Detection, PerceptionError> {
+        self.check_size(frame)?;
+        if let Some(t) = self.track {
+            self.detect(frame, Some(t.tip_px));
+            let lost =
+                self.det.tip.is_none() || self.det.confidence < self.cfg.min_track_confidence;
+            if !lost {
+                self.update_track();
+                return Ok(&self.det);
+            }
+        }
+        self.detect(frame, None);
+        self.update_track();
+        Ok(&self.det)
+    }
+
+    /// Detects in the full frame regardless of the track (the track is then updated from it).
+    pub fn process_full_frame(
+        &mut self,
+        frame: &GrayFrame<'_>,
+    ) -> Result<&Detection, PerceptionError> {
+        self.check_size(frame)?;
+        self.detect(frame, None);
+        self.update_track();
+        Ok(&self.det)
+    }
+
+    fn check_size(&self, frame: &GrayFrame<'_>) -> Result<(), PerceptionError> {
+        if let Some(p) = &self.prior
+            && (p.width != frame.width() || p.height != frame.height())
+        {
+            return Err(PerceptionError::FrameSizeMismatch {
+                got_width: frame.width(),
+                got_height: frame.height(),
+                view_width: p.width,
+                view_height: p.height,
+            });
+        }
+        Ok(())
+    }
+
+    fn update_track(&mut self) {
+        self.track = match self.det.tip {
+            Some(t) if self.det.confidence >= self.cfg.min_track_confidence => {
+                Some(Track { tip_px: t.tip_px })
+            }
+            _ => None,
+        };
+    }
+
+    /// One detection pass over the full frame (`around = None`) or the region around a point.
+    fn detect(&mut self, frame: &GrayFrame<'_>, around: Option<[f64; 2]>) {
+        let (w, h) = (frame.width(), frame.height());
+        let det = &mut self.det;
+        let s = &mut self.s;
+        // Mask: clear what the last frame set.
+        if det.mask.len() != w * h {
+            det.mask.clear();
+            det.mask.resize(w * h, 0);
+            s.mask_set.clear();
+        } else {
+            for &i in &s.mask_set {
+                det.mask[i as usize] = 0;
+            }
+            s.mask_set.clear();
+        }
+        det.width = w;
+        det.height = h;
+        det.tip = None;
+        det.confidence = 0.0;
+        det.centreline_px.clear();
+        det.wire_px = 0;
+        det.contrast = 0.0;
+        det.snr = 0.0;
+        let region = match around {
+            Some(c) => {
+                let r = self.cfg.track_half_size_px as f64;
+                let x0 = (c[0] - r).floor().clamp(0.0, w as f64) as usize;
+                let y0 = (c[1] - r).floor().clamp(0.0, h as f64) as usize;
+                let x1 = ((c[0] + r).ceil().clamp(0.0, w as f64) as usize).max(x0);
+                let y1 = ((c[1] + r).ceil().clamp(0.0, h as f64) as usize).max(y0);
+                [x0, y0, x1, y1]
+            }
+            None => [0, 0, w, h],
+        };
+        det.mode = if around.is_some() {
+            DetectionMode::Tracked
+        } else {
+            DetectionMode::FullFrame
+        };
+        det.region_px = region;
+        let [x0, y0, x1, y1] = region;
+        let (rw, rh) = (x1 - x0, y1 - y0);
+        if rw < 3 || rh < 3 {
+            return;
+        }
+        let prior = self.prior.as_ref();
+        line_response(frame, region, self.cfg.line_offset_px, prior, &mut s.resp);
+        let seed = (self.cfg.seed_response * 255.0).round() as u8;
+        let grow = (self.cfg.grow_response * 255.0).round() as u8;
+        components(
+            &s.resp,
+            rw,
+            rh,
+            seed,
+            grow,
+            self.cfg.min_wire_px,
+            &mut s.label,
+            &mut s.comps,
+            &mut s.comp_px,
+            &mut s.stack,
+        );
+        if s.comps.is_empty() {
+            return;
+        }
+        // Choose the wire's component.
+        let to_xy = |li: u32| {
+            let li = li as usize;
+            [(x0 + li % rw) as f64 + 0.5, (y0 + li / rw) as f64 + 0.5]
+        };
+        let d2 = |a: [f64; 2], b: [f64; 2]| (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2);
+        let entry = prior.and_then(|p| p.entry_px);
+        let (best, consistency) = match around {
+            Some(c) => {
+                let mut best: Option<(usize, f64)> = None;
+                for (k, comp) in s.comps.iter().enumerate() {
+                    let dmin = s.comp_px[comp.start..comp.start + comp.len]
+                        .iter()
+                        .map(|&li| d2(to_xy(li), c))
+                        .fold(f64::INFINITY, f64::min);
+                    if best.is_none_or(|(_, b)| dmin < b) {
+                        best = Some((k, dmin));
+                    }
+                }
+                let Some((k, dmin)) = best else { return };
+                let jump = dmin.sqrt();
+                if jump > self.cfg.max_track_jump_px {
+                    return;
+                }
+                (k, 1.0)
+            }
+            None => {
+                let score = |comp: &Comp| {
+                    let near_entry = entry.is_some_and(|e| {
+                        s.comp_px[comp.start..comp.start + comp.len]
+                            .iter()
+                            .any(|&li| d2(to_xy(li), e) < 20.0 * 20.0)
+                    });
+                    comp.mass
+                        * if near_entry || entry.is_none() {
+                            1.0
+                        } else {
+                            0.5
+                        }
+                };
+                let mut scored: Vec<(usize, f64)> = s
+                    .comps
+                    .iter()
+                    .enumerate()
+                    .map(|(k, c)| (k, score(c)))
+                    .collect();
+                scored.sort_by(|a, b| b.1.total_cmp(&a.1));
+                let (k, top) = scored[0];
+                let second = scored.get(1).map_or(0.0, |x| x.1);
+                let ratio = if top > 0.0 { second / top } else { 1.0 };
+                (k, (1.0 - ratio * ratio).clamp(0.0, 1.0))
+            }
+        };
+        let comp = s.comps[best];
+        let px = &s.comp_px[comp.start..comp.start + comp.len];
+        // Roots of the geodesic transform: the proximal end.
+        let label = best as u32 + 1;
+        s.stack.clear();
+        match around {
+            Some(_) => {
+                for &li in px {
+                    let (lx, ly) = (li as usize % rw, li as usize / rw);
+                    if lx == 0 || ly == 0 || lx + 1 == rw || ly + 1 == rh {
+                        s.stack.push(li);
+                    }
+                }
+            }
+            None => {
+                if let Some(e) = entry
+                    && let Some(&li) = px
+                        .iter()
+                        .min_by(|&&a, &&b| d2(to_xy(a), e).total_cmp(&d2(to_xy(b), e)))
+                {
+                    s.stack.push(li);
+                }
+            }
+        }
+        if s.stack.is_empty() {
+            // No entry known (or the whole wire lies inside the region): start from one end, found
+            // by a double sweep, choosing the end farther from the last tip, if any.
+            let Some(&any) = px.first() else { return };
+            let a = geodesic(&[any], rw, rh, &s.label, label, &mut s.dist, &mut s.buckets);
+            let b = geodesic(&[a], rw, rh, &s.label, label, &mut s.dist, &mut s.buckets);
+            let root = match around {
+                Some(c) if d2(to_xy(a), c) < d2(to_xy(b), c) => b,
+                _ => a,
+            };
+            s.stack.push(root);
+        }
+        let roots = std::mem::take(&mut s.stack);
+        let tip_li = geodesic(&roots, rw, rh, &s.label, label, &mut s.dist, &mut s.buckets);
+        s.stack = roots;
+        let dmax = s.dist[tip_li as usize];
+        let tip_xy = to_xy(tip_li);
+        if let Some(c) = around {
+            let (lx, ly) = (tip_li as usize % rw, tip_li as usize / rw);
+            let margin = 2;
+            let on_border = (lx < margin && x0 > 0)
+                || (ly < margin && y0 > 0)
+                || (lx + margin >= rw && x1 < w)
+                || (ly + margin >= rh && y1 < h);
+            if on_border || d2(tip_xy, c) > self.cfg.max_track_jump_px.powi(2) {
+                return;
+            }
+        }
+        // Distal principal axis.
+        let fit = (self.cfg.tip_fit_px * ORTHO as f64) as u32;
+        let axis = weighted_axis(px, &s.dist, &s.resp, dmax.saturating_sub(fit), dmax, &to_xy);
+        let Some((c, mut u)) = axis else { return };
+        let toward = [tip_xy[0] - c[0], tip_xy[1] - c[1]];
+        if u[0] * toward[0] + u[1] * toward[1] < 0.0 {
+            u = [-u[0], -u[1]];
+        }
+        let back = weighted_axis(
+            px,
+            &s.dist,
+            &s.resp,
+            dmax.saturating_sub(2 * fit),
+            dmax.saturating_sub(fit),
+            &to_xy,
+        );
+        let sample = |p: [f64; 2]| bilinear(&s.resp, rw, rh, p[0] - x0 as f64, p[1] - y0 as f64);
+        let n = [-u[1], u[0]];
+        // Across profile at the distal centroid: peak and half width at half maximum.
+        let mut peak = 0.0f64;
+        let mut prof = [0.0f64; 33];
+        for (k, v) in prof.iter_mut().enumerate() {
+            let t = (k as f64 - 16.0) * 0.25;
+            *v = sample([c[0] + n[0] * t, c[1] + n[1] * t]);
+            peak = peak.max(*v);
+        }
+        if peak <= 0.0 {
+            return;
+        }
+        let half = 0.5 * peak;
+        let kpk = prof
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map_or(16, |(k, _)| k);
+        let cross = |from: usize, step: isize| -> f64 {
+            let mut k = from as isize;
+            while k + step >= 0 && ((k + step) as usize) < prof.len() {
+                let (a, b) = (prof[k as usize], prof[(k + step) as usize]);
+                if b < half {
+                    let f = if a > b { (a - half) / (a - b) } else { 0.0 };
+                    return ((k - from as isize) as f64 + f * step as f64).abs() * 0.25;
+                }
+                k += step;
+            }
+            4.0
+        };
+        let hwhm = 0.5 * (cross(kpk, 1) + cross(kpk, -1));
+        // Centre the axis on the ridge.
+        let shift = (kpk as f64 - 16.0) * 0.25;
+        let c = [c[0] + n[0] * shift, c[1] + n[1] * shift];
+        // Along the axis: where the response falls under half the peak, past the tip pixel.
+        let t_tip = (tip_xy[0] - c[0]) * u[0] + (tip_xy[1] - c[1]) * u[1];
+        let ridge = |t: f64| {
+            let p = [c[0] + u[0] * t, c[1] + u[1] * t];
+            let mut m = 0.0f64;
+            for sft in [-0.75, -0.25, 0.25, 0.75] {
+                m = m.max(sample([p[0] + n[0] * sft, p[1] + n[1] * sft]));
+            }
+            m
+        };
+        let mut t = (t_tip - 2.0).max(0.0);
+        let mut prev = ridge(t);
+        let mut end_t = None;
+        let t_stop = t_tip + 8.0;
+        while t < t_stop {
+            let t2 = t + 0.25;
+            let v = ridge(t2);
+            if v < half {
+                let f = if prev > v {
+                    (prev - half) / (prev - v)
+                } else {
+                    0.0
+                };
+                end_t = Some(t + 0.25 * f.clamp(0.0, 1.0));
+                break;
+            }
+            prev = v;
+            t = t2;
+        }
+        let sharp_end = end_t.is_some();
+        let end_t = end_t.unwrap_or(t_tip);
+        let tip_t = (end_t - hwhm).max(0.0);
+        let tip_px = [c[0] + u[0] * tip_t, c[1] + u[1] * tip_t];
+        // Bend: the turn from the proximal band's direction to the distal one.
+        let (bend_px, turn_rad) = match back {
+            Some((cb, _)) => {
+                let bd = [c[0] - cb[0], c[1] - cb[1]];
+                let bn = (bd[0] * bd[0] + bd[1] * bd[1]).sqrt();
+                if bn > 1e-6 {
+                    let bd = [bd[0] / bn, bd[1] / bn];
+                    let crs = bd[0] * u[1] - bd[1] * u[0];
+                    let dot = bd[0] * u[0] + bd[1] * u[1];
+                    let turn = crs.atan2(dot);
+                    let b = if turn.abs() >= self.cfg.min_bend_turn_deg.to_radians() {
+                        let sg = turn.signum();
+                        Some([sg * n[0], sg * n[1]])
+                    } else {
+                        None
+                    };
+                    (b, turn.abs())
+                } else {
+                    (None, 0.0)
+                }
+            }
+            None => (None, 0.0),
+        };
+        // Background response statistics (a strided sample outside the component).
+        s.bg.clear();
+        let stride = ((rw * rh) / 4096).max(1) | 1;
+        let mut i = 0;
+        while i < rw * rh {
+            if s.label[i] != label {
+                s.bg.push(s.resp[i] as f32);
+            }
+            i += stride;
+        }
+        let (mu, sd) = mean_sd(&s.bg);
+        let peak_resp = peak / 255.0;
+        let snr = (peak - mu) / sd.max(2.0);
+        let cfgc = &self.cfg;
+        let contrast_term = ((snr - cfgc.zero_confidence_snr)
+            / (cfgc.full_confidence_snr - cfgc.zero_confidence_snr))
+            .clamp(0.0, 1.0);
+        let length_term = (comp.len as f64 / (2.0 * cfgc.min_wire_px as f64)).min(1.0);
+        let end_term = if sharp_end { 1.0 } else { 0.5 };
+        let confidence = (contrast_term * length_term * end_term * consistency).clamp(0.0, 1.0);
+        // Centreline: centroids of geodesic bands, tip first.
+        let step = (cfgc.centreline_step_px * ORTHO as f64).max(1.0) as u32;
+        let nb = (dmax / step) as usize + 1;
+        s.bands.clear();
+        s.bands.resize(nb, [0.0; 3]);
+        for &li in px {
+            let d = s.dist[li as usize];
+            if d == u32::MAX {
+                continue;
+            }
+            let b = ((dmax - d.min(dmax)) / step) as usize;
+            let p = to_xy(li);
+            let wgt = s.resp[li as usize] as f64;
+            let band = &mut s.bands[b.min(nb - 1)];
+            band[0] += p[0] * wgt;
+            band[1] += p[1] * wgt;
+            band[2] += wgt;
+        }
+        det.centreline_px.push(tip_px);
+        for band in s.bands.iter().skip(1) {
+            if band[2] > 0.0 {
+                det.centreline_px
+                    .push([band[0] / band[2], band[1] / band[2]]);
+            }
+        }
+        for &li in px {
+            let li = li as usize;
+            let fi = (y0 + li / rw) * w + x0 + li % rw;
+            det.mask[fi] = 1;
+            s.mask_set.push(fi as u32);
+        }
+        det.wire_px = px.len();
+        det.tip = Some(TipPx {
+            tip_px,
+            dir_px: u,
+            bend_px,
+            turn_rad,
+        });
+        det.confidence = confidence;
+        det.contrast = peak_resp;
+        det.snr = snr;
+    }
+}
+
+fn mean_sd(v: &[f32]) -> (f64, f64) {
+    if v.is_empty() {
+        return (0.0, 1.0);
+    }
+    let n = v.len() as f64;
+    let m = v.iter().map(|&x| x as f64).sum::<f64>() / n;
+    let var = v.iter().map(|&x| (x as f64 - m).powi(2)).sum::<f64>() / n;
+    (m, var.sqrt())
+}
+
+/// Bilinear sample of a `w x h` u8 image at pixel coordinates (centres at `i + 0.5`); 0 outside.
+fn bilinear(img: &[u8], w: usize, h: usize, x: f64, y: f64) -> f64 {
+    let (fx, fy) = (x - 0.5, y - 0.5);
+    if !(fx >= 0.0 && fy >= 0.0 && fx < (w - 1) as f64 && fy < (h - 1) as f64) {
+        return 0.0;
+    }
+    let (ix, iy) = (fx as usize, fy as usize);
+    let (tx, ty) = (fx - ix as f64, fy - iy as f64);
+    let i = iy * w + ix;
+    let (a, b, c, d) = (
+        img[i] as f64,
+        img[i + 1] as f64,
+        img[i + w] as f64,
+        img[i + w + 1] as f64,
+    );
+    let top = a + (b - a) * tx;
+    let bot = c + (d - c) * tx;
+    top + (bot - top) * ty
+}
+
+/// The response `255 * (1 - I / b)` over `region` of `frame` into `out` (region-sized, row-major);
+/// 0 within `d` of the frame edge and outside the prior.
+fn line_response(
+    frame: &GrayFrame<'_>,
+    region: [usize; 4],
+    d: usize,
+    prior: Option<&VesselPrior>,
+    out: &mut Vec<u8>,
+) {
+    let (w, h) = (frame.width(), frame.height());
+    let px = frame.pixels();
+    let [x0, y0, x1, y1] = region;
+    let rw = x1 - x0;
+    out.clear();
+    out.resize(rw * (y1 - y0), 0);
+    let dd = ((d as f64) / std::f64::consts::SQRT_2).round().max(1.0) as usize;
+    let (lo, hi) = (d.max(dd), d.max(dd));
+    if w <= 2 * hi || h <= 2 * hi {
+        return;
+    }
+    let xs = x0.max(lo);
+    let xe = x1.min(w - hi);
+    if xs >= xe {
+        return;
+    }
+    for y in y0.max(lo)..y1.min(h - hi) {
+        let row = |yy: usize| &px[yy * w..(yy + 1) * w];
+        let (c, up, dn, u2, d2) = (row(y), row(y - d), row(y + d), row(y - dd), row(y + dd));
+        let o = &mut out[(y - y0) * rw + (xs - x0)..(y - y0) * rw + (xe - x0)];
+        let pm = prior.map(|p| &p.mask[y * w + xs..y * w + xe]);
+        for (k, ov) in o.iter_mut().enumerate() {
+            let x = xs + k;
+            let hz = c[x - d].min(c[x + d]);
+            let vt = up[x].min(dn[x]);
+            let g1 = u2[x - dd].min(d2[x + dd]);
+            let g2 = u2[x + dd].min(d2[x - dd]);
+            let b = hz.max(vt).max(g1).max(g2) as f32;
+            let v = c[x] as f32;
+            let r = if b > v { 255.0 * (1.0 - v / b) } else { 0.0 };
+            *ov = r as u8;
+        }
+        if let Some(pm) = pm {
+            for (ov, &m) in o.iter_mut().zip(pm) {
+                if m == 0 {
+                    *ov = 0;
+                }
+            }
+        }
+    }
+}
+
+/// Hysteresis components of `resp` (`rw x rh`): seeds `>= seed`, grown 8-connected through
+/// `>= grow`; components under `min_px` pixels are dropped (their pixels keep label 0).
+#[allow(clippy::too_many_arguments)]
+fn components(
+    resp: &[u8],
+    rw: usize,
+    rh: usize,
+    seed: u8,
+    grow: u8,
+    min_px: usize,
+    label: &mut Vec<u32>,
+    comps: &mut Vec<Comp>,
+    comp_px: &mut Vec<u32>,
+    stack: &mut Vec<u32>,
+) {
+    let s = Scratch2 {
+        label,
+        comps,
+        comp_px,
+        stack,
+    };
+    s.label.clear();
+    s.label.resize(rw * rh, 0);
+    s.comps.clear();
+    s.comp_px.clear();
+    const VISITED: u32 = u32::MAX;
+    for i in 0..rw * rh {
+        if resp[i] < seed || s.label[i] != 0 {
+            continue;
+        }
+        let start = s.comp_px.len();
+        let id = s.comps.len() as u32 + 1;
+        s.stack.clear();
+        s.stack.push(i as u32);
+        s.label[i] = id;
+        let mut mass = 0.0;
+        while let Some(li) = s.stack.pop() {
+            let li = li as usize;
+            s.comp_px.push(li as u32);
+            mass += resp[li] as f64;
+            let (x, y) = (li % rw, li / rw);
+            for dy in [-1isize, 0, 1] {
+                let yy = y as isize + dy;
+                if yy < 0 || yy >= rh as isize {
+                    continue;
+                }
+                for dx in [-1isize, 0, 1] {
+                    let xx = x as isize + dx;
+                    if xx < 0 || xx >= rw as isize {
+                        continue;
+                    }
+                    let j = yy as usize * rw + xx as usize;
+                    if s.label[j] == 0 && resp[j] >= grow {
+                        s.label[j] = id;
+                        s.stack.push(j as u32);
+                    }
+                }
+            }
+        }
+        let len = s.comp_px.len() - start;
+        if len >= min_px {
+            s.comps.push(Comp { start, len, mass });
+        } else {
+            for k in start..s.comp_px.len() {
+                s.label[s.comp_px[k] as usize] = VISITED;
+            }
+            s.comp_px.truncate(start);
+        }
+    }
+    // Kept components have ids 1..=k in order (a dropped one's id is reused by the next one, its
+    // pixels having been marked visited); visited pixels of dropped components become 0.
+    for l in s.label.iter_mut() {
+        if *l == VISITED {
+            *l = 0;
+        }
+    }
+}
+
+struct Scratch2<'a> {
+    label: &'a mut Vec<u32>,
+    comps: &'a mut Vec<Comp>,
+    comp_px: &'a mut Vec<u32>,
+    stack: &'a mut Vec<u32>,
+}
+
+/// Chamfer (5-7) geodesic distance over the pixels labelled `label` from `roots`, into `s.dist`;
+/// returns the farthest pixel.
+fn geodesic(
+    roots: &[u32],
+    rw: usize,
+    rh: usize,
+    labels: &[u32],
+    label: u32,
+    dist: &mut Vec<u32>,
+    buckets: &mut Vec<Vec<u32>>,
+) -> u32 {
+    let s = Scratch3 { dist, buckets };
+    s.dist.clear();
+    s.dist.resize(rw * rh, u32::MAX);
+    const NB: usize = 8;
+    if s.buckets.len() != NB {
+        *s.buckets = vec![Vec::new(); NB];
+    }
+    for b in s.buckets.iter_mut() {
+        b.clear();
+    }
+    for &r in roots {
+        s.dist[r as usize] = 0;
+        s.buckets[0].push(r);
+    }
+    let mut far = roots.first().copied().unwrap_or(0);
+    let mut cur = 0u32;
+    let mut pending = roots.len();
+    while pending > 0 {
+        let bi = (cur as usize) % NB;
+        while let Some(li) = s.buckets[bi].pop() {
+            pending -= 1;
+            let d = s.dist[li as usize];
+            if d != cur {
+                continue;
+            }
+            if d > s.dist[far as usize] || s.dist[far as usize] == u32::MAX {
+                far = li;
+            }
+            let (x, y) = ((li as usize) % rw, (li as usize) / rw);
+            for dy in [-1isize, 0, 1] {
+                let yy = y as isize + dy;
+                if yy < 0 || yy >= rh as isize {
+                    continue;
+                }
+                for dx in [-1isize, 0, 1] {
+                    if dx == 0 && dy == 0 {
+                        continue;
+                    }
+                    let xx = x as isize + dx;
+                    if xx < 0 || xx >= rw as isize {
+                        continue;
+                    }
+                    let j = yy as usize * rw + xx as usize;
+                    if labels[j] != label {
+                        continue;
+                    }
+                    let nd = d + if dx != 0 && dy != 0 { DIAG } else { ORTHO };
+                    if nd < s.dist[j] {
+                        s.dist[j] = nd;
+                        s.buckets[(nd as usize) % NB].push(j as u32);
+                        pending += 1;
+                    }
+                }
+            }
+        }
+        cur += 1;
+    }
+    far
+}
+
+struct Scratch3<'a> {
+    dist: &'a mut Vec<u32>,
+    buckets: &'a mut Vec<Vec<u32>>,
+}
+
+/// Response-weighted centroid and principal axis of the component pixels with geodesic distance in
+/// `[lo, hi]`.
+fn weighted_axis(
+    px: &[u32],
+    dist: &[u32],
+    resp: &[u8],
+    lo: u32,
+    hi: u32,
+    to_xy: &dyn Fn(u32) -> [f64; 2],
+) -> Option<([f64; 2], [f64; 2])> {
+    let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    let mut pts = 0usize;
+    for &li in px {
+        let d = dist[li as usize];
+        if d < lo || d > hi {
+            continue;
+        }
+        let p = to_xy(li);
+        let wgt = resp[li as usize] as f64 + 1.0;
+        sw += wgt;
+        sx += wgt * p[0];
+        sy += wgt * p[1];
+        pts += 1;
+    }
+    if pts < 2 || sw <= 0.0 {
+        return None;
+    }
+    let c = [sx / sw, sy / sw];
+    let (mut cxx, mut cxy, mut cyy) = (0.0, 0.0, 0.0);
+    for &li in px {
+        let d = dist[li as usize];
+        if d < lo || d > hi {
+            continue;
+        }
+        let p = to_xy(li);
+        let wgt = resp[li as usize] as f64 + 1.0;
+        let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
+        cxx += wgt * dx * dx;
+        cxy += wgt * dx * dy;
+        cyy += wgt * dy * dy;
+    }
+    let theta = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
+    Some((c, [theta.cos(), theta.sin()]))
+}

@@ -1,0 +1,742 @@
+//! Registration: lifting a 2D detection onto the vessel map, as a `vlpr_sim::features::TipState`.
+//!
+//! # Method
+//! The centrelines of every branch are sampled every `sample_spacing_mm` and projected with the
+//! renderer's camera model ([`CameraModel`], orthographic). The samples form a graph along the tree
+//! (consecutive samples of a branch; a child's first sample to its parent's sample at the take-off),
+//! with each sample's distance along the tree from the insertion point.
+//!
+//! **Topology tracking.** The tip is searched only among samples within `|Δ inserted| +
+//! search_slack_mm` *along the tree* of the previous estimate (a bounded Dijkstra on the graph), so
+//! two vessels that overlap in projection but are far apart along the tree never swap. Without a
+//! previous estimate (the first frame, or after [`Registration::reset`]), the candidates are the
+//! samples no farther along the tree from the insertion than the robot's inserted length plus the
+//! slack. Among the candidates, the projected centreline point nearest the 2D tip wins (refined on
+//! the adjacent projected segments).
+//!
+//! **Lift.** The 3D tip is that centreline point moved in the image plane by the 2D residual
+//! (clamped to the lumen radius); its depth is the centreline's, since one view cannot see more. The
+//! tip direction keeps the image's in-plane direction and takes its depth component from the
+//! centreline tangent there.
+//!
+//! **What comes from the robot.** A `TipState` also needs the inserted length, the last action and
+//! the bend direction. The inserted length and the last action are the robot's own
+//! ([`RobotState`]); they are what the robot commanded and measured, not estimated from the image.
+//! The bend direction is the imaged one when the distal wire visibly turns in the image
+//! ([`crate::TipPx::bend_px`], lifted into the plane perpendicular to the tip direction); when it does not
+//! (a straight tip, or the bend plane seen edge-on), the previous bend direction is turned about the
+//! tip direction by the robot's rotation since the last frame, as the torque carries the pre-shaped
+//! tip round with the proximal end.
+
+use crate::{Detection, PerceptionError, VesselPrior};
+use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use std::cmp::Ordering;
+use std::collections::BinaryHeap;
+use vlpr_sim::anatomy::{Anatomy, TargetPath};
+use vlpr_sim::features::{Observation, TipState, features_at};
+use vlpr_sim::render::Renderer;
+
+/// An orthographic camera: world mm to frame pixels (`x` right, `y` down, pixel centres at
+/// `i + 0.5`), the renderer's model.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraModel {
+    /// World point seen at pixel coordinates (0, 0), on the reference plane, mm.
+    pub origin_mm_world: Vector3<f64>,
+    /// Unit world direction of image +x.
+    pub right: Vector3<f64>,
+    /// Unit world direction of image +y.
+    pub down: Vector3<f64>,
+    /// Pixel spacing, mm per px.
+    pub mm_per_px: f64,
+    /// Image width, px.
+    pub width_px: usize,
+    /// Image height, px.
+    pub height_px: usize,
+}
+
+impl CameraModel {
+    /// Checks the model: finite, positive spacing, orthonormal axes, non-empty image.
+    pub fn new(
+        origin_mm_world: Vector3<f64>,
+        right: Vector3<f64>,
+        down: Vector3<f64>,
+        mm_per_px: f64,
+        width_px: usize,
+        height_px: usize,
+    ) -> Result<Self, PerceptionError> {
+        let finite = |v: &Vector3<f64>| v.iter().all(|c| c.is_finite());
+        if !(finite(&origin_mm_world) && finite(&right) && finite(&down)) {
+            return Err(PerceptionError::InvalidCamera(
+                "non-finite axis or origin".into(),
+            ));
+        }
+        if !(mm_per_px.is_finite() && mm_per_px > 0.0) {
+            return Err(PerceptionError::InvalidCamera(format!(
+                "mm_per_px must be finite and > 0, got {mm_per_px}"
+            )));
+        }
+        if (right.norm() - 1.0).abs() > 1e-6
+            || (down.norm() - 1.0).abs() > 1e-6
+            || right.dot(&down).abs() > 1e-6
+        {
+            return Err(PerceptionError::InvalidCamera(
+                "right and down must be orthonormal".into(),
+            ));
+        }
+        if width_px == 0 || height_px == 0 {
+            return Err(PerceptionError::InvalidCamera(format!(
+                "image is {width_px}x{height_px} px"
+            )));
+        }
+        Ok(Self {
+            origin_mm_world,
+            right,
+            down,
+            mm_per_px,
+            width_px,
+            height_px,
+        })
+    }
+
+    /// The camera model of a renderer (read through its public projection functions).
+    pub fn from_renderer(r: &Renderer) -> Result<Self, PerceptionError> {
+        let o = r.pixel_to_world_plane([0.0, 0.0]);
+        let mm = r.mm_per_px();
+        let right = (r.pixel_to_world_plane([1.0, 0.0]) - o) / mm;
+        let down = (r.pixel_to_world_plane([0.0, 1.0]) - o) / mm;
+        let n = r.image_size_px();
+        Self::new(o, right, down, mm, n, n)
+    }
+
+    /// Unit view direction (`right x down`).
+    pub fn view_dir(&self) -> Vector3<f64> {
+        self.right.cross(&self.down)
+    }
+
+    /// Projects a world point (mm) to pixel coordinates.
+    pub fn world_to_pixel(&self, p: &Vector3<f64>) -> [f64; 2] {
+        let d = p - self.origin_mm_world;
+        [
+            d.dot(&self.right) / self.mm_per_px,
+            d.dot(&self.down) / self.mm_per_px,
+        ]
+    }
+
+    /// The world point at pixel coordinates `px` on the reference plane (through `origin_mm_world`).
+    pub fn pixel_to_world_plane(&self, px: [f64; 2]) -> Vector3<f64> {
+        self.origin_mm_world + (self.right * px[0] + self.down * px[1]) * self.mm_per_px
+    }
+
+    /// An image-plane vector in pixels as a world vector in mm.
+    pub fn image_vec_to_world(&self, v_px: [f64; 2]) -> Vector3<f64> {
+        (self.right * v_px[0] + self.down * v_px[1]) * self.mm_per_px
+    }
+}
+
+/// What the robot reports with each frame.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct RobotState {
+    /// Inserted wire length, mm.
+    pub inserted_mm: f64,
+    /// Accumulated proximal rotation, degrees.
+    pub rotation_deg: f64,
+    /// The last action a ∈ [-1, 1]² sent to the robot.
+    pub last_action: [f64; 2],
+}
+
+impl RobotState {
+    fn check(&self) -> Result<(), PerceptionError> {
+        for (field, value) in [
+            ("inserted_mm", self.inserted_mm),
+            ("rotation_deg", self.rotation_deg),
+            ("last_action[0]", self.last_action[0]),
+            ("last_action[1]", self.last_action[1]),
+        ] {
+            if !value.is_finite() {
+                return Err(PerceptionError::NonFiniteRobotState { field, value });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Tuning of the registration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RegistrationConfig {
+    /// Centreline sample spacing, mm. Default 0.5.
+    pub sample_spacing_mm: f64,
+    /// Search window along the tree beyond the robot's insertion change since the last frame, mm.
+    /// Default 8.
+    pub search_slack_mm: f64,
+    /// Vessel prior: lumen radius plus this margin, mm. Default 1.
+    pub prior_margin_mm: f64,
+    /// Vessel prior: plus this margin, px. Default 3.
+    pub prior_margin_px: f64,
+}
+
+impl Default for RegistrationConfig {
+    fn default() -> Self {
+        Self {
+            sample_spacing_mm: 0.5,
+            search_slack_mm: 8.0,
+            prior_margin_mm: 1.0,
+            prior_margin_px: 3.0,
+        }
+    }
+}
+
+impl RegistrationConfig {
+    fn validate(&self) -> Result<(), PerceptionError> {
+        for (field, v, lo) in [
+            ("sample_spacing_mm", self.sample_spacing_mm, 1e-3),
+            ("search_slack_mm", self.search_slack_mm, 0.0),
+            ("prior_margin_mm", self.prior_margin_mm, 0.0),
+            ("prior_margin_px", self.prior_margin_px, 0.0),
+        ] {
+            if !(v.is_finite() && v >= lo) {
+                return Err(PerceptionError::InvalidConfig {
+                    field,
+                    reason: format!("must be finite and >= {lo}, got {v}"),
+                });
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A detection lifted onto the vessel map.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Lifted {
+    /// The state for `vlpr_sim::features::features_at`.
+    pub tip: TipState,
+    /// Branch holding the tip.
+    pub branch: usize,
+    /// Arc length on that branch, mm.
+    pub arc_mm: f64,
+    /// Arc length of the tip's projection on the target path, mm.
+    pub progress_mm: f64,
+    /// Distance from the tip to the target path's centreline, mm.
+    pub deviation_mm: f64,
+    /// In-plane distance from the 2D tip to the projected centreline, mm.
+    pub residual_mm: f64,
+    /// Confidence in [0, 1]: the detection's, lowered when the tip lies outside the projected lumen;
+    /// 0 when the state is held or predicted rather than measured.
+    pub confidence: f64,
+    /// Whether this frame measured the tip (false: the last state held, or the insertion-length
+    /// prediction before any measurement).
+    pub measured: bool,
+    /// Whether the bend direction was seen in this frame (false: carried by the robot's rotation).
+    pub bend_observed: bool,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Sample {
+    branch: usize,
+    arc_mm: f64,
+    p_mm: Vector3<f64>,
+    px: [f64; 2],
+    radius_mm: f64,
+    from_insertion_mm: f64,
+}
+
+#[derive(Debug, Clone, Copy)]
+struct LiftState {
+    sample: usize,
+    inserted_mm: f64,
+    rotation_deg: f64,
+    lifted: Lifted,
+}
+
+/// Lifts detections onto one anatomy seen by one camera, toward one target; holds the topology
+/// track (the branch and arc of the last estimate).
+#[derive(Debug, Clone)]
+pub struct Registration {
+    anatomy: Anatomy,
+    camera: CameraModel,
+    path: TargetPath,
+    cfg: RegistrationConfig,
+    samples: Vec<Sample>,
+    adj: Vec<Vec<(u32, f64)>>,
+    state: Option<LiftState>,
+    // Dijkstra scratch.
+    dist: Vec<f64>,
+    touched: Vec<u32>,
+}
+
+#[derive(PartialEq)]
+struct Node(f64, u32);
+impl Eq for Node {}
+impl PartialOrd for Node {
+    fn partial_cmp(&self, o: &Self) -> Option<Ordering> {
+        Some(self.cmp(o))
+    }
+}
+impl Ord for Node {
+    fn cmp(&self, o: &Self) -> Ordering {
+        o.0.total_cmp(&self.0).then(o.1.cmp(&self.1))
+    }
+}
+
+impl Registration {
+    /// Builds the projected, sampled vessel map. Errors: [`PerceptionError::NoAnatomy`] (no branch
+    /// with centreline points, or non-finite points), [`PerceptionError::TargetOutOfRange`].
+    pub fn new(
+        anatomy: &Anatomy,
+        camera: CameraModel,
+        target: usize,
+        cfg: RegistrationConfig,
+    ) -> Result<Self, PerceptionError> {
+        cfg.validate()?;
+        if anatomy.branches.iter().all(|b| b.points_mm.is_empty()) {
+            return Err(PerceptionError::NoAnatomy(format!(
+                "anatomy {:?} has no centreline points",
+                anatomy.name
+            )));
+        }
+        for b in &anatomy.branches {
+            if b.points_mm.iter().any(|p| !p.iter().all(|c| c.is_finite()))
+                || b.radii_mm.len() != b.points_mm.len()
+            {
+                return Err(PerceptionError::NoAnatomy(format!(
+                    "branch {:?} has non-finite points or a radius count that differs from its points",
+                    b.name
+                )));
+            }
+        }
+        let path = anatomy
+            .target_path(target)
+            .ok_or(PerceptionError::TargetOutOfRange {
+                index: target,
+                count: anatomy.targets.len(),
+            })?;
+        let mut samples = Vec::new();
+        let mut first_of = Vec::with_capacity(anatomy.branches.len());
+        for (bi, b) in anatomy.branches.iter().enumerate() {
+            first_of.push(samples.len());
+            let len = b.length_mm();
+            let n = ((len / cfg.sample_spacing_mm).ceil() as usize).max(1);
+            for k in 0..=n {
+                let arc = len * k as f64 / n as f64;
+                let (p, r) = b.at_arc(arc);
+                samples.push(Sample {
+                    branch: bi,
+                    arc_mm: arc,
+                    p_mm: p,
+                    px: camera.world_to_pixel(&p),
+                    radius_mm: r,
+                    from_insertion_mm: f64::INFINITY,
+                });
+            }
+        }
+        first_of.push(samples.len());
+        let mut adj = vec![Vec::new(); samples.len()];
+        let mut link = |a: usize, b: usize, samples: &[Sample]| {
+            let d = (samples[a].p_mm - samples[b].p_mm).norm();
+            adj[a].push((b as u32, d));
+            adj[b].push((a as u32, d));
+        };
+        for bi in 0..anatomy.branches.len() {
+            for k in first_of[bi]..first_of[bi + 1].saturating_sub(1) {
+                link(k, k + 1, &samples);
+            }
+            if let Some(att) = &anatomy.branches[bi].attach
+                && att.parent < anatomy.branches.len()
+                && first_of[bi] < first_of[bi + 1]
+            {
+                let (ps, pe) = (first_of[att.parent], first_of[att.parent + 1]);
+                if let Some(j) = (ps..pe).min_by(|&a, &b| {
+                    (samples[a].arc_mm - att.arc_mm)
+                        .abs()
+                        .total_cmp(&(samples[b].arc_mm - att.arc_mm).abs())
+                }) {
+                    link(first_of[bi], j, &samples);
+                }
+            }
+        }
+        let mut reg = Self {
+            anatomy: anatomy.clone(),
+            camera,
+            path,
+            cfg,
+            dist: vec![f64::INFINITY; samples.len()],
+            samples,
+            adj,
+            state: None,
+            touched: Vec::new(),
+        };
+        // Distance along the tree from the insertion (nearest sample of the root).
+        let root_end = first_of.get(1).copied().unwrap_or(reg.samples.len());
+        let ins = anatomy.insertion_mm;
+        let start = (0..root_end.max(1).min(reg.samples.len()))
+            .min_by(|&a, &b| {
+                (reg.samples[a].p_mm - ins)
+                    .norm()
+                    .total_cmp(&(reg.samples[b].p_mm - ins).norm())
+            })
+            .unwrap_or(0);
+        reg.dijkstra(start, f64::INFINITY);
+        for k in 0..reg.samples.len() {
+            reg.samples[k].from_insertion_mm = reg.dist[k];
+        }
+        reg.clear_dist();
+        Ok(reg)
+    }
+
+    /// The camera model.
+    pub fn camera(&self) -> &CameraModel {
+        &self.camera
+    }
+
+    /// The target path.
+    pub fn path(&self) -> &TargetPath {
+        &self.path
+    }
+
+    /// The anatomy.
+    pub fn anatomy(&self) -> &Anatomy {
+        &self.anatomy
+    }
+
+    /// Forgets the topology track.
+    pub fn reset(&mut self) {
+        self.state = None;
+    }
+
+    /// The projected lumen (dilated by the config's margins) and the projected insertion point,
+    /// for [`crate::Pipeline::set_prior`].
+    pub fn vessel_prior(&self) -> VesselPrior {
+        let (w, h) = (self.camera.width_px, self.camera.height_px);
+        let mut mask = vec![0u8; w * h];
+        let mm = self.camera.mm_per_px;
+        for s in &self.samples {
+            let r = (s.radius_mm + self.cfg.prior_margin_mm) / mm + self.cfg.prior_margin_px;
+            let (cx, cy) = (s.px[0], s.px[1]);
+            let x0 = (cx - r).floor().max(0.0) as usize;
+            let y0 = (cy - r).floor().max(0.0) as usize;
+            let x1 = ((cx + r).ceil().max(0.0) as usize).min(w);
+            let y1 = ((cy + r).ceil().max(0.0) as usize).min(h);
+            for y in y0..y1 {
+                let dy = y as f64 + 0.5 - cy;
+                for x in x0..x1 {
+                    let dx = x as f64 + 0.5 - cx;
+                    if dx * dx + dy * dy <= r * r {
+                        mask[y * w + x] = 1;
+                    }
+                }
+            }
+        }
+        VesselPrior {
+            width: w,
+            height: h,
+            mask,
+            entry_px: Some(self.camera.world_to_pixel(&self.anatomy.insertion_mm)),
+        }
+    }
+
+    fn clear_dist(&mut self) {
+        for &k in &self.touched {
+            self.dist[k as usize] = f64::INFINITY;
+        }
+        self.touched.clear();
+    }
+
+    /// Bounded Dijkstra from `start`; reached samples are in `touched` with `dist`.
+    fn dijkstra(&mut self, start: usize, limit_mm: f64) {
+        self.clear_dist();
+        let mut heap = BinaryHeap::new();
+        self.dist[start] = 0.0;
+        self.touched.push(start as u32);
+        heap.push(Node(0.0, start as u32));
+        while let Some(Node(d, k)) = heap.pop() {
+            if d > self.dist[k as usize] {
+                continue;
+            }
+            for &(j, l) in &self.adj[k as usize] {
+                let nd = d + l;
+                if nd <= limit_mm && nd < self.dist[j as usize] {
+                    if self.dist[j as usize].is_infinite() {
+                        self.touched.push(j);
+                    }
+                    self.dist[j as usize] = nd;
+                    heap.push(Node(nd, j));
+                }
+            }
+        }
+    }
+
+    /// The tip state before any measurement: on the target path at the inserted length.
+    fn predicted(&self, robot: &RobotState) -> (usize, Lifted) {
+        let (p, _, tan) = self.path.at_arc(robot.inserted_mm);
+        let k = self.nearest_sample_3d(&p);
+        let bend = any_perpendicular(&tan, &self.camera.view_dir());
+        let (progress, deviation) = self.path.project(&p, None);
+        (
+            k,
+            Lifted {
+                tip: TipState {
+                    tip_mm: p,
+                    tip_dir: tan,
+                    bend_dir: bend,
+                    inserted_mm: robot.inserted_mm,
+                    last_action: robot.last_action,
+                },
+                branch: self.samples[k].branch,
+                arc_mm: self.samples[k].arc_mm,
+                progress_mm: progress,
+                deviation_mm: deviation,
+                residual_mm: 0.0,
+                confidence: 0.0,
+                measured: false,
+                bend_observed: false,
+            },
+        )
+    }
+
+    fn nearest_sample_3d(&self, p: &Vector3<f64>) -> usize {
+        (0..self.samples.len())
+            .min_by(|&a, &b| {
+                (self.samples[a].p_mm - p)
+                    .norm_squared()
+                    .total_cmp(&(self.samples[b].p_mm - p).norm_squared())
+            })
+            .unwrap_or(0)
+    }
+
+    /// Lifts a detection to a tip state on the vessel map, tracking the branch. Errors:
+    /// [`PerceptionError::FrameSizeMismatch`] when the detection's frame differs from the camera's
+    /// image, [`PerceptionError::NonFiniteRobotState`].
+    ///
+    /// A detection without a tip (confidence 0) returns the last state (or, before any, the
+    /// insertion-length prediction) with `measured = false` and confidence 0, updated with the
+    /// robot's inserted length, last action and rotation.
+    pub fn lift(&mut self, det: &Detection, robot: &RobotState) -> Result<Lifted, PerceptionError> {
+        if det.width != self.camera.width_px || det.height != self.camera.height_px {
+            return Err(PerceptionError::FrameSizeMismatch {
+                got_width: det.width,
+                got_height: det.height,
+                view_width: self.camera.width_px,
+                view_height: self.camera.height_px,
+            });
+        }
+        robot.check()?;
+        let prev = self.state;
+        let d_rot_rad = prev.map_or(0.0, |s| (robot.rotation_deg - s.rotation_deg).to_radians());
+        let tip2 = match det.tip {
+            Some(t) if det.confidence > 0.0 => t,
+            _ => {
+                let (k, mut l) = match prev {
+                    Some(s) => (s.sample, s.lifted),
+                    None => self.predicted(robot),
+                };
+                l.tip.inserted_mm = robot.inserted_mm;
+                l.tip.last_action = robot.last_action;
+                l.tip.bend_dir = rotate_about(&l.tip.bend_dir, &l.tip.tip_dir, d_rot_rad);
+                l.confidence = 0.0;
+                l.measured = false;
+                l.bend_observed = false;
+                self.state = Some(LiftState {
+                    sample: k,
+                    inserted_mm: robot.inserted_mm,
+                    rotation_deg: robot.rotation_deg,
+                    lifted: l,
+                });
+                return Ok(l);
+            }
+        };
+        // Candidates: along the tree near the last estimate, or within the inserted length.
+        let q = tip2.tip_px;
+        let d2 = |a: [f64; 2]| (a[0] - q[0]).powi(2) + (a[1] - q[1]).powi(2);
+        let best = match prev {
+            Some(s) => {
+                let win = (robot.inserted_mm - s.inserted_mm).abs() + self.cfg.search_slack_mm;
+                self.dijkstra(s.sample, win);
+                let b = self
+                    .touched
+                    .iter()
+                    .map(|&k| k as usize)
+                    .min_by(|&a, &b| d2(self.samples[a].px).total_cmp(&d2(self.samples[b].px)));
+                self.clear_dist();
+                b
+            }
+            None => {
+                let lim = robot.inserted_mm.max(0.0) + self.cfg.search_slack_mm;
+                (0..self.samples.len())
+                    .filter(|&k| self.samples[k].from_insertion_mm <= lim)
+                    .min_by(|&a, &b| d2(self.samples[a].px).total_cmp(&d2(self.samples[b].px)))
+            }
+        };
+        let Some(k) = best else {
+            // No sample reachable (cannot happen with a connected map; keep the last state).
+            let (k, l) = match prev {
+                Some(s) => (s.sample, s.lifted),
+                None => self.predicted(robot),
+            };
+            self.state = Some(LiftState {
+                sample: k,
+                inserted_mm: robot.inserted_mm,
+                rotation_deg: robot.rotation_deg,
+                lifted: l,
+            });
+            return Ok(Lifted {
+                confidence: 0.0,
+                measured: false,
+                ..l
+            });
+        };
+        // Refine on the projected segments adjacent to the sample (same branch only, for the arc).
+        let sk = self.samples[k];
+        let mut p3 = sk.p_mm;
+        let mut r_mm = sk.radius_mm;
+        let mut arc = sk.arc_mm;
+        let mut foot = sk.px;
+        let mut tangent = Vector3::zeros();
+        let mut best_d2 = d2(sk.px);
+        for &(j, _) in &self.adj[k] {
+            let sj = self.samples[j as usize];
+            let (a, b) = (sk.px, sj.px);
+            let ab = [b[0] - a[0], b[1] - a[1]];
+            let l2 = ab[0] * ab[0] + ab[1] * ab[1];
+            let t = if l2 > 1e-12 {
+                (((q[0] - a[0]) * ab[0] + (q[1] - a[1]) * ab[1]) / l2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
+            let f = [a[0] + ab[0] * t, a[1] + ab[1] * t];
+            let dd = d2(f);
+            let seg = sj.p_mm - sk.p_mm;
+            let along = if sj.branch == sk.branch && sj.arc_mm < sk.arc_mm {
+                -seg
+            } else {
+                seg
+            };
+            if tangent.norm_squared() == 0.0 {
+                tangent = along;
+            }
+            if dd < best_d2 {
+                best_d2 = dd;
+                foot = f;
+                p3 = sk.p_mm + seg * t;
+                r_mm = sk.radius_mm + (sj.radius_mm - sk.radius_mm) * t;
+                if sj.branch == sk.branch {
+                    arc = sk.arc_mm + (sj.arc_mm - sk.arc_mm) * t;
+                }
+                tangent = along;
+            }
+        }
+        let cam = &self.camera;
+        let view = cam.view_dir();
+        let resid_px = [q[0] - foot[0], q[1] - foot[1]];
+        let mut resid = cam.image_vec_to_world(resid_px);
+        let residual_mm = resid.norm();
+        if residual_mm > r_mm && residual_mm > 0.0 {
+            resid *= r_mm / residual_mm;
+        }
+        let tip_mm = p3 + resid;
+        // Direction: in-plane from the image, depth from the centreline tangent.
+        let dir_img = cam.image_vec_to_world(tip2.dir_px) / cam.mm_per_px;
+        let mut t3 = tangent
+            .try_normalize(1e-12)
+            .unwrap_or_else(|| dir_img.try_normalize(1e-12).unwrap_or(view));
+        let t_in = t3 - view * t3.dot(&view);
+        if t_in.dot(&dir_img) < 0.0 {
+            t3 = -t3;
+        }
+        let t_in_norm = t_in.norm();
+        let tip_dir = (dir_img * t_in_norm + view * t3.dot(&view))
+            .try_normalize(1e-9)
+            .unwrap_or(t3);
+        // Bend direction.
+        let (bend_dir, bend_observed) = match tip2.bend_px {
+            Some(b) => {
+                let bw = cam.image_vec_to_world(b) / cam.mm_per_px;
+                match (bw - tip_dir * bw.dot(&tip_dir)).try_normalize(1e-6) {
+                    Some(v) => (v, true),
+                    None => (any_perpendicular(&tip_dir, &view), false),
+                }
+            }
+            None => {
+                let carried = match prev {
+                    Some(s) => rotate_about(&s.lifted.tip.bend_dir, &tip_dir, d_rot_rad),
+                    None => any_perpendicular(&tip_dir, &view),
+                };
+                let v = (carried - tip_dir * carried.dot(&tip_dir))
+                    .try_normalize(1e-6)
+                    .unwrap_or_else(|| any_perpendicular(&tip_dir, &view));
+                (v, false)
+            }
+        };
+        let hint = prev.map(|s| (s.lifted.progress_mm, 12.0));
+        let (progress_mm, deviation_mm) = self.path.project(&tip_mm, hint);
+        // Outside the projected lumen: the lift is doubtful.
+        let r_img = r_mm + 2.0 * cam.mm_per_px;
+        let lumen_term = if residual_mm <= r_img {
+            1.0
+        } else {
+            (2.0 - residual_mm / r_img).clamp(0.0, 1.0)
+        };
+        let lifted = Lifted {
+            tip: TipState {
+                tip_mm,
+                tip_dir,
+                bend_dir,
+                inserted_mm: robot.inserted_mm,
+                last_action: robot.last_action,
+            },
+            branch: sk.branch,
+            arc_mm: arc,
+            progress_mm,
+            deviation_mm,
+            residual_mm,
+            confidence: (det.confidence * lumen_term).clamp(0.0, 1.0),
+            measured: true,
+            bend_observed,
+        };
+        self.state = Some(LiftState {
+            sample: k,
+            inserted_mm: robot.inserted_mm,
+            rotation_deg: robot.rotation_deg,
+            lifted,
+        });
+        Ok(lifted)
+    }
+
+    /// The policy observation of a lifted state (`features_at` with its path projection).
+    pub fn observation(&self, lifted: &Lifted) -> Observation {
+        features_at(
+            &lifted.tip,
+            &self.anatomy,
+            &self.path,
+            lifted.progress_mm,
+            lifted.deviation_mm,
+        )
+    }
+}
+
+/// A unit vector perpendicular to `dir`, in the image plane when possible.
+fn any_perpendicular(dir: &Vector3<f64>, view: &Vector3<f64>) -> Vector3<f64> {
+    let c = dir.cross(view);
+    c.try_normalize(1e-9).unwrap_or_else(|| {
+        let a = if dir.x.abs() < 0.9 {
+            Vector3::x()
+        } else {
+            Vector3::y()
+        };
+        (a - dir * dir.dot(&a))
+            .try_normalize(1e-9)
+            .unwrap_or_else(Vector3::y)
+    })
+}
+
+/// Rodrigues rotation of `v` about the unit axis `k` by `angle` rad (right-hand rule).
+fn rotate_about(v: &Vector3<f64>, k: &Vector3<f64>, angle: f64) -> Vector3<f64> {
+    if angle == 0.0 {
+        return *v;
+    }
+    let Some(k) = k.try_normalize(1e-12) else {
+        return *v;
+    };
+    let (s, c) = angle.sin_cos();
+    v * c + k.cross(v) * s + k * (k.dot(v) * (1.0 - c))
+}
