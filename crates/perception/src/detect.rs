@@ -48,13 +48,16 @@ pub struct PerceptionConfig {
     pub seed_response: f32,
     /// Response a grown pixel reaches. Default 0.10.
     pub grow_response: f32,
+    /// Pixels of the chosen component fainter than this fraction of its median seed response are
+    /// cut off (a faint line crossing the wire). Default 0.55.
+    pub relative_grow: f32,
     /// Components with fewer pixels are noise. Default 8.
     pub min_wire_px: usize,
     /// Half-side of the tracking region around the last tip, px. Default 40.
     pub track_half_size_px: usize,
     /// Largest distance from the last tip to the wire in the tracking region, px. Default 24.
     pub max_track_jump_px: f64,
-    /// Below this confidence a tracked frame is re-detected in full. Default 0.3.
+    /// Below this confidence a tracked frame is re-detected in full. Default 0.5.
     pub min_track_confidence: f64,
     /// Length of the distal wire fitted for the tip direction, px. Default 8.
     pub tip_fit_px: f64,
@@ -76,10 +79,11 @@ impl Default for PerceptionConfig {
             line_offset_px: 3,
             seed_response: 0.22,
             grow_response: 0.10,
+            relative_grow: 0.55,
             min_wire_px: 8,
             track_half_size_px: 40,
             max_track_jump_px: 24.0,
-            min_track_confidence: 0.3,
+            min_track_confidence: 0.5,
             tip_fit_px: 8.0,
             centreline_step_px: 3.0,
             full_confidence_snr: 8.0,
@@ -113,6 +117,12 @@ impl PerceptionConfig {
             return Err(bad(
                 "grow_response",
                 format!("must be in (0, seed_response], got {}", self.grow_response),
+            ));
+        }
+        if !(self.relative_grow.is_finite() && (0.0..1.0).contains(&self.relative_grow)) {
+            return Err(bad(
+                "relative_grow",
+                format!("must be in [0, 1), got {}", self.relative_grow),
             ));
         }
         if self.min_wire_px < 2 {
@@ -262,6 +272,7 @@ struct Scratch {
     buckets: Vec<Vec<u32>>,
     mask_set: Vec<u32>,
     bands: Vec<[f64; 3]>,
+    merged: Vec<u32>,
     bg: Vec<f32>,
 }
 
@@ -291,6 +302,8 @@ pub struct Pipeline {
 }
 
 const ORTHO: u32 = 5;
+/// Largest gap bridged between wire components, px.
+const GAP_PX: usize = 6;
 const DIAG: u32 = 7;
 
 impl Pipeline {
@@ -522,15 +535,121 @@ impl Pipeline {
             }
         };
         let comp = s.comps[best];
-        let px = &s.comp_px[comp.start..comp.start + comp.len];
-        // Roots of the geodesic transform: the proximal end.
+        // Keep the wire's own strength: pixels much fainter than the component's typical seed-level
+        // response (a faint distractor line crossing the wire) are cut off before the geodesic pass.
         let label = best as u32 + 1;
+        {
+            let px = &s.comp_px[comp.start..comp.start + comp.len];
+            s.bg.clear();
+            s.bg.extend(
+                px.iter()
+                    .map(|&li| s.resp[li as usize] as f32)
+                    .filter(|&r| r >= seed as f32),
+            );
+            let strong = if s.bg.is_empty() {
+                seed as f32
+            } else {
+                let m = s.bg.len() / 2;
+                s.bg.select_nth_unstable_by(m, f32::total_cmp);
+                s.bg[m]
+            };
+            let cut = (self.cfg.relative_grow * strong).max(grow as f32);
+            for &li in px {
+                if (s.resp[li as usize] as f32) < cut {
+                    s.label[li as usize] = 0;
+                }
+            }
+        }
+        // Bridge gaps: components that come within `GAP_PX` of the wire (where two strands of a
+        // folded wire run close, the probes see the other strand and the response dips) join it
+        // through a straight line of pixels.
+        s.merged.clear();
+        s.merged
+            .extend_from_slice(&s.comp_px[comp.start..comp.start + comp.len]);
+        let bbox = |px: &[u32]| {
+            let mut b = [usize::MAX, usize::MAX, 0usize, 0usize];
+            for &li in px {
+                let (x, y) = (li as usize % rw, li as usize / rw);
+                b = [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)];
+            }
+            b
+        };
+        let comp_mean = comp.mass / comp.len as f64;
+        let mut grown = true;
+        let mut joined = vec![false; s.comps.len()];
+        joined[best] = true;
+        while grown {
+            grown = false;
+            let wb = bbox(&s.merged);
+            for (k, other) in s.comps.iter().enumerate() {
+                if joined[k] {
+                    continue;
+                }
+                let opx = &s.comp_px[other.start..other.start + other.len];
+                // Only as strong as the wire itself (not a faint distractor line).
+                if other.mass / (other.len as f64) < 0.8 * comp_mean {
+                    continue;
+                }
+                let ob = bbox(opx);
+                if ob[0] > wb[2] + GAP_PX
+                    || wb[0] > ob[2] + GAP_PX
+                    || ob[1] > wb[3] + GAP_PX
+                    || wb[1] > ob[3] + GAP_PX
+                {
+                    continue;
+                }
+                let mut closest = (usize::MAX, 0u32, 0u32);
+                for &a in opx {
+                    let (ax, ay) = ((a as usize % rw) as isize, (a as usize / rw) as isize);
+                    for &b in s.merged.iter() {
+                        let (bx, by) = ((b as usize % rw) as isize, (b as usize / rw) as isize);
+                        let dd = ((ax - bx).pow(2) + (ay - by).pow(2)) as usize;
+                        if dd < closest.0 {
+                            closest = (dd, a, b);
+                        }
+                    }
+                }
+                if closest.0 > GAP_PX * GAP_PX {
+                    continue;
+                }
+                joined[k] = true;
+                grown = true;
+                for &li in opx {
+                    s.label[li as usize] = label;
+                    s.merged.push(li);
+                }
+                let (a, b) = (closest.1 as usize, closest.2 as usize);
+                let (ax, ay, bx, by) = (
+                    (a % rw) as f64,
+                    (a / rw) as f64,
+                    (b % rw) as f64,
+                    (b / rw) as f64,
+                );
+                let steps = ((ax - bx).abs().max((ay - by).abs())).ceil() as usize;
+                for t in 1..steps {
+                    let f = t as f64 / steps as f64;
+                    let (x, y) = (
+                        (ax + (bx - ax) * f).round() as usize,
+                        (ay + (by - ay) * f).round() as usize,
+                    );
+                    let li = y * rw + x;
+                    if s.label[li] != label {
+                        s.label[li] = label;
+                        s.merged.push(li as u32);
+                    }
+                }
+            }
+        }
+        let px = &s.merged;
+        // Roots of the geodesic transform: the proximal end.
         s.stack.clear();
         match around {
             Some(_) => {
                 for &li in px {
                     let (lx, ly) = (li as usize % rw, li as usize / rw);
-                    if lx == 0 || ly == 0 || lx + 1 == rw || ly + 1 == rh {
+                    if s.label[li as usize] == label
+                        && (lx == 0 || ly == 0 || lx + 1 == rw || ly + 1 == rh)
+                    {
                         s.stack.push(li);
                     }
                 }
@@ -539,6 +658,7 @@ impl Pipeline {
                 if let Some(e) = entry
                     && let Some(&li) = px
                         .iter()
+                        .filter(|&&li| s.label[li as usize] == label)
                         .min_by(|&&a, &&b| d2(to_xy(a), e).total_cmp(&d2(to_xy(b), e)))
                 {
                     s.stack.push(li);
@@ -548,7 +668,9 @@ impl Pipeline {
         if s.stack.is_empty() {
             // No entry known (or the whole wire lies inside the region): start from one end, found
             // by a double sweep, choosing the end farther from the last tip, if any.
-            let Some(&any) = px.first() else { return };
+            let Some(&any) = px.iter().find(|&&li| s.label[li as usize] == label) else {
+                return;
+            };
             let a = geodesic(&[any], rw, rh, &s.label, label, &mut s.dist, &mut s.buckets);
             let b = geodesic(&[a], rw, rh, &s.label, label, &mut s.dist, &mut s.buckets);
             let root = match around {
@@ -559,7 +681,100 @@ impl Pipeline {
         }
         let roots = std::mem::take(&mut s.stack);
         let tip_li = geodesic(&roots, rw, rh, &s.label, label, &mut s.dist, &mut s.buckets);
+        let mut end_found = false;
+        let mut ambiguity = 1.0;
         s.stack = roots;
+        // The wire: the pixels the geodesic pass reached from the root.
+        for &li in px {
+            if s.dist[li as usize] == u32::MAX {
+                s.label[li as usize] = 0;
+            }
+        }
+        let reached = px
+            .iter()
+            .filter(|&&li| s.dist[li as usize] != u32::MAX)
+            .count();
+        // The tip is a wire *end*: among the geodesic local maxima, by decreasing distance, the first
+        // whose nearby wire pixels all lie to one side. (Where a looped wire's fronts meet, the
+        // farthest pixel has wire on both sides; where the tip crosses the shaft, the true end is
+        // geodesically near the root.)
+        let tip_li = {
+            let mut cands: Vec<(u32, u32)> = Vec::new();
+            for &li in px {
+                let d = s.dist[li as usize];
+                if d == u32::MAX || d == 0 {
+                    continue;
+                }
+                let (x, y) = (li as usize % rw, li as usize / rw);
+                let mut is_max = true;
+                'nb: for dy in [-1isize, 0, 1] {
+                    for dx in [-1isize, 0, 1] {
+                        let (xx, yy) = (x as isize + dx, y as isize + dy);
+                        if xx < 0 || yy < 0 || xx >= rw as isize || yy >= rh as isize {
+                            continue;
+                        }
+                        let j = yy as usize * rw + xx as usize;
+                        if s.label[j] == label && s.dist[j] != u32::MAX && s.dist[j] > d {
+                            is_max = false;
+                            break 'nb;
+                        }
+                    }
+                }
+                if is_max {
+                    cands.push((d, li));
+                }
+            }
+            cands.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+            let border_ok = |li: u32| {
+                let (lx, ly) = (li as usize % rw, li as usize / rw);
+                let m = 3;
+                !((lx < m && x0 > 0)
+                    || (ly < m && y0 > 0)
+                    || (lx + m >= rw && x1 < w)
+                    || (ly + m >= rh && y1 < h))
+            };
+            let dall = s.dist[tip_li as usize];
+            let mut ends: Vec<(u32, u32)> = Vec::new();
+            for &(d, li) in cands.iter() {
+                if ends.len() >= 6 || d * 4 < dall {
+                    break;
+                }
+                let p = to_xy(li);
+                if ends.iter().any(|&(_, e)| d2(to_xy(e), p) < 64.0) {
+                    continue;
+                }
+                if border_ok(li)
+                    && endness(li, rw, rh, &s.label, label, &s.dist) >= END_THRESHOLD
+                    && !fork(li, rw, rh, &s.label, label, &s.dist)
+                {
+                    ends.push((d, li));
+                }
+            }
+            let chosen = match around {
+                Some(c) => ends
+                    .iter()
+                    .copied()
+                    .min_by(|a, b| d2(to_xy(a.1), c).total_cmp(&d2(to_xy(b.1), c))),
+                None => ends.first().copied(),
+            };
+            match chosen {
+                Some((dc, li)) => {
+                    end_found = true;
+                    let rivals = ends.iter().any(|&(d, e)| {
+                        e != li
+                            && match around {
+                                Some(c) => d2(to_xy(e), c) < self.cfg.max_track_jump_px.powi(2),
+                                None => 2 * d >= dc,
+                            }
+                    });
+                    if rivals {
+                        ambiguity = 0.4;
+                    }
+                    li
+                }
+                None => tip_li,
+            }
+        };
         let dmax = s.dist[tip_li as usize];
         let tip_xy = to_xy(tip_li);
         if let Some(c) = around {
@@ -697,9 +912,10 @@ impl Pipeline {
         let contrast_term = ((snr - cfgc.zero_confidence_snr)
             / (cfgc.full_confidence_snr - cfgc.zero_confidence_snr))
             .clamp(0.0, 1.0);
-        let length_term = (comp.len as f64 / (2.0 * cfgc.min_wire_px as f64)).min(1.0);
-        let end_term = if sharp_end { 1.0 } else { 0.5 };
-        let confidence = (contrast_term * length_term * end_term * consistency).clamp(0.0, 1.0);
+        let length_term = (reached as f64 / (2.0 * cfgc.min_wire_px as f64)).min(1.0);
+        let end_term = if sharp_end && end_found { 1.0 } else { 0.3 };
+        let confidence =
+            (contrast_term * length_term * end_term * consistency * ambiguity).clamp(0.0, 1.0);
         // Centreline: centroids of geodesic bands, tip first.
         let step = (cfgc.centreline_step_px * ORTHO as f64).max(1.0) as u32;
         let nb = (dmax / step) as usize + 1;
@@ -727,11 +943,14 @@ impl Pipeline {
         }
         for &li in px {
             let li = li as usize;
+            if s.dist[li] == u32::MAX {
+                continue;
+            }
             let fi = (y0 + li / rw) * w + x0 + li % rw;
             det.mask[fi] = 1;
             s.mask_set.push(fi as u32);
         }
-        det.wire_px = px.len();
+        det.wire_px = reached;
         det.tip = Some(TipPx {
             tip_px,
             dir_px: u,
@@ -984,6 +1203,80 @@ fn geodesic(
 struct Scratch3<'a> {
     dist: &'a mut Vec<u32>,
     buckets: &'a mut Vec<Vec<u32>>,
+}
+
+/// Least one-sidedness of the wire around a tip candidate.
+const END_THRESHOLD: f64 = 0.6;
+
+/// One-sidedness of the reached wire pixels within 5 px of `li`: `|sum(q - p)| / sum|q - p|`
+/// (about 1 at a line's end, about 0 in its middle).
+fn endness(li: u32, rw: usize, rh: usize, labels: &[u32], label: u32, dist: &[u32]) -> f64 {
+    const R: isize = 5;
+    let (x, y) = ((li as usize % rw) as isize, (li as usize / rw) as isize);
+    let (mut sx, mut sy, mut sn) = (0.0, 0.0, 0.0);
+    for dy in -R..=R {
+        let yy = y + dy;
+        if yy < 0 || yy >= rh as isize {
+            continue;
+        }
+        for dx in -R..=R {
+            let xx = x + dx;
+            if xx < 0 || xx >= rw as isize || (dx == 0 && dy == 0) || dx * dx + dy * dy > R * R {
+                continue;
+            }
+            let j = yy as usize * rw + xx as usize;
+            if labels[j] == label && dist[j] != u32::MAX {
+                let (fx, fy) = (dx as f64, dy as f64);
+                sx += fx;
+                sy += fy;
+                sn += (fx * fx + fy * fy).sqrt();
+            }
+        }
+    }
+    if sn <= 0.0 {
+        return 0.0;
+    }
+    (sx * sx + sy * sy).sqrt() / sn
+}
+
+/// Whether the geodesic fronts reaching `li` come from two strands: the reached pixels 5 to 7 px
+/// back along the geodesic, within 9 px of `li`, spread over more than one cross-section of the
+/// wire (a loop's meeting point rather than an end).
+fn fork(li: u32, rw: usize, rh: usize, labels: &[u32], label: u32, dist: &[u32]) -> bool {
+    const R: isize = 11;
+    let d0 = dist[li as usize];
+    let (x, y) = ((li as usize % rw) as isize, (li as usize / rw) as isize);
+    let mut band: [(isize, isize); 64] = [(0, 0); 64];
+    let mut n = 0;
+    for dy in -R..=R {
+        let yy = y + dy;
+        if yy < 0 || yy >= rh as isize {
+            continue;
+        }
+        for dx in -R..=R {
+            let xx = x + dx;
+            if xx < 0 || xx >= rw as isize {
+                continue;
+            }
+            let j = yy as usize * rw + xx as usize;
+            if labels[j] != label || dist[j] == u32::MAX || dist[j] > d0 {
+                continue;
+            }
+            let back = d0 - dist[j];
+            if (6 * ORTHO..=8 * ORTHO).contains(&back) && n < band.len() {
+                band[n] = (xx, yy);
+                n += 1;
+            }
+        }
+    }
+    let mut extent = 0isize;
+    for i in 0..n {
+        for j in i + 1..n {
+            let (a, b) = (band[i], band[j]);
+            extent = extent.max((a.0 - b.0).pow(2) + (a.1 - b.1).pow(2));
+        }
+    }
+    extent > 10 * 10
 }
 
 /// Response-weighted centroid and principal axis of the component pixels with geodesic distance in

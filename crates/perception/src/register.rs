@@ -545,9 +545,38 @@ impl Registration {
                 return Ok(l);
             }
         };
-        // Candidates: along the tree near the last estimate, or within the inserted length.
+        // Candidates: along the tree near the last estimate, or within the inserted length. Cost:
+        // distance to the projected centreline over the projected lumen radius, plus the misalignment
+        // of the imaged tip direction with the projected centreline (at a take-off on the outer wall
+        // of a bend, the wire lies along the parent, not across into the child's ostium).
         let q = tip2.tip_px;
-        let d2 = |a: [f64; 2]| (a[0] - q[0]).powi(2) + (a[1] - q[1]).powi(2);
+        let mm = self.camera.mm_per_px;
+        let dir = tip2.dir_px;
+        let cost = |reg: &Self, k: usize| -> (f64, f64) {
+            let sk = &reg.samples[k];
+            let d = ((sk.px[0] - q[0]).powi(2) + (sk.px[1] - q[1]).powi(2)).sqrt();
+            let r_px = (sk.radius_mm / mm).max(1.0);
+            let tan = reg.adj[k]
+                .first()
+                .map(|&(j, _)| {
+                    let o = reg.samples[j as usize].px;
+                    [o[0] - sk.px[0], o[1] - sk.px[1]]
+                })
+                .unwrap_or([0.0, 0.0]);
+            let tn = (tan[0] * tan[0] + tan[1] * tan[1]).sqrt();
+            let mis = if tn > 1e-9 {
+                1.0 - ((tan[0] * dir[0] + tan[1] * dir[1]) / tn).abs()
+            } else {
+                0.0
+            };
+            (d / r_px + mis, d / r_px)
+        };
+        let global = |reg: &Self| {
+            let lim = robot.inserted_mm.max(0.0) + reg.cfg.search_slack_mm;
+            (0..reg.samples.len())
+                .filter(|&k| reg.samples[k].from_insertion_mm <= lim)
+                .min_by(|&a, &b| cost(reg, a).0.total_cmp(&cost(reg, b).0))
+        };
         let best = match prev {
             Some(s) => {
                 let win = (robot.inserted_mm - s.inserted_mm).abs() + self.cfg.search_slack_mm;
@@ -556,16 +585,16 @@ impl Registration {
                     .touched
                     .iter()
                     .map(|&k| k as usize)
-                    .min_by(|&a, &b| d2(self.samples[a].px).total_cmp(&d2(self.samples[b].px)));
+                    .min_by(|&a, &b| cost(self, a).0.total_cmp(&cost(self, b).0));
                 self.clear_dist();
-                b
+                // The image contradicts the track (the tip is well outside every reachable lumen):
+                // re-acquire over the whole map within the inserted length.
+                match b {
+                    Some(k) if cost(self, k).1 <= 1.5 => Some(k),
+                    _ => global(self),
+                }
             }
-            None => {
-                let lim = robot.inserted_mm.max(0.0) + self.cfg.search_slack_mm;
-                (0..self.samples.len())
-                    .filter(|&k| self.samples[k].from_insertion_mm <= lim)
-                    .min_by(|&a, &b| d2(self.samples[a].px).total_cmp(&d2(self.samples[b].px)))
-            }
+            None => global(self),
         };
         let Some(k) = best else {
             // No sample reachable (cannot happen with a connected map; keep the last state).
@@ -586,6 +615,7 @@ impl Registration {
             });
         };
         // Refine on the projected segments adjacent to the sample (same branch only, for the arc).
+        let d2 = |a: [f64; 2]| (a[0] - q[0]).powi(2) + (a[1] - q[1]).powi(2);
         let sk = self.samples[k];
         let mut p3 = sk.p_mm;
         let mut r_mm = sk.radius_mm;

@@ -138,6 +138,32 @@ impl RenderConfig {
     /// Largest accepted `distractor_count`.
     pub const MAX_DISTRACTORS: usize = 16;
 
+    /// Parses a TOML document (any subset of the fields; unknown keys are rejected) and validates it.
+    pub fn from_toml_str(text: &str) -> Result<Self, RenderError> {
+        Self::parse(text, "<string>")
+    }
+
+    /// Loads a TOML file, like `sim.toml`: any subset of the fields, unknown keys rejected, then
+    /// validated. Errors: [`RenderError::Io`], [`RenderError::ConfigParse`] (naming the file and the
+    /// key), [`RenderError::InvalidConfig`].
+    pub fn from_file(path: impl AsRef<std::path::Path>) -> Result<Self, RenderError> {
+        let p = path.as_ref();
+        let text = std::fs::read_to_string(p).map_err(|source| RenderError::Io {
+            path: p.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&text, &p.display().to_string())
+    }
+
+    fn parse(text: &str, path: &str) -> Result<Self, RenderError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| RenderError::ConfigParse {
+            path: path.to_string(),
+            message: e.to_string(),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), RenderError> {
         if self.image_size_px < 16 || self.image_size_px > Self::MAX_IMAGE_SIZE_PX {
@@ -224,5 +250,40 @@ impl RenderConfig {
             false,
         )?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod toml_tests {
+    use super::*;
+
+    #[test]
+    fn a_subset_loads_and_keeps_the_other_defaults() {
+        let c = RenderConfig::from_toml_str("noise_sigma = 9.0\nblur_radius_px = 2\n").unwrap();
+        assert_eq!(c.noise_sigma, 9.0);
+        assert_eq!(c.blur_radius_px, 2);
+        assert_eq!(c.image_size_px, RenderConfig::default().image_size_px);
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_named() {
+        let e = RenderConfig::from_toml_str("noise_sigmaa = 9.0\n").unwrap_err();
+        assert!(
+            matches!(&e, RenderError::ConfigParse { message, .. } if message.contains("noise_sigmaa")),
+            "{e}"
+        );
+        let e = RenderConfig::from_toml_str("blur_radius_px = 99\n").unwrap_err();
+        assert!(
+            matches!(
+                e,
+                RenderError::InvalidConfig {
+                    field: "blur_radius_px",
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let e = RenderConfig::from_file("/nonexistent/render.toml").unwrap_err();
+        assert!(matches!(e, RenderError::Io { .. }), "{e}");
     }
 }

@@ -13,6 +13,14 @@ pub enum RenderError {
         /// What is wrong with it.
         reason: String,
     },
+    /// A render config file is not valid TOML or has an unknown key or a wrong type.
+    #[error("render config {path}: {message}")]
+    ConfigParse {
+        /// The file (or `<string>`).
+        path: String,
+        /// The parser's message (names the key and line).
+        message: String,
+    },
     /// The anatomy has no renderable geometry (no points, non-finite points, zero extent...).
     #[error("anatomy cannot be rendered: {0}")]
     InvalidAnatomy(String),
