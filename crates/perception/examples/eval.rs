@@ -138,7 +138,11 @@ fn main() -> anyhow::Result<()> {
             toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {p}"))?)
                 .with_context(|| format!("parsing {p}"))?
         }
-        None => PerceptionConfig::default(),
+        // The probe distance follows the detector blur (known to a deployed system, like its wire).
+        None => PerceptionConfig {
+            line_offset_px: (rcfg.blur_radius_px + 2).max(3),
+            ..PerceptionConfig::default()
+        },
     };
     let anatomy = match anatomy_arg.parse::<AnatomyKind>() {
         Ok(kind) => generate(kind, None),

@@ -64,7 +64,7 @@ pub struct PerceptionConfig {
     /// Spacing of the centreline polyline, px. Default 3.
     pub centreline_step_px: f64,
     /// Signal-to-noise ratio of the wire's response at which the contrast term reaches 1.
-    /// Default 8.
+    /// Default 6.
     pub full_confidence_snr: f64,
     /// Signal-to-noise ratio under which the contrast term is 0. Default 3.
     pub zero_confidence_snr: f64,
@@ -86,7 +86,7 @@ impl Default for PerceptionConfig {
             min_track_confidence: 0.5,
             tip_fit_px: 8.0,
             centreline_step_px: 3.0,
-            full_confidence_snr: 8.0,
+            full_confidence_snr: 6.0,
             zero_confidence_snr: 3.0,
             min_bend_turn_deg: 12.0,
         }
@@ -280,12 +280,13 @@ struct Scratch {
 /// buffers are kept, so a frame allocates nothing once the sizes have been seen.
 ///
 /// ```
-/// use vlpr_perception::{GrayFrame, Pipeline, PerceptionConfig};
-/// // A bright field with a dark diagonal wire ending at (40.5, 40.5).
+/// use vlpr_perception::{GrayFrame, Pipeline, PerceptionConfig, VesselPrior};
+/// // A bright field with a dark diagonal wire entering at (8, 8) and ending at (41, 40.5).
 /// let (w, h) = (64, 64);
 /// let mut px = vec![200u8; w * h];
 /// for i in 8..=40 { for k in 0..2 { px[i * w + i + k] = 60; } }
 /// let mut p = Pipeline::new(PerceptionConfig::default())?;
+/// p.set_prior(VesselPrior { width: w, height: h, mask: vec![1; w * h], entry_px: Some([8.5, 8.5]) })?;
 /// let det = p.process(&GrayFrame::new(w, h, &px)?)?;
 /// let tip = det.tip.expect("a wire");
 /// assert!((tip.tip_px[0] - 41.0).abs() < 1.5 && (tip.tip_px[1] - 40.5).abs() < 1.5);
@@ -900,14 +901,30 @@ impl Pipeline {
         let stride = ((rw * rh) / 4096).max(1) | 1;
         let mut i = 0;
         while i < rw * rh {
-            if s.label[i] != label {
+            let inside = prior.is_none_or(|p| p.mask[(y0 + i / rw) * w + x0 + i % rw] != 0);
+            if s.label[i] != label && inside {
                 s.bg.push(s.resp[i] as f32);
             }
             i += stride;
         }
         let (mu, sd) = mean_sd(&s.bg);
         let peak_resp = peak / 255.0;
-        let snr = (peak - mu) / sd.max(2.0);
+        // Signal: the median response over the wire's pixels (a chance alignment of noise reaches
+        // the thresholds at a few pixels; a wire holds its response along its whole length).
+        s.bg.clear();
+        s.bg.extend(
+            px.iter()
+                .filter(|&&li| s.dist[li as usize] != u32::MAX)
+                .map(|&li| s.resp[li as usize] as f32),
+        );
+        let median = if s.bg.is_empty() {
+            0.0
+        } else {
+            let m = s.bg.len() / 2;
+            s.bg.select_nth_unstable_by(m, f32::total_cmp);
+            s.bg[m] as f64
+        };
+        let snr = (median - mu) / sd.max(2.0);
         let cfgc = &self.cfg;
         let contrast_term = ((snr - cfgc.zero_confidence_snr)
             / (cfgc.full_confidence_snr - cfgc.zero_confidence_snr))

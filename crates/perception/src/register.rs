@@ -11,8 +11,13 @@
 //! two vessels that overlap in projection but are far apart along the tree never swap. Without a
 //! previous estimate (the first frame, or after [`Registration::reset`]), the candidates are the
 //! samples no farther along the tree from the insertion than the robot's inserted length plus the
-//! slack. Among the candidates, the projected centreline point nearest the 2D tip wins (refined on
-//! the adjacent projected segments).
+//! slack, and a candidate lying more than the slack short of the inserted length pays for it (where
+//! two vessels overlap in projection, the one at the inserted length along the tree wins). Among the
+//! candidates, the lowest cost wins: the distance from the 2D tip to the projected centreline over the
+//! projected lumen radius, plus the misalignment of the imaged tip direction with the projected
+//! centreline (refined on the adjacent projected segments). When the best tracked candidate lies
+//! more than 1.5 radii from the tip (the image contradicts the track), the search is redone over the
+//! whole map as without a track.
 //!
 //! **Lift.** The 3D tip is that centreline point moved in the image plane by the 2D residual
 //! (clamped to the lumen radius); its depth is the centreline's, since one view cannot see more. The
@@ -36,6 +41,9 @@ use std::collections::BinaryHeap;
 use vlpr_sim::anatomy::{Anatomy, TargetPath};
 use vlpr_sim::features::{Observation, TipState, features_at};
 use vlpr_sim::render::Renderer;
+
+/// Scale of the cost of a candidate lying short of the inserted length along the tree, mm.
+const SHORT_SCALE_MM: f64 = 20.0;
 
 /// An orthographic camera: world mm to frame pixels (`x` right, `y` down, pixel centres at
 /// `i + 0.5`), the renderer's model.
@@ -571,11 +579,21 @@ impl Registration {
             };
             (d / r_px + mis, d / r_px)
         };
+        // Without a track, the inserted length also speaks: the tip lies no farther along the tree
+        // than the inserted length (plus the slack), and rarely much nearer (the wire's slack in the
+        // lumen); a candidate far short of it pays for the difference.
+        let ins = robot.inserted_mm.max(0.0);
         let global = |reg: &Self| {
-            let lim = robot.inserted_mm.max(0.0) + reg.cfg.search_slack_mm;
+            let lim = ins + reg.cfg.search_slack_mm;
+            let short = |k: usize| {
+                ((ins - reg.samples[k].from_insertion_mm - reg.cfg.search_slack_mm).max(0.0))
+                    / SHORT_SCALE_MM
+            };
             (0..reg.samples.len())
                 .filter(|&k| reg.samples[k].from_insertion_mm <= lim)
-                .min_by(|&a, &b| cost(reg, a).0.total_cmp(&cost(reg, b).0))
+                .min_by(|&a, &b| {
+                    (cost(reg, a).0 + short(a)).total_cmp(&(cost(reg, b).0 + short(b)))
+                })
         };
         let best = match prev {
             Some(s) => {

@@ -12,6 +12,7 @@ mod config;
 mod core;
 mod env;
 mod errors;
+mod perception;
 mod reward;
 
 /// The native module.
@@ -29,6 +30,7 @@ fn native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(anatomy::load_anatomy, m)?)?;
     m.add_function(wrap_pyfunction!(env::bench_raw, m)?)?;
     reward::register(m)?;
+    perception::register(m)?;
     m.add("OBS_DIM", vlpr_sim::features::OBS_DIM)?;
     m.add("POSE_DIM", vlpr_sim::features::POSE_DIM)?;
     m.add("ENV_DIM", vlpr_sim::features::ENV_DIM)?;

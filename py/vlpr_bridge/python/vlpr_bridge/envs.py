@@ -9,7 +9,11 @@ Keyword options: ``context`` in ``static | rule | oracle | model``; ``classifier
 callable that takes a batch o_t = ``{"image": uint8 [N, S, S], "s_pose": float32 [N, 12], "g_goal":
 float32 [N, 4], "s_geo": float32 [N, 8]}`` and returns p(g | o_t) as [N, 4] (rows summing to 1, in
 the order of :data:`vlpr_bridge.PHASES`); ``render_mode="rgb_array"`` (the fluoroscopy frame as
-H×W×3 uint8); ``sim_config``, ``reward_config``, ``render_config``.
+H×W×3 uint8); ``sim_config``, ``reward_config``, ``render_config``; ``state`` in ``sim | perception``
+(single env only): with ``perception`` the observation is computed from the perception estimate on
+the rendered frame (:class:`vlpr_bridge.perception.Perception`: detection, tracking, registration to
+the vessel map) and the robot's own state (inserted length, accumulated rotation, last action), not
+from the simulator's tip; ``info["perception"]`` carries the estimate's confidence, mode and tip.
 
 Reward of the step t → t+1: ``r_t = Σ_g p(g | o_t) ⟨W_g(ξ_t), Φ_{t+1}⟩_F + terminal`` (``static``:
 ⟨W_static, Φ⟩_F + terminal). For ``oracle``/``rule`` p(g | o_t) is the one-hot label of state t; for
@@ -36,6 +40,7 @@ from vlpr_bridge import _native
 
 Classifier = Callable[[Mapping[str, np.ndarray]], Any]
 CONTEXTS = ("static", "rule", "oracle", "model")
+STATES = ("sim", "perception")
 # Observations are normalised (lengths /10 to /100 mm, ratios clamped); no entry comes near this.
 OBS_BOUND = 100.0
 ENV_IDS = ("vlpr/Coronary-v0", "vlpr/Carotid-v0", "vlpr/Renal-v0", "vlpr/Mixed-v0")
@@ -105,10 +110,17 @@ class VlprEnv(gym.Env[np.ndarray, np.ndarray]):
         sim_config: _native.SimConfig | None = None,
         reward_config: _native.RewardConfig | None = None,
         render_config: _native.RenderConfig | None = None,
+        state: str = "sim",
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise _native.InvalidConfig(f"unknown render_mode {render_mode!r}")
+        if state not in STATES:
+            raise _native.InvalidConfig(f"unknown state {state!r} (expected one of {STATES})")
         self.render_mode = render_mode
+        self.state = state
+        self._render_config = render_config
+        self._perception: _native.Perception | None = None
+        self._rotation_deg = 0.0
         self.context = context
         self.classifier = classifier
         self._env = _native.Env(
@@ -142,14 +154,36 @@ class VlprEnv(gym.Env[np.ndarray, np.ndarray]):
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**63 - 1))
         obs, info = self._env.reset(episode_seed)
         self._classify(True)
+        if self.state == "perception":
+            anatomy, target = self._env.anatomy, self._env.target
+            if anatomy is None or target is None:
+                raise _native.SimulationError("env has no world after reset")
+            # The view and the vessel map of this episode's anatomy (a randomised one changes per episode).
+            self._perception = _native.Perception(anatomy, target, render_config=self._render_config)
+            self._rotation_deg = 0.0
+            obs = self._perceive(info, (0.0, 0.0))
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = self._env.step(np.asarray(action, dtype=np.float64), probs=self._probs)
+        a = np.asarray(action, dtype=np.float64)
+        obs, reward, terminated, truncated, info = self._env.step(a, probs=self._probs)
         self._classify(False)
         if self._probs is not None and self.context == "model":
             info["model_phase"] = int(np.argmax(self._probs))
+        if self.state == "perception":
+            self._rotation_deg += float(np.degrees(info["rotate_delta_rad"]))
+            clipped = np.clip(a, -1.0, 1.0)
+            obs = self._perceive(info, (float(clipped[0]), float(clipped[1])))
         return obs, reward, terminated, truncated, info
+
+    def _perceive(self, info: dict[str, Any], last_action: tuple[float, float]) -> np.ndarray:
+        """The observation from the perception estimate on the rendered frame and the robot state."""
+        if self._perception is None:
+            raise _native.SimulationError("perception used before reset")
+        frame = self._env.render_frame()["pixels"]
+        out = self._perception.process(frame, inserted_mm=float(info["inserted_mm"]), rotation_deg=self._rotation_deg, last_action=last_action)
+        info["perception"] = {k: out[k] for k in ("confidence", "mode", "detected", "tip_px", "tip_mm", "measured", "lift_confidence")}
+        return np.asarray(out["obs"], dtype=np.float32)
 
     def expert_action(self) -> np.ndarray:
         """The scripted expert's action for the current state."""
