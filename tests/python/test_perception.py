@@ -1,0 +1,89 @@
+"""vlpr_bridge.perception and the env's state="perception"."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import vlpr_bridge
+from vlpr_bridge import _native
+from vlpr_bridge.envs import make_env
+from vlpr_bridge.evaluate import run
+from vlpr_bridge.perception import Perception, preprocess_rgb
+
+
+def test_perception_on_a_rendered_frame() -> None:
+    env = _native.Env("coronary", target=0)
+    env.reset(3)
+    for _ in range(4):
+        env.step(np.array([1.0, 0.0]))
+    frame = env.render_frame()
+    anatomy, target = env.anatomy, env.target
+    assert anatomy is not None and target is not None
+    p = Perception(anatomy, target)
+    out = p.process(frame["pixels"], inserted_mm=30.0)
+    assert out["detected"] and out["confidence"] > 0.5
+    tip = np.array(out["tip_px"])
+    assert np.linalg.norm(tip - np.array(frame["tip_px"])) < 3.0
+    assert out["obs"].shape == (_native.OBS_DIM,) and out["obs"].dtype == np.float32
+    assert np.isfinite(out["obs"]).all()
+    assert out["mask"].shape == frame["pixels"].shape
+    assert out["mode"] == "full_frame"
+    out = p.process(frame["pixels"], inserted_mm=30.0, rotation_deg=0.0, last_action=(0.5, 0.0))
+    assert out["mode"] == "tracked"
+
+
+def test_bad_frames_raise_typed_errors() -> None:
+    p = Perception(_native.Anatomy.generate("coronary"), 0)
+    with pytest.raises(_native.InvalidInput, match="registered view"):
+        p.process(np.zeros((64, 64), dtype=np.uint8), inserted_mm=10.0)
+    with pytest.raises(_native.InvalidInput, match="not finite"):
+        p.process(np.zeros((512, 512), dtype=np.uint8), inserted_mm=float("nan"))
+    with pytest.raises(_native.InvalidConfig):
+        Perception(_native.Anatomy.generate("coronary"), 99)
+    with pytest.raises(_native.InvalidInput, match="channels"):
+        preprocess_rgb(np.zeros((8, 8, 4), dtype=np.uint8))
+
+
+def test_a_frame_without_a_wire_has_confidence_zero() -> None:
+    p = Perception(_native.Anatomy.generate("coronary"), 0)
+    out = p.process(np.full((512, 512), 200, dtype=np.uint8), inserted_mm=10.0)
+    assert out["confidence"] == 0.0 and not out["detected"] and out["tip_px"] is None
+    assert not out["measured"]
+    assert np.isfinite(out["obs"]).all()
+
+
+def test_preprocess_rgb_inverts_and_stretches() -> None:
+    rgb = np.zeros((32, 32, 3), dtype=np.uint8)
+    rgb[..., 2] = 90
+    rgb[10:12, 4:28] = (240, 220, 40)
+    g = preprocess_rgb(rgb)
+    assert g.shape == (32, 32) and g.dtype == np.uint8
+    assert g[0, 0] > 200 and g[10, 10] < 20
+
+
+def test_env_state_perception_gives_observations_from_the_estimate() -> None:
+    env = make_env("vlpr/Coronary-v0", state="perception", target=0)
+    obs, _ = env.reset(seed=4)
+    assert obs.shape == (_native.OBS_DIM,) and np.isfinite(obs).all()
+    sim = make_env("vlpr/Coronary-v0", target=0)
+    obs_sim, _ = sim.reset(seed=4)
+    for _ in range(5):
+        a = env.expert_action()
+        obs, _, term, trunc, info = env.step(a)
+        obs_sim, *_ = sim.step(a)
+        assert np.isfinite(obs).all()
+        assert 0.0 <= info["perception"]["confidence"] <= 1.0
+        if term or trunc:
+            break
+    # Close to the simulator's observation (the estimate is good), but not the same numbers.
+    assert not np.array_equal(obs, obs_sim)
+    assert np.abs(obs[:3] - obs_sim[:3]).max() < 0.1  # tip position /100 mm: within 10 mm
+    with pytest.raises(_native.InvalidConfig, match="state"):
+        make_env("vlpr/Coronary-v0", state="oracle")
+
+
+def test_evaluate_under_perceived_state() -> None:
+    r = run("expert", "vlpr/Coronary-v0", 1, 5000, state="perception")
+    assert r["trials"] == 1 and r["state"] == "perception"
+    assert vlpr_bridge is not None
