@@ -232,7 +232,7 @@ fn main() -> anyhow::Result<()> {
                     err2.push(e2);
                     if verbose {
                         eprintln!(
-                            "ep {e} frame {frames} {:?} conf {conf:.2} err {e2:.2} mm tip {:.1},{:.1} gt {:.1},{:.1} 3d {:.2} snr {:.1} px {} branch {} true {} resid {:.2}",
+                            "ep {e} frame {frames} {:?} conf {conf:.2} err {e2:.2} mm tip {:.1},{:.1} gt {:.1},{:.1} 3d {:.2} snr {:.1} px {} branch {} true {} resid {:.2} folded {}",
                             det.mode,
                             t.tip_px[0],
                             t.tip_px[1],
@@ -243,7 +243,8 @@ fn main() -> anyhow::Result<()> {
                             det.wire_px,
                             lifted.branch,
                             env.info().map_or(99, |i| i.tip_branch),
-                            lifted.residual_mm
+                            lifted.residual_mm,
+                            det.folded
                         );
                     }
                     if e2 > 2.0 {

@@ -233,6 +233,9 @@ pub struct Detection {
     pub contrast: f64,
     /// Signal-to-noise ratio of that response over the background's response.
     pub snr: f64,
+    /// Whether the wire looks folded or looped (two strands at the same distance along it from the
+    /// proximal end): the tip may be the fold, so the confidence was lowered.
+    pub folded: bool,
 }
 
 /// Where the wire may be: a mask of the projected lumen (dilated) and the pixel where the wire
@@ -271,7 +274,7 @@ struct Scratch {
     dist: Vec<u32>,
     buckets: Vec<Vec<u32>>,
     mask_set: Vec<u32>,
-    bands: Vec<[f64; 3]>,
+    bands: Vec<[f64; 4]>,
     merged: Vec<u32>,
     bg: Vec<f32>,
 }
@@ -303,6 +306,10 @@ pub struct Pipeline {
 }
 
 const ORTHO: u32 = 5;
+/// A geodesic band with more than this multiple of the median band's pixels holds two strands.
+const MULTI_STRAND_BAND: f64 = 1.8;
+/// Excess pixels (in median bands) over all bands that mark a folded wire.
+const MULTI_STRAND_EXCESS: f64 = 2.0;
 /// Largest gap bridged between wire components, px.
 const GAP_PX: usize = 6;
 const DIAG: u32 = 7;
@@ -441,6 +448,7 @@ impl Pipeline {
         det.wire_px = 0;
         det.contrast = 0.0;
         det.snr = 0.0;
+        det.folded = false;
         let region = match around {
             Some(c) => {
                 let r = self.cfg.track_half_size_px as f64;
@@ -931,13 +939,13 @@ impl Pipeline {
             .clamp(0.0, 1.0);
         let length_term = (reached as f64 / (2.0 * cfgc.min_wire_px as f64)).min(1.0);
         let end_term = if sharp_end && end_found { 1.0 } else { 0.3 };
-        let confidence =
+        let mut confidence =
             (contrast_term * length_term * end_term * consistency * ambiguity).clamp(0.0, 1.0);
         // Centreline: centroids of geodesic bands, tip first.
         let step = (cfgc.centreline_step_px * ORTHO as f64).max(1.0) as u32;
         let nb = (dmax / step) as usize + 1;
         s.bands.clear();
-        s.bands.resize(nb, [0.0; 3]);
+        s.bands.resize(nb, [0.0; 4]);
         for &li in px {
             let d = s.dist[li as usize];
             if d == u32::MAX {
@@ -950,6 +958,25 @@ impl Pipeline {
             band[0] += p[0] * wgt;
             band[1] += p[1] * wgt;
             band[2] += wgt;
+            band[3] += 1.0;
+        }
+        // Folded or looped wire: where two strands share geodesic distances (a hairpin whose tip
+        // lies back along the shaft, a loop), bands hold more than one cross-section and the tip
+        // found may be the fold. Such a frame is not trusted.
+        if nb >= 5 {
+            s.bg.clear();
+            s.bg.extend(s.bands[1..nb - 1].iter().map(|b| b[3] as f32));
+            let m = s.bg.len() / 2;
+            s.bg.select_nth_unstable_by(m, f32::total_cmp);
+            let med = s.bg[m].max(1.0) as f64;
+            let excess: f64 = s.bands[1..nb - 1]
+                .iter()
+                .map(|b| (b[3] - MULTI_STRAND_BAND * med).max(0.0))
+                .sum();
+            if excess > MULTI_STRAND_EXCESS * med {
+                confidence *= 0.3;
+                det.folded = true;
+            }
         }
         det.centreline_px.push(tip_px);
         for band in s.bands.iter().skip(1) {

@@ -1,4 +1,5 @@
 //! Scenario tests: bad input, preprocessing, detection on rendered frames, topology tracking.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use nalgebra::Vector3;
 use vlpr_perception::{
