@@ -64,9 +64,9 @@ pub struct PerceptionConfig {
     /// Spacing of the centreline polyline, px. Default 3.
     pub centreline_step_px: f64,
     /// Signal-to-noise ratio of the wire's response at which the contrast term reaches 1.
-    /// Default 6.
+    /// Default 10.
     pub full_confidence_snr: f64,
-    /// Signal-to-noise ratio under which the contrast term is 0. Default 3.
+    /// Signal-to-noise ratio under which the contrast term is 0. Default 5.
     pub zero_confidence_snr: f64,
     /// Smallest turn of the distal `2 * tip_fit_px` of wire that is reported as a bend, degrees.
     /// Default 12.
@@ -86,8 +86,8 @@ impl Default for PerceptionConfig {
             min_track_confidence: 0.5,
             tip_fit_px: 8.0,
             centreline_step_px: 3.0,
-            full_confidence_snr: 6.0,
-            zero_confidence_snr: 3.0,
+            full_confidence_snr: 10.0,
+            zero_confidence_snr: 5.0,
             min_bend_turn_deg: 12.0,
         }
     }
@@ -233,6 +233,9 @@ pub struct Detection {
     pub contrast: f64,
     /// Signal-to-noise ratio of that response over the background's response.
     pub snr: f64,
+    /// Mean line response over the wire's pixels, 0..255 (what tracking compares the next frame's
+    /// candidates with).
+    pub strength: f64,
     /// Whether the wire looks folded or looped (two strands at the same distance along it from the
     /// proximal end): the tip may be the fold, so the confidence was lowered.
     pub folded: bool,
@@ -262,6 +265,8 @@ struct Comp {
 #[derive(Debug, Clone, Copy)]
 struct Track {
     tip_px: [f64; 2],
+    /// Mean response over the wire's pixels, 0..255.
+    strength: f64,
 }
 
 #[derive(Debug, Default, Clone)]
@@ -377,7 +382,7 @@ impl Pipeline {
     pub fn process(&mut self, frame: &GrayFrame<'_>) -> Result<&Detection, PerceptionError> {
         self.check_size(frame)?;
         if let Some(t) = self.track {
-            self.detect(frame, Some(t.tip_px));
+            self.detect(frame, Some((t.tip_px, t.strength)));
             let lost =
                 self.det.tip.is_none() || self.det.confidence < self.cfg.min_track_confidence;
             if !lost {
@@ -417,15 +422,17 @@ impl Pipeline {
 
     fn update_track(&mut self) {
         self.track = match self.det.tip {
-            Some(t) if self.det.confidence >= self.cfg.min_track_confidence => {
-                Some(Track { tip_px: t.tip_px })
-            }
+            Some(t) if self.det.confidence >= self.cfg.min_track_confidence => Some(Track {
+                tip_px: t.tip_px,
+                strength: self.det.strength,
+            }),
             _ => None,
         };
     }
 
     /// One detection pass over the full frame (`around = None`) or the region around a point.
-    fn detect(&mut self, frame: &GrayFrame<'_>, around: Option<[f64; 2]>) {
+    fn detect(&mut self, frame: &GrayFrame<'_>, track: Option<([f64; 2], f64)>) {
+        let around = track.map(|t| t.0);
         let (w, h) = (frame.width(), frame.height());
         let det = &mut self.det;
         let s = &mut self.s;
@@ -449,6 +456,7 @@ impl Pipeline {
         det.contrast = 0.0;
         det.snr = 0.0;
         det.folded = false;
+        det.strength = 0.0;
         let region = match around {
             Some(c) => {
                 let r = self.cfg.track_half_size_px as f64;
@@ -500,7 +508,13 @@ impl Pipeline {
         let (best, consistency) = match around {
             Some(c) => {
                 let mut best: Option<(usize, f64)> = None;
+                // Only a component about as strong as the tracked wire (not a faint structure left
+                // where the tip was before the wire was withdrawn).
+                let strength = track.map_or(0.0, |t| t.1);
                 for (k, comp) in s.comps.iter().enumerate() {
+                    if comp.mass / (comp.len as f64) < 0.6 * strength {
+                        continue;
+                    }
                     let dmin = s.comp_px[comp.start..comp.start + comp.len]
                         .iter()
                         .map(|&li| d2(to_xy(li), c))
@@ -968,7 +982,10 @@ impl Pipeline {
             s.bg.extend(s.bands[1..nb - 1].iter().map(|b| b[3] as f32));
             let m = s.bg.len() / 2;
             s.bg.select_nth_unstable_by(m, f32::total_cmp);
-            let med = s.bg[m].max(1.0) as f64;
+            // The reference: one cross-section (the measured width times the band's length), or the
+            // median band where that is smaller; the median alone doubles when a loop fills the view.
+            let one = (2.0 * hwhm + 1.0) * cfgc.centreline_step_px;
+            let med = (s.bg[m] as f64).min(one).max(1.0);
             let excess: f64 = s.bands[1..nb - 1]
                 .iter()
                 .map(|b| (b[3] - MULTI_STRAND_BAND * med).max(0.0))
@@ -1002,6 +1019,7 @@ impl Pipeline {
             turn_rad,
         });
         det.confidence = confidence;
+        det.strength = comp.mass / comp.len as f64;
         det.contrast = peak_resp;
         det.snr = snr;
     }
