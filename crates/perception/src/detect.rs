@@ -281,6 +281,7 @@ struct Scratch {
     mask_set: Vec<u32>,
     bands: Vec<[f64; 4]>,
     merged: Vec<u32>,
+    band_box: Vec<[f64; 4]>,
     bg: Vec<f32>,
 }
 
@@ -960,6 +961,16 @@ impl Pipeline {
         let nb = (dmax / step) as usize + 1;
         s.bands.clear();
         s.bands.resize(nb, [0.0; 4]);
+        s.band_box.clear();
+        s.band_box.resize(
+            nb,
+            [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ],
+        );
         for &li in px {
             let d = s.dist[li as usize];
             if d == u32::MAX {
@@ -973,6 +984,27 @@ impl Pipeline {
             band[1] += p[1] * wgt;
             band[2] += wgt;
             band[3] += 1.0;
+            let bx = &mut s.band_box[b.min(nb - 1)];
+            *bx = [
+                bx[0].min(p[0]),
+                bx[1].min(p[1]),
+                bx[2].max(p[0]),
+                bx[3].max(p[1]),
+            ];
+        }
+        // Two strands at one distance along the wire (a loop or a fold after a crossing): bands whose
+        // extent spans more than one cross-section.
+        let one_extent = (1.7 * (2.0 * hwhm + 1.0 + cfgc.centreline_step_px)).max(9.0);
+        let split_bands = s
+            .band_box
+            .iter()
+            .filter(|b| {
+                b[2] >= b[0] && ((b[2] - b[0]).powi(2) + (b[3] - b[1]).powi(2)).sqrt() > one_extent
+            })
+            .count();
+        if split_bands >= 2 && !det.folded {
+            confidence *= 0.3;
+            det.folded = true;
         }
         // Folded or looped wire: where two strands share geodesic distances (a hairpin whose tip
         // lies back along the shaft, a loop), bands hold more than one cross-section and the tip
