@@ -79,16 +79,17 @@ impl PyPerception {
     /// Detects and lifts the tip in a uint8 [H, W] frame. Returns dict(confidence, mode
     /// ('full_frame' | 'tracked'), detected, tip_px (x, y) or None, dir_px, centreline_px float64 [K, 2],
     /// mask uint8 [H, W], tip_mm [3], tip_dir [3], bend_dir [3], progress_mm, deviation_mm, measured,
-    /// obs float32 [OBS_DIM]).
-    #[pyo3(signature = (pixels, *, inserted_mm, rotation_deg=0.0, last_action=(0.0, 0.0)))]
+    /// obs float32 [OBS_DIM]). `last_action` defaults to (0, 0).
+    #[pyo3(signature = (pixels, *, inserted_mm, rotation_deg=0.0, last_action=None))]
     fn process<'py>(
         &mut self,
         py: Python<'py>,
         pixels: PyReadonlyArray2<'py, u8>,
         inserted_mm: f64,
         rotation_deg: f64,
-        last_action: (f64, f64),
+        last_action: Option<(f64, f64)>,
     ) -> PyResult<Bound<'py, PyDict>> {
+        let last_action = last_action.unwrap_or((0.0, 0.0));
         let shape = pixels.as_array().shape().to_vec();
         let (h, w) = (shape[0], shape[1]);
         let buf: Vec<u8> = pixels.as_array().iter().copied().collect();

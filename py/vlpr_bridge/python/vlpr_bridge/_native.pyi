@@ -6,7 +6,7 @@ from typing import Any, Final, final
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["VlprError", "InvalidConfig", "InvalidAnatomy", "InvalidInput", "SimulationError", "SimConfig", "RewardConfig", "RenderConfig", "Anatomy", "Env", "BatchEnv", "Renderer", "load_anatomy", "bench_raw", "risk", "risk_batch", "weights", "phi", "context_reward", "static_reward", "terminal_reward", "OBS_DIM", "POSE_DIM", "ENV_DIM", "GOAL_DIM", "GEO_DIM", "LAYOUT_VERSION", "OBS_NAMES", "PHASES", "END_REASONS", "ANATOMY_KINDS", "__version__"]
+__all__ = ["VlprError", "InvalidConfig", "InvalidAnatomy", "InvalidInput", "SimulationError", "SimConfig", "RewardConfig", "RenderConfig", "Anatomy", "Env", "BatchEnv", "Renderer", "Perception", "preprocess_rgb", "load_anatomy", "bench_raw", "risk", "risk_batch", "weights", "phi", "context_reward", "static_reward", "terminal_reward", "OBS_DIM", "POSE_DIM", "ENV_DIM", "GOAL_DIM", "GEO_DIM", "LAYOUT_VERSION", "OBS_NAMES", "PHASES", "END_REASONS", "ANATOMY_KINDS", "__version__"]
 
 __version__: Final[str]
 OBS_DIM: Final[int]
@@ -171,7 +171,7 @@ class Perception:
         *,
         inserted_mm: float,
         rotation_deg: float = 0.0,
-        last_action: tuple[float, float] = (0.0, 0.0),
+        last_action: tuple[float, float] | None = None,
     ) -> dict[str, Any]: ...
 
 def preprocess_rgb(rgb: npt.NDArray[np.uint8], *, invert: bool = True) -> npt.NDArray[np.uint8]: ...
