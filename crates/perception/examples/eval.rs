@@ -225,6 +225,18 @@ fn main() -> anyhow::Result<()> {
             if visible {
                 in_view += 1;
                 let conf = det.confidence;
+                if verbose && conf < 0.5 {
+                    eprintln!(
+                        "MISS ep {e} frame {frames} {:?} conf {conf:.2} snr {:.1} folded {} px {} tip {:?} gt {:.1},{:.1}",
+                        det.mode,
+                        det.snr,
+                        det.folded,
+                        det.wire_px,
+                        det.tip.map(|t| t.tip_px),
+                        gt[0],
+                        gt[1]
+                    );
+                }
                 if let Some(t) = det.tip.filter(|_| conf >= 0.5) {
                     detected += 1;
                     let e2 = ((t.tip_px[0] - gt[0]).powi(2) + (t.tip_px[1] - gt[1]).powi(2)).sqrt()

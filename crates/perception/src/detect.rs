@@ -316,6 +316,8 @@ const ORTHO: u32 = 5;
 const MULTI_STRAND_BAND: f64 = 1.8;
 /// Excess pixels (in median bands) over all bands that mark a folded wire.
 const MULTI_STRAND_EXCESS: f64 = 2.0;
+/// Length of the distal wire checked for folds and loops, px.
+const FOLD_WINDOW_PX: f64 = 60.0;
 /// Largest gap bridged between wire components, px.
 const GAP_PX: usize = 6;
 const DIAG: u32 = 7;
@@ -995,8 +997,9 @@ impl Pipeline {
         // Two strands at one distance along the wire (a loop or a fold after a crossing): bands whose
         // extent spans more than one cross-section.
         let one_extent = (1.7 * (2.0 * hwhm + 1.0 + cfgc.centreline_step_px)).max(9.0);
-        let split_bands = s
-            .band_box
+        // Only the distal wire matters: a loop far behind the tip does not hide it.
+        let distal = ((FOLD_WINDOW_PX / cfgc.centreline_step_px).ceil() as usize).clamp(1, nb);
+        let split_bands = s.band_box[..distal]
             .iter()
             .filter(|b| {
                 b[2] >= b[0] && ((b[2] - b[0]).powi(2) + (b[3] - b[1]).powi(2)).sqrt() > one_extent
@@ -1009,16 +1012,17 @@ impl Pipeline {
         // Folded or looped wire: where two strands share geodesic distances (a hairpin whose tip
         // lies back along the shaft, a loop), bands hold more than one cross-section and the tip
         // found may be the fold. Such a frame is not trusted.
-        if nb >= 5 {
+        let last = (nb - 1).min(distal);
+        if last >= 4 {
             s.bg.clear();
-            s.bg.extend(s.bands[1..nb - 1].iter().map(|b| b[3] as f32));
+            s.bg.extend(s.bands[1..last].iter().map(|b| b[3] as f32));
             let m = s.bg.len() / 2;
             s.bg.select_nth_unstable_by(m, f32::total_cmp);
             // The reference: one cross-section (the measured width times the band's length), or the
             // median band where that is smaller; the median alone doubles when a loop fills the view.
             let one = (2.0 * hwhm + 1.0) * cfgc.centreline_step_px;
             let med = (s.bg[m] as f64).min(one).max(1.0);
-            let excess: f64 = s.bands[1..nb - 1]
+            let excess: f64 = s.bands[1..last]
                 .iter()
                 .map(|b| (b[3] - MULTI_STRAND_BAND * med).max(0.0))
                 .sum();
