@@ -87,3 +87,16 @@ def test_evaluate_under_perceived_state() -> None:
     r = run("expert", "vlpr/Coronary-v0", 1, 5000, state="perception")
     assert r["trials"] == 1 and r["state"] == "perception"
     assert vlpr_bridge is not None
+
+
+def test_render_config_from_toml(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    f = tmp_path / "render.toml"
+    f.write_text("noise_sigma = 6.0\nblur_radius_px = 2\n")
+    cfg = _native.RenderConfig.from_file(str(f))
+    assert cfg.image_size_px == 512
+    env = make_env("vlpr/Coronary-v0", state="perception", target=0, render_config=cfg)
+    obs, _ = env.reset(seed=1)
+    assert np.isfinite(obs).all()
+    f.write_text("noise_sigmaa = 6.0\n")
+    with pytest.raises(_native.InvalidConfig, match="noise_sigmaa"):
+        _native.RenderConfig.from_file(str(f))

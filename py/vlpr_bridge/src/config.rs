@@ -137,6 +137,15 @@ impl PyRenderConfig {
         Ok(Self { inner })
     }
 
+    /// Loads a TOML file (any subset of the fields, unknown keys rejected); errors raise
+    /// `InvalidConfig` naming the file and the key.
+    #[staticmethod]
+    fn from_file(path: &str) -> PyResult<Self> {
+        let inner = vlpr_sim::render::RenderConfig::from_file(path)
+            .map_err(|e| BridgeError::Config(e.to_string()))?;
+        Ok(Self { inner })
+    }
+
     /// Side of the full frame, px.
     #[getter]
     fn image_size_px(&self) -> usize {

@@ -23,12 +23,14 @@ import numpy as np
 from vlpr_bridge.envs import ENV_IDS, make_env
 
 
-def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static", reward_config: str | None = None, state: str = "sim") -> dict[str, Any]:
+def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static", reward_config: str | None = None, state: str = "sim", render_config: str | None = None) -> dict[str, Any]:
     from vlpr_bridge import _native
 
     kw: dict[str, Any] = {"reward_config": _native.RewardConfig.from_file(reward_config)} if reward_config else {}
     if state != "sim":
         kw["state"] = state
+    if render_config:
+        kw["render_config"] = _native.RenderConfig.from_file(render_config)
     env = make_env(env_id, context=context, **kw)
     act: Any
     if policy == "expert":
@@ -86,9 +88,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--context", choices=["static", "rule", "oracle"], default="static", help="reward reported as return_mean")
     p.add_argument("--reward-config", default=None, help="reward TOML for return_mean (default: the shipped one)")
     p.add_argument("--state", choices=["sim", "perception"], default="sim", help="observation from the simulator's tip, or from perception on the rendered frame")
+    p.add_argument("--render-config", default=None, help="render TOML (the frames perception sees)")
     p.add_argument("--json", action="store_true", help="print only the JSON line")
     a = p.parse_args(argv)
-    r = run(a.policy, a.env, a.trials, a.seed, a.context, a.reward_config, a.state)
+    r = run(a.policy, a.env, a.trials, a.seed, a.context, a.reward_config, a.state, a.render_config)
     if not a.json:
         sm = "n/a" if r["steps_mean"] is None else f"{r['steps_mean']:.1f} ± {r['steps_std']:.1f}"
         print(f"{a.env} {a.policy}: {r['successes']}/{r['trials']} success, steps {sm}, contact {r['contact_fraction']:.2f}, peak force {r['peak_force_n']:.3f} N")
