@@ -10,7 +10,10 @@
 //!   tip, its error in the image plane (mm), the detection rate (confidence >= 0.5) and the
 //!   confident-wrong rate (confidence >= 0.5 and error > 2 mm, over all frames with the tip in view);
 //! - the registration lifts it with the robot state (inserted length, rotation, last action) and the
-//!   3D error is measured against the simulated tip;
+//!   3D error is measured against the simulated tip; `system_detection_rate` and
+//!   `system_confident_wrong_rate` are the same rates on the lifted confidence (the detection's,
+//!   lowered where the lift leaves the lumen or the robot has inserted more wire than the tip's
+//!   distance along the tree accounts for), the one the deployed daemon acts on;
 //! - a second pipeline searches every frame in full: its time is `full_frame_ms_median` and its mask
 //!   gives `wire_f1` (1 px tolerance) against the ground-truth mask.
 //!
@@ -169,6 +172,8 @@ fn main() -> anyhow::Result<()> {
     let mut in_view = 0usize;
     let mut detected = 0usize;
     let mut confident_wrong = 0usize;
+    let mut sys_detected = 0usize;
+    let mut sys_wrong = 0usize;
     let mut err2: Vec<f64> = Vec::new();
     let mut err3: Vec<f64> = Vec::new();
     let mut dir_err: Vec<f64> = Vec::new();
@@ -225,6 +230,16 @@ fn main() -> anyhow::Result<()> {
             if visible {
                 in_view += 1;
                 let conf = det.confidence;
+                // The system's confidence: the detection's, as the registration qualifies it with the
+                // robot state (a lift outside the lumen, wire unaccounted for).
+                if let Some(t) = det.tip.filter(|_| lifted.confidence >= 0.5) {
+                    sys_detected += 1;
+                    let e2 = ((t.tip_px[0] - gt[0]).powi(2) + (t.tip_px[1] - gt[1]).powi(2)).sqrt()
+                        * mm_per_px;
+                    if e2 > 2.0 {
+                        sys_wrong += 1;
+                    }
+                }
                 if verbose && conf < 0.5 {
                     eprintln!(
                         "MISS ep {e} frame {frames} {:?} conf {conf:.2} snr {:.1} folded {} px {} tip {:?} gt {:.1},{:.1}",
@@ -373,6 +388,8 @@ fn main() -> anyhow::Result<()> {
         "wire_precision": precision,
         "wire_recall": recall,
         "confident_wrong_rate": cw,
+        "system_detection_rate": sys_detected as f64 / in_view.max(1) as f64,
+        "system_confident_wrong_rate": sys_wrong as f64 / in_view.max(1) as f64,
         "full_frame_ms_median": quantile(&mut t_full.clone(), 0.5),
         "full_frame_ms_p95": quantile(&mut t_full.clone(), 0.95),
         "tracked_ms_median": quantile(&mut t_track.clone(), 0.5),

@@ -19,6 +19,11 @@
 //! more than 1.5 radii from the tip (the image contradicts the track), the search is redone over the
 //! whole map as without a track.
 //!
+//! **Confidence.** The detection's, lowered where the tip lies outside the projected lumen (beyond
+//! the radius plus 2 px) and, times 0.3, where the robot has inserted more than `max_slack_mm` (15)
+//! beyond the tip's distance along the tree: that wire is unaccounted for (buckling, a loop, or a tip
+//! folded back and hidden on its shaft, where the tip found is the fold).
+//!
 //! **Lift.** The 3D tip is that centreline point moved in the image plane by the 2D residual
 //! (clamped to the lumen radius); its depth is the centreline's, since one view cannot see more. The
 //! tip direction keeps the image's in-plane direction and takes its depth component from the
@@ -182,6 +187,10 @@ pub struct RegistrationConfig {
     pub prior_margin_mm: f64,
     /// Vessel prior: plus this margin, px. Default 3.
     pub prior_margin_px: f64,
+    /// Inserted length beyond the tip's distance along the tree from the insertion that still counts
+    /// as ordinary slack, mm; beyond it the lift's confidence is lowered (a fold may hide the tip).
+    /// Default 15.
+    pub max_slack_mm: f64,
 }
 
 impl Default for RegistrationConfig {
@@ -191,6 +200,7 @@ impl Default for RegistrationConfig {
             search_slack_mm: 8.0,
             prior_margin_mm: 1.0,
             prior_margin_px: 3.0,
+            max_slack_mm: 15.0,
         }
     }
 }
@@ -202,6 +212,7 @@ impl RegistrationConfig {
             ("search_slack_mm", self.search_slack_mm, 0.0),
             ("prior_margin_mm", self.prior_margin_mm, 0.0),
             ("prior_margin_px", self.prior_margin_px, 0.0),
+            ("max_slack_mm", self.max_slack_mm, 0.0),
         ] {
             if !(v.is_finite() && v >= lo) {
                 return Err(PerceptionError::InvalidConfig {
@@ -724,6 +735,15 @@ impl Registration {
         } else {
             (2.0 - residual_mm / r_img).clamp(0.0, 1.0)
         };
+        // Wire unaccounted for: the robot has inserted much more than the tip's distance along the
+        // tree. Either slack (buckling, a loop) or a tip folded back and hidden on the shaft, where the
+        // tip found is the fold: not trusted.
+        let shortfall = robot.inserted_mm - sk.from_insertion_mm;
+        let slack_term = if shortfall > self.cfg.max_slack_mm {
+            0.3
+        } else {
+            1.0
+        };
         let lifted = Lifted {
             tip: TipState {
                 tip_mm,
@@ -737,7 +757,7 @@ impl Registration {
             progress_mm,
             deviation_mm,
             residual_mm,
-            confidence: (det.confidence * lumen_term).clamp(0.0, 1.0),
+            confidence: (det.confidence * lumen_term * slack_term).clamp(0.0, 1.0),
             measured: true,
             bend_observed,
         };

@@ -366,4 +366,14 @@ fn topology_tracking_never_swaps_overlapping_vessels() {
             x += 2.5;
         }
     }
+    // Far more wire inserted than the tip's distance along the tree accounts for: not trusted.
+    let mut reg =
+        Registration::new(&anatomy, cam.clone(), 0, RegistrationConfig::default()).unwrap();
+    let robot = RobotState {
+        inserted_mm: 100.0,
+        rotation_deg: 0.0,
+        last_action: [1.0, 0.0],
+    };
+    let l = reg.lift(&det_at(30.0), &robot).unwrap();
+    assert!(l.measured && l.confidence < 0.5, "{}", l.confidence);
 }
