@@ -12,6 +12,7 @@ mod anatomy;
 mod config;
 mod env;
 mod errors;
+mod perception;
 mod reward;
 
 /// `{layout name: {"version", "names", "blocks": {block: names}, "entries": [{name, block, raw,
@@ -67,6 +68,7 @@ fn native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(anatomy::episode_seeds, m)?)?;
     m.add_function(wrap_pyfunction!(env::bench_raw, m)?)?;
     reward::register(m)?;
+    perception::register(m)?;
     m.add("OBS_DIM", vlpr_sim::features::OBS_DIM)?;
     m.add("POSE_DIM", vlpr_sim::features::POSE_DIM)?;
     m.add("ENV_DIM", vlpr_sim::features::ENV_DIM)?;

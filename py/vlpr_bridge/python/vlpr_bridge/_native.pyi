@@ -6,7 +6,7 @@ from typing import Any, Final, final
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["VlprError", "InvalidConfig", "InvalidAnatomy", "InvalidInput", "SimulationError", "StateError", "SimConfig", "RewardConfig", "RenderConfig", "Anatomy", "Env", "BatchEnv", "Renderer", "load_anatomy", "anatomy_draws", "episode_seeds", "bench_raw", "risk", "risk_batch", "weights", "phi", "context_reward", "static_reward", "terminal_reward", "OBS_DIM", "POSE_DIM", "ENV_DIM", "GOAL_DIM", "GEO_DIM", "LAYOUT_VERSION", "OBS_NAMES", "CLASSIFIER_LAYOUT_VERSION", "CLASSIFIER_NAMES", "LAYOUTS", "DEFAULT_REWARD_TOML", "PHASES", "END_REASONS", "ANATOMY_KINDS", "__version__"]
+__all__ = ["VlprError", "InvalidConfig", "InvalidAnatomy", "InvalidInput", "SimulationError", "StateError", "SimConfig", "RewardConfig", "RenderConfig", "Anatomy", "Env", "BatchEnv", "Renderer", "load_anatomy", "anatomy_draws", "episode_seeds", "bench_raw", "risk", "risk_batch", "weights", "phi", "context_reward", "static_reward", "terminal_reward", "OBS_DIM", "POSE_DIM", "ENV_DIM", "GOAL_DIM", "GEO_DIM", "LAYOUT_VERSION", "OBS_NAMES", "CLASSIFIER_LAYOUT_VERSION", "CLASSIFIER_NAMES", "LAYOUTS", "DEFAULT_REWARD_TOML", "PHASES", "END_REASONS", "ANATOMY_KINDS", "__version__", "Perception", "preprocess_rgb"]
 
 __version__: Final[str]
 OBS_DIM: Final[int]
@@ -68,6 +68,8 @@ class RenderConfig:
     def __new__(cls) -> RenderConfig: ...
     @staticmethod
     def from_json(text: str) -> RenderConfig: ...
+    @staticmethod
+    def from_file(path: str) -> RenderConfig: ...
     @property
     def image_size_px(self) -> int: ...
     @property
@@ -175,6 +177,24 @@ class Renderer:
     @property
     def mm_per_px(self) -> float: ...
 
+@final
+class Perception:
+    def __new__(
+        cls, anatomy: Anatomy, target: int, *, render_config: RenderConfig | None = None, config_toml: str | None = None
+    ) -> Perception: ...
+    def reset(self) -> None: ...
+    @property
+    def image_size_px(self) -> int: ...
+    def process(
+        self,
+        pixels: npt.NDArray[np.uint8],
+        *,
+        inserted_mm: float,
+        rotation_deg: float = 0.0,
+        last_action: tuple[float, float] | None = None,
+    ) -> dict[str, Any]: ...
+
+def preprocess_rgb(rgb: npt.NDArray[np.uint8], *, invert: bool = True) -> npt.NDArray[np.uint8]: ...
 def bench_raw(
     num_envs: int, steps: int, *, anatomy: str = "coronary", seed: int = 0, actions: npt.ArrayLike | None = None
 ) -> float: ...

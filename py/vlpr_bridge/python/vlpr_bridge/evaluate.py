@@ -76,10 +76,14 @@ def training_anatomies(policy: str | Path) -> set[tuple[str, int]]:
 
 
 def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static", reward_config: str | None = None,
-        anatomies: str = "random") -> dict[str, Any]:
+        anatomies: str = "random", state: str = "sim", render_config: str | None = None) -> dict[str, Any]:
     if anatomies not in ANATOMIES:
         raise _native.InvalidConfig(f"unknown --anatomies {anatomies!r} (expected one of {ANATOMIES})")
     kw: dict[str, Any] = {"reward_config": _native.RewardConfig.from_file(reward_config)} if reward_config else {}
+    if state != "sim":
+        kw["state"] = state
+    if render_config:
+        kw["render_config"] = _native.RenderConfig.from_file(render_config)
     mixed = _ANATOMY_OF.get(env_id) == "mixed"
     if anatomies == "reference" and mixed:
         raise _native.InvalidConfig("vlpr/Mixed-v0 has no reference anatomy: evaluate a single-kind id with --anatomies reference")
@@ -142,6 +146,7 @@ def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static
         "ends": ends,
         "context": context,
         "return_mean": float(np.mean(returns)) if trials else 0.0,
+        "state": state,
     }
 
 
@@ -155,9 +160,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=5000)
     p.add_argument("--context", choices=["static", "rule", "oracle"], default="static", help="reward reported as return_mean")
     p.add_argument("--reward-config", default=None, help="reward TOML for return_mean (default: the shipped one)")
+    p.add_argument("--state", choices=["sim", "perception"], default="sim", help="observation from the simulator's tip, or from perception on the rendered frame")
+    p.add_argument("--render-config", default=None, help="render TOML (the frames perception sees)")
     p.add_argument("--json", action="store_true", help="print only the JSON line")
     a = p.parse_args(argv)
-    r = run(a.policy, a.env, a.trials, a.seed, a.context, a.reward_config, a.anatomies)
+    r = run(a.policy, a.env, a.trials, a.seed, a.context, a.reward_config, a.anatomies, a.state, a.render_config)
     if not a.json:
         sm = "n/a" if r["steps_mean"] is None else f"{r['steps_mean']:.1f} ± {r['steps_std']:.1f}"
         lo, hi = r["success_ci95"]
