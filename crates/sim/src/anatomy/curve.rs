@@ -65,6 +65,17 @@ impl CurveBuilder {
         self.tangent
     }
 
+    /// Appends points as they are (already sampled about every mm) and sets the tangent at the end.
+    pub fn push_points(
+        &mut self,
+        points_mm: &[Vector3<f64>],
+        end_tangent: Vector3<f64>,
+    ) -> &mut Self {
+        self.points_mm.extend_from_slice(points_mm);
+        self.tangent = end_tangent.try_normalize(1e-12).unwrap_or(self.tangent);
+        self
+    }
+
     /// Goes straight on for `len_mm` (nothing if not positive).
     pub fn straight(&mut self, len_mm: f64) -> &mut Self {
         if !len_mm.is_finite() || len_mm <= 1e-9 {

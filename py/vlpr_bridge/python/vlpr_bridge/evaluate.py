@@ -1,5 +1,7 @@
 """Evaluation: ``python -m vlpr_bridge.evaluate --policy runs/NAME/policy.safetensors|expert
---env vlpr/Coronary-v0 --trials 30 --seed 5000 --json``.
+--env vlpr/Coronary-v0 --trials 30 --seed 5000 --json``, or on any anatomy file or 3D Slicer folder:
+``--anatomy PATH [--target NAME]`` (every trial on that anatomy; the target fixed, else drawn per
+trial; `cargo run --release -p vlpr-sim --example anatomy -- inspect PATH` shows what the import did).
 
 Trial k runs one episode with the simulator seed ``seed + k`` (held out from training, whose
 episode seeds are hashed from the training seed). The last line printed is one JSON object:
@@ -23,11 +25,25 @@ import numpy as np
 from vlpr_bridge.envs import ENV_IDS, make_env
 
 
-def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static", reward_config: str | None = None) -> dict[str, Any]:
+def run(
+    policy: str,
+    env_id: str,
+    trials: int,
+    seed: int,
+    context: str = "static",
+    reward_config: str | None = None,
+    anatomy: str | None = None,
+    target: str | None = None,
+) -> dict[str, Any]:
     from vlpr_bridge import _native
 
-    kw = {"reward_config": _native.RewardConfig.from_file(reward_config)} if reward_config else {}
-    env = make_env(env_id, context=context, **kw)
+    kw: dict[str, Any] = {"reward_config": _native.RewardConfig.from_file(reward_config)} if reward_config else {}
+    if anatomy is not None:
+        from vlpr_bridge.envs import VlprEnv
+
+        env = VlprEnv(_native.load_anatomy(anatomy), context=context, target=target, **kw)
+    else:
+        env = make_env(env_id, context=context, **kw)
     act: Any
     if policy == "expert":
         act = lambda _obs: env.expert_action()  # noqa: E731
@@ -58,8 +74,10 @@ def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static
         peaks.append(peak)
         returns.append(ret)
     n = len(succ_steps)
+    extra = {"anatomy": anatomy, "target": target} if anatomy is not None else {}
     return {
-        "env": env_id,
+        **extra,
+        "env": env_id if anatomy is None else "anatomy",
         "policy": policy,
         "trials": trials,
         "successes": n,
@@ -82,12 +100,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=5000)
     p.add_argument("--context", choices=["static", "rule", "oracle"], default="static", help="reward reported as return_mean")
     p.add_argument("--reward-config", default=None, help="reward TOML for return_mean (default: the shipped one)")
+    p.add_argument("--anatomy", default=None, help="an anatomy .json file or a 3D Slicer folder (instead of --env)")
+    p.add_argument("--target", default=None, help="with --anatomy: the target name (default: one drawn per trial)")
     p.add_argument("--json", action="store_true", help="print only the JSON line")
     a = p.parse_args(argv)
-    r = run(a.policy, a.env, a.trials, a.seed, a.context, a.reward_config)
+    if a.target is not None and a.anatomy is None:
+        p.error("--target needs --anatomy")
+    r = run(a.policy, a.env, a.trials, a.seed, a.context, a.reward_config, a.anatomy, a.target)
     if not a.json:
         sm = "n/a" if r["steps_mean"] is None else f"{r['steps_mean']:.1f} ± {r['steps_std']:.1f}"
-        print(f"{a.env} {a.policy}: {r['successes']}/{r['trials']} success, steps {sm}, contact {r['contact_fraction']:.2f}, peak force {r['peak_force_n']:.3f} N")
+        print(f"{a.anatomy or a.env} {a.policy}: {r['successes']}/{r['trials']} success, steps {sm}, contact {r['contact_fraction']:.2f}, peak force {r['peak_force_n']:.3f} N")
     print(json.dumps(r))
     return 0
 
