@@ -9,7 +9,8 @@
 //!
 //! `cargo run --release -p vlpr-sim --example anatomy -- export KIND|PATH OUT [--seed S] [--instance N]`
 //! writes a realistic 3D Slicer export of an anatomy (a generator's reference instance, or its
-//! randomised instance `N`, or a file) into folder `OUT` (see `write_realistic_slicer_export`).
+//! randomised instance `N`, or a file) into folder `OUT` (see `write_realistic_slicer_export`);
+//! `anatomy -- json KIND|PATH OUT.json [--instance N]` writes it as vlpr-anatomy JSON.
 
 use vlpr_sim::SimConfig;
 use vlpr_sim::anatomy::{
@@ -19,7 +20,7 @@ use vlpr_sim::anatomy::{
 
 fn usage() -> ! {
     eprintln!(
-        "usage: anatomy inspect PATH|KIND [--config sim.toml]\n       anatomy export KIND|PATH OUT [--seed S] [--instance N]"
+        "usage: anatomy inspect PATH|KIND [--config sim.toml]\n       anatomy export KIND|PATH OUT [--seed S] [--instance N | --params P.toml]\n       anatomy json KIND|PATH OUT.json [--instance N | --params P.toml]"
     );
     std::process::exit(2)
 }
@@ -29,6 +30,21 @@ fn load(arg: &str, instance: Option<u64>) -> anyhow::Result<(Anatomy, ImportRepo
         Ok(kind) => (generate(kind, instance), ImportReport::default()),
         Err(_) => load_anatomy_with_report(arg)?,
     })
+}
+
+/// A generator's anatomy from a TOML file of its parameters (`--params`; unset keys keep the
+/// reference values).
+fn from_params(kind: &str, file: &str) -> anyhow::Result<Anatomy> {
+    let text = std::fs::read_to_string(file)?;
+    let a = match kind.parse::<AnatomyKind>()? {
+        AnatomyKind::Coronary => {
+            toml::from_str::<vlpr_sim::anatomy::CoronaryParams>(&text)?.build()
+        }
+        AnatomyKind::Carotid => toml::from_str::<vlpr_sim::anatomy::CarotidParams>(&text)?.build(),
+        AnatomyKind::Renal => toml::from_str::<vlpr_sim::anatomy::RenalParams>(&text)?.build(),
+    };
+    a.validate()?;
+    Ok(a)
 }
 
 fn inspect(path: &str, cfg: &SimConfig) -> anyhow::Result<()> {
@@ -170,6 +186,7 @@ fn main() -> anyhow::Result<()> {
     let mut config: Option<String> = None;
     let mut seed = 1u64;
     let mut instance: Option<u64> = None;
+    let mut params: Option<String> = None;
     let mut pos: Vec<String> = Vec::new();
     let mut it = args[1..].iter();
     while let Some(a) = it.next() {
@@ -188,6 +205,7 @@ fn main() -> anyhow::Result<()> {
                         .unwrap_or_else(|| usage()),
                 )
             }
+            "--params" => params = Some(it.next().cloned().unwrap_or_else(|| usage())),
             "-h" | "--help" => usage(),
             other => pos.push(other.to_string()),
         }
@@ -198,8 +216,23 @@ fn main() -> anyhow::Result<()> {
     };
     match (cmd.as_str(), pos.as_slice()) {
         ("inspect", [path]) => inspect(path, &cfg),
+        ("json", [src, out]) => {
+            let a = match &params {
+                Some(f) => from_params(src, f)?,
+                None => load(src, instance)?.0,
+            };
+            a.write_json_file(out)?;
+            println!(
+                "{}",
+                serde_json::json!({"anatomy": a.name, "out": out, "instance": instance})
+            );
+            Ok(())
+        }
         ("export", [src, out]) => {
-            let (a, _) = load(src, instance)?;
+            let a = match &params {
+                Some(f) => from_params(src, f)?,
+                None => load(src, instance)?.0,
+            };
             write_realistic_slicer_export(&a, out, &RealisticExport::with_seed(seed))?;
             println!(
                 "{}",

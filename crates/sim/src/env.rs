@@ -433,7 +433,15 @@ fn measure(
     let tgt = &anatomy.targets[path.target];
     let lineage = anatomy.lineage(tgt.branch);
     let wrong_branch = match lineage.iter().position(|&b| b == tip_branch) {
-        None => true,
+        // Hosted by a side branch's tube but still inside the lumen of the path branch it leaves
+        // (a tip riding the wall past an ostium, where both tubes overlap): not yet off the path.
+        None => !anatomy.branches[tip_branch]
+            .attach
+            .as_ref()
+            .is_some_and(|a| {
+                lineage.contains(&a.parent)
+                    && s.world.lumen.inside_branch(a.parent, &tip.tip_mm, 0.0)
+            }),
         Some(k) if k + 1 < lineage.len() => {
             // Overshoot: still in an ancestor but past the take-off of the next path branch.
             let next = lineage[k + 1];

@@ -663,6 +663,14 @@ pub struct CarotidParams {
     /// "bovine" variant): the LCCA leaves the arch at the BCT's origin. Default false; randomised
     /// true in 20 % of instances.
     pub common_origin: bool,
+    /// Length of an iliofemoral segment below the descending aorta, mm: with it the insertion is a
+    /// femoral access (an S-curved iliac of radius `iliac_radius_mm` widening into the aorta), and
+    /// the paths to the great vessels are 500-750 mm long with a longer `desc_length_mm`, as real
+    /// femoral-to-arch paths are. Default 0 (the insertion at the lower end of the descending aorta);
+    /// not randomised.
+    pub iliofemoral_length_mm: f64,
+    /// Radius of the iliofemoral segment at the access, mm. Default 4; not randomised.
+    pub iliac_radius_mm: f64,
 }
 
 /// Aortic arch type (I, II, III).
@@ -738,6 +746,8 @@ impl Default for CarotidParams {
             target_margin_mm: 10.0,
             arch_type: ArchType::I,
             common_origin: false,
+            iliofemoral_length_mm: 0.0,
+            iliac_radius_mm: 4.0,
         }
     }
 }
@@ -844,8 +854,35 @@ impl CarotidParams {
         } else {
             ellipse_arc(std::f64::consts::PI)
         };
-        let mut aorta = CurveBuilder::new(start, z);
+        let ilio = p.iliofemoral_length_mm.max(0.0);
+        let mut aorta = if ilio > 0.0 {
+            // An S-curved iliac from the femoral access up to the aortic bifurcation (net turn zero,
+            // so it joins the descending aorta tangentially), shifted to end at its start.
+            let mut il = CurveBuilder::new(Vector3::zeros(), z);
+            il.pieces(
+                ilio,
+                &[
+                    s(0.15),
+                    a(0.25, 25.0, [1.0, 0.3, 0.0]),
+                    s(0.2),
+                    a(0.25, 25.0, [-1.0, -0.3, 0.0]),
+                    s(0.15),
+                ],
+                1.0,
+                40.0,
+            );
+            let pts = il.finish("i", &[(0.0, 1.0), (1.0, 1.0)], None).points_mm;
+            let shift = start - pts[pts.len() - 1];
+            let mut b = CurveBuilder::new(pts[0] + shift, z);
+            let moved: Vec<Vector3<f64>> = pts[1..].iter().map(|q| q + shift).collect();
+            b.push_points(&moved, z);
+            b
+        } else {
+            CurveBuilder::new(start, z)
+        };
+        let ilio_points = aorta.len();
         aorta.straight(p.desc_length_mm);
+        let desc_end_index = aorta.len() - 1;
         if kh == 1.0 {
             aorta.arc(arch_len, std::f64::consts::PI, u, 0.0);
         } else {
@@ -877,26 +914,55 @@ impl CarotidParams {
             aorta.push_points(&pts, -z);
         }
         aorta.straight(p.asc_length_mm);
-        let total = p.desc_length_mm + arch_len + p.asc_length_mm;
-        let f = |x: f64| if total > 0.0 { x / total } else { 0.0 };
-        let aorta = aorta.finish(
-            "Aorta",
-            &[
-                (0.0, p.desc_radius_mm),
-                (f(p.desc_length_mm), p.arch_radius_start_mm),
-                (f(p.desc_length_mm + arch_len), p.arch_radius_end_mm),
+        let aorta = if ilio > 0.0 {
+            let tmp = aorta.finish("Aorta", &[(0.0, 1.0), (1.0, 1.0)], None);
+            let total = tmp.length_mm();
+            let il_len = tmp.cum_arc_mm[ilio_points.saturating_sub(1)];
+            let desc_end = tmp.cum_arc_mm[desc_end_index.min(tmp.cum_arc_mm.len() - 1)];
+            let f = |x: f64| if total > 0.0 { x / total } else { 0.0 };
+            let knots = [
+                (0.0, p.iliac_radius_mm),
+                (f(il_len), 0.75 * p.desc_radius_mm),
+                (f(il_len + 0.4 * (desc_end - il_len)), p.desc_radius_mm),
+                (f(desc_end), p.arch_radius_start_mm),
+                (f(desc_end + arch_len), p.arch_radius_end_mm),
                 (1.0, p.arch_radius_end_mm),
-            ],
-            None,
-        );
+            ];
+            let radii = tmp
+                .cum_arc_mm
+                .iter()
+                .map(|&c| super::curve::profile_at(&knots, f(c)))
+                .collect();
+            Branch {
+                radii_mm: radii,
+                ..tmp
+            }
+        } else {
+            let total = p.desc_length_mm + arch_len + p.asc_length_mm;
+            let f = |x: f64| if total > 0.0 { x / total } else { 0.0 };
+            aorta.finish(
+                "Aorta",
+                &[
+                    (0.0, p.desc_radius_mm),
+                    (f(p.desc_length_mm), p.arch_radius_start_mm),
+                    (f(p.desc_length_mm + arch_len), p.arch_radius_end_mm),
+                    (1.0, p.arch_radius_end_mm),
+                ],
+                None,
+            )
+        };
         let mut branches = vec![aorta];
         let centre = Vector3::zeros();
         // Scale from the analytic arch angle to the sampled polyline's arc length.
-        let desc_len_sampled = branches[0]
-            .cum_arc_mm
-            .get(p.desc_length_mm.ceil().max(1.0) as usize)
-            .copied()
-            .unwrap_or(0.0);
+        let desc_len_sampled = if ilio > 0.0 {
+            branches[0].cum_arc_mm[desc_end_index.min(branches[0].cum_arc_mm.len() - 1)]
+        } else {
+            branches[0]
+                .cum_arc_mm
+                .get(p.desc_length_mm.ceil().max(1.0) as usize)
+                .copied()
+                .unwrap_or(0.0)
+        };
         let arch_start = desc_len_sampled.min(branches[0].length_mm());
         let arch_arc = |deg: f64| {
             let t = deg.clamp(1.0, 179.0).to_radians();
@@ -1046,6 +1112,7 @@ impl CarotidParams {
         ));
 
         let m = p.target_margin_mm;
+        let insertion = branches[0].points_mm[0];
         let targets = vec![
             target_on(&branches, "LICA", ica_i, m),
             target_on(&branches, "LECA", eca_i, m),
@@ -1054,7 +1121,7 @@ impl CarotidParams {
         Anatomy {
             name: "carotid".into(),
             branches,
-            insertion_mm: start,
+            insertion_mm: insertion,
             insertion_dir: z,
             targets,
             wire: "0.035".into(),
