@@ -1,0 +1,921 @@
+//! The deployed loop: frames and state in, commands out.
+//!
+//! Per camera frame: **arrival check** ([`ArrivalGate::admit`], the one place data is checked) →
+//! state estimate (perception on the frame, or, with `--state ground-truth`, the twin's privileged
+//! tip) → `features_at` (the simulator's own feature function, on the registered vessel map) →
+//! policy (safetensors MLP) → **action filter** ([`ActionFilter::filter`], the one place the action
+//! is filtered) → gait → actuator command. The stages are timed; the command is published before
+//! anything is logged, and the MCAP record of the step is written after it.
+
+use crate::gait::{Gait, GaitConfig, GaitState};
+use crate::ipc::{Bus, IpcError, Pub, Sub};
+use crate::policy::{Policy, PolicyError};
+use crate::protocol::{
+    ActuatorCommand, CameraFrame, CommandMode, DaemonState, DaemonStatus, EstopEvent, Procedure,
+    RobotState, TipTruth, now_ns, write_reason,
+};
+use crate::recorder::{Recorder, RecorderError};
+use crate::safety::{ActionFilter, Arrival, ArrivalGate, FilterInput, Filtered};
+use crate::stats::Samples;
+use nalgebra::Vector3;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use vlpr_reward::RiskParams;
+use vlpr_sim::anatomy::{Anatomy, TargetPath};
+use vlpr_sim::features::{OBS_DIM, TipState, features_at};
+
+/// Where the daemon's tip state comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StateSource {
+    /// Perception on the camera frames (the deployment condition).
+    Perception,
+    /// The twin's privileged tip state (debugging only).
+    GroundTruth,
+}
+
+impl std::str::FromStr for StateSource {
+    type Err = DaemonError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "perception" => Ok(Self::Perception),
+            "ground-truth" => Ok(Self::GroundTruth),
+            other => Err(DaemonError::Config(format!(
+                "--state {other:?}: expected perception or ground-truth"
+            ))),
+        }
+    }
+}
+
+impl StateSource {
+    /// The CLI name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Perception => "perception",
+            Self::GroundTruth => "ground-truth",
+        }
+    }
+}
+
+/// A daemon failure.
+#[derive(Debug, thiserror::Error)]
+pub enum DaemonError {
+    /// Bad configuration.
+    #[error("daemon config: {0}")]
+    Config(String),
+    /// Transport.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// Policy.
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+    /// Log.
+    #[error(transparent)]
+    Recorder(#[from] RecorderError),
+    /// Gait.
+    #[error(transparent)]
+    Gait(#[from] crate::gait::GaitError),
+    /// State estimation.
+    #[error("state estimation: {0}")]
+    Estimate(String),
+}
+
+/// Daemon configuration.
+#[derive(Debug, Clone)]
+pub struct DaemonConfig {
+    /// iceoryx2 namespace.
+    pub namespace: String,
+    /// The registered vessel map.
+    pub anatomy: Arc<Anatomy>,
+    /// Camera geometry the perception stage projects the map with (the renderer's; look fields
+    /// are not used).
+    pub camera: vlpr_sim::render::RenderConfig,
+    /// Tip state source.
+    pub state_source: StateSource,
+    /// Exported policy.
+    pub policy: PathBuf,
+    /// Gait geometry (its travel must match the robot's).
+    pub gait: GaitConfig,
+    /// Insertion bounds, mm.
+    pub min_inserted_mm: f64,
+    /// Insertion bounds, mm.
+    pub max_inserted_mm: f64,
+    /// ξ parameters.
+    pub risk: RiskParams,
+    /// MCAP directory (one file per episode); `None` writes no log.
+    pub mcap_dir: Option<PathBuf>,
+    /// File name prefix of the logs.
+    pub mcap_prefix: String,
+    /// Log every n-th frame image (1 = all).
+    pub log_frames_every: u64,
+    /// Exit after this many episodes have ended (0 = run until SIGINT/SIGTERM).
+    pub episodes: u64,
+    /// Poll period of the subscribers.
+    pub poll: Duration,
+}
+
+/// Latency of each stage of one control step, ns.
+#[derive(Debug, Clone, Copy, Default, Serialize)]
+pub struct StageNs {
+    /// Arrival check and state estimate (perception or ground truth).
+    pub perception: u64,
+    /// `features_at` and ξ.
+    pub features: u64,
+    /// Policy forward pass.
+    pub policy: u64,
+    /// Action filter and gait.
+    pub filter_gait: u64,
+    /// Building and publishing the command.
+    pub publish: u64,
+    /// Frame receive to command sent.
+    pub total: u64,
+    /// Frame publish (twin) to receive (daemon), transport and polling.
+    pub transport: u64,
+}
+
+/// A tip estimate.
+#[derive(Debug, Clone, Copy)]
+pub struct Estimate {
+    /// Tip position, mm, world.
+    pub tip_mm: Vector3<f64>,
+    /// Unit tip direction, world.
+    pub tip_dir: Vector3<f64>,
+    /// Unit bend direction, world.
+    pub bend_dir: Vector3<f64>,
+    /// Tip in image pixels, when estimated from the image.
+    pub tip_px: Option<[f64; 2]>,
+    /// Confidence in [0, 1].
+    pub confidence: f64,
+}
+
+/// The state estimator.
+enum Estimator {
+    GroundTruth {
+        sub: Sub<TipTruth>,
+        latest: Option<TipTruth>,
+        camera: vlpr_sim::render::Renderer,
+    },
+}
+
+impl Estimator {
+    fn reset(&mut self) {
+        match self {
+            Self::GroundTruth { latest, .. } => *latest = None,
+        }
+    }
+
+    fn estimate(
+        &mut self,
+        gate: &mut ArrivalGate,
+        frame: &CameraFrame,
+        recorder_events: &mut Vec<String>,
+    ) -> Result<Option<Estimate>, DaemonError> {
+        match self {
+            Self::GroundTruth {
+                sub,
+                latest,
+                camera,
+            } => {
+                while let Some(s) = sub.receive()? {
+                    let t: &TipTruth = s.payload();
+                    match gate.admit(Arrival::Truth(t)) {
+                        Ok(()) => *latest = Some(*t),
+                        Err(r) => recorder_events.push(r.to_string()),
+                    }
+                }
+                let Some(t) = latest.filter(|t| {
+                    t.episode_id == frame.episode_id && t.frame_index == frame.frame_index
+                }) else {
+                    return Ok(None);
+                };
+                let tip = Vector3::from(t.tip_mm);
+                Ok(Some(Estimate {
+                    tip_mm: tip,
+                    tip_dir: Vector3::from(t.tip_dir),
+                    bend_dir: Vector3::from(t.bend_dir),
+                    tip_px: Some(camera.world_to_pixel(&tip)),
+                    confidence: 1.0,
+                }))
+            }
+        }
+    }
+}
+
+/// Per-episode state.
+struct Episode {
+    id: u64,
+    path: Arc<TargetPath>,
+    step: u64,
+    prev_progress: Option<f64>,
+    tip_history: [Vector3<f64>; 3],
+    tip_history_len: usize,
+    contact_steps: u32,
+    last_action: [f64; 2],
+    last_sent_seq: u64,
+    latencies_ms: Samples,
+    started: Instant,
+    rejected_at_start: u64,
+}
+
+/// What is logged per control step on `/control/step`.
+#[derive(Debug, Serialize)]
+struct StepRecord {
+    t_ns: u64,
+    step: u64,
+    frame_index: u64,
+    action: [f64; 2],
+    filtered_action: [f64; 2],
+    executed_action: [f64; 2],
+    held: bool,
+    hold_reason: &'static str,
+    xi: f64,
+    confidence: f64,
+    tip_mm: [f64; 3],
+    progress_mm: f64,
+    deviation_mm: f64,
+    latency_ms: LatencyMs,
+}
+
+#[derive(Debug, Serialize)]
+struct LatencyMs {
+    perception: f64,
+    features: f64,
+    policy: f64,
+    filter_gait: f64,
+    publish: f64,
+    total: f64,
+    transport: f64,
+}
+
+fn ms(ns: u64) -> f64 {
+    ns as f64 * 1e-6
+}
+
+/// Figures of a whole run, printed as the daemon's last JSON line.
+#[derive(Debug, Default, Serialize)]
+pub struct RunSummary {
+    /// Episodes ended.
+    pub episodes: u64,
+    /// Control steps.
+    pub steps: u64,
+    /// Frame-to-command latency, ms (p50).
+    pub latency_ms_p50: f64,
+    /// Frame-to-command latency, ms (p99).
+    pub latency_ms_p99: f64,
+    /// Per stage, ms: name → (p50, p99).
+    pub stages_ms: BTreeMap<String, [f64; 2]>,
+    /// Control rate over the run, Hz.
+    pub control_rate_hz: f64,
+    /// CPU time of the daemon process per control step, ms.
+    pub cpu_ms_per_step: f64,
+    /// Messages rejected on arrival.
+    pub rejected: u64,
+    /// Frames skipped (newer one queued, or robot still executing).
+    pub frames_skipped: u64,
+    /// MCAP files written.
+    pub mcap: Vec<String>,
+}
+
+/// The daemon.
+pub struct Daemon {
+    cfg: DaemonConfig,
+    bus: Bus,
+    frames: Sub<CameraFrame>,
+    states: Sub<RobotState>,
+    procedures: Sub<Procedure>,
+    estops: Sub<EstopEvent>,
+    commands: Pub<ActuatorCommand>,
+    status: Pub<DaemonStatus>,
+    estimator: Estimator,
+    policy: Policy,
+    gait: Gait,
+    gate: ArrivalGate,
+    filter: ActionFilter,
+    recorder: Option<Recorder>,
+    robot: Option<RobotState>,
+    episode: Option<Episode>,
+    obs: [f32; OBS_DIM],
+    events: Vec<String>,
+    stage_samples: [Samples; 7],
+    all_latency: Samples,
+    summary: RunSummary,
+    estop_latched: bool,
+    last_status: Instant,
+}
+
+impl std::fmt::Debug for Daemon {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Daemon")
+            .field("namespace", &self.cfg.namespace)
+            .finish_non_exhaustive()
+    }
+}
+
+const STAGES: [&str; 7] = [
+    "perception",
+    "features",
+    "policy",
+    "filter_gait",
+    "publish",
+    "total",
+    "transport",
+];
+
+impl Daemon {
+    /// Opens the services, loads the policy, builds the estimator.
+    pub fn new(cfg: DaemonConfig) -> Result<Self, DaemonError> {
+        if cfg.log_frames_every == 0 {
+            return Err(DaemonError::Config("log_frames_every must be >= 1".into()));
+        }
+        let policy = Policy::load(&cfg.policy)?;
+        let gait = Gait::new(cfg.gait.clone())?;
+        if (policy.max_translate_mm - cfg.gait.max_insert_mm).abs() > 1e-9 {
+            return Err(DaemonError::Config(format!(
+                "the policy's action scale ({} mm) differs from the gait's max_insert_mm ({})",
+                policy.max_translate_mm, cfg.gait.max_insert_mm
+            )));
+        }
+        let bus = Bus::new("vlpr-daemon", &cfg.namespace)?;
+        let estimator = match cfg.state_source {
+            StateSource::GroundTruth => Estimator::GroundTruth {
+                sub: bus.subscriber::<TipTruth>()?,
+                latest: None,
+                camera: vlpr_sim::render::Renderer::new(&cfg.anatomy, &cfg.camera)
+                    .map_err(|e| DaemonError::Config(e.to_string()))?,
+            },
+            StateSource::Perception => {
+                return Err(DaemonError::Config(
+                    "the perception stage (crate vlpr-perception) is not in this build yet; use --state ground-truth"
+                        .into(),
+                ));
+            }
+        };
+        let recorder = match &cfg.mcap_dir {
+            Some(_) => Some(Recorder::new()?),
+            None => None,
+        };
+        Ok(Self {
+            frames: bus.subscriber()?,
+            states: bus.subscriber()?,
+            procedures: bus.subscriber()?,
+            estops: bus.subscriber()?,
+            commands: bus.publisher()?,
+            status: bus.publisher()?,
+            bus,
+            estimator,
+            policy,
+            gait,
+            gate: ArrivalGate::new(),
+            filter: ActionFilter::new(),
+            recorder,
+            robot: None,
+            episode: None,
+            obs: [0.0; OBS_DIM],
+            events: Vec::with_capacity(16),
+            stage_samples: std::array::from_fn(|_| Samples::with_capacity(1 << 14)),
+            all_latency: Samples::with_capacity(1 << 14),
+            summary: RunSummary::default(),
+            estop_latched: false,
+            last_status: Instant::now(),
+            cfg,
+        })
+    }
+
+    /// Runs until SIGINT/SIGTERM or until `episodes` episodes have ended. Returns the run summary.
+    /// Prints one JSON line per ended episode to stdout.
+    pub fn run(&mut self) -> Result<RunSummary, DaemonError> {
+        let started = Instant::now();
+        let cpu0 = crate::stats::process_cpu_s();
+        let result = self.run_inner();
+        // Every exit path: finish the open log.
+        if let Some(rec) = self.recorder.as_mut()
+            && let Some(p) = rec.close()?
+        {
+            self.summary.mcap.push(p.display().to_string());
+        }
+        let wall = started.elapsed().as_secs_f64();
+        let s = &mut self.summary;
+        s.latency_ms_p50 = self.all_latency.quantile(0.5);
+        s.latency_ms_p99 = self.all_latency.quantile(0.99);
+        for (name, smp) in STAGES.iter().zip(&self.stage_samples) {
+            s.stages_ms
+                .insert((*name).into(), [smp.quantile(0.5), smp.quantile(0.99)]);
+        }
+        s.control_rate_hz = if wall > 0.0 {
+            s.steps as f64 / wall
+        } else {
+            0.0
+        };
+        let cpu = crate::stats::process_cpu_s() - cpu0;
+        s.cpu_ms_per_step = if s.steps > 0 {
+            cpu * 1e3 / s.steps as f64
+        } else {
+            0.0
+        };
+        s.rejected = self.gate.rejected;
+        match result {
+            Ok(()) | Err(DaemonError::Ipc(IpcError::Terminated)) => {
+                Ok(std::mem::take(&mut self.summary))
+            }
+            Err(e) => Err(e),
+        }
+    }
+
+    fn run_inner(&mut self) -> Result<(), DaemonError> {
+        loop {
+            self.bus.wait(self.cfg.poll)?;
+            self.poll_estops()?;
+            self.poll_procedures()?;
+            self.poll_states()?;
+            self.poll_frames()?;
+            if self.last_status.elapsed() >= Duration::from_millis(100) {
+                self.publish_status(0.0)?;
+            }
+            if self.cfg.episodes > 0 && self.summary.episodes >= self.cfg.episodes {
+                return Ok(());
+            }
+        }
+    }
+
+    fn note(&mut self, kind: &str, detail: &str) {
+        if let Some(r) = self.recorder.as_mut() {
+            r.log_event(kind, detail, now_ns());
+        }
+    }
+
+    fn poll_estops(&mut self) -> Result<(), DaemonError> {
+        while let Some(s) = self.estops.receive()? {
+            let e: &EstopEvent = s.payload();
+            match self.gate.admit(Arrival::Estop(e)) {
+                Ok(()) => {
+                    self.estop_latched = e.action == crate::protocol::EstopAction::Stop as u32;
+                    let d = if self.estop_latched { "stop" } else { "reset" };
+                    self.note("estop", d);
+                }
+                Err(r) => self.note("rejected", &r.to_string()),
+            }
+        }
+        Ok(())
+    }
+
+    fn poll_procedures(&mut self) -> Result<(), DaemonError> {
+        while let Some(s) = self.procedures.receive()? {
+            let p: Procedure = *s.payload();
+            drop(s);
+            if let Err(r) = self.gate.admit(Arrival::Procedure(&p)) {
+                self.note("rejected", &r.to_string());
+                continue;
+            }
+            let current = self.episode.as_ref().map(|e| e.id);
+            if p.active == 1 && current != Some(p.episode_id) {
+                self.end_episode()?;
+                self.start_episode(&p)?;
+            } else if p.active == 0 && current == Some(p.episode_id) {
+                self.end_episode()?;
+            }
+        }
+        Ok(())
+    }
+
+    fn start_episode(&mut self, p: &Procedure) -> Result<(), DaemonError> {
+        let path = self
+            .cfg
+            .anatomy
+            .target_path(p.target_index as usize)
+            .ok_or_else(|| {
+                DaemonError::Config(format!(
+                    "procedure target {} not in the registered map ({} targets)",
+                    p.target_index,
+                    self.cfg.anatomy.targets.len()
+                ))
+            })?;
+        let path = Arc::new(path);
+        self.estimator.reset();
+        let ins = self.cfg.anatomy.insertion_mm;
+        if let (Some(rec), Some(dir)) = (self.recorder.as_mut(), &self.cfg.mcap_dir) {
+            let file = dir.join(format!(
+                "{}ep{:04}.mcap",
+                self.cfg.mcap_prefix, p.episode_id
+            ));
+            let mut md = BTreeMap::new();
+            md.insert("anatomy".into(), self.cfg.anatomy.name.clone());
+            md.insert(
+                "target".into(),
+                self.cfg
+                    .anatomy
+                    .targets
+                    .get(p.target_index as usize)
+                    .map_or(String::new(), |t| t.name.clone()),
+            );
+            md.insert("episode_id".into(), p.episode_id.to_string());
+            md.insert("state_source".into(), self.cfg.state_source.name().into());
+            md.insert("policy".into(), self.cfg.policy.display().to_string());
+            rec.open(&file, md)?;
+            let t = now_ns();
+            rec.log_map(&self.cfg.anatomy, &path, t);
+            rec.log_event("episode_start", &p.episode_id.to_string(), t);
+            rec.flush()?;
+        }
+        self.episode = Some(Episode {
+            id: p.episode_id,
+            path,
+            step: 0,
+            prev_progress: None,
+            tip_history: [ins; 3],
+            tip_history_len: 0,
+            contact_steps: 0,
+            last_action: [0.0, 0.0],
+            last_sent_seq: 0,
+            latencies_ms: Samples::with_capacity(1024),
+            started: Instant::now(),
+            rejected_at_start: self.gate.rejected,
+        });
+        Ok(())
+    }
+
+    fn end_episode(&mut self) -> Result<(), DaemonError> {
+        let Some(ep) = self.episode.take() else {
+            return Ok(());
+        };
+        let mut mcap = None;
+        if let Some(rec) = self.recorder.as_mut() {
+            rec.log_event("episode_end", &ep.id.to_string(), now_ns());
+            if let Some(p) = rec.close()? {
+                mcap = Some(p.display().to_string());
+            }
+        }
+        if let Some(m) = &mcap {
+            self.summary.mcap.push(m.clone());
+        }
+        self.summary.episodes += 1;
+        let line = serde_json::json!({
+            "daemon_episode": ep.id,
+            "steps": ep.step,
+            "latency_ms_p50": ep.latencies_ms.quantile(0.5),
+            "latency_ms_p99": ep.latencies_ms.quantile(0.99),
+            "wall_s": ep.started.elapsed().as_secs_f64(),
+            "rejected": self.gate.rejected - ep.rejected_at_start,
+            "mcap": mcap,
+        });
+        println!("{line}");
+        Ok(())
+    }
+
+    fn poll_states(&mut self) -> Result<(), DaemonError> {
+        while let Some(s) = self.states.receive()? {
+            let st: RobotState = *s.payload();
+            drop(s);
+            match self.gate.admit(Arrival::State(&st)) {
+                Ok(()) => {
+                    if let Some(r) = self.recorder.as_mut()
+                        && self.episode.as_ref().is_some_and(|e| e.id == st.episode_id)
+                    {
+                        r.log_state(&st, now_ns());
+                    }
+                    self.robot = Some(st);
+                }
+                Err(r) => self.note("rejected", &r.to_string()),
+            }
+        }
+        Ok(())
+    }
+
+    fn poll_frames(&mut self) -> Result<(), DaemonError> {
+        let mut skipped = 0;
+        let Some(sample) = self.frames.latest(&mut skipped)? else {
+            return Ok(());
+        };
+        self.summary.frames_skipped += skipped;
+        let recv_ns = now_ns();
+        let t0 = Instant::now();
+        let frame: &CameraFrame = sample.payload();
+        // --- SEAM 1: the one place where data is checked on arrival. ---
+        if let Err(r) = self.gate.admit(Arrival::Frame(frame)) {
+            let msg = r.to_string();
+            drop(sample);
+            self.note("rejected", &msg);
+            return Ok(());
+        }
+        let Some(ep) = self.episode.as_ref() else {
+            return Ok(());
+        };
+        if frame.episode_id != ep.id {
+            return Ok(());
+        }
+        let Some(robot) = self.robot.filter(|r| r.episode_id == ep.id) else {
+            return Ok(());
+        };
+        // Act only once the robot has executed the previous command.
+        if robot.last_command_seq < ep.last_sent_seq || robot.busy != 0 {
+            self.summary.frames_skipped += 1;
+            return Ok(());
+        }
+        self.events.clear();
+        let est = self
+            .estimator
+            .estimate(&mut self.gate, frame, &mut self.events)?;
+        let t_perc = t0.elapsed();
+        for e in std::mem::take(&mut self.events) {
+            self.note("rejected", &e);
+        }
+        let frame_index = frame.frame_index;
+        let capture_ns = frame.capture_ns;
+        let transport = recv_ns.saturating_sub(frame.header.timestamp_ns);
+        let log_image = frame_index.is_multiple_of(self.cfg.log_frames_every);
+        let Some(est) = est else {
+            drop(sample);
+            self.note("no_estimate", &format!("frame {frame_index}"));
+            return Ok(());
+        };
+        let ep = match self.episode.as_mut() {
+            Some(e) => e,
+            None => return Ok(()),
+        };
+        // Features on the registered map (same function as the simulator).
+        let hint = ep.prev_progress.map(|p| (p, 12.0));
+        let (progress, deviation) = ep.path.project(&est.tip_mm, hint);
+        ep.prev_progress = Some(progress);
+        let tip = TipState {
+            tip_mm: est.tip_mm,
+            tip_dir: est.tip_dir,
+            bend_dir: est.bend_dir,
+            inserted_mm: robot.insertion_mm,
+            last_action: ep.last_action,
+        };
+        let obs = features_at(&tip, &self.cfg.anatomy, &ep.path, progress, deviation);
+        obs.write_flat(&mut self.obs)
+            .map_err(|e| DaemonError::Estimate(e.to_string()))?;
+        ep.tip_history = [ep.tip_history[1], ep.tip_history[2], est.tip_mm];
+        ep.tip_history_len = (ep.tip_history_len + 1).min(3);
+        let kappa = if ep.tip_history_len >= 3 {
+            menger(&ep.tip_history)
+        } else {
+            0.0
+        };
+        // Contact estimate: the tip within 80% of the lumen radius of the wall.
+        if deviation >= 0.8 * obs.lumen_radius_mm {
+            ep.contact_steps += 1;
+        }
+        let xi = vlpr_reward::risk(
+            f64::from(ep.contact_steps),
+            deviation,
+            kappa,
+            &self.cfg.risk,
+        )
+        .unwrap_or(1.0);
+        let t_feat = t0.elapsed();
+        let proposed = match self.policy.act(&self.obs) {
+            Ok(a) => [f64::from(a[0]), f64::from(a[1])],
+            Err(_) => [f64::NAN, f64::NAN],
+        };
+        let t_pol = t0.elapsed();
+        // --- SEAM 2: the one place where the action is filtered before the gait. ---
+        let decision = if self.estop_latched {
+            Filtered::Hold("e-stop latched")
+        } else {
+            self.filter.filter(&FilterInput {
+                proposed,
+                inserted_mm: robot.insertion_mm,
+                max_translate_mm: self.policy.max_translate_mm,
+                max_rotate_deg: self.policy.max_rotate_deg,
+                min_inserted_mm: self.cfg.min_inserted_mm,
+                max_inserted_mm: self.cfg.max_inserted_mm,
+                xi,
+            })
+        };
+        let (filtered, hold_reason) = match decision {
+            Filtered::Act { action, .. } => (action, ""),
+            Filtered::Hold(r) => ([0.0, 0.0], r),
+        };
+        let held = !hold_reason.is_empty();
+        let plan = if held {
+            None
+        } else {
+            self.gait.sync(GaitState {
+                carriage_mm: robot.carriage_mm,
+                closed: [robot.gripper_closed[0] != 0, robot.gripper_closed[1] != 0],
+            })?;
+            Some(self.gait.plan(
+                filtered[0] * self.policy.max_translate_mm,
+                filtered[1] * self.policy.max_rotate_deg,
+            )?)
+        };
+        let t_gait = t0.elapsed();
+        let episode_id = ep.id;
+        let seq = self.commands.send_with(|c| {
+            c.episode_id = episode_id;
+            c.frame_index = frame_index;
+            match &plan {
+                Some(p) => {
+                    c.mode = CommandMode::Strokes as u32;
+                    c.n_strokes = p.len as u32;
+                    c.insert_mm = p.insert_mm;
+                    c.rotate_deg = p.rotate_deg;
+                    c.strokes[..p.len].copy_from_slice(p.strokes());
+                }
+                None => c.mode = CommandMode::Hold as u32,
+            }
+        })?;
+        let t_pub = t0.elapsed();
+        ep.last_sent_seq = seq;
+        ep.last_action = filtered;
+        ep.step += 1;
+        let stage = StageNs {
+            perception: t_perc.as_nanos() as u64,
+            features: (t_feat - t_perc).as_nanos() as u64,
+            policy: (t_pol - t_feat).as_nanos() as u64,
+            filter_gait: (t_gait - t_pol).as_nanos() as u64,
+            publish: (t_pub - t_gait).as_nanos() as u64,
+            total: t_pub.as_nanos() as u64,
+            transport,
+        };
+        let total_ms = ms(stage.total);
+        ep.latencies_ms.push(total_ms);
+        self.all_latency.push(total_ms);
+        for (s, v) in self.stage_samples.iter_mut().zip([
+            stage.perception,
+            stage.features,
+            stage.policy,
+            stage.filter_gait,
+            stage.publish,
+            stage.total,
+            stage.transport,
+        ]) {
+            s.push(ms(v));
+        }
+        self.summary.steps += 1;
+        // After the command: log the step.
+        let step = ep.step;
+        if let Some(rec) = self.recorder.as_mut() {
+            let t = now_ns();
+            if log_image {
+                rec.log_frame(frame, t);
+            }
+            rec.log_tip(
+                capture_ns,
+                est.tip_px,
+                est.confidence,
+                Some(&est.tip_mm),
+                &self.cfg.anatomy.insertion_mm,
+                t,
+            );
+            let rec_step = StepRecord {
+                t_ns: t,
+                step,
+                frame_index,
+                action: proposed,
+                filtered_action: filtered,
+                executed_action: [
+                    robot.executed_insert_mm / self.policy.max_translate_mm,
+                    robot.executed_rotate_deg / self.policy.max_rotate_deg,
+                ],
+                held,
+                hold_reason,
+                xi,
+                confidence: est.confidence,
+                tip_mm: est.tip_mm.into(),
+                progress_mm: progress,
+                deviation_mm: deviation,
+                latency_ms: LatencyMs {
+                    perception: ms(stage.perception),
+                    features: ms(stage.features),
+                    policy: ms(stage.policy),
+                    filter_gait: ms(stage.filter_gait),
+                    publish: ms(stage.publish),
+                    total: ms(stage.total),
+                    transport: ms(stage.transport),
+                },
+            };
+            rec.log_step(&rec_step, t);
+            rec.flush()?;
+        }
+        drop(sample);
+        self.publish_status(est.confidence)?;
+        Ok(())
+    }
+
+    fn publish_status(&mut self, confidence: f64) -> Result<(), DaemonError> {
+        self.last_status = Instant::now();
+        let (id, step) = self.episode.as_ref().map_or((0, 0), |e| (e.id, e.step));
+        let state = if self.estop_latched {
+            DaemonState::Estop
+        } else if self.episode.is_some() {
+            DaemonState::Running
+        } else {
+            DaemonState::Idle
+        };
+        let src = u32::from(self.cfg.state_source == StateSource::GroundTruth);
+        let lat = self.all_latency.last().unwrap_or(0.0);
+        let rejected = self.gate.rejected;
+        self.status.send_with(|s| {
+            s.episode_id = id;
+            s.step = step;
+            s.state = state as u32;
+            s.state_source = src;
+            s.latency_ms = lat;
+            s.confidence = confidence;
+            s.rejected = rejected;
+            write_reason(&mut s.reason, "");
+        })?;
+        Ok(())
+    }
+}
+
+fn menger(h: &[Vector3<f64>; 3]) -> f64 {
+    let (a, b, c) = (&h[0], &h[1], &h[2]);
+    let ab = (b - a).norm();
+    let bc = (c - b).norm();
+    let ca = (a - c).norm();
+    if ab < 0.05 || bc < 0.05 || ca < 0.05 {
+        return 0.0;
+    }
+    2.0 * (b - a).cross(&(c - a)).norm() / (ab * bc * ca)
+}
+
+fn usage() -> String {
+    "usage: vlpr-daemon --policy FILE --anatomy coronary|carotid|renal|PATH [--state perception|ground-truth] \
+[--namespace NS] [--mcap-dir DIR] [--mcap-prefix P] [--log-frames-every N] [--episodes N] \
+[--travel-mm T] [--poll-us U] [--camera render.toml]"
+        .into()
+}
+
+/// Loads an anatomy by kind name or path.
+pub fn load_anatomy(spec: &str) -> Result<Anatomy, DaemonError> {
+    match spec.parse::<vlpr_sim::anatomy::AnatomyKind>() {
+        Ok(kind) => Ok(vlpr_sim::anatomy::generate(kind, None)),
+        Err(_) => vlpr_sim::anatomy::load_anatomy(spec)
+            .map_err(|e| DaemonError::Config(format!("anatomy {spec:?}: {e}"))),
+    }
+}
+
+/// The daemon's command line (the `vlpr-daemon` binary). Prints one JSON line per episode and the
+/// run summary as the last line.
+pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
+    let mut policy = None;
+    let mut anatomy = None;
+    let mut state = StateSource::Perception;
+    let mut namespace = String::from("default");
+    let mut mcap_dir = None;
+    let mut mcap_prefix = String::new();
+    let mut log_frames_every = 1u64;
+    let mut episodes = 0u64;
+    let mut gait = GaitConfig::default();
+    let mut poll_us = 200u64;
+    let mut camera = vlpr_sim::render::RenderConfig::default();
+    let mut it = args.into_iter();
+    while let Some(a) = it.next() {
+        let mut val = || {
+            it.next()
+                .ok_or_else(|| anyhow::anyhow!("{a} needs a value\n{}", usage()))
+        };
+        match a.as_str() {
+            "--policy" => policy = Some(PathBuf::from(val()?)),
+            "--anatomy" => anatomy = Some(val()?),
+            "--state" => state = val()?.parse()?,
+            "--namespace" => namespace = val()?,
+            "--mcap-dir" => mcap_dir = Some(PathBuf::from(val()?)),
+            "--mcap-prefix" => mcap_prefix = val()?,
+            "--log-frames-every" => log_frames_every = val()?.parse()?,
+            "--episodes" => episodes = val()?.parse()?,
+            "--travel-mm" => gait.travel_mm = val()?.parse()?,
+            "--poll-us" => poll_us = val()?.parse()?,
+            "--camera" => {
+                let p = val()?;
+                let text = std::fs::read_to_string(&p)?;
+                camera = toml::from_str(&text).map_err(|e| anyhow::anyhow!("{p}: {e}"))?;
+            }
+            "-h" | "--help" => {
+                println!("{}", usage());
+                return Ok(());
+            }
+            other => anyhow::bail!("unknown argument {other:?}\n{}", usage()),
+        }
+    }
+    let policy = policy.ok_or_else(|| anyhow::anyhow!("--policy is required\n{}", usage()))?;
+    let anatomy = anatomy.ok_or_else(|| anyhow::anyhow!("--anatomy is required\n{}", usage()))?;
+    let anatomy = Arc::new(load_anatomy(&anatomy)?);
+    let sim = vlpr_sim::SimConfig::default();
+    let reward = vlpr_reward::RewardConfig::shipped()?;
+    let cfg = DaemonConfig {
+        namespace,
+        anatomy,
+        camera,
+        state_source: state,
+        policy,
+        gait,
+        min_inserted_mm: sim.episode.min_inserted_mm,
+        max_inserted_mm: sim.episode.max_inserted_mm,
+        risk: reward.risk,
+        mcap_dir,
+        mcap_prefix,
+        log_frames_every,
+        episodes,
+        poll: Duration::from_micros(poll_us),
+    };
+    let mut daemon = Daemon::new(cfg)?;
+    let summary = daemon.run()?;
+    println!("{}", serde_json::to_string(&summary)?);
+    Ok(())
+}

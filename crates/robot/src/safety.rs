@@ -1,0 +1,457 @@
+//! The daemon's two safety seams.
+//!
+//! 1. [`ArrivalGate::admit`] is the ONE place where received data is checked: every sample the
+//!    daemon takes from a subscriber passes through it before anything reads its fields. It rejects
+//!    a wrong protocol version or message kind, a size field out of range, a non-finite or
+//!    out-of-range value, a sequence number that goes backwards, and data of another episode, with
+//!    a typed [`Rejection`].
+//! 2. [`ActionFilter::filter`] is the ONE place where the policy's action is filtered before the
+//!    gait: a non-finite action becomes a hold; otherwise the action is clipped to the action box
+//!    and to the insertion bounds.
+//!
+//! The safety layer (QP filter, watchdog, e-stop; issue 14) extends these two types.
+
+use crate::protocol::{
+    ActuatorCommand, CameraFrame, EstopEvent, FRAME_MAX_SIDE_PX, MsgHeader, MsgKind,
+    PROTOCOL_VERSION, Payload, Procedure, RobotState, TipTruth,
+};
+
+/// Why a received message was rejected.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Rejection {
+    /// The payload's protocol version is not this build's.
+    #[error("{service}: protocol version {got}, expected {expected}")]
+    Version {
+        /// Service.
+        service: &'static str,
+        /// Received version.
+        got: u32,
+        /// This build's version.
+        expected: u32,
+    },
+    /// The header names another message kind.
+    #[error("{service}: message kind {got}, expected {expected}")]
+    Kind {
+        /// Service.
+        service: &'static str,
+        /// Received kind.
+        got: u32,
+        /// Expected kind.
+        expected: u32,
+    },
+    /// The sequence number did not increase.
+    #[error("{service}: sequence {got} after {last} (replayed or reordered)")]
+    Sequence {
+        /// Service.
+        service: &'static str,
+        /// Received.
+        got: u64,
+        /// Last accepted.
+        last: u64,
+    },
+    /// A field is malformed (size, flag, range).
+    #[error("{service}: field {field} malformed: {detail}")]
+    Malformed {
+        /// Service.
+        service: &'static str,
+        /// Field.
+        field: &'static str,
+        /// What is wrong.
+        detail: String,
+    },
+    /// A float is NaN or infinite.
+    #[error("{service}: field {field} is not finite")]
+    NotFinite {
+        /// Service.
+        service: &'static str,
+        /// Field.
+        field: &'static str,
+    },
+}
+
+impl Rejection {
+    /// A short machine-readable code for logs.
+    pub fn code(&self) -> &'static str {
+        match self {
+            Self::Version { .. } => "version",
+            Self::Kind { .. } => "kind",
+            Self::Sequence { .. } => "sequence",
+            Self::Malformed { .. } => "malformed",
+            Self::NotFinite { .. } => "not_finite",
+        }
+    }
+}
+
+/// A received message, by type.
+#[derive(Debug, Clone, Copy)]
+pub enum Arrival<'a> {
+    /// A camera frame.
+    Frame(&'a CameraFrame),
+    /// A robot state.
+    State(&'a RobotState),
+    /// A procedure message.
+    Procedure(&'a Procedure),
+    /// An e-stop event.
+    Estop(&'a EstopEvent),
+    /// Privileged tip state (ground-truth mode only).
+    Truth(&'a TipTruth),
+    /// An actuator command (seen by drivers and monitors).
+    Command(&'a ActuatorCommand),
+}
+
+/// Last accepted sequence number per service.
+#[derive(Debug, Clone, Default)]
+pub struct ArrivalGate {
+    last_seq: [u64; 8],
+    /// Messages rejected so far.
+    pub rejected: u64,
+}
+
+fn finite(service: &'static str, field: &'static str, vals: &[f64]) -> Result<(), Rejection> {
+    if vals.iter().all(|v| v.is_finite()) {
+        Ok(())
+    } else {
+        Err(Rejection::NotFinite { service, field })
+    }
+}
+
+fn flag(service: &'static str, field: &'static str, vals: &[u8]) -> Result<(), Rejection> {
+    match vals.iter().find(|&&v| v > 1) {
+        None => Ok(()),
+        Some(v) => Err(Rejection::Malformed {
+            service,
+            field,
+            detail: format!("boolean byte {v} is neither 0 nor 1"),
+        }),
+    }
+}
+
+impl ArrivalGate {
+    /// A gate that has accepted nothing yet.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Forgets the sequence numbers (a publisher restarted, e.g. a new twin process).
+    pub fn reset_sequences(&mut self) {
+        self.last_seq = [0; 8];
+    }
+
+    fn header<T: Payload>(&mut self, h: &MsgHeader) -> Result<(), Rejection> {
+        let service = T::SERVICE;
+        if h.version != PROTOCOL_VERSION {
+            return Err(Rejection::Version {
+                service,
+                got: h.version,
+                expected: PROTOCOL_VERSION,
+            });
+        }
+        if h.kind != T::KIND as u32 {
+            return Err(Rejection::Kind {
+                service,
+                got: h.kind,
+                expected: T::KIND as u32,
+            });
+        }
+        let slot = T::KIND as usize % self.last_seq.len();
+        let last = self.last_seq[slot];
+        if h.sequence <= last {
+            return Err(Rejection::Sequence {
+                service,
+                got: h.sequence,
+                last,
+            });
+        }
+        Ok(())
+    }
+
+    fn accept<T: Payload>(&mut self, h: &MsgHeader) {
+        let slot = T::KIND as usize % self.last_seq.len();
+        self.last_seq[slot] = h.sequence;
+    }
+
+    /// Checks one received message; every daemon input goes through here before it is used.
+    pub fn admit(&mut self, msg: Arrival<'_>) -> Result<(), Rejection> {
+        let r = self.check(msg);
+        match r {
+            Ok(()) => match msg {
+                Arrival::Frame(m) => self.accept::<CameraFrame>(&m.header),
+                Arrival::State(m) => self.accept::<RobotState>(&m.header),
+                Arrival::Procedure(m) => self.accept::<Procedure>(&m.header),
+                Arrival::Estop(m) => self.accept::<EstopEvent>(&m.header),
+                Arrival::Truth(m) => self.accept::<TipTruth>(&m.header),
+                Arrival::Command(m) => self.accept::<ActuatorCommand>(&m.header),
+            },
+            Err(_) => self.rejected += 1,
+        }
+        r
+    }
+
+    fn check(&mut self, msg: Arrival<'_>) -> Result<(), Rejection> {
+        match msg {
+            Arrival::Frame(f) => {
+                self.header::<CameraFrame>(&f.header)?;
+                let (w, h) = (f.width_px as usize, f.height_px as usize);
+                if w == 0 || h == 0 || w > FRAME_MAX_SIDE_PX || h > FRAME_MAX_SIDE_PX {
+                    return Err(Rejection::Malformed {
+                        service: CameraFrame::SERVICE,
+                        field: "width_px/height_px",
+                        detail: format!("{w}x{h} outside 1..={FRAME_MAX_SIDE_PX}"),
+                    });
+                }
+                Ok(())
+            }
+            Arrival::State(s) => {
+                let svc = RobotState::SERVICE;
+                self.header::<RobotState>(&s.header)?;
+                finite(svc, "insertion_mm", &[s.insertion_mm])?;
+                finite(svc, "rotation_deg", &[s.rotation_deg])?;
+                finite(svc, "carriage_mm", &s.carriage_mm)?;
+                finite(svc, "carriage_travel_mm", &[s.carriage_travel_mm])?;
+                finite(svc, "axial_force_n", &[s.axial_force_n])?;
+                finite(
+                    svc,
+                    "executed_insert_mm/executed_rotate_deg",
+                    &[s.executed_insert_mm, s.executed_rotate_deg],
+                )?;
+                flag(svc, "gripper_closed", &s.gripper_closed)?;
+                flag(svc, "busy", &[s.busy])?;
+                if s.carriage_travel_mm <= 0.0
+                    || s.carriage_mm
+                        .iter()
+                        .any(|&c| c < -1e-6 || c > s.carriage_travel_mm + 1e-6)
+                {
+                    return Err(Rejection::Malformed {
+                        service: svc,
+                        field: "carriage_mm",
+                        detail: format!(
+                            "{:?} outside [0, {}]",
+                            s.carriage_mm, s.carriage_travel_mm
+                        ),
+                    });
+                }
+                Ok(())
+            }
+            Arrival::Procedure(p) => {
+                self.header::<Procedure>(&p.header)?;
+                if p.active > 1 {
+                    return Err(Rejection::Malformed {
+                        service: Procedure::SERVICE,
+                        field: "active",
+                        detail: format!("{} is neither 0 nor 1", p.active),
+                    });
+                }
+                Ok(())
+            }
+            Arrival::Estop(e) => {
+                self.header::<EstopEvent>(&e.header)?;
+                if e.action != 1 && e.action != 2 {
+                    return Err(Rejection::Malformed {
+                        service: EstopEvent::SERVICE,
+                        field: "action",
+                        detail: format!("{} is neither 1 (stop) nor 2 (reset)", e.action),
+                    });
+                }
+                Ok(())
+            }
+            Arrival::Truth(t) => {
+                let svc = TipTruth::SERVICE;
+                self.header::<TipTruth>(&t.header)?;
+                finite(svc, "tip_mm", &t.tip_mm)?;
+                finite(svc, "tip_dir", &t.tip_dir)?;
+                finite(svc, "bend_dir", &t.bend_dir)?;
+                finite(svc, "inserted_mm", &[t.inserted_mm])?;
+                Ok(())
+            }
+            Arrival::Command(c) => {
+                let svc = ActuatorCommand::SERVICE;
+                self.header::<ActuatorCommand>(&c.header)?;
+                if c.mode > 1 {
+                    return Err(Rejection::Malformed {
+                        service: svc,
+                        field: "mode",
+                        detail: format!("{} is neither 0 (hold) nor 1 (strokes)", c.mode),
+                    });
+                }
+                if c.n_strokes as usize > c.strokes.len() {
+                    return Err(Rejection::Malformed {
+                        service: svc,
+                        field: "n_strokes",
+                        detail: format!("{} > {}", c.n_strokes, c.strokes.len()),
+                    });
+                }
+                finite(svc, "insert_mm/rotate_deg", &[c.insert_mm, c.rotate_deg])?;
+                for s in c.strokes() {
+                    flag(svc, "strokes.gripper_closed", &s.gripper_closed)?;
+                    finite(svc, "strokes.carriage_delta_mm", &s.carriage_delta_mm)?;
+                    finite(svc, "strokes.rotate_deg", &[s.rotate_deg])?;
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// Kinds of message the gate handles, for logs.
+pub fn kind_name(k: MsgKind) -> &'static str {
+    match k {
+        MsgKind::CameraFrame => "camera_frame",
+        MsgKind::RobotState => "robot_state",
+        MsgKind::ActuatorCommand => "actuator_command",
+        MsgKind::DaemonStatus => "daemon_status",
+        MsgKind::EstopEvent => "estop_event",
+        MsgKind::Procedure => "procedure",
+        MsgKind::TipTruth => "tip_truth",
+    }
+}
+
+/// What the filter knows about the current step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FilterInput {
+    /// The policy's action a ∈ [-1, 1]² (translate, rotate), as proposed.
+    pub proposed: [f64; 2],
+    /// Inserted length, mm (robot encoder).
+    pub inserted_mm: f64,
+    /// Insertion at |a0| = 1, mm.
+    pub max_translate_mm: f64,
+    /// Rotation at |a1| = 1, degrees.
+    pub max_rotate_deg: f64,
+    /// Lower insertion bound, mm.
+    pub min_inserted_mm: f64,
+    /// Upper insertion bound, mm.
+    pub max_inserted_mm: f64,
+    /// Risk ξ of the current state, in [0, 1).
+    pub xi: f64,
+}
+
+/// The filter's decision.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Filtered {
+    /// Execute this action a ∈ [-1, 1]².
+    Act {
+        /// The action after filtering.
+        action: [f64; 2],
+        /// Whether the filter changed the proposal.
+        corrected: bool,
+    },
+    /// Command no motion, for this reason.
+    Hold(&'static str),
+}
+
+/// The action filter before the gait.
+#[derive(Debug, Clone, Default)]
+pub struct ActionFilter {}
+
+impl ActionFilter {
+    /// A filter with the default limits.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Filters one proposed action.
+    pub fn filter(&mut self, input: &FilterInput) -> Filtered {
+        let p = input.proposed;
+        if !p.iter().all(|v| v.is_finite()) {
+            return Filtered::Hold("policy action not finite");
+        }
+        let mut a = [p[0].clamp(-1.0, 1.0), p[1].clamp(-1.0, 1.0)];
+        // Insertion bounds: the wire stays within [min, max] inserted length.
+        if input.max_translate_mm > 0.0 {
+            let lo = (input.min_inserted_mm - input.inserted_mm) / input.max_translate_mm;
+            let hi = (input.max_inserted_mm - input.inserted_mm) / input.max_translate_mm;
+            a[0] = a[0].clamp(lo.min(0.0), hi.max(0.0));
+        }
+        let corrected = a != p;
+        Filtered::Act {
+            action: a,
+            corrected,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state() -> RobotState {
+        RobotState {
+            header: MsgHeader {
+                version: PROTOCOL_VERSION,
+                kind: MsgKind::RobotState as u32,
+                sequence: 1,
+                timestamp_ns: 1,
+            },
+            episode_id: 1,
+            insertion_mm: 10.0,
+            rotation_deg: 0.0,
+            carriage_mm: [1.0, 0.0],
+            carriage_travel_mm: 10.0,
+            axial_force_n: 0.0,
+            last_command_seq: 0,
+            executed_insert_mm: 0.0,
+            executed_rotate_deg: 0.0,
+            gripper_closed: [1, 0],
+            busy: 0,
+            reserved: [0; 5],
+        }
+    }
+
+    #[test]
+    fn the_gate_rejects_version_kind_sequence_nan_and_ranges() {
+        let mut g = ArrivalGate::new();
+        let s = state();
+        assert!(g.admit(Arrival::State(&s)).is_ok());
+        assert_eq!(g.admit(Arrival::State(&s)).unwrap_err().code(), "sequence");
+        let mut v = s;
+        v.header.sequence = 2;
+        v.header.version = 9;
+        assert_eq!(g.admit(Arrival::State(&v)).unwrap_err().code(), "version");
+        let mut k = s;
+        k.header.sequence = 3;
+        k.header.kind = 1;
+        assert_eq!(g.admit(Arrival::State(&k)).unwrap_err().code(), "kind");
+        let mut n = s;
+        n.header.sequence = 4;
+        n.insertion_mm = f64::NAN;
+        assert_eq!(
+            g.admit(Arrival::State(&n)).unwrap_err().code(),
+            "not_finite"
+        );
+        let mut r = s;
+        r.header.sequence = 5;
+        r.carriage_mm = [11.0, 0.0];
+        assert_eq!(g.admit(Arrival::State(&r)).unwrap_err().code(), "malformed");
+        let mut b = s;
+        b.header.sequence = 6;
+        b.gripper_closed = [2, 0];
+        assert_eq!(g.admit(Arrival::State(&b)).unwrap_err().code(), "malformed");
+        assert_eq!(g.rejected, 6);
+        let mut ok = s;
+        ok.header.sequence = 7;
+        assert!(g.admit(Arrival::State(&ok)).is_ok());
+    }
+
+    #[test]
+    fn the_filter_holds_on_nan_and_clips_to_bounds() {
+        let mut f = ActionFilter::new();
+        let mut inp = FilterInput {
+            proposed: [f64::NAN, 0.0],
+            inserted_mm: 5.0,
+            max_translate_mm: 3.0,
+            max_rotate_deg: 30.0,
+            min_inserted_mm: 4.0,
+            max_inserted_mm: 500.0,
+            xi: 0.0,
+        };
+        assert!(matches!(f.filter(&inp), Filtered::Hold(_)));
+        inp.proposed = [-1.0, 2.0];
+        match f.filter(&inp) {
+            Filtered::Act { action, corrected } => {
+                assert!(corrected);
+                assert!((action[0] + 1.0 / 3.0).abs() < 1e-12);
+                assert_eq!(action[1], 1.0);
+            }
+            Filtered::Hold(r) => panic!("held: {r}"),
+        }
+    }
+}

@@ -1,0 +1,758 @@
+//! The digital twin (`vlpr-twin`): a simulated two-gripper robot and camera that speak the
+//! protocol. It executes the daemon's strokes on vlpr-sim (with grip slip above an axial force
+//! limit), renders camera frames at a configured rate and latency, and publishes robot state,
+//! frames and (on its own privileged service) the true tip.
+//!
+//! The twin stands where the paper has its physical phantom: its TOML config carries a *reality
+//! gap* (wire stiffness and friction scales, tip shape, vessel radius scale, render look), so the
+//! policy meets conditions it was not trained on, while the daemon keeps the nominal vessel map
+//! and camera calibration.
+//!
+//! Episodes run for every requested target × trial; each gets a [`Procedure`] (the operator's
+//! choice of target, not privileged) and ends on success, unsafe force, the step limit, or a
+//! wall-clock timeout. The twin prints one JSON line per episode (the evaluation; the daemon never
+//! sees it) and a summary last.
+
+use crate::gait::{self, GaitState};
+use crate::ipc::{Bus, IpcError, Pub, Sub};
+use crate::protocol::{
+    ActuatorCommand, CameraFrame, CommandMode, Procedure, RobotState, TipTruth, now_ns,
+};
+use crate::safety::{Arrival, ArrivalGate};
+use crate::stats::Samples;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use vlpr_sim::render::{Frame, RenderConfig, Renderer};
+use vlpr_sim::{EndReason, Env, Scenario, SimConfig, TargetChoice, WirePreset};
+
+/// A twin failure.
+#[derive(Debug, thiserror::Error)]
+pub enum TwinError {
+    /// The config file could not be read or parsed, or a value is out of range.
+    #[error("twin config {path}: {message}")]
+    Config {
+        /// File (or `<cli>`).
+        path: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// Transport.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// Simulation.
+    #[error(transparent)]
+    Sim(#[from] vlpr_sim::SimError),
+    /// Rendering.
+    #[error(transparent)]
+    Render(#[from] vlpr_sim::render::RenderError),
+}
+
+/// Camera timing and noise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CameraConfig {
+    /// Frame rate, Hz. 0 = lockstep: a frame right after each executed command (fast runs).
+    pub rate_hz: f64,
+    /// Capture-to-publish latency, ms.
+    pub latency_ms: f64,
+    /// Noise sigma in gray levels; overrides `render.noise_sigma` when set.
+    pub noise_sigma: Option<f64>,
+}
+
+impl Default for CameraConfig {
+    fn default() -> Self {
+        Self {
+            rate_hz: 15.0,
+            latency_ms: 20.0,
+            noise_sigma: None,
+        }
+    }
+}
+
+/// The reality gap between the twin and the nominal model the policy was trained on.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RealityGap {
+    /// Multiplies the wire's bending and torsional stiffness (EI, GJ).
+    pub wire_stiffness_scale: f64,
+    /// Multiplies the wall friction coefficient.
+    pub friction_scale: f64,
+    /// Overrides the pre-shaped tip angle, degrees.
+    pub tip_angle_deg: Option<f64>,
+    /// Overrides the length of the pre-shaped bend, mm.
+    pub tip_length_mm: Option<f64>,
+    /// Multiplies every vessel radius of the twin's anatomy (the daemon's map keeps the nominal).
+    pub vessel_radius_scale: f64,
+}
+
+impl Default for RealityGap {
+    fn default() -> Self {
+        Self {
+            wire_stiffness_scale: 1.0,
+            friction_scale: 1.0,
+            tip_angle_deg: None,
+            tip_length_mm: None,
+            vessel_radius_scale: 1.0,
+        }
+    }
+}
+
+/// The simulated robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RobotConfig {
+    /// Carriage travel, mm (must match the daemon's gait).
+    pub travel_mm: f64,
+    /// Axial load above which the holding grip slips, N.
+    pub grip_force_limit_n: f64,
+    /// Fraction of the commanded insertion lost when the grip slips.
+    pub slip_fraction: f64,
+}
+
+impl Default for RobotConfig {
+    fn default() -> Self {
+        Self {
+            travel_mm: 10.0,
+            grip_force_limit_n: 0.5,
+            slip_fraction: 0.5,
+        }
+    }
+}
+
+/// The twin's whole configuration (TOML; every section optional).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TwinConfig {
+    /// iceoryx2 namespace.
+    pub namespace: String,
+    /// `coronary`, `carotid`, `renal` or an anatomy file/folder.
+    pub anatomy: String,
+    /// `all` or a target name.
+    pub target: String,
+    /// Base seed; trial k of target t uses `seed + k + 7919 t` (as the expert example).
+    pub seed: u64,
+    /// Trials per target.
+    pub trials: usize,
+    /// Wire preset (`"0.014"` or `"0.035"`); the anatomy's own by default.
+    pub wire: Option<WirePreset>,
+    /// A vlpr-sim TOML (`sim.toml` layout); the defaults otherwise.
+    pub sim_config: Option<PathBuf>,
+    /// Camera timing and noise.
+    pub camera: CameraConfig,
+    /// Reality gap.
+    pub gap: RealityGap,
+    /// Render look and camera geometry (geometry fields must match the daemon's calibration).
+    pub render: RenderConfig,
+    /// Robot.
+    pub robot: RobotConfig,
+    /// An episode with no command for this long is aborted, s.
+    pub command_timeout_s: f64,
+}
+
+impl Default for TwinConfig {
+    fn default() -> Self {
+        Self {
+            namespace: "default".into(),
+            anatomy: "coronary".into(),
+            target: "all".into(),
+            seed: 1,
+            trials: 1,
+            wire: None,
+            sim_config: None,
+            camera: CameraConfig::default(),
+            gap: RealityGap::default(),
+            render: RenderConfig::default(),
+            robot: RobotConfig::default(),
+            command_timeout_s: 10.0,
+        }
+    }
+}
+
+impl TwinConfig {
+    /// Parses TOML (unknown keys are errors naming the key).
+    pub fn from_toml_str(text: &str, path: &str) -> Result<Self, TwinError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| TwinError::Config {
+            path: path.into(),
+            message: e.to_string(),
+        })?;
+        cfg.validate(path)?;
+        Ok(cfg)
+    }
+
+    /// Loads a TOML file.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Self, TwinError> {
+        let p = path.as_ref();
+        let text = std::fs::read_to_string(p).map_err(|e| TwinError::Config {
+            path: p.display().to_string(),
+            message: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, &p.display().to_string())
+    }
+
+    /// Checks every value.
+    pub fn validate(&self, path: &str) -> Result<(), TwinError> {
+        let bad = |m: String| TwinError::Config {
+            path: path.into(),
+            message: m,
+        };
+        crate::ipc::validate_namespace(&self.namespace).map_err(|e| bad(e.to_string()))?;
+        let pos = [
+            ("gap.wire_stiffness_scale", self.gap.wire_stiffness_scale),
+            ("gap.friction_scale", self.gap.friction_scale),
+            ("gap.vessel_radius_scale", self.gap.vessel_radius_scale),
+            ("robot.travel_mm", self.robot.travel_mm),
+            ("robot.grip_force_limit_n", self.robot.grip_force_limit_n),
+            ("command_timeout_s", self.command_timeout_s),
+        ];
+        for (k, v) in pos {
+            if !v.is_finite() || v <= 0.0 {
+                return Err(bad(format!("{k} must be finite and > 0, got {v}")));
+            }
+        }
+        let c = &self.camera;
+        if !c.rate_hz.is_finite() || c.rate_hz < 0.0 || c.rate_hz > 1000.0 {
+            return Err(bad(format!(
+                "camera.rate_hz must be in [0, 1000], got {}",
+                c.rate_hz
+            )));
+        }
+        if !c.latency_ms.is_finite() || c.latency_ms < 0.0 || c.latency_ms > 1000.0 {
+            return Err(bad(format!(
+                "camera.latency_ms must be in [0, 1000], got {}",
+                c.latency_ms
+            )));
+        }
+        if let Some(n) = c.noise_sigma
+            && (!n.is_finite() || n < 0.0)
+        {
+            return Err(bad(format!("camera.noise_sigma must be >= 0, got {n}")));
+        }
+        let s = self.robot.slip_fraction;
+        if !s.is_finite() || !(0.0..=1.0).contains(&s) {
+            return Err(bad(format!(
+                "robot.slip_fraction must be in [0, 1], got {s}"
+            )));
+        }
+        if self.trials == 0 {
+            return Err(bad("trials must be >= 1".into()));
+        }
+        if self.render.image_size_px > crate::protocol::FRAME_MAX_SIDE_PX {
+            return Err(bad(format!(
+                "render.image_size_px {} exceeds the protocol's {}",
+                self.render.image_size_px,
+                crate::protocol::FRAME_MAX_SIDE_PX
+            )));
+        }
+        self.render.validate().map_err(|e| bad(e.to_string()))?;
+        Ok(())
+    }
+
+    /// The render config the twin uses (noise override applied).
+    pub fn render_config(&self) -> RenderConfig {
+        let mut r = self.render.clone();
+        if let Some(n) = self.camera.noise_sigma {
+            r.noise_sigma = n;
+        }
+        r
+    }
+
+    /// The simulator config with the reality gap applied.
+    pub fn sim_config(&self) -> Result<SimConfig, TwinError> {
+        let mut sim = match &self.sim_config {
+            Some(p) => SimConfig::from_file(p)?,
+            None => SimConfig::default(),
+        };
+        sim.wire_preset = self.wire.or(sim.wire_preset);
+        for w in [&mut sim.wire_014, &mut sim.wire_035] {
+            w.shaft_ei_nmm2 *= self.gap.wire_stiffness_scale;
+            w.tip_ei_nmm2 *= self.gap.wire_stiffness_scale;
+            w.torsion_gj_nmm2 *= self.gap.wire_stiffness_scale;
+            w.friction *= self.gap.friction_scale;
+            if let Some(a) = self.gap.tip_angle_deg {
+                w.preshape_angle_deg = a;
+            }
+            if let Some(l) = self.gap.tip_length_mm {
+                w.preshape_length_mm = l;
+            }
+        }
+        sim.validate()?;
+        Ok(sim)
+    }
+}
+
+/// The twin's anatomy: the nominal one with the vessel radius scale applied.
+pub fn gap_anatomy(
+    nominal: &vlpr_sim::anatomy::Anatomy,
+    gap: &RealityGap,
+) -> vlpr_sim::anatomy::Anatomy {
+    let mut a = nominal.clone();
+    if gap.vessel_radius_scale != 1.0 {
+        for b in &mut a.branches {
+            for r in &mut b.radii_mm {
+                *r *= gap.vessel_radius_scale;
+            }
+        }
+    }
+    a
+}
+
+/// One episode's outcome (the twin's JSON line).
+#[derive(Debug, Clone, Serialize)]
+pub struct EpisodeOutcome {
+    /// Episode identifier.
+    pub episode_id: u64,
+    /// Anatomy name.
+    pub anatomy: String,
+    /// Target name.
+    pub target: String,
+    /// Episode seed.
+    pub seed: u64,
+    /// `Success`, `UnsafeForce`, `StepLimit`, `Timeout`, ...
+    pub end: String,
+    /// Whether the target was reached.
+    pub success: bool,
+    /// Control steps (commands executed, holds included).
+    pub steps: u32,
+    /// Commands that were holds.
+    pub holds: u32,
+    /// Commands rejected (malformed or breaking a gait invariant).
+    pub rejected_commands: u32,
+    /// Grip slips.
+    pub slips: u32,
+    /// Steps with wall contact.
+    pub contact_steps: u32,
+    /// Largest wall force, N.
+    pub peak_force_n: f64,
+    /// Distance to the target at the end, mm.
+    pub target_distance_mm: f64,
+    /// Frames published.
+    pub frames: u64,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
+/// The digital twin.
+pub struct Twin {
+    cfg: TwinConfig,
+    bus: Bus,
+    frames: Pub<CameraFrame>,
+    states: Pub<RobotState>,
+    procedures: Pub<Procedure>,
+    truth: Pub<TipTruth>,
+    commands: Sub<ActuatorCommand>,
+    gate: ArrivalGate,
+    anatomy: Arc<vlpr_sim::anatomy::Anatomy>,
+    sim: SimConfig,
+    renderer: Renderer,
+    frame: Frame,
+    render_ms: Samples,
+    step_ms: Samples,
+    total_frames: u64,
+}
+
+impl std::fmt::Debug for Twin {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Twin")
+            .field("namespace", &self.cfg.namespace)
+            .finish_non_exhaustive()
+    }
+}
+
+struct Robot {
+    carriage_mm: [f64; 2],
+    closed: [bool; 2],
+    insertion_mm: f64,
+    rotation_deg: f64,
+    last_seq: u64,
+    exec_insert_mm: f64,
+    exec_rotate_deg: f64,
+    axial_force_n: f64,
+}
+
+impl Twin {
+    /// Builds the twin: anatomy with the gap, renderer, services.
+    pub fn new(cfg: TwinConfig) -> Result<Self, TwinError> {
+        cfg.validate("<config>")?;
+        let nominal = crate::daemon::load_anatomy(&cfg.anatomy).map_err(|e| TwinError::Config {
+            path: "anatomy".into(),
+            message: e.to_string(),
+        })?;
+        let anatomy = Arc::new(gap_anatomy(&nominal, &cfg.gap));
+        let sim = cfg.sim_config()?;
+        let renderer = Renderer::new(&anatomy, &cfg.render_config())?;
+        let bus = Bus::new("vlpr-twin", &cfg.namespace)?;
+        Ok(Self {
+            frames: bus.publisher()?,
+            states: bus.publisher()?,
+            procedures: bus.publisher()?,
+            truth: bus.publisher()?,
+            commands: bus.subscriber()?,
+            bus,
+            gate: ArrivalGate::new(),
+            anatomy,
+            sim,
+            renderer,
+            frame: Frame::new(),
+            render_ms: Samples::with_capacity(1 << 14),
+            step_ms: Samples::with_capacity(1 << 14),
+            total_frames: 0,
+            cfg,
+        })
+    }
+
+    /// The target indices the config asks for.
+    pub fn targets(&self) -> Result<Vec<usize>, TwinError> {
+        if self.cfg.target == "all" {
+            Ok((0..self.anatomy.targets.len()).collect())
+        } else {
+            self.anatomy
+                .target_index(&self.cfg.target)
+                .map(|i| vec![i])
+                .ok_or_else(|| TwinError::Config {
+                    path: "target".into(),
+                    message: format!("no target {:?} in {}", self.cfg.target, self.anatomy.name),
+                })
+        }
+    }
+
+    /// Runs every episode; calls `on_episode` after each. Returns the process figures as JSON.
+    pub fn run(
+        &mut self,
+        mut on_episode: impl FnMut(&EpisodeOutcome),
+    ) -> Result<serde_json::Value, TwinError> {
+        let cpu0 = crate::stats::process_cpu_s();
+        let t0 = Instant::now();
+        let mut outcomes = Vec::new();
+        let mut episode_id = 0u64;
+        for t in self.targets()? {
+            for k in 0..self.cfg.trials {
+                episode_id += 1;
+                let seed = self
+                    .cfg
+                    .seed
+                    .wrapping_add(k as u64)
+                    .wrapping_add(7919 * t as u64);
+                let out = self.episode(episode_id, t, seed)?;
+                on_episode(&out);
+                outcomes.push(out);
+            }
+        }
+        let cpu = crate::stats::process_cpu_s() - cpu0;
+        let frames = self.total_frames.max(1);
+        Ok(serde_json::json!({
+            "twin_episodes": outcomes.len(),
+            "successes": outcomes.iter().filter(|o| o.success).count(),
+            "frames": self.total_frames,
+            "wall_s": t0.elapsed().as_secs_f64(),
+            "cpu_ms_per_frame": cpu * 1e3 / frames as f64,
+            "render_ms_p50": self.render_ms.quantile(0.5),
+            "render_ms_p99": self.render_ms.quantile(0.99),
+            "sim_step_ms_p50": self.step_ms.quantile(0.5),
+            "sim_step_ms_p99": self.step_ms.quantile(0.99),
+        }))
+    }
+
+    fn publish_procedure(&mut self, id: u64, target: usize, active: bool) -> Result<(), TwinError> {
+        self.procedures.send_with(|p| {
+            p.episode_id = id;
+            p.target_index = target as u32;
+            p.active = u32::from(active);
+        })?;
+        Ok(())
+    }
+
+    fn publish_state(&mut self, id: u64, r: &Robot) -> Result<(), TwinError> {
+        let travel = self.cfg.robot.travel_mm;
+        self.states.send_with(|s| {
+            s.episode_id = id;
+            s.insertion_mm = r.insertion_mm;
+            s.rotation_deg = r.rotation_deg;
+            s.carriage_mm = r.carriage_mm;
+            s.carriage_travel_mm = travel;
+            s.axial_force_n = r.axial_force_n;
+            s.last_command_seq = r.last_seq;
+            s.executed_insert_mm = r.exec_insert_mm;
+            s.executed_rotate_deg = r.exec_rotate_deg;
+            s.gripper_closed = [u8::from(r.closed[0]), u8::from(r.closed[1])];
+            s.busy = 0;
+        })?;
+        Ok(())
+    }
+
+    /// Renders the current wire and publishes the privileged tip, then the frame.
+    fn capture(
+        &mut self,
+        env: &Env,
+        id: u64,
+        index: u64,
+        capture_ns: u64,
+    ) -> Result<(), TwinError> {
+        let Some(w) = env.wire() else {
+            return Ok(());
+        };
+        let t = Instant::now();
+        self.renderer.frame(
+            w.nodes_mm(),
+            w.radius_mm(),
+            index.wrapping_add(id << 20),
+            &mut self.frame,
+        )?;
+        self.render_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        if let Some(tip) = env.tip_state() {
+            self.truth.send_with(|s| {
+                s.episode_id = id;
+                s.frame_index = index;
+                s.tip_mm = tip.tip_mm.into();
+                s.tip_dir = tip.tip_dir.into();
+                s.bend_dir = tip.bend_dir.into();
+                s.inserted_mm = tip.inserted_mm;
+            })?;
+        }
+        let n = self.frame.size_px;
+        let px = &self.frame.pixels;
+        // Latency: the frame leaves the camera `latency_ms` after exposure.
+        let due = capture_ns + (self.cfg.camera.latency_ms * 1e6) as u64;
+        loop {
+            let now = now_ns();
+            if now >= due {
+                break;
+            }
+            self.bus
+                .wait(Duration::from_nanos((due - now).min(1_000_000)))?;
+        }
+        self.frames.send_with(|f| {
+            f.episode_id = id;
+            f.frame_index = index;
+            f.capture_ns = capture_ns;
+            f.width_px = n as u32;
+            f.height_px = n as u32;
+            if let Some(dst) = f.pixels.get_mut(..px.len()) {
+                dst.copy_from_slice(px);
+            }
+        })?;
+        self.total_frames += 1;
+        Ok(())
+    }
+
+    fn episode(&mut self, id: u64, target: usize, seed: u64) -> Result<EpisodeOutcome, TwinError> {
+        let started = Instant::now();
+        let mut env = Env::new(
+            self.sim.clone(),
+            Scenario::Fixed {
+                anatomy: self.anatomy.clone(),
+                target: TargetChoice::Index(target),
+            },
+        )?;
+        let info0 = env.reset(seed)?.clone();
+        let ep = self.sim.episode.clone();
+        let friction = {
+            let preset = self.sim.wire_preset_for(&self.anatomy)?;
+            self.sim.wire_config(preset).friction
+        };
+        let mut robot = Robot {
+            carriage_mm: [0.0, 0.0],
+            closed: [true, false],
+            insertion_mm: info0.inserted_mm,
+            rotation_deg: 0.0,
+            last_seq: 0,
+            exec_insert_mm: 0.0,
+            exec_rotate_deg: 0.0,
+            axial_force_n: 0.0,
+        };
+        let mut steps = 0u32;
+        let mut holds = 0u32;
+        let mut rejected = 0u32;
+        let mut slips = 0u32;
+        let mut frames = 0u64;
+        let mut peak = info0.max_contact_force_n;
+        let mut info = info0;
+        let lockstep = self.cfg.camera.rate_hz == 0.0;
+        let period = if lockstep {
+            Duration::ZERO
+        } else {
+            Duration::from_secs_f64(1.0 / self.cfg.camera.rate_hz)
+        };
+        let mut next_frame = Instant::now();
+        let mut frame_due = true;
+        let mut last_command = Instant::now();
+        let mut last_procedure = Instant::now() - Duration::from_secs(1);
+        let timeout = Duration::from_secs_f64(self.cfg.command_timeout_s);
+        self.publish_state(id, &robot)?;
+        let end = loop {
+            if last_procedure.elapsed() >= Duration::from_millis(200) {
+                self.publish_procedure(id, target, true)?;
+                last_procedure = Instant::now();
+            }
+            // Commands.
+            while let Some(sample) = self.commands.receive()? {
+                let cmd: ActuatorCommand = *sample.payload();
+                drop(sample);
+                if self.gate.admit(Arrival::Command(&cmd)).is_err() {
+                    rejected += 1;
+                    continue;
+                }
+                if cmd.episode_id != id || info.end != EndReason::Running {
+                    continue;
+                }
+                last_command = Instant::now();
+                steps += 1;
+                robot.last_seq = cmd.header.sequence;
+                robot.exec_insert_mm = 0.0;
+                robot.exec_rotate_deg = 0.0;
+                if cmd.mode == CommandMode::Hold as u32 {
+                    holds += 1;
+                } else {
+                    let start = GaitState {
+                        carriage_mm: robot.carriage_mm,
+                        closed: robot.closed,
+                    };
+                    match gait::execute(start, self.cfg.robot.travel_mm, cmd.strokes()) {
+                        Err(_) => rejected += 1,
+                        Ok((ins, rot, st)) => {
+                            // Axial load at the grip: Coulomb friction of the wall contacts.
+                            let load = friction * info.total_contact_force_n;
+                            robot.axial_force_n = load;
+                            let slip = load > self.cfg.robot.grip_force_limit_n && ins != 0.0;
+                            let true_ins = if slip {
+                                slips += 1;
+                                ins * (1.0 - self.cfg.robot.slip_fraction)
+                            } else {
+                                ins
+                            };
+                            let t = Instant::now();
+                            info = env
+                                .step([true_ins / ep.max_translate_mm, rot / ep.max_rotate_deg])?
+                                .clone();
+                            self.step_ms.push(t.elapsed().as_secs_f64() * 1e3);
+                            peak = peak.max(info.max_contact_force_n);
+                            robot.carriage_mm = st.carriage_mm;
+                            robot.closed = st.closed;
+                            robot.insertion_mm += ins;
+                            robot.rotation_deg += rot;
+                            robot.exec_insert_mm = ins;
+                            robot.exec_rotate_deg = rot;
+                        }
+                    }
+                }
+                if info.end == EndReason::Running && steps >= ep.max_steps {
+                    info.end = EndReason::StepLimit;
+                }
+                self.publish_state(id, &robot)?;
+                if lockstep {
+                    frame_due = true;
+                }
+            }
+            if info.end != EndReason::Running {
+                break format!("{:?}", info.end);
+            }
+            if last_command.elapsed() > timeout {
+                break "Timeout".to_string();
+            }
+            if lockstep && Instant::now() >= next_frame {
+                // Lockstep: repeat the frame when no command came (a daemon that started late).
+                frame_due = true;
+            }
+            if !lockstep && Instant::now() >= next_frame {
+                frame_due = true;
+                next_frame += period;
+                if next_frame < Instant::now() {
+                    next_frame = Instant::now() + period;
+                }
+            }
+            if frame_due {
+                frame_due = false;
+                if lockstep {
+                    next_frame = Instant::now() + Duration::from_millis(100);
+                }
+                self.capture(&env, id, frames, now_ns())?;
+                frames += 1;
+                if !lockstep {
+                    self.publish_state(id, &robot)?;
+                }
+            }
+            self.bus.wait(Duration::from_micros(100))?;
+        };
+        self.publish_procedure(id, target, false)?;
+        let tname = self
+            .anatomy
+            .targets
+            .get(target)
+            .map_or(String::new(), |t| t.name.clone());
+        Ok(EpisodeOutcome {
+            episode_id: id,
+            anatomy: self.anatomy.name.clone(),
+            target: tname,
+            seed,
+            success: end == "Success",
+            end,
+            steps,
+            holds,
+            rejected_commands: rejected,
+            slips,
+            contact_steps: info.contact_steps,
+            peak_force_n: peak,
+            target_distance_mm: info.target_distance_mm,
+            frames,
+            wall_s: started.elapsed().as_secs_f64(),
+        })
+    }
+}
+
+fn usage() -> String {
+    "usage: vlpr-twin [--config twin.toml] [--anatomy A] [--target all|NAME] [--trials N] [--seed S] \
+[--namespace NS] [--rate-hz R] [--latency-ms L]"
+        .into()
+}
+
+/// The twin's command line (the `vlpr-twin` binary): prints one JSON line per episode, then a
+/// summary line.
+pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
+    let mut cfg = TwinConfig::default();
+    let mut overrides: Vec<(String, String)> = Vec::new();
+    let mut it = args.into_iter();
+    while let Some(a) = it.next() {
+        let mut val = || {
+            it.next()
+                .ok_or_else(|| anyhow::anyhow!("{a} needs a value\n{}", usage()))
+        };
+        match a.as_str() {
+            "--config" => cfg = TwinConfig::from_file(val()?)?,
+            "--anatomy" | "--target" | "--trials" | "--seed" | "--namespace" | "--rate-hz"
+            | "--latency-ms" => overrides.push((a.clone(), val()?)),
+            "-h" | "--help" => {
+                println!("{}", usage());
+                return Ok(());
+            }
+            other => anyhow::bail!("unknown argument {other:?}\n{}", usage()),
+        }
+    }
+    for (k, v) in overrides {
+        match k.as_str() {
+            "--anatomy" => cfg.anatomy = v,
+            "--target" => cfg.target = v,
+            "--trials" => cfg.trials = v.parse()?,
+            "--seed" => cfg.seed = v.parse()?,
+            "--namespace" => cfg.namespace = v,
+            "--rate-hz" => cfg.camera.rate_hz = v.parse()?,
+            "--latency-ms" => cfg.camera.latency_ms = v.parse()?,
+            _ => {}
+        }
+    }
+    cfg.validate("<cli>")?;
+    let mut twin = Twin::new(cfg)?;
+    let summary = twin.run(|o| {
+        if let Ok(s) = serde_json::to_string(o) {
+            println!("{s}");
+        }
+    });
+    match summary {
+        Ok(s) => {
+            println!("{s}");
+            Ok(())
+        }
+        Err(TwinError::Ipc(IpcError::Terminated)) => Ok(()),
+        Err(e) => Err(e.into()),
+    }
+}
