@@ -148,6 +148,9 @@ pub struct Estimate {
     pub tip_px: Option<[f64; 2]>,
     /// Confidence in [0, 1].
     pub confidence: f64,
+    /// The estimator's own projection on the target path (progress, deviation), mm, when it
+    /// tracks the topology (perception); else the daemon projects the tip.
+    pub projection: Option<(f64, f64)>,
 }
 
 /// The state estimator.
@@ -157,20 +160,50 @@ enum Estimator {
         latest: Option<TipTruth>,
         camera: vlpr_sim::render::Renderer,
     },
+    Perception {
+        pipeline: Box<vlpr_perception::Pipeline>,
+        camera: vlpr_perception::CameraModel,
+        registration: Option<Box<vlpr_perception::Registration>>,
+        anatomy: Arc<Anatomy>,
+    },
 }
 
 impl Estimator {
-    fn reset(&mut self) {
+    fn reset(&mut self, target: usize) -> Result<(), DaemonError> {
         match self {
             Self::GroundTruth { latest, .. } => *latest = None,
+            Self::Perception {
+                pipeline,
+                camera,
+                registration,
+                anatomy,
+            } => {
+                let reg = vlpr_perception::Registration::new(
+                    anatomy,
+                    camera.clone(),
+                    target,
+                    vlpr_perception::RegistrationConfig::default(),
+                )
+                .map_err(|e| DaemonError::Estimate(e.to_string()))?;
+                pipeline
+                    .set_prior(reg.vessel_prior())
+                    .map_err(|e| DaemonError::Estimate(e.to_string()))?;
+                pipeline.reset();
+                *registration = Some(Box::new(reg));
+            }
         }
+        Ok(())
     }
 
+    /// The tip estimate for a frame. `Ok(None)`: nothing to act on for this frame (ground truth
+    /// not yet there). Perception errors on the frame itself are reported as `Err(text)` in
+    /// `rejections` and give `None`.
     fn estimate(
         &mut self,
         gate: &mut ArrivalGate,
         frame: &CameraFrame,
-        recorder_events: &mut Vec<String>,
+        robot: &vlpr_perception::RobotState,
+        rejections: &mut Vec<String>,
     ) -> Result<Option<Estimate>, DaemonError> {
         match self {
             Self::GroundTruth {
@@ -182,7 +215,7 @@ impl Estimator {
                     let t: &TipTruth = s.payload();
                     match gate.admit(Arrival::Truth(t)) {
                         Ok(()) => *latest = Some(*t),
-                        Err(r) => recorder_events.push(r.to_string()),
+                        Err(r) => rejections.push(r.to_string()),
                     }
                 }
                 let Some(t) = latest.filter(|t| {
@@ -197,6 +230,50 @@ impl Estimator {
                     bend_dir: Vector3::from(t.bend_dir),
                     tip_px: Some(camera.world_to_pixel(&tip)),
                     confidence: 1.0,
+                    projection: None,
+                }))
+            }
+            Self::Perception {
+                pipeline,
+                registration,
+                ..
+            } => {
+                let Some(reg) = registration.as_mut() else {
+                    return Ok(None);
+                };
+                let gray = match vlpr_perception::GrayFrame::new(
+                    frame.width_px as usize,
+                    frame.height_px as usize,
+                    frame.image(),
+                ) {
+                    Ok(g) => g,
+                    Err(e) => {
+                        rejections.push(format!("camera frame: {e}"));
+                        return Ok(None);
+                    }
+                };
+                let det = match pipeline.process(&gray) {
+                    Ok(d) => d,
+                    Err(e) => {
+                        rejections.push(format!("perception: {e}"));
+                        return Ok(None);
+                    }
+                };
+                let tip_px = det.tip.map(|t| t.tip_px);
+                let lifted = match reg.lift(det, robot) {
+                    Ok(l) => l,
+                    Err(e) => {
+                        rejections.push(format!("registration: {e}"));
+                        return Ok(None);
+                    }
+                };
+                Ok(Some(Estimate {
+                    tip_mm: lifted.tip.tip_mm,
+                    tip_dir: lifted.tip.tip_dir,
+                    bend_dir: lifted.tip.bend_dir,
+                    tip_px,
+                    confidence: lifted.confidence,
+                    projection: Some((lifted.progress_mm, lifted.deviation_mm)),
                 }))
             }
         }
@@ -346,10 +423,22 @@ impl Daemon {
                     .map_err(|e| DaemonError::Config(e.to_string()))?,
             },
             StateSource::Perception => {
-                return Err(DaemonError::Config(
-                    "the perception stage (crate vlpr-perception) is not in this build yet; use --state ground-truth"
-                        .into(),
-                ));
+                let renderer = vlpr_sim::render::Renderer::new(&cfg.anatomy, &cfg.camera)
+                    .map_err(|e| DaemonError::Config(e.to_string()))?;
+                let camera = vlpr_perception::CameraModel::from_renderer(&renderer)
+                    .map_err(|e| DaemonError::Config(e.to_string()))?;
+                Estimator::Perception {
+                    pipeline:
+                        Box::new(
+                            vlpr_perception::Pipeline::new(
+                                vlpr_perception::PerceptionConfig::default(),
+                            )
+                            .map_err(|e| DaemonError::Config(e.to_string()))?,
+                        ),
+                    camera,
+                    registration: None,
+                    anatomy: cfg.anatomy.clone(),
+                }
             }
         };
         let recorder = match &cfg.mcap_dir {
@@ -492,7 +581,7 @@ impl Daemon {
                 ))
             })?;
         let path = Arc::new(path);
-        self.estimator.reset();
+        self.estimator.reset(p.target_index as usize)?;
         let ins = self.cfg.anatomy.insertion_mm;
         if let (Some(rec), Some(dir)) = (self.recorder.as_mut(), &self.cfg.mcap_dir) {
             let file = dir.join(format!(
@@ -613,9 +702,14 @@ impl Daemon {
             return Ok(());
         }
         self.events.clear();
+        let robot_in = vlpr_perception::RobotState {
+            inserted_mm: robot.insertion_mm,
+            rotation_deg: robot.rotation_deg,
+            last_action: ep.last_action,
+        };
         let est = self
             .estimator
-            .estimate(&mut self.gate, frame, &mut self.events)?;
+            .estimate(&mut self.gate, frame, &robot_in, &mut self.events)?;
         let t_perc = t0.elapsed();
         for e in std::mem::take(&mut self.events) {
             self.note("rejected", &e);
@@ -634,8 +728,13 @@ impl Daemon {
             None => return Ok(()),
         };
         // Features on the registered map (same function as the simulator).
-        let hint = ep.prev_progress.map(|p| (p, 12.0));
-        let (progress, deviation) = ep.path.project(&est.tip_mm, hint);
+        let (progress, deviation) = match est.projection {
+            Some(pd) => pd,
+            None => {
+                let hint = ep.prev_progress.map(|p| (p, 12.0));
+                ep.path.project(&est.tip_mm, hint)
+            }
+        };
         ep.prev_progress = Some(progress);
         let tip = TipState {
             tip_mm: est.tip_mm,
