@@ -88,6 +88,8 @@ impl Bus {
     /// into [`IpcError::Terminated`] by [`Bus::wait`], so that every exit path drops the ports.
     pub fn new(name: &str, namespace: &str) -> Result<Self, IpcError> {
         validate_namespace(namespace)?;
+        // iceoryx2 warns on stderr that no config file exists; the defaults are what we use.
+        set_log_level(LogLevel::Error);
         let err = |message: String| IpcError::Node {
             name: name.into(),
             message,
@@ -315,6 +317,7 @@ impl<T: Payload> Sub<T> {
 /// Removes the iceoryx2 resources of processes that died without cleaning up (killed with
 /// SIGKILL, crashed). Returns (cleaned, failed).
 pub fn cleanup_dead_nodes() -> Result<(u64, u64), IpcError> {
+    set_log_level(LogLevel::Error);
     let node = NodeBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
