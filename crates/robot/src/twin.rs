@@ -666,11 +666,10 @@ impl Twin {
                 if lockstep {
                     next_frame = Instant::now() + Duration::from_millis(100);
                 }
+                // State first (the heartbeat a late subscriber needs), then the frame.
+                self.publish_state(id, &robot)?;
                 self.capture(&env, id, frames, now_ns())?;
                 frames += 1;
-                if !lockstep {
-                    self.publish_state(id, &robot)?;
-                }
             }
             self.bus.wait(Duration::from_micros(100))?;
         };
