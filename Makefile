@@ -15,7 +15,7 @@ DEPS_STAMP := $(VENV)/.deps-stamp
 # `--no-deps` torch without the nvidia wheels does not import (libcudart/libcublasLt missing), so
 # there is no smaller install. pip's cache (~/.cache/pip) makes a rebuilt venv much faster.
 
-.PHONY: test demo rust-test rust-lint toolchain bench clean venv py-develop py-stubtest py-test py-bench
+.PHONY: test demo demo-expert rust-test rust-lint toolchain bench clean venv py-develop py-stubtest py-test py-bench
 
 toolchain:
 	@command -v $(CARGO) >/dev/null || { echo "cargo not found: install Rust (rustup) first"; exit 1; }
@@ -53,11 +53,22 @@ py-bench: py-develop
 test: rust-lint rust-test py-test
 	@echo "all tests passed"
 
+# The main job: the deployed loop (twin and daemon over iceoryx2) of the shipped Mixed policy on the
+# three reference anatomies, with perception state; MCAP logs under out/demo/, summaries printed.
+DEMO_POLICY := policies/sac-oracle-mixed/policy.safetensors
 demo: toolchain
-	$(CARGO) run --release -p vlpr-sim --example expert -- --anatomy coronary --target all --trials 3 --seed 1 --episodes --frames out/demo
-	$(CARGO) run --release -p vlpr-sim --example expert -- --anatomy carotid --target all --trials 3 --seed 1 --episodes --frames out/demo
-	$(CARGO) run --release -p vlpr-sim --example expert -- --anatomy renal --target all --trials 3 --seed 1 --episodes --frames out/demo
-	@echo "frames written under out/demo"
+	@mkdir -p out/demo
+	for a in coronary carotid renal; do \
+	  $(CARGO) run -q --release -p vlpr-robot --example deploy -- --policy $(DEMO_POLICY) --anatomy $$a --target all --trials 1 --seed 1 --state perception --mcap-dir out/demo --json | tail -n 1 || exit 1; \
+	done
+	@echo "MCAP logs written under out/demo (open them in Foxglove, or: python -m vlpr_bridge.plots run --mcap FILE)"
+
+# The scripted expert in the simulator, with PNG frames.
+demo-expert: toolchain
+	$(CARGO) run --release -p vlpr-sim --example expert -- --anatomy coronary --target all --trials 3 --seed 1 --episodes --frames out/demo-expert
+	$(CARGO) run --release -p vlpr-sim --example expert -- --anatomy carotid --target all --trials 3 --seed 1 --episodes --frames out/demo-expert
+	$(CARGO) run --release -p vlpr-sim --example expert -- --anatomy renal --target all --trials 3 --seed 1 --episodes --frames out/demo-expert
+	@echo "frames written under out/demo-expert"
 
 bench: toolchain
 	$(CARGO) run --release -p vlpr-sim --example throughput -- --anatomy coronary --model cosserat --envs 1 --steps 2000

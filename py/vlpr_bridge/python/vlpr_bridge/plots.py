@@ -1,10 +1,14 @@
-"""Figures: ``python -m vlpr_bridge.plots {curves,trajectory}``.
+"""Figures: ``python -m vlpr_bridge.plots {curves,trajectory,run}``.
 
 - ``curves --run runs/A [--run runs/B ...] --out FILE.png``: learning curves (mean episode return and
   success rate against env steps) from each run's ``progress.csv``, one line per run.
 - ``trajectory --policy runs/A/policy.safetensors|expert --env vlpr/Coronary-v0 --seed S --out FILE.png``:
   one episode's tip trajectory drawn over the rendered fluoroscopy frame of its last step, coloured by
   the oracle phase of each step.
+- ``run --mcap FILE.mcap [--out FILE.png]``: one deployed episode from the daemon's MCAP log: the
+  estimated tip trajectory (world x/y), the phases (classifier probabilities when the log has them,
+  else the risk ξ, the perception confidence and the holds), and the actions (policy, filtered,
+  executed) per step. A log cut by a killed daemon is read up to its last complete chunk.
 
 PNG files are written atomically (temporary file in the same folder, then renamed).
 """
@@ -113,6 +117,70 @@ def trajectory(policy: str, env_id: str, seed: int, out: Path) -> dict[str, Any]
     return {"out": str(out), "steps": steps, "success": bool(info["success"])}
 
 
+def read_mcap_json(path: Path) -> dict[str, list[dict[str, Any]]]:
+    """The JSON messages of an MCAP log, by topic, read linearly up to the first damaged record."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    out: dict[str, list[dict[str, Any]]] = {}
+    channels: dict[int, Channel] = {}
+    with open(path, "rb") as f:
+        try:
+            for rec in StreamReader(f, skip_magic=False).records:
+                if isinstance(rec, Channel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, Message):
+                    ch = channels.get(rec.channel_id)
+                    if ch is not None and ch.message_encoding == "json":
+                        out.setdefault(ch.topic, []).append(json.loads(rec.data))
+        except (McapError, EOFError, ValueError, OSError):
+            pass  # truncated file: keep what was read
+    return out
+
+
+def run(mcap: Path, out: Path) -> dict[str, Any]:
+    """Draws one deployed episode from its MCAP log."""
+    topics = read_mcap_json(mcap)
+    steps = topics.get("/control/step", [])
+    if not steps:
+        raise ValueError(f"{mcap}: no /control/step messages")
+    k = np.array([s["step"] for s in steps])
+    tip = np.array([s["tip_mm"] for s in steps])
+    fig, ax = plt.subplots(1, 3, figsize=(16, 4.5))
+    sc = ax[0].scatter(tip[:, 0], tip[:, 1], c=k, s=10, cmap="viridis")
+    ax[0].plot(tip[:, 0], tip[:, 1], lw=0.6, color="0.5")
+    ax[0].set_aspect("equal")
+    ax[0].set_title("estimated tip (world x/y, mm)")
+    fig.colorbar(sc, ax=ax[0], label="step")
+    if all("phase_probs" in s for s in steps):
+        probs = np.array([s["phase_probs"] for s in steps])
+        ax[1].stackplot(k, probs.T, labels=PHASES, colors=[PHASE_COLOURS[p] for p in PHASES])
+        ax[1].set_title("phase probabilities")
+    else:
+        ax[1].plot(k, [s["xi"] for s in steps], label="risk ξ")
+        ax[1].plot(k, [s["confidence"] for s in steps], label="perception confidence")
+        held = [s["step"] for s in steps if s.get("held")]
+        if held:
+            ax[1].scatter(held, [0.0] * len(held), marker="x", color="red", label="hold")
+        ax[1].set_title("risk, confidence, holds (no classifier in the loop)")
+    ax[1].set_xlabel("step")
+    ax[1].legend(fontsize=8)
+    for j, name in enumerate(("translate", "rotate")):
+        ax[2].plot(k, [s["action"][j] for s in steps], lw=0.8, label=f"{name} policy")
+        ax[2].plot(k, [s["executed_action"][j] for s in steps], lw=0.8, ls="--", label=f"{name} executed (prev. step)")
+    ax[2].set_ylim(-1.1, 1.1)
+    ax[2].set_title("actions")
+    ax[2].set_xlabel("step")
+    ax[2].legend(fontsize=7)
+    fig.suptitle(mcap.name)
+    _save(fig, out)
+    plt.close(fig)
+    lat = [s["latency_ms"]["total"] for s in steps]
+    return {"out": str(out), "mcap": str(mcap), "steps": len(steps), "latency_ms_p50": float(np.percentile(lat, 50)),
+            "latency_ms_p99": float(np.percentile(lat, 99)), "robot_states": len(topics.get("/robot/state", []))}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m vlpr_bridge.plots", description=__doc__.split("\n\n")[0])
     sub = p.add_subparsers(dest="cmd", required=True)
@@ -124,8 +192,13 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--env", choices=ENV_IDS, default="vlpr/Coronary-v0")
     t.add_argument("--seed", type=int, default=5000)
     t.add_argument("--out", type=Path, required=True)
+    r = sub.add_parser("run", help="one deployed episode from its MCAP log")
+    r.add_argument("--mcap", type=Path, required=True)
+    r.add_argument("--out", type=Path, default=None)
     a = p.parse_args(argv)
-    if a.cmd == "curves":
+    if a.cmd == "run":
+        print(json.dumps(run(a.mcap, a.out or a.mcap.with_suffix(".png"))))
+    elif a.cmd == "curves":
         curves(a.run, a.out)
         print(json.dumps({"out": str(a.out), "runs": [str(r) for r in a.run]}))
     else:
