@@ -755,3 +755,60 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
         Err(e) => Err(e.into()),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const EXAMPLE: &str = r#"
+anatomy = "carotid"
+target = "all"
+seed = 1
+trials = 3
+wire = "0.035"
+[camera]
+rate_hz = 15.0
+latency_ms = 40.0
+noise_sigma = 5.0
+[gap]
+wire_stiffness_scale = 1.3
+friction_scale = 1.5
+tip_angle_deg = 40.0
+vessel_radius_scale = 0.9
+[render]
+vessel_contrast = 0.3
+distractor_count = 6
+[robot]
+travel_mm = 10.0
+grip_force_limit_n = 0.5
+slip_fraction = 0.5
+"#;
+
+    #[test]
+    fn the_documented_config_parses_and_applies_the_gap() {
+        let cfg = TwinConfig::from_toml_str(EXAMPLE, "example").unwrap();
+        assert_eq!(cfg.wire, Some(WirePreset::Wire035));
+        let sim = cfg.sim_config().unwrap();
+        let nominal = SimConfig::default();
+        assert!((sim.wire_035.shaft_ei_nmm2 - 1.3 * nominal.wire_035.shaft_ei_nmm2).abs() < 1e-9);
+        assert!((sim.wire_035.friction - 1.5 * nominal.wire_035.friction).abs() < 1e-12);
+        assert_eq!(sim.wire_035.preshape_angle_deg, 40.0);
+        assert_eq!(cfg.render_config().noise_sigma, 5.0);
+        let a = vlpr_sim::anatomy::generate(vlpr_sim::anatomy::AnatomyKind::Carotid, None);
+        let g = gap_anatomy(&a, &cfg.gap);
+        assert!((g.branches[0].radii_mm[0] - 0.9 * a.branches[0].radii_mm[0]).abs() < 1e-12);
+        // The serialised config (what deploy writes for the twin) reads back identically.
+        let text = toml::to_string(&cfg).unwrap();
+        assert_eq!(TwinConfig::from_toml_str(&text, "rt").unwrap(), cfg);
+    }
+
+    #[test]
+    fn bad_configs_are_errors_naming_the_key() {
+        let e = TwinConfig::from_toml_str("[gap]\nfriction_scal = 2.0\n", "x").unwrap_err();
+        assert!(e.to_string().contains("friction_scal"), "{e}");
+        let e = TwinConfig::from_toml_str("[robot]\nslip_fraction = 2.0\n", "x").unwrap_err();
+        assert!(e.to_string().contains("slip_fraction"), "{e}");
+        let e = TwinConfig::from_toml_str("[camera]\nrate_hz = -1.0\n", "x").unwrap_err();
+        assert!(e.to_string().contains("rate_hz"), "{e}");
+    }
+}
