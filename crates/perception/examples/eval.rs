@@ -138,7 +138,11 @@ fn main() -> anyhow::Result<()> {
             toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {p}"))?)
                 .with_context(|| format!("parsing {p}"))?
         }
-        None => PerceptionConfig::default(),
+        // The probe distance follows the detector blur (known to a deployed system, like its wire).
+        None => PerceptionConfig {
+            line_offset_px: (rcfg.blur_radius_px + 2).max(3),
+            ..PerceptionConfig::default()
+        },
     };
     let anatomy = match anatomy_arg.parse::<AnatomyKind>() {
         Ok(kind) => generate(kind, None),
@@ -221,6 +225,18 @@ fn main() -> anyhow::Result<()> {
             if visible {
                 in_view += 1;
                 let conf = det.confidence;
+                if verbose && conf < 0.5 {
+                    eprintln!(
+                        "MISS ep {e} frame {frames} {:?} conf {conf:.2} snr {:.1} folded {} px {} tip {:?} gt {:.1},{:.1}",
+                        det.mode,
+                        det.snr,
+                        det.folded,
+                        det.wire_px,
+                        det.tip.map(|t| t.tip_px),
+                        gt[0],
+                        gt[1]
+                    );
+                }
                 if let Some(t) = det.tip.filter(|_| conf >= 0.5) {
                     detected += 1;
                     let e2 = ((t.tip_px[0] - gt[0]).powi(2) + (t.tip_px[1] - gt[1]).powi(2)).sqrt()
@@ -228,7 +244,7 @@ fn main() -> anyhow::Result<()> {
                     err2.push(e2);
                     if verbose {
                         eprintln!(
-                            "ep {e} frame {frames} {:?} conf {conf:.2} err {e2:.2} mm tip {:.1},{:.1} gt {:.1},{:.1} 3d {:.2} snr {:.1} px {} branch {} true {} resid {:.2}",
+                            "ep {e} frame {frames} {:?} conf {conf:.2} err {e2:.2} mm tip {:.1},{:.1} gt {:.1},{:.1} 3d {:.2} snr {:.1} px {} branch {} true {} resid {:.2} folded {}",
                             det.mode,
                             t.tip_px[0],
                             t.tip_px[1],
@@ -239,7 +255,8 @@ fn main() -> anyhow::Result<()> {
                             det.wire_px,
                             lifted.branch,
                             env.info().map_or(99, |i| i.tip_branch),
-                            lifted.residual_mm
+                            lifted.residual_mm,
+                            det.folded
                         );
                     }
                     if e2 > 2.0 {
