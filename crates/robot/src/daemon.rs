@@ -158,7 +158,7 @@ enum Estimator {
     GroundTruth {
         sub: Sub<TipTruth>,
         latest: Option<TipTruth>,
-        camera: vlpr_sim::render::Renderer,
+        camera: Box<vlpr_sim::render::Renderer>,
     },
     Perception {
         pipeline: Box<vlpr_perception::Pipeline>,
@@ -419,8 +419,10 @@ impl Daemon {
             StateSource::GroundTruth => Estimator::GroundTruth {
                 sub: bus.subscriber::<TipTruth>()?,
                 latest: None,
-                camera: vlpr_sim::render::Renderer::new(&cfg.anatomy, &cfg.camera)
-                    .map_err(|e| DaemonError::Config(e.to_string()))?,
+                camera: Box::new(
+                    vlpr_sim::render::Renderer::new(&cfg.anatomy, &cfg.camera)
+                        .map_err(|e| DaemonError::Config(e.to_string()))?,
+                ),
             },
             StateSource::Perception => {
                 let renderer = vlpr_sim::render::Renderer::new(&cfg.anatomy, &cfg.camera)

@@ -1,5 +1,6 @@
 //! The deployed loop end to end: `vlpr-twin` and `vlpr-daemon` as separate processes over iceoryx2,
 //! and the MCAP log a killed daemon leaves behind.
+#![allow(clippy::unwrap_used, clippy::expect_used)] // tests fail loudly by design
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
