@@ -58,7 +58,7 @@ test: rust-lint rust-test py-test
 DEMO_POLICY := policies/sac-oracle-mixed/policy.safetensors
 demo: toolchain
 	@mkdir -p out/demo
-	for a in coronary carotid renal; do \
+	set -o pipefail; for a in coronary carotid renal; do \
 	  $(CARGO) run -q --release -p vlpr-robot --example deploy -- --policy $(DEMO_POLICY) --anatomy $$a --target all --trials 1 --seed 1 --state perception --mcap-dir out/demo --json | tail -n 1 || exit 1; \
 	done
 	@echo "MCAP logs written under out/demo (open them in Foxglove, or: python -m vlpr_bridge.plots run --mcap FILE)"
