@@ -10,7 +10,8 @@
 use safetensors::{Dtype, SafeTensors};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use vlpr_sim::features::{LAYOUT_VERSION, OBS_DIM, OBS_NAMES};
+use vlpr_sim::features::OBS_DIM;
+use vlpr_sim::layout::ROUTE;
 
 /// Format name in the metadata.
 pub const FORMAT: &str = "vlpr-policy";
@@ -162,17 +163,19 @@ impl Policy {
                 message: e.to_string(),
             })?;
         let obs_dim = get("obs_dim")?;
-        if lv != LAYOUT_VERSION.to_string()
+        let expected_version = ROUTE.version();
+        let expected_names = ROUTE.names();
+        if lv != expected_version
             || obs_dim != OBS_DIM.to_string()
             || names
                 .iter()
                 .map(String::as_str)
-                .ne(OBS_NAMES.iter().copied())
+                .ne(expected_names.iter().copied())
         {
             return Err(PolicyError::Layout {
                 path: p(),
                 got: format!("v{lv}, {obs_dim} entries"),
-                expected: format!("v{LAYOUT_VERSION}, {OBS_DIM} entries"),
+                expected: format!("v{expected_version}, {OBS_DIM} entries"),
             });
         }
         let ad = get("action_dim")?;
@@ -311,7 +314,7 @@ impl Policy {
         if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
             return Err(PolicyError::Input(format!(
                 "observation entry {i} ({}) is not finite",
-                OBS_NAMES[i]
+                ROUTE.names().get(i).copied().unwrap_or("?")
             )));
         }
         let [s0, s1] = &mut self.scratch;
