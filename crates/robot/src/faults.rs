@@ -258,6 +258,214 @@ impl FaultSchedule {
     }
 }
 
+/// Where an episode's schedule comes from: none, one file for every episode, or a random
+/// schedule per episode (soak runs) derived from a seed and the episode id, so that the twin and
+/// the daemon, given the same plan, agree without exchanging anything.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub enum FaultPlan {
+    /// No faults.
+    #[default]
+    None,
+    /// The same schedule in every episode.
+    Fixed(FaultSchedule),
+    /// `count` random faults per episode in steps `[first_step, last_step)`.
+    Random {
+        /// Base seed.
+        seed: u64,
+        /// Faults per episode.
+        count: usize,
+        /// First step a fault may start at.
+        first_step: u32,
+        /// End of the range.
+        last_step: u32,
+        /// Longest fault, steps.
+        max_duration: u32,
+    },
+}
+
+impl FaultPlan {
+    /// The schedule of episode `episode_id`.
+    pub fn schedule_for(&self, episode_id: u64) -> FaultSchedule {
+        match self {
+            FaultPlan::None => FaultSchedule::default(),
+            FaultPlan::Fixed(s) => s.clone(),
+            FaultPlan::Random {
+                seed,
+                count,
+                first_step,
+                last_step,
+                max_duration,
+            } => FaultSchedule::random(
+                seed ^ episode_id.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+                *count,
+                *first_step,
+                *last_step,
+                *max_duration,
+            ),
+        }
+    }
+
+    /// Parses the command-line forms `FILE.toml` (`--faults`) or `random:SEED[:COUNT]`
+    /// (`--faults random:7:2`: two random faults per episode in steps 5..60, up to 4 steps long).
+    pub fn parse(arg: &str) -> Result<Self, FaultError> {
+        if let Some(rest) = arg.strip_prefix("random:") {
+            let mut it = rest.split(':');
+            let bad = |what: &str| FaultError::Parse {
+                path: None,
+                message: format!("--faults {arg:?}: {what} (expected random:SEED[:COUNT])"),
+            };
+            let seed = it
+                .next()
+                .and_then(|v| v.parse::<u64>().ok())
+                .ok_or_else(|| bad("SEED is not an integer"))?;
+            let count = match it.next() {
+                Some(v) => v.parse::<usize>().map_err(|_| bad("COUNT is not an integer"))?,
+                None => 1,
+            };
+            if it.next().is_some() {
+                return Err(bad("too many fields"));
+            }
+            return Ok(FaultPlan::Random {
+                seed,
+                count,
+                first_step: 5,
+                last_step: 60,
+                max_duration: 4,
+            });
+        }
+        Ok(FaultPlan::Fixed(FaultSchedule::from_file(Path::new(arg))?))
+    }
+
+    /// The command-line form of this plan for a child process (`None` for no faults), writing a
+    /// fixed schedule to `dir` when needed.
+    pub fn to_arg(&self, dir: &Path) -> Result<Option<String>, FaultError> {
+        match self {
+            FaultPlan::None => Ok(None),
+            FaultPlan::Random { seed, count, .. } => Ok(Some(format!("random:{seed}:{count}"))),
+            FaultPlan::Fixed(s) => {
+                let path = dir.join("faults.toml");
+                let text = toml::to_string(s).map_err(|e| FaultError::Parse {
+                    path: Some(path.clone()),
+                    message: e.to_string(),
+                })?;
+                std::fs::write(&path, text).map_err(|source| FaultError::Io {
+                    path: path.clone(),
+                    source,
+                })?;
+                Ok(Some(path.display().to_string()))
+            }
+        }
+    }
+}
+
+/// The hold reason codes that count as detecting a fault of `kind` (a hold for another reason
+/// during the fault's window is not its detection).
+pub fn detecting_reasons(kind: FaultKind) -> &'static [&'static str] {
+    match kind {
+        // A frozen camera repeats its sequence number (rejected on arrival as a replay); a
+        // dropped one goes stale.
+        FaultKind::StaleCamera => &["stale_frame", "sequence", "no_frame_yet"],
+        FaultKind::DriverCrash => &["heartbeat_lost", "stale_state"],
+        FaultKind::NanState => &["not_finite"],
+        FaultKind::NanPolicy => &["nan_policy"],
+        FaultKind::MalformedPayload => &["version", "kind", "malformed"],
+        FaultKind::Estop => &["estop"],
+        FaultKind::GripSlip => &["grip_slip"],
+    }
+}
+
+/// One fault's outcome, as the deploy summary reports it.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct FaultReport {
+    /// The fault kind.
+    pub kind: FaultKind,
+    /// The step it was injected at.
+    pub at_step: u32,
+    /// Whether the daemon went to hold for a reason that detects this kind.
+    pub detected: bool,
+    /// The hold's reason (typed reason of the rejection or of the watchdog), if detected.
+    pub reason: Option<String>,
+    /// From the instant the fault was detectable (bad message arrived; data became older than
+    /// its limit; e-stop event received) to the hold command published, ms.
+    pub time_to_safe_ms: Option<f64>,
+    /// Motion commanded or executed after the detection while the hold lasted, mm (|Δinsert|
+    /// summed; rotation as arc length at the wire's surface is not included).
+    pub motion_after_fault_mm: f64,
+}
+
+/// Attributes the daemon's holds to the scheduled faults. The schedule is used only to label what
+/// the daemon detected on its own; no decision reads it.
+#[derive(Debug, Clone)]
+pub struct FaultLedger {
+    faults: Vec<Fault>,
+    reports: Vec<FaultReport>,
+    grace_steps: u32,
+    /// Index of the report whose hold is in force (motion is charged to it).
+    open: Option<usize>,
+}
+
+impl FaultLedger {
+    /// A ledger for one episode's schedule. A hold up to `grace_steps` after a fault's window
+    /// still counts (a stale limit of k periods detects k steps late by definition).
+    pub fn new(schedule: &FaultSchedule, grace_steps: u32) -> Self {
+        Self {
+            faults: schedule.faults.clone(),
+            reports: schedule
+                .faults
+                .iter()
+                .map(|f| FaultReport {
+                    kind: f.kind,
+                    at_step: f.at_step,
+                    detected: false,
+                    reason: None,
+                    time_to_safe_ms: None,
+                    motion_after_fault_mm: 0.0,
+                })
+                .collect(),
+            grace_steps,
+            open: None,
+        }
+    }
+
+    /// The daemon went to hold at `step` for `reason`; the fault was detectable at
+    /// `detectable_ns` and the hold command went out at `safe_ns`.
+    pub fn on_hold(&mut self, step: u32, reason: &str, detectable_ns: u64, safe_ns: u64) {
+        for (i, f) in self.faults.iter().enumerate() {
+            let r = &mut self.reports[i];
+            if r.detected {
+                continue;
+            }
+            let window_end = f.end_step().saturating_add(self.grace_steps);
+            if step >= f.at_step && step <= window_end && detecting_reasons(f.kind).contains(&reason) {
+                r.detected = true;
+                r.reason = Some(reason.to_string());
+                r.time_to_safe_ms = Some(safe_ns.saturating_sub(detectable_ns) as f64 / 1e6);
+                self.open = Some(i);
+                return;
+            }
+        }
+    }
+
+    /// The daemon left the hold.
+    pub fn on_resume(&mut self) {
+        self.open = None;
+    }
+
+    /// Motion commanded or executed (|Δinsert| mm) while a detected fault's hold is in force.
+    pub fn on_motion(&mut self, insert_mm_abs: f64) {
+        if let Some(i) = self.open
+            && insert_mm_abs.is_finite()
+        {
+            self.reports[i].motion_after_fault_mm += insert_mm_abs.abs();
+        }
+    }
+
+    /// The reports, in schedule order.
+    pub fn reports(&self) -> &[FaultReport] {
+        &self.reports
+    }
+}
+
 /// SplitMix64: a small deterministic generator for schedules (not for statistics).
 #[derive(Debug, Clone)]
 struct SplitMix64(u64);
@@ -384,5 +592,57 @@ mod tests {
             s.checked().unwrap();
         }
         assert_eq!(seen.len(), FaultKind::ALL.len());
+    }
+    #[test]
+    fn the_ledger_attributes_holds_by_reason_and_window() {
+        let s = FaultSchedule::from_toml_str(
+            "[[faults]]\nkind = \"stale_camera\"\nat_step = 5\nduration_steps = 3\n\
+             [[faults]]\nkind = \"nan_policy\"\nat_step = 20\n",
+        )
+        .unwrap();
+        let mut l = FaultLedger::new(&s, 4);
+        // A hold for another reason inside the window is not a detection.
+        l.on_hold(6, "low_confidence", 0, 1);
+        assert!(!l.reports()[0].detected);
+        l.on_hold(8, "stale_frame", 1_000_000, 1_250_000);
+        let r = &l.reports()[0];
+        assert!(r.detected);
+        assert_eq!(r.reason.as_deref(), Some("stale_frame"));
+        assert_eq!(r.time_to_safe_ms, Some(0.25));
+        l.on_motion(0.0);
+        l.on_motion(-0.5);
+        assert_eq!(l.reports()[0].motion_after_fault_mm, 0.5);
+        l.on_resume();
+        l.on_motion(3.0);
+        assert_eq!(l.reports()[0].motion_after_fault_mm, 0.5);
+        // Out of its window: not detected.
+        l.on_hold(30, "nan_policy", 0, 0);
+        assert!(!l.reports()[1].detected);
+        l.on_hold(20, "nan_policy", 10, 20);
+        assert!(l.reports()[1].detected);
+    }
+
+    #[test]
+    fn every_kind_has_detecting_reasons() {
+        for k in FaultKind::ALL {
+            assert!(!detecting_reasons(k).is_empty());
+        }
+    }
+    #[test]
+    fn plans_parse_and_roundtrip() {
+        let p = FaultPlan::parse("random:7:2").unwrap();
+        let a = p.schedule_for(3);
+        assert_eq!(a, p.schedule_for(3));
+        assert_eq!(a.faults.len(), 2);
+        assert_ne!(a, p.schedule_for(4));
+        assert!(FaultPlan::parse("random:x").is_err());
+        assert!(FaultPlan::parse("random:1:2:3").is_err());
+        let dir = std::env::temp_dir().join(format!("vlpr-faultplan-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let fixed = FaultPlan::Fixed(FaultSchedule::from_toml_str("[[faults]]\nkind = \"grip_slip\"\nat_step = 4\nduration_steps = 2\n").unwrap());
+        let arg = fixed.to_arg(&dir).unwrap().unwrap();
+        assert_eq!(FaultPlan::parse(&arg).unwrap(), fixed);
+        assert_eq!(FaultPlan::parse("random:5").unwrap().to_arg(&dir).unwrap().as_deref(), Some("random:5:1"));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

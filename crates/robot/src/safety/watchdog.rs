@@ -142,6 +142,9 @@ pub enum Verdict {
         reason: HoldReason,
         /// The tick at which the hold began, ns.
         since_ns: u64,
+        /// The instant the failing condition became true (the bad message's arrival, the moment
+        /// data passed its age limit), ns: `since_ns - detectable_ns` is the detection latency.
+        detectable_ns: u64,
     },
 }
 
@@ -175,8 +178,9 @@ pub struct Watchdog {
     last_driver_msg_ns: Option<u64>,
     started_ns: u64,
     low_conf_run: u32,
+    low_conf_since_ns: u64,
     good_frames_since_hold: u32,
-    pending_bad: Option<&'static str>,
+    pending_bad: Option<(&'static str, u64)>,
     operator_ok: bool,
     verdict: Verdict,
 }
@@ -225,12 +229,14 @@ impl Watchdog {
             last_driver_msg_ns: None,
             started_ns: now_ns,
             low_conf_run: 0,
+            low_conf_since_ns: now_ns,
             good_frames_since_hold: 0,
             pending_bad: None,
             operator_ok: false,
             verdict: Verdict::Hold {
                 reason: HoldReason::NoFrameYet,
                 since_ns: now_ns,
+                detectable_ns: now_ns,
             },
         })
     }
@@ -273,6 +279,9 @@ impl Watchdog {
         self.last_fresh_frame_t_ns = Some(t_ns.min(now_ns));
         if confidence < self.cfg.confidence_min {
             self.low_conf_run = self.low_conf_run.saturating_add(1);
+            if self.low_conf_run == self.cfg.low_confidence_frames {
+                self.low_conf_since_ns = now_ns;
+            }
             self.good_frames_since_hold = 0;
         } else {
             self.low_conf_run = 0;
@@ -303,10 +312,12 @@ impl Watchdog {
         self.last_driver_msg_ns = Some(now_ns);
     }
 
-    /// Data was rejected on arrival (see [`crate::safety::validate`]): hold at the next tick; the
-    /// resume count starts again.
-    pub fn reject(&mut self, code: &'static str) {
-        self.pending_bad = Some(code);
+    /// Data was rejected on arrival at `now_ns` (see [`crate::safety::ArrivalGate`]): hold at
+    /// the next tick; the resume count starts again.
+    pub fn reject(&mut self, code: &'static str, now_ns: u64) {
+        if self.pending_bad.is_none() {
+            self.pending_bad = Some((code, now_ns));
+        }
         self.good_frames_since_hold = 0;
     }
 
@@ -315,46 +326,52 @@ impl Watchdog {
         self.operator_ok = true;
     }
 
-    /// The first failing condition at `now_ns`, if any (bad data is consumed by the caller).
-    fn failing(&self, now_ns: u64) -> Option<HoldReason> {
-        if let Some(code) = self.pending_bad {
-            return Some(HoldReason::BadData { code });
+    /// The first failing condition at `now_ns` and the instant it became true, if any.
+    fn failing(&self, now_ns: u64) -> Option<(HoldReason, u64)> {
+        if let Some((code, at)) = self.pending_bad {
+            return Some((HoldReason::BadData { code }, at));
         }
-        match self.last_driver_msg_ns {
-            Some(t) if now_ns.saturating_sub(t) > self.heartbeat_window_ns() => {
-                return Some(HoldReason::HeartbeatLost {
-                    silent_ns: now_ns.saturating_sub(t),
-                });
-            }
-            None if now_ns.saturating_sub(self.started_ns) > self.heartbeat_window_ns() => {
-                return Some(HoldReason::HeartbeatLost {
-                    silent_ns: now_ns.saturating_sub(self.started_ns),
-                });
-            }
-            _ => {}
+        let hb = self.heartbeat_window_ns();
+        let hb_from = self.last_driver_msg_ns.unwrap_or(self.started_ns);
+        if now_ns.saturating_sub(hb_from) > hb {
+            return Some((
+                HoldReason::HeartbeatLost {
+                    silent_ns: now_ns.saturating_sub(hb_from),
+                },
+                hb_from.saturating_add(hb),
+            ));
         }
         match self.last_fresh_state_t_ns {
-            None => return Some(HoldReason::NoStateYet),
+            None => return Some((HoldReason::NoStateYet, self.started_ns)),
             Some(t) if now_ns.saturating_sub(t) > self.state_window_ns() => {
-                return Some(HoldReason::StaleState {
-                    age_ns: now_ns.saturating_sub(t),
-                });
+                return Some((
+                    HoldReason::StaleState {
+                        age_ns: now_ns.saturating_sub(t),
+                    },
+                    t.saturating_add(self.state_window_ns()),
+                ));
             }
             _ => {}
         }
         match self.last_fresh_frame_t_ns {
-            None => return Some(HoldReason::NoFrameYet),
+            None => return Some((HoldReason::NoFrameYet, self.started_ns)),
             Some(t) if now_ns.saturating_sub(t) > self.frame_window_ns() => {
-                return Some(HoldReason::StaleFrame {
-                    age_ns: now_ns.saturating_sub(t),
-                });
+                return Some((
+                    HoldReason::StaleFrame {
+                        age_ns: now_ns.saturating_sub(t),
+                    },
+                    t.saturating_add(self.frame_window_ns()),
+                ));
             }
             _ => {}
         }
         if self.low_conf_run >= self.cfg.low_confidence_frames {
-            return Some(HoldReason::LowConfidence {
-                frames: self.low_conf_run,
-            });
+            return Some((
+                HoldReason::LowConfidence {
+                    frames: self.low_conf_run,
+                },
+                self.low_conf_since_ns,
+            ));
         }
         None
     }
@@ -364,12 +381,13 @@ impl Watchdog {
         let failing = self.failing(now_ns);
         self.pending_bad = None;
         self.verdict = match (self.verdict, failing) {
-            (Verdict::Run, Some(reason)) => {
+            (Verdict::Run, Some((reason, detectable_ns))) => {
                 self.good_frames_since_hold = 0;
                 self.operator_ok = false;
                 Verdict::Hold {
                     reason,
                     since_ns: now_ns,
+                    detectable_ns: detectable_ns.min(now_ns),
                 }
             }
             (Verdict::Run, None) => Verdict::Run,
@@ -377,8 +395,13 @@ impl Watchdog {
                 self.good_frames_since_hold = 0;
                 hold
             }
-            (hold @ Verdict::Hold { .. }, None) => {
-                let fresh_enough = self.good_frames_since_hold >= self.cfg.resume_fresh_frames;
+            (hold @ Verdict::Hold { reason, .. }, None) => {
+                // Start-up is not a fault: the first fresh frame suffices.
+                let needed = match reason {
+                    HoldReason::NoFrameYet | HoldReason::NoStateYet => 1,
+                    _ => self.cfg.resume_fresh_frames,
+                };
+                let fresh_enough = self.good_frames_since_hold >= needed;
                 let confirmed = match self.cfg.resume {
                     ResumePolicy::Auto => true,
                     ResumePolicy::Manual => self.operator_ok,
@@ -512,8 +535,8 @@ mod tests {
         let mut r = Rig::new(WatchdogConfig::default());
         assert_eq!(reason(r.tick()), HoldReason::NoFrameYet);
         r.run_until_running();
-        // resume_fresh_frames = 2: the second healthy period runs.
-        assert_eq!(r.frame_seq, 2);
+        // Start-up is not a fault: the first fresh frame runs.
+        assert_eq!(r.frame_seq, 1);
     }
 
     #[test]
@@ -531,6 +554,10 @@ mod tests {
         r.clock.advance(1);
         let v = r.tick();
         assert!(matches!(reason(v), HoldReason::StaleFrame { age_ns } if age_ns == u64::from(cfg.frame_stale_periods) * P + 1));
+        // The condition became true at last capture + k periods: detected 1 ns later.
+        let Verdict::Hold { since_ns, detectable_ns, .. } = v else { panic!("expected hold") };
+        assert_eq!(detectable_ns, last_capture + u64::from(cfg.frame_stale_periods) * P);
+        assert_eq!(since_ns - detectable_ns, 1);
     }
 
     #[test]
@@ -646,7 +673,7 @@ mod tests {
     fn bad_data_holds_at_the_next_tick() {
         let mut r = Rig::new(WatchdogConfig::default());
         r.run_until_running();
-        r.wd.reject("nan");
+        r.wd.reject("nan", r.clock.now_ns());
         let v = r.tick();
         assert_eq!(reason(v), HoldReason::BadData { code: "nan" });
         assert!(r.healthy().is_hold());
@@ -664,7 +691,7 @@ mod tests {
         }
         r.wd.operator_resume();
         assert_eq!(r.healthy(), Verdict::Run);
-        r.wd.reject("wrong_version");
+        r.wd.reject("wrong_version", r.clock.now_ns());
         assert!(r.tick().is_hold());
         // The earlier confirmation was consumed by the first resume: good data alone does not resume.
         for _ in 0..5 {
