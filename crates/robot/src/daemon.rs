@@ -3,8 +3,8 @@
 //! Per camera frame: **arrival check** ([`ArrivalGate::admit`], the one place data is checked) →
 //! state estimate (perception on the frame, or, with `--state ground-truth`, the twin's privileged
 //! tip) → `features_at` (the simulator's own feature function, on the registered vessel map) →
-//! policy (safetensors MLP) → **action filter** ([`ActionFilter::filter`], the one place the action
-//! is filtered) → gait → actuator command. The stages are timed; the command is published before
+//! policy (safetensors MLP) → **safety** ([`SafetyMonitor`]: watchdog, e-stop latch, grip-slip check,
+//! and the QP filter, the one place the action is filtered) → gait → actuator command. The stages are timed; the command is published before
 //! anything is logged, and the MCAP record of the step is written after it.
 
 use crate::gait::{Gait, GaitConfig, GaitState};
@@ -15,7 +15,11 @@ use crate::protocol::{
     RobotState, TipTruth, now_ns, write_reason,
 };
 use crate::recorder::{Recorder, RecorderError};
-use crate::safety::{ActionFilter, Arrival, ArrivalGate, FilterInput, Filtered};
+use crate::faults::{FaultKind, FaultLedger, FaultPlan, FaultReport, FaultSchedule};
+use crate::safety::estop::{EstopListener, EstopSignals};
+use crate::safety::filter::{FilterDecision, FilterInput, RiskSignals, StrokeLimits};
+use crate::safety::monitor::{SafetyConfig, SafetyMonitor, Transition};
+use crate::safety::{Arrival, ArrivalGate};
 use crate::stats::Samples;
 use nalgebra::Vector3;
 use serde::Serialize;
@@ -114,6 +118,13 @@ pub struct DaemonConfig {
     pub episodes: u64,
     /// Poll period of the subscribers.
     pub poll: Duration,
+    /// The control period (the camera's frame period): the watchdog's unit and the filter's step.
+    pub period: Duration,
+    /// Watchdog, filter and grip-slip thresholds.
+    pub safety: SafetyConfig,
+    /// Faults to inject (only `nan_policy` is injected here; the twin injects the others). The
+    /// schedule also labels the holds in the episode's fault report; no decision reads it.
+    pub faults: FaultPlan,
 }
 
 /// Latency of each stage of one control step, ns.
@@ -217,6 +228,13 @@ struct Episode {
     latencies_ms: Samples,
     started: Instant,
     rejected_at_start: u64,
+    schedule: FaultSchedule,
+    ledger: FaultLedger,
+    last_frame_index: u64,
+    last_exec_seq: u64,
+    grip_checked_seq: u64,
+    progress_at_send: Option<f64>,
+    holds: u64,
 }
 
 /// What is logged per control step on `/control/step`.
@@ -230,6 +248,9 @@ struct StepRecord {
     executed_action: [f64; 2],
     held: bool,
     hold_reason: &'static str,
+    active_constraints: String,
+    risk_level: f64,
+    filter_us: f64,
     xi: f64,
     confidence: f64,
     tip_mm: [f64; 3],
@@ -276,6 +297,12 @@ pub struct RunSummary {
     pub frames_skipped: u64,
     /// MCAP files written.
     pub mcap: Vec<String>,
+    /// The control period, ms.
+    pub control_period_ms: f64,
+    /// Holds entered (watchdog, rejections, e-stop, grip slip).
+    pub holds: u64,
+    /// Per-fault outcome of every episode, in order.
+    pub faults: Vec<FaultReport>,
 }
 
 /// The daemon.
@@ -292,7 +319,9 @@ pub struct Daemon {
     policy: Policy,
     gait: Gait,
     gate: ArrivalGate,
-    filter: ActionFilter,
+    monitor: SafetyMonitor,
+    estop_events: EstopListener,
+    last_command: Instant,
     recorder: Option<Recorder>,
     robot: Option<RobotState>,
     episode: Option<Episode>,
@@ -301,7 +330,6 @@ pub struct Daemon {
     stage_samples: [Samples; 7],
     all_latency: Samples,
     summary: RunSummary,
-    estop_latched: bool,
     last_status: Instant,
 }
 
@@ -338,6 +366,20 @@ impl Daemon {
             )));
         }
         let bus = Bus::new("vlpr-daemon", &cfg.namespace)?;
+        let mut safety = cfg.safety.clone();
+        safety.filter.min_inserted_mm = cfg.min_inserted_mm;
+        safety.filter.max_inserted_mm = cfg.max_inserted_mm;
+        let period_ns = cfg.period.as_nanos() as u64;
+        let monitor = SafetyMonitor::new(
+            safety,
+            period_ns,
+            policy.max_translate_mm,
+            policy.max_rotate_deg,
+            now_ns(),
+        )
+        .map_err(|e| DaemonError::Config(e.to_string()))?;
+        let estop_events = EstopListener::open(bus.node(), &cfg.namespace)
+            .map_err(|e| DaemonError::Config(e.to_string()))?;
         let estimator = match cfg.state_source {
             StateSource::GroundTruth => Estimator::GroundTruth {
                 sub: bus.subscriber::<TipTruth>()?,
@@ -368,7 +410,9 @@ impl Daemon {
             policy,
             gait,
             gate: ArrivalGate::new(),
-            filter: ActionFilter::new(),
+            monitor,
+            estop_events,
+            last_command: Instant::now(),
             recorder,
             robot: None,
             episode: None,
@@ -376,8 +420,10 @@ impl Daemon {
             events: Vec::with_capacity(16),
             stage_samples: std::array::from_fn(|_| Samples::with_capacity(1 << 14)),
             all_latency: Samples::with_capacity(1 << 14),
-            summary: RunSummary::default(),
-            estop_latched: false,
+            summary: RunSummary {
+                control_period_ms: period_ns as f64 * 1e-6,
+                ..RunSummary::default()
+            },
             last_status: Instant::now(),
             cfg,
         })
@@ -388,7 +434,14 @@ impl Daemon {
     pub fn run(&mut self) -> Result<RunSummary, DaemonError> {
         let started = Instant::now();
         let cpu0 = crate::stats::process_cpu_s();
-        let result = self.run_inner();
+        let mut result = self.run_inner();
+        // Every exit path: end the open episode (its line and fault report are printed, its log
+        // closed), then finish.
+        if let Err(e) = self.end_episode()
+            && result.is_ok()
+        {
+            result = Err(e);
+        }
         // Every exit path: finish the open log.
         if let Some(rec) = self.recorder.as_mut()
             && let Some(p) = rec.close()?
@@ -425,11 +478,27 @@ impl Daemon {
 
     fn run_inner(&mut self) -> Result<(), DaemonError> {
         loop {
-            self.bus.wait(self.cfg.poll)?;
+            // Sleep on the e-stop listener: an e-stop wakes the loop at once. Never sleep past the
+            // watchdog's next deadline, so that a hold follows a freshness failure at once.
+            let now = now_ns();
+            let wake = self.monitor.next_wake_ns(now);
+            let timeout = self
+                .cfg
+                .poll
+                .min(Duration::from_nanos(wake.saturating_sub(now)));
+            let signals = self
+                .estop_events
+                .wait(timeout)
+                .map_err(|e| DaemonError::Estimate(e.to_string()))?;
+            self.bus.wait(Duration::ZERO)?;
+            self.apply_estop(signals);
             self.poll_estops()?;
             self.poll_procedures()?;
             self.poll_states()?;
+            self.safety_update()?;
             self.poll_frames()?;
+            self.safety_update()?;
+            self.hold_heartbeat()?;
             if self.last_status.elapsed() >= Duration::from_millis(100) {
                 self.publish_status(0.0)?;
             }
@@ -445,17 +514,119 @@ impl Daemon {
         }
     }
 
+    fn apply_estop(&mut self, signals: EstopSignals) {
+        if !signals.stop && !signals.reset {
+            return;
+        }
+        let change = self.monitor.on_estop(signals, now_ns());
+        let detail = format!(
+            "stop={} reset={} -> {}",
+            signals.stop,
+            signals.reset,
+            match change {
+                Some(crate::safety::estop::LatchChange::Engaged) => "latched",
+                Some(crate::safety::estop::LatchChange::Released) => "released",
+                None if self.monitor.estop_latched() => "still latched",
+                None => "not latched",
+            }
+        );
+        self.note("estop", &detail);
+    }
+
     fn poll_estops(&mut self) -> Result<(), DaemonError> {
         while let Some(s) = self.estops.receive()? {
-            let e: &EstopEvent = s.payload();
-            match self.gate.admit(Arrival::Estop(e)) {
+            let e: EstopEvent = *s.payload();
+            drop(s);
+            match self.gate.admit(Arrival::Estop(&e)) {
                 Ok(()) => {
-                    self.estop_latched = e.action == crate::protocol::EstopAction::Stop as u32;
-                    let d = if self.estop_latched { "stop" } else { "reset" };
-                    self.note("estop", d);
+                    let stop = e.action == crate::protocol::EstopAction::Stop as u32;
+                    self.apply_estop(EstopSignals {
+                        stop,
+                        reset: !stop,
+                        unknown: 0,
+                    });
                 }
                 Err(r) => self.note("rejected", &r.to_string()),
             }
+        }
+        Ok(())
+    }
+
+    /// Sends a hold command for the running episode; returns its send time.
+    fn send_hold(&mut self) -> Result<Option<u64>, DaemonError> {
+        let Some(ep) = self.episode.as_mut() else {
+            return Ok(None);
+        };
+        let episode_id = ep.id;
+        let frame_index = ep.last_frame_index;
+        let seq = self.commands.send_with(|c| {
+            c.episode_id = episode_id;
+            c.frame_index = frame_index;
+            c.mode = CommandMode::Hold as u32;
+        })?;
+        let t = now_ns();
+        ep.last_sent_seq = seq;
+        ep.step += 1;
+        ep.progress_at_send = None;
+        self.last_command = Instant::now();
+        self.summary.steps += 1;
+        Ok(Some(t))
+    }
+
+    /// Evaluates the safety monitor; a new hold is answered with a hold command at once.
+    fn safety_update(&mut self) -> Result<(), DaemonError> {
+        let now = now_ns();
+        match self.monitor.update(now) {
+            Some(Transition::Hold {
+                code,
+                detectable_ns,
+                ..
+            }) => {
+                if code == "heartbeat_lost" {
+                    // The driver is gone; a restarted one numbers its messages from 1 again.
+                    self.gate.reset_sequences();
+                }
+                let step = self.episode.as_ref().map_or(0, |e| e.step);
+                let sent = self.send_hold()?;
+                self.summary.holds += 1;
+                if let (Some(ep), Some(t)) = (self.episode.as_mut(), sent) {
+                    ep.holds += 1;
+                    ep.ledger.on_hold(step as u32, code, detectable_ns, t);
+                }
+                let detail = format!(
+                    "{code} (detectable {:.3} ms before the hold command)",
+                    sent.unwrap_or(now).saturating_sub(detectable_ns) as f64 * 1e-6
+                );
+                self.note("hold", &detail);
+                if let Some(r) = self.recorder.as_ref() {
+                    r.flush()?;
+                }
+                self.publish_status(0.0)?;
+            }
+            Some(Transition::Resume) => {
+                if let Some(ep) = self.episode.as_mut() {
+                    ep.ledger.on_resume();
+                }
+                self.note("resume", "fresh data");
+            }
+            None => {}
+        }
+        Ok(())
+    }
+
+    /// While holding, a hold command at least once per control period (a driver that joins late
+    /// or lost a sample still holds, and a lockstep driver keeps its clock).
+    fn hold_heartbeat(&mut self) -> Result<(), DaemonError> {
+        let startup = self
+            .monitor
+            .hold()
+            .is_some_and(|h| matches!(h.code, "no_frame_yet" | "no_state_yet"));
+        if self.monitor.is_holding()
+            && !startup
+            && self.episode.is_some()
+            && self.last_command.elapsed() >= self.cfg.period
+        {
+            self.send_hold()?;
         }
         Ok(())
     }
@@ -493,6 +664,14 @@ impl Daemon {
             })?;
         let path = Arc::new(path);
         self.estimator.reset();
+        self.monitor
+            .new_episode(now_ns())
+            .map_err(|e| DaemonError::Config(e.to_string()))?;
+        let schedule = self.cfg.faults.schedule_for(p.episode_id);
+        // A hold up to k + resume periods after a fault's window still belongs to it.
+        let w = &self.monitor.config().watchdog;
+        let grace = w.frame_stale_periods.max(w.heartbeat_timeout_periods) + w.resume_fresh_frames + 2;
+        let ledger = FaultLedger::new(&schedule, grace);
         let ins = self.cfg.anatomy.insertion_mm;
         if let (Some(rec), Some(dir)) = (self.recorder.as_mut(), &self.cfg.mcap_dir) {
             let file = dir.join(format!(
@@ -531,6 +710,13 @@ impl Daemon {
             latencies_ms: Samples::with_capacity(1024),
             started: Instant::now(),
             rejected_at_start: self.gate.rejected,
+            schedule,
+            ledger,
+            last_frame_index: 0,
+            last_exec_seq: 0,
+            grip_checked_seq: 0,
+            progress_at_send: None,
+            holds: 0,
         });
         Ok(())
     }
@@ -550,9 +736,13 @@ impl Daemon {
             self.summary.mcap.push(m.clone());
         }
         self.summary.episodes += 1;
+        let faults = ep.ledger.reports().to_vec();
+        self.summary.faults.extend(faults.iter().cloned());
         let line = serde_json::json!({
             "daemon_episode": ep.id,
             "steps": ep.step,
+            "holds": ep.holds,
+            "faults": faults,
             "latency_ms_p50": ep.latencies_ms.quantile(0.5),
             "latency_ms_p99": ep.latencies_ms.quantile(0.99),
             "wall_s": ep.started.elapsed().as_secs_f64(),
@@ -567,16 +757,30 @@ impl Daemon {
         while let Some(s) = self.states.receive()? {
             let st: RobotState = *s.payload();
             drop(s);
+            let now = now_ns();
             match self.gate.admit(Arrival::State(&st)) {
                 Ok(()) => {
+                    self.monitor
+                        .on_state(now, st.header.sequence, st.header.timestamp_ns);
+                    if let Some(ep) = self.episode.as_mut()
+                        && ep.id == st.episode_id
+                        && st.last_command_seq > ep.last_exec_seq
+                    {
+                        // Motion executed while a detected fault's hold is in force.
+                        ep.last_exec_seq = st.last_command_seq;
+                        ep.ledger.on_motion(st.executed_insert_mm);
+                    }
                     if let Some(r) = self.recorder.as_mut()
                         && self.episode.as_ref().is_some_and(|e| e.id == st.episode_id)
                     {
-                        r.log_state(&st, now_ns());
+                        r.log_state(&st, now);
                     }
                     self.robot = Some(st);
                 }
-                Err(r) => self.note("rejected", &r.to_string()),
+                Err(r) => {
+                    self.monitor.reject(r.code(), now);
+                    self.note("rejected", &r.to_string());
+                }
             }
         }
         Ok(())
@@ -595,6 +799,9 @@ impl Daemon {
         if let Err(r) = self.gate.admit(Arrival::Frame(frame)) {
             let msg = r.to_string();
             drop(sample);
+            if self.episode.is_some() {
+                self.monitor.reject(r.code(), recv_ns);
+            }
             self.note("rejected", &msg);
             return Ok(());
         }
@@ -624,6 +831,16 @@ impl Daemon {
         let capture_ns = frame.capture_ns;
         let transport = recv_ns.saturating_sub(frame.header.timestamp_ns);
         let log_image = frame_index.is_multiple_of(self.cfg.log_frames_every);
+        let frame_seq = frame.header.sequence;
+        self.monitor.on_frame(
+            recv_ns,
+            frame_seq,
+            capture_ns,
+            est.as_ref().map_or(0.0, |e| e.confidence),
+        );
+        if let Some(ep) = self.episode.as_mut() {
+            ep.last_frame_index = frame_index;
+        }
         let Some(est) = est else {
             drop(sample);
             self.note("no_estimate", &format!("frame {frame_index}"));
@@ -637,6 +854,33 @@ impl Daemon {
         let hint = ep.prev_progress.map(|p| (p, 12.0));
         let (progress, deviation) = ep.path.project(&est.tip_mm, hint);
         ep.prev_progress = Some(progress);
+        // Grip-slip check on the command executed since the last acted-on frame: the encoder's
+        // insertion against the perceived tip's progress.
+        let slip = match ep.progress_at_send {
+            Some(p0) if robot.last_command_seq == ep.last_sent_seq
+                && ep.grip_checked_seq < robot.last_command_seq =>
+            {
+                ep.grip_checked_seq = robot.last_command_seq;
+                let exec = robot.executed_insert_mm;
+                let along = (progress - p0) * exec.signum();
+                self.monitor
+                    .check_grip(exec.abs(), along, robot.axial_force_n, recv_ns)
+            }
+            _ => false,
+        };
+        if slip {
+            let detail = format!(
+                "encoder {:.2} mm, tip progress {:.2} mm",
+                robot.executed_insert_mm,
+                progress - ep.progress_at_send.unwrap_or(progress)
+            );
+            drop(sample);
+            self.note("grip_slip", &detail);
+            return self.safety_update();
+        }
+        let Some(ep) = self.episode.as_mut() else {
+            return Ok(());
+        };
         let tip = TipState {
             tip_mm: est.tip_mm,
             tip_dir: est.tip_dir,
@@ -666,28 +910,69 @@ impl Daemon {
         )
         .unwrap_or(1.0);
         let t_feat = t0.elapsed();
-        let proposed = match self.policy.act(&self.obs) {
+        let mut proposed = match self.policy.act(&self.obs) {
             Ok(a) => [f64::from(a[0]), f64::from(a[1])],
             Err(_) => [f64::NAN, f64::NAN],
         };
+        if ep
+            .schedule
+            .active_at(ep.step as u32)
+            .is_some_and(|f| f.kind == FaultKind::NanPolicy)
+        {
+            // Fault injection: the policy's output is NaN (as a diverged network's would be).
+            proposed = [f64::NAN, f64::NAN];
+        }
         let t_pol = t0.elapsed();
+        if !proposed.iter().all(|v| v.is_finite()) {
+            // No command is built from a non-finite action: hold, with its own reason.
+            drop(sample);
+            self.monitor.reject("nan_policy", now_ns());
+            self.note("rejected", "policy action not finite");
+            return self.safety_update();
+        }
+        self.safety_update()?;
+        if self.episode.is_none() {
+            return Ok(());
+        }
         // --- SEAM 2: the one place where the action is filtered before the gait. ---
-        let decision = if self.estop_latched {
-            Filtered::Hold("e-stop latched")
-        } else {
-            self.filter.filter(&FilterInput {
-                proposed,
+        let max_stroke = self.gait.config().max_insert_mm;
+        let (filtered, hold_reason, active, risk_level, filter_us) = match self.monitor.hold() {
+            Some(h) => ([0.0, 0.0], h.code, String::new(), 0.0, 0.0),
+            None => match self.monitor.filter(&FilterInput {
+                action: proposed,
                 inserted_mm: robot.insertion_mm,
-                max_translate_mm: self.policy.max_translate_mm,
-                max_rotate_deg: self.policy.max_rotate_deg,
-                min_inserted_mm: self.cfg.min_inserted_mm,
-                max_inserted_mm: self.cfg.max_inserted_mm,
-                xi,
-            })
+                // One action needs at most one handover (travel >= max_insert_mm).
+                stroke: StrokeLimits {
+                    advance_max_mm: max_stroke,
+                    retract_max_mm: max_stroke,
+                },
+                risk: RiskSignals {
+                    xi: Some(xi.clamp(0.0, 1.0)),
+                    ..RiskSignals::default()
+                },
+            }) {
+                Ok(out) => {
+                    let code = match out.decision {
+                        FilterDecision::Act { .. } => "",
+                        FilterDecision::Hold(c) => match c {
+                            crate::safety::filter::HoldCause::Infeasible => "filter_infeasible",
+                            crate::safety::filter::HoldCause::SolverFailed => "filter_solver_failed",
+                            crate::safety::filter::HoldCause::CheckFailed => "filter_check_failed",
+                        },
+                    };
+                    (out.action(), code, out.active.names(), out.risk_level, out.solve_us)
+                }
+                Err(e) => {
+                    self.events.push(e.to_string());
+                    ([0.0, 0.0], "filter_input", String::new(), 0.0, 0.0)
+                }
+            },
         };
-        let (filtered, hold_reason) = match decision {
-            Filtered::Act { action, .. } => (action, ""),
-            Filtered::Hold(r) => ([0.0, 0.0], r),
+        for e in std::mem::take(&mut self.events) {
+            self.note("rejected", &e);
+        }
+        let Some(ep) = self.episode.as_mut() else {
+            return Ok(());
         };
         let held = !hold_reason.is_empty();
         let plan = if held {
@@ -722,6 +1007,9 @@ impl Daemon {
         ep.last_sent_seq = seq;
         ep.last_action = filtered;
         ep.step += 1;
+        ep.progress_at_send = if held { None } else { Some(progress) };
+        ep.ledger.on_motion(plan.as_ref().map_or(0.0, |p| p.insert_mm));
+        self.last_command = Instant::now();
         let stage = StageNs {
             perception: t_perc.as_nanos() as u64,
             features: (t_feat - t_perc).as_nanos() as u64,
@@ -773,6 +1061,9 @@ impl Daemon {
                 ],
                 held,
                 hold_reason,
+                active_constraints: active,
+                risk_level,
+                filter_us,
                 xi,
                 confidence: est.confidence,
                 tip_mm: est.tip_mm.into(),
@@ -799,12 +1090,19 @@ impl Daemon {
     fn publish_status(&mut self, confidence: f64) -> Result<(), DaemonError> {
         self.last_status = Instant::now();
         let (id, step) = self.episode.as_ref().map_or((0, 0), |e| (e.id, e.step));
-        let state = if self.estop_latched {
+        let state = if self.monitor.estop_latched() {
             DaemonState::Estop
-        } else if self.episode.is_some() {
-            DaemonState::Running
-        } else {
+        } else if self.episode.is_none() {
             DaemonState::Idle
+        } else if self.monitor.is_holding() {
+            DaemonState::Hold
+        } else {
+            DaemonState::Running
+        };
+        let reason = match state {
+            DaemonState::Estop => "estop",
+            DaemonState::Hold => self.monitor.hold().map_or("", |h| h.code),
+            DaemonState::Idle | DaemonState::Running => "",
         };
         let src = u32::from(self.cfg.state_source == StateSource::GroundTruth);
         let lat = self.all_latency.last().unwrap_or(0.0);
@@ -817,7 +1115,7 @@ impl Daemon {
             s.latency_ms = lat;
             s.confidence = confidence;
             s.rejected = rejected;
-            write_reason(&mut s.reason, "");
+            write_reason(&mut s.reason, reason);
         })?;
         Ok(())
     }
@@ -837,7 +1135,8 @@ fn menger(h: &[Vector3<f64>; 3]) -> f64 {
 fn usage() -> String {
     "usage: vlpr-daemon --policy FILE --anatomy coronary|carotid|renal|PATH [--state perception|ground-truth] \
 [--namespace NS] [--mcap-dir DIR] [--mcap-prefix P] [--log-frames-every N] [--episodes N] \
-[--travel-mm T] [--poll-us U] [--camera render.toml]"
+[--travel-mm T] [--poll-us U] [--camera render.toml] [--period-ms P] [--safety safety.toml] \
+[--faults FILE.toml|random:SEED[:COUNT]]\n       vlpr-daemon estop [--reset] [--namespace NS]"
         .into()
 }
 
@@ -853,7 +1152,15 @@ pub fn load_anatomy(spec: &str) -> Result<Anatomy, DaemonError> {
 /// The daemon's command line (the `vlpr-daemon` binary). Prints one JSON line per episode and the
 /// run summary as the last line.
 pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
+    if args.first().map(String::as_str) == Some("estop") {
+        let line = crate::safety::estop::cli(&args[1..])?;
+        println!("{line}");
+        return Ok(());
+    }
     let mut policy = None;
+    let mut period_ms: f64 = 1000.0 / 15.0;
+    let mut safety = SafetyConfig::default();
+    let mut faults = FaultPlan::None;
     let mut anatomy = None;
     let mut state = StateSource::Perception;
     let mut namespace = String::from("default");
@@ -881,6 +1188,9 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
             "--episodes" => episodes = val()?.parse()?,
             "--travel-mm" => gait.travel_mm = val()?.parse()?,
             "--poll-us" => poll_us = val()?.parse()?,
+            "--period-ms" => period_ms = val()?.parse()?,
+            "--safety" => safety = SafetyConfig::from_file(std::path::Path::new(&val()?))?,
+            "--faults" => faults = FaultPlan::parse(&val()?)?,
             "--camera" => {
                 let p = val()?;
                 let text = std::fs::read_to_string(&p)?;
@@ -892,6 +1202,9 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
             }
             other => anyhow::bail!("unknown argument {other:?}\n{}", usage()),
         }
+    }
+    if !(period_ms.is_finite() && period_ms > 0.0 && period_ms <= 60_000.0) {
+        anyhow::bail!("--period-ms {period_ms}: expected (0, 60000]");
     }
     let policy = policy.ok_or_else(|| anyhow::anyhow!("--policy is required\n{}", usage()))?;
     let anatomy = anatomy.ok_or_else(|| anyhow::anyhow!("--anatomy is required\n{}", usage()))?;
@@ -913,6 +1226,9 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
         log_frames_every,
         episodes,
         poll: Duration::from_micros(poll_us),
+        period: Duration::from_secs_f64(period_ms / 1e3),
+        safety,
+        faults,
     };
     let mut daemon = Daemon::new(cfg)?;
     let summary = daemon.run()?;

@@ -104,6 +104,11 @@ impl Bus {
         })
     }
 
+    /// The iceoryx2 node (for services other than publish-subscribe: the e-stop events).
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
     /// The namespace.
     pub fn namespace(&self) -> &str {
         &self.namespace
@@ -236,6 +241,40 @@ impl<T: Payload> Pub<T> {
             sequence: self.sequence,
             timestamp_ns: now_ns(),
         };
+        #[allow(unsafe_code)]
+        // SAFETY: `zeroed_in_place` initialised the payload above.
+        let sample = unsafe { sample.assume_init() };
+        sample.send().map_err(|e| IpcError::Transfer {
+            op: "send",
+            service: self.service.clone(),
+            message: format!("{e:?}"),
+        })?;
+        Ok(self.sequence)
+    }
+
+    /// As [`Pub::send_with`], then lets `tamper` change the stamped payload (header included)
+    /// before it is sent: fault injection of wrong-version or wrong-size payloads, and of a frozen
+    /// camera that repeats its last header. Normal senders never call this.
+    pub fn send_tampered(
+        &mut self,
+        fill: impl FnOnce(&mut T),
+        tamper: impl FnOnce(&mut T),
+    ) -> Result<u64, IpcError> {
+        let mut sample = self.port.loan_uninit().map_err(|e| IpcError::Transfer {
+            op: "loan",
+            service: self.service.clone(),
+            message: format!("{e:?}"),
+        })?;
+        let payload = zeroed_in_place(sample.payload_mut());
+        fill(payload);
+        self.sequence += 1;
+        *payload.header_mut() = MsgHeader {
+            version: PROTOCOL_VERSION,
+            kind: T::KIND as u32,
+            sequence: self.sequence,
+            timestamp_ns: now_ns(),
+        };
+        tamper(payload);
         #[allow(unsafe_code)]
         // SAFETY: `zeroed_in_place` initialised the payload above.
         let sample = unsafe { sample.assume_init() };

@@ -22,6 +22,7 @@
 #![warn(missing_docs)]
 
 pub mod daemon;
+pub mod faults;
 pub mod gait;
 pub mod ipc;
 pub mod npy;

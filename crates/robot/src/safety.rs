@@ -5,11 +5,16 @@
 //!    a wrong protocol version or message kind, a size field out of range, a non-finite or
 //!    out-of-range value, a sequence number that goes backwards, and data of another episode, with
 //!    a typed [`Rejection`].
-//! 2. [`ActionFilter::filter`] is the ONE place where the policy's action is filtered before the
-//!    gait: a non-finite action becomes a hold; otherwise the action is clipped to the action box
-//!    and to the insertion bounds.
+//! 2. [`monitor::SafetyMonitor::filter`] ([`filter::SafetyFilter`], a clarabel QP) is the ONE place
+//!    where the policy's action is filtered before the gait; [`monitor::SafetyMonitor`] also holds
+//!    the watchdog ([`watchdog`]), the e-stop latch ([`estop`]) and the grip-slip check.
 //!
-//! The safety layer (QP filter, watchdog, e-stop; issue 14) extends these two types.
+//! What is guaranteed and under which assumptions: `docs/safety.md`.
+
+pub mod estop;
+pub mod filter;
+pub mod monitor;
+pub mod watchdog;
 
 use crate::protocol::{
     ActuatorCommand, CameraFrame, EstopEvent, FRAME_MAX_SIDE_PX, MsgHeader, MsgKind,
@@ -305,70 +310,6 @@ pub fn kind_name(k: MsgKind) -> &'static str {
     }
 }
 
-/// What the filter knows about the current step.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct FilterInput {
-    /// The policy's action a ∈ [-1, 1]² (translate, rotate), as proposed.
-    pub proposed: [f64; 2],
-    /// Inserted length, mm (robot encoder).
-    pub inserted_mm: f64,
-    /// Insertion at |a0| = 1, mm.
-    pub max_translate_mm: f64,
-    /// Rotation at |a1| = 1, degrees.
-    pub max_rotate_deg: f64,
-    /// Lower insertion bound, mm.
-    pub min_inserted_mm: f64,
-    /// Upper insertion bound, mm.
-    pub max_inserted_mm: f64,
-    /// Risk ξ of the current state, in [0, 1).
-    pub xi: f64,
-}
-
-/// The filter's decision.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Filtered {
-    /// Execute this action a ∈ [-1, 1]².
-    Act {
-        /// The action after filtering.
-        action: [f64; 2],
-        /// Whether the filter changed the proposal.
-        corrected: bool,
-    },
-    /// Command no motion, for this reason.
-    Hold(&'static str),
-}
-
-/// The action filter before the gait.
-#[derive(Debug, Clone, Default)]
-pub struct ActionFilter {}
-
-impl ActionFilter {
-    /// A filter with the default limits.
-    pub fn new() -> Self {
-        Self::default()
-    }
-
-    /// Filters one proposed action.
-    pub fn filter(&mut self, input: &FilterInput) -> Filtered {
-        let p = input.proposed;
-        if !p.iter().all(|v| v.is_finite()) {
-            return Filtered::Hold("policy action not finite");
-        }
-        let mut a = [p[0].clamp(-1.0, 1.0), p[1].clamp(-1.0, 1.0)];
-        // Insertion bounds: the wire stays within [min, max] inserted length.
-        if input.max_translate_mm > 0.0 {
-            let lo = (input.min_inserted_mm - input.inserted_mm) / input.max_translate_mm;
-            let hi = (input.max_inserted_mm - input.inserted_mm) / input.max_translate_mm;
-            a[0] = a[0].clamp(lo.min(0.0), hi.max(0.0));
-        }
-        let corrected = a != p;
-        Filtered::Act {
-            action: a,
-            corrected,
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -429,29 +370,5 @@ mod tests {
         let mut ok = s;
         ok.header.sequence = 7;
         assert!(g.admit(Arrival::State(&ok)).is_ok());
-    }
-
-    #[test]
-    fn the_filter_holds_on_nan_and_clips_to_bounds() {
-        let mut f = ActionFilter::new();
-        let mut inp = FilterInput {
-            proposed: [f64::NAN, 0.0],
-            inserted_mm: 5.0,
-            max_translate_mm: 3.0,
-            max_rotate_deg: 30.0,
-            min_inserted_mm: 4.0,
-            max_inserted_mm: 500.0,
-            xi: 0.0,
-        };
-        assert!(matches!(f.filter(&inp), Filtered::Hold(_)));
-        inp.proposed = [-1.0, 2.0];
-        match f.filter(&inp) {
-            Filtered::Act { action, corrected } => {
-                assert!(corrected);
-                assert!((action[0] + 1.0 / 3.0).abs() < 1e-12);
-                assert_eq!(action[1], 1.0);
-            }
-            Filtered::Hold(r) => panic!("held: {r}"),
-        }
     }
 }

@@ -13,11 +13,14 @@
 //! wall-clock timeout. The twin prints one JSON line per episode (the evaluation; the daemon never
 //! sees it) and a summary last.
 
+use crate::faults::{FaultKind, FaultPlan, FaultSchedule};
 use crate::gait::{self, GaitState};
 use crate::ipc::{Bus, IpcError, Pub, Sub};
 use crate::protocol::{
-    ActuatorCommand, CameraFrame, CommandMode, Procedure, RobotState, TipTruth, now_ns,
+    ActuatorCommand, CameraFrame, CommandMode, FRAME_MAX_SIDE_PX, PROTOCOL_VERSION, Procedure,
+    RobotState, TipTruth, now_ns,
 };
+use crate::safety::estop::EstopNotifier;
 use crate::safety::{Arrival, ArrivalGate};
 use crate::stats::Samples;
 use serde::{Deserialize, Serialize};
@@ -350,6 +353,25 @@ pub struct Twin {
     render_ms: Samples,
     step_ms: Samples,
     total_frames: u64,
+    faults: FaultPlan,
+    estop: EstopNotifier,
+    skip_episodes: usize,
+    last_frame: Option<(u64, u64, u64)>,
+}
+
+/// How the camera misbehaves for one frame (fault injection).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum FrameFault {
+    /// A normal frame.
+    None,
+    /// The camera repeats its last frame, header included (a frozen grabber).
+    Freeze,
+    /// The camera sends nothing.
+    Drop,
+    /// A payload of another protocol version.
+    WrongVersion,
+    /// A size field out of range.
+    WrongSize,
 }
 
 impl std::fmt::Debug for Twin {
@@ -383,6 +405,11 @@ impl Twin {
         let sim = cfg.sim_config()?;
         let renderer = Renderer::new(&anatomy, &cfg.render_config())?;
         let bus = Bus::new("vlpr-twin", &cfg.namespace)?;
+        let estop =
+            EstopNotifier::open(bus.node(), &cfg.namespace).map_err(|e| TwinError::Config {
+                path: "safety/estop_event".into(),
+                message: e.to_string(),
+            })?;
         Ok(Self {
             frames: bus.publisher()?,
             states: bus.publisher()?,
@@ -398,8 +425,25 @@ impl Twin {
             render_ms: Samples::with_capacity(1 << 14),
             step_ms: Samples::with_capacity(1 << 14),
             total_frames: 0,
+            faults: FaultPlan::None,
+            estop,
+            skip_episodes: 0,
+            last_frame: None,
             cfg,
         })
+    }
+
+    /// Injects the faults of `plan` in every episode (see [`crate::faults`]): the camera freezes
+    /// (first half of the window) then drops out, the driver process is killed, the state carries
+    /// NaN, frames arrive with a wrong version or size field, the robot's e-stop button is pressed
+    /// (and reset when the window ends), the holding gripper slips.
+    pub fn set_faults(&mut self, plan: FaultPlan) {
+        self.faults = plan;
+    }
+
+    /// Skips the first `n` episodes (ids and seeds as if they had run): a restart after a crash.
+    pub fn set_skip_episodes(&mut self, n: usize) {
+        self.skip_episodes = n;
     }
 
     /// The target indices the config asks for.
@@ -434,6 +478,9 @@ impl Twin {
                     .seed
                     .wrapping_add(k as u64)
                     .wrapping_add(7919 * t as u64);
+                if (episode_id as usize) <= self.skip_episodes {
+                    continue;
+                }
                 let out = self.episode(episode_id, t, seed)?;
                 on_episode(&out);
                 outcomes.push(out);
@@ -463,11 +510,11 @@ impl Twin {
         Ok(())
     }
 
-    fn publish_state(&mut self, id: u64, r: &Robot) -> Result<(), TwinError> {
+    fn publish_state(&mut self, id: u64, r: &Robot, nan: bool) -> Result<(), TwinError> {
         let travel = self.cfg.robot.travel_mm;
         self.states.send_with(|s| {
             s.episode_id = id;
-            s.insertion_mm = r.insertion_mm;
+            s.insertion_mm = if nan { f64::NAN } else { r.insertion_mm };
             s.rotation_deg = r.rotation_deg;
             s.carriage_mm = r.carriage_mm;
             s.carriage_travel_mm = travel;
@@ -488,7 +535,15 @@ impl Twin {
         id: u64,
         index: u64,
         capture_ns: u64,
+        fault: FrameFault,
     ) -> Result<(), TwinError> {
+        if fault == FrameFault::Drop {
+            return Ok(());
+        }
+        let frozen = match (fault, self.last_frame) {
+            (FrameFault::Freeze, Some(last)) => Some(last),
+            _ => None,
+        };
         let Some(w) = env.wire() else {
             return Ok(());
         };
@@ -522,16 +577,33 @@ impl Twin {
             self.bus
                 .wait(Duration::from_nanos((due - now).min(1_000_000)))?;
         }
-        self.frames.send_with(|f| {
-            f.episode_id = id;
-            f.frame_index = index;
-            f.capture_ns = capture_ns;
-            f.width_px = n as u32;
-            f.height_px = n as u32;
-            if let Some(dst) = f.pixels.get_mut(..px.len()) {
-                dst.copy_from_slice(px);
-            }
-        })?;
+        let seq = self.frames.send_tampered(
+            |f| {
+                f.episode_id = id;
+                f.frame_index = index;
+                f.capture_ns = capture_ns;
+                f.width_px = n as u32;
+                f.height_px = n as u32;
+                if let Some(dst) = f.pixels.get_mut(..px.len()) {
+                    dst.copy_from_slice(px);
+                }
+            },
+            |f| match fault {
+                FrameFault::WrongVersion => f.header.version = PROTOCOL_VERSION + 1,
+                FrameFault::WrongSize => f.width_px = FRAME_MAX_SIDE_PX as u32 + 1,
+                FrameFault::Freeze => {
+                    if let Some((seq, cap, idx)) = frozen {
+                        f.header.sequence = seq;
+                        f.capture_ns = cap;
+                        f.frame_index = idx;
+                    }
+                }
+                FrameFault::None | FrameFault::Drop => {}
+            },
+        )?;
+        if fault == FrameFault::None {
+            self.last_frame = Some((seq, capture_ns, index));
+        }
         self.total_frames += 1;
         Ok(())
     }
@@ -568,6 +640,14 @@ impl Twin {
         let mut frames = 0u64;
         let mut peak = info0.max_contact_force_n;
         let mut info = info0;
+        let schedule: FaultSchedule = self.faults.schedule_for(id);
+        let mut estop_sent = vec![(false, false); schedule.faults.len()];
+        self.last_frame = None;
+        let nan_at = |steps: u32| {
+            schedule
+                .active_at(steps)
+                .is_some_and(|f| f.kind == FaultKind::NanState)
+        };
         let lockstep = self.cfg.camera.rate_hz == 0.0;
         let period = if lockstep {
             Duration::ZERO
@@ -579,8 +659,33 @@ impl Twin {
         let mut last_command = Instant::now();
         let mut last_procedure = Instant::now() - Duration::from_secs(1);
         let timeout = Duration::from_secs_f64(self.cfg.command_timeout_s);
-        self.publish_state(id, &robot)?;
+        self.publish_state(id, &robot, nan_at(steps))?;
         let end = loop {
+            // Faults of the step about to be commanded (`steps` commands executed so far).
+            let active = schedule.active_at(steps).copied();
+            for (f, sent) in schedule.faults.iter().zip(estop_sent.iter_mut()) {
+                if f.kind != FaultKind::Estop {
+                    continue;
+                }
+                if !sent.0 && steps >= f.at_step {
+                    // The robot's e-stop button.
+                    let _ = self.estop.stop();
+                    sent.0 = true;
+                } else if sent.0 && !sent.1 && steps >= f.end_step() {
+                    let _ = self.estop.reset();
+                    sent.1 = true;
+                }
+            }
+            if let Some(f) = active
+                && f.kind == FaultKind::DriverCrash
+            {
+                // The driver dies: SIGKILL, no clean-up, no last words (as a crash in the field).
+                let pid = std::process::id().to_string();
+                let _ = std::process::Command::new("kill")
+                    .args(["-KILL", &pid])
+                    .status();
+                std::process::abort();
+            }
             if last_procedure.elapsed() >= Duration::from_millis(200) {
                 self.publish_procedure(id, target, true)?;
                 last_procedure = Instant::now();
@@ -615,7 +720,15 @@ impl Twin {
                             let load = friction * info.total_contact_force_n;
                             robot.axial_force_n = load;
                             let slip = load > self.cfg.robot.grip_force_limit_n && ins != 0.0;
-                            let true_ins = if slip {
+                            let injected_slip = schedule
+                                .active_at(steps.saturating_sub(1))
+                                .is_some_and(|f| f.kind == FaultKind::GripSlip)
+                                && ins != 0.0;
+                            let true_ins = if injected_slip {
+                                // The holding gripper slips completely: the carriage moves, the wire stays.
+                                slips += 1;
+                                0.0
+                            } else if slip {
                                 slips += 1;
                                 ins * (1.0 - self.cfg.robot.slip_fraction)
                             } else {
@@ -639,7 +752,7 @@ impl Twin {
                 if info.end == EndReason::Running && steps >= ep.max_steps {
                     info.end = EndReason::StepLimit;
                 }
-                self.publish_state(id, &robot)?;
+                self.publish_state(id, &robot, nan_at(steps))?;
                 if lockstep {
                     frame_due = true;
                 }
@@ -666,10 +779,27 @@ impl Twin {
                 if lockstep {
                     next_frame = Instant::now() + Duration::from_millis(100);
                 }
-                self.capture(&env, id, frames, now_ns())?;
+                let fault = match schedule.active_at(steps).copied() {
+                    Some(f) if f.kind == FaultKind::StaleCamera => {
+                        if (steps - f.at_step) * 2 < f.duration_steps.max(2) {
+                            FrameFault::Freeze
+                        } else {
+                            FrameFault::Drop
+                        }
+                    }
+                    Some(f) if f.kind == FaultKind::MalformedPayload => {
+                        if (steps - f.at_step) % 2 == 0 {
+                            FrameFault::WrongVersion
+                        } else {
+                            FrameFault::WrongSize
+                        }
+                    }
+                    _ => FrameFault::None,
+                };
+                self.capture(&env, id, frames, now_ns(), fault)?;
                 frames += 1;
                 if !lockstep {
-                    self.publish_state(id, &robot)?;
+                    self.publish_state(id, &robot, nan_at(steps))?;
                 }
             }
             self.bus.wait(Duration::from_micros(100))?;
@@ -702,7 +832,7 @@ impl Twin {
 
 fn usage() -> String {
     "usage: vlpr-twin [--config twin.toml] [--anatomy A] [--target all|NAME] [--trials N] [--seed S] \
-[--namespace NS] [--rate-hz R] [--latency-ms L]"
+[--namespace NS] [--rate-hz R] [--latency-ms L] [--faults FILE.toml|random:SEED[:COUNT]] [--skip N]"
         .into()
 }
 
@@ -711,6 +841,8 @@ fn usage() -> String {
 pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
     let mut cfg = TwinConfig::default();
     let mut overrides: Vec<(String, String)> = Vec::new();
+    let mut faults = FaultPlan::None;
+    let mut skip = 0usize;
     let mut it = args.into_iter();
     while let Some(a) = it.next() {
         let mut val = || {
@@ -721,6 +853,8 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
             "--config" => cfg = TwinConfig::from_file(val()?)?,
             "--anatomy" | "--target" | "--trials" | "--seed" | "--namespace" | "--rate-hz"
             | "--latency-ms" => overrides.push((a.clone(), val()?)),
+            "--faults" => faults = FaultPlan::parse(&val()?)?,
+            "--skip" => skip = val()?.parse()?,
             "-h" | "--help" => {
                 println!("{}", usage());
                 return Ok(());
@@ -742,6 +876,8 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
     }
     cfg.validate("<cli>")?;
     let mut twin = Twin::new(cfg)?;
+    twin.set_faults(faults);
+    twin.set_skip_episodes(skip);
     let summary = twin.run(|o| {
         if let Ok(s) = serde_json::to_string(o) {
             println!("{s}");

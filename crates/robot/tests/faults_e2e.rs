@@ -1,0 +1,191 @@
+//! Faults injected where they occur in the field, and survived: the twin and the daemon run as
+//! separate processes over iceoryx2, each fault kind in its own namespace, one short episode each
+//! (lockstep camera, ground-truth state so that the policy reaches the fault steps).
+//!
+//! For every kind: the daemon detects it with a reason of its kind, publishes a hold within one
+//! control period of the fault becoming detectable, commands no motion while the hold lasts, and
+//! its MCAP log opens and holds the steps before the fault.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+const PERIOD_MS: f64 = 50.0;
+const AT_STEP: u32 = 6;
+
+fn root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+fn wait_timeout(child: &mut Child, limit: Duration) -> Option<std::process::ExitStatus> {
+    let t0 = Instant::now();
+    while t0.elapsed() < limit {
+        if let Ok(Some(st)) = child.try_wait() {
+            return Some(st);
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    None
+}
+
+fn terminate(child: &mut Child) {
+    let _ = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status();
+    if wait_timeout(child, Duration::from_secs(20)).is_none() {
+        let _ = child.kill();
+        let _ = child.wait();
+    }
+}
+
+fn read_all(child: &mut Child) -> String {
+    let mut out = String::new();
+    if let Some(s) = child.stdout.as_mut() {
+        let _ = s.read_to_string(&mut out);
+    }
+    out
+}
+
+fn json_lines(text: &str) -> Vec<serde_json::Value> {
+    text.lines()
+        .filter(|l| l.starts_with('{'))
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect()
+}
+
+/// Reads every message of an MCAP file; returns (messages, steps logged on /control/step).
+fn read_mcap(path: &Path) -> (usize, Vec<u64>) {
+    let bytes = std::fs::read(path).unwrap();
+    let mut n = 0;
+    let mut steps = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap_or_else(|e| panic!("{}: unreadable message: {e}", path.display()));
+        n += 1;
+        if m.channel.topic == "/control/step"
+            && let Ok(v) = serde_json::from_slice::<serde_json::Value>(&m.data)
+            && let Some(s) = v.get("step").and_then(serde_json::Value::as_u64)
+        {
+            steps.push(s);
+        }
+    }
+    (n, steps)
+}
+
+fn run_fault(kind: &str, duration: u32) -> (serde_json::Value, PathBuf) {
+    let ns = format!("e2e-{}-{}", kind.replace('_', "-"), std::process::id());
+    let dir = std::env::temp_dir().join(format!("vlpr-{ns}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let faults = dir.join("faults.toml");
+    std::fs::write(
+        &faults,
+        format!("[[faults]]\nkind = \"{kind}\"\nat_step = {AT_STEP}\nduration_steps = {duration}\n"),
+    )
+    .unwrap();
+    let policy = root().join("policies/sac-oracle-mixed/policy.safetensors");
+    let mut daemon = Command::new(env!("CARGO_BIN_EXE_vlpr-daemon"))
+        .args(["--policy"])
+        .arg(&policy)
+        .args(["--anatomy", "coronary", "--state", "ground-truth", "--namespace", &ns])
+        .arg("--mcap-dir")
+        .arg(&dir)
+        .args(["--episodes", "1", "--period-ms", &PERIOD_MS.to_string(), "--faults"])
+        .arg(&faults)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let mut twin = Command::new(env!("CARGO_BIN_EXE_vlpr-twin"))
+        .args(["--anatomy", "coronary", "--target", "LAD_distal", "--trials", "1", "--seed", "3"])
+        .args(["--namespace", &ns, "--rate-hz", "0", "--faults"])
+        .arg(&faults)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let twin_status = wait_timeout(&mut twin, Duration::from_secs(120));
+    if twin_status.is_none() {
+        let _ = twin.kill();
+        let _ = twin.wait();
+    }
+    if kind == "driver_crash" {
+        // The driver died: the daemon holds on its own; the operator then stops the daemon.
+        let st = twin_status.unwrap();
+        assert!(!st.success(), "the twin should have been killed: {st:?}");
+        std::thread::sleep(Duration::from_millis(600));
+        terminate(&mut daemon);
+    } else if wait_timeout(&mut daemon, Duration::from_secs(30)).is_none() {
+        terminate(&mut daemon);
+    }
+    let text = read_all(&mut daemon);
+    let lines = json_lines(&text);
+    let ep = lines
+        .iter()
+        .find(|v| v.get("daemon_episode").is_some())
+        .unwrap_or_else(|| panic!("{kind}: no episode line from the daemon:\n{text}"))
+        .clone();
+    (ep, dir)
+}
+
+/// One fault run at a time: the timings are the daemon's, not the test harness's contention.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn check(kind: &str, duration: u32) {
+    let _guard = SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let (ep, dir) = run_fault(kind, duration);
+    let faults = ep["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 1, "{kind}: {ep}");
+    let f = &faults[0];
+    assert_eq!(f["kind"], kind);
+    assert_eq!(f["at_step"], AT_STEP);
+    assert_eq!(f["detected"], true, "{kind} not detected: {ep}");
+    let tts = f["time_to_safe_ms"].as_f64().unwrap();
+    assert!(tts <= PERIOD_MS, "{kind}: time to safe {tts} ms > {PERIOD_MS} ms");
+    let motion = f["motion_after_fault_mm"].as_f64().unwrap();
+    assert!(motion <= 0.05, "{kind}: {motion} mm of motion after the fault");
+    let mcap = ep["mcap"].as_str().unwrap_or_else(|| panic!("{kind}: no log: {ep}"));
+    let (n, steps) = read_mcap(Path::new(mcap));
+    assert!(n > 0);
+    // Nothing before the fault is lost: every step before it is in the log.
+    for s in 1..=u64::from(AT_STEP) {
+        assert!(steps.contains(&s), "{kind}: step {s} missing from the log ({steps:?})");
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn stale_camera_frozen_then_dropped() {
+    check("stale_camera", 4);
+}
+
+#[test]
+fn driver_crash() {
+    check("driver_crash", 1);
+}
+
+#[test]
+fn nan_state() {
+    check("nan_state", 2);
+}
+
+#[test]
+fn nan_policy() {
+    check("nan_policy", 2);
+}
+
+#[test]
+fn malformed_payload() {
+    check("malformed_payload", 2);
+}
+
+#[test]
+fn estop() {
+    check("estop", 3);
+}
+
+#[test]
+fn grip_slip() {
+    check("grip_slip", 2);
+}
