@@ -314,6 +314,16 @@ struct Episode {
     holds: u64,
 }
 
+/// A hold command sent without a new frame, on `/control/step`.
+#[derive(Debug, Serialize)]
+struct HoldRecord {
+    t_ns: u64,
+    step: u64,
+    frame_index: u64,
+    held: bool,
+    hold_reason: &'static str,
+}
+
 /// What is logged per control step on `/control/step`.
 #[derive(Debug, Serialize)]
 struct StepRecord {
@@ -657,8 +667,23 @@ impl Daemon {
         ep.last_sent_seq = seq;
         ep.step += 1;
         ep.progress_at_send = None;
+        let step = ep.step;
         self.last_command = Instant::now();
         self.summary.steps += 1;
+        // Every command is in the log, holds sent without a frame too.
+        let reason = self.monitor.hold().map_or("hold", |h| h.code);
+        if let Some(rec) = self.recorder.as_mut() {
+            rec.log_step(
+                &HoldRecord {
+                    t_ns: t,
+                    step,
+                    frame_index,
+                    held: true,
+                    hold_reason: reason,
+                },
+                t,
+            );
+        }
         Ok(Some(t))
     }
 

@@ -162,7 +162,11 @@ impl EstopListener {
     }
 
     /// Waits up to `timeout` for an activation (returns at once when one arrives) and collects them.
+    /// A timeout under 1 µs polls (the socket layer below reads a zero timeout as "forever").
     pub fn wait(&self, timeout: Duration) -> Result<EstopSignals, EstopError> {
+        if timeout < Duration::from_micros(1) {
+            return self.poll();
+        }
         let mut s = EstopSignals::default();
         self.listener
             .timed_wait(|a| s.add(a.id.as_value()), timeout)
@@ -420,6 +424,8 @@ mod tests {
         let listener = EstopListener::open(&node, &ns).unwrap();
         let notifier = EstopNotifier::open(&node, &ns).unwrap();
         assert_eq!(listener.poll().unwrap(), EstopSignals::default());
+        // A zero timeout returns at once (it does not block forever).
+        assert_eq!(listener.wait(Duration::ZERO).unwrap(), EstopSignals::default());
         assert_eq!(notifier.stop().unwrap(), 1);
         let s = listener.wait(Duration::from_secs(5)).unwrap();
         assert!(s.stop && !s.reset);
