@@ -41,7 +41,8 @@ pub enum FaultKind {
     MalformedPayload,
     /// An operator presses the e-stop.
     Estop,
-    /// The holding gripper slips: the carriage moves, the wire does not follow.
+    /// The holding gripper slips: the carriage moves, the wire does not follow (on the next
+    /// `duration_steps` advancing commands from `at_step` on).
     GripSlip,
 }
 
@@ -435,7 +436,12 @@ impl FaultLedger {
             if r.detected {
                 continue;
             }
-            let window_end = f.end_step().saturating_add(self.grace_steps);
+            // A worn gripper slips at the next advancing command after its step, whenever that is.
+            let window_end = if f.kind == FaultKind::GripSlip {
+                u32::MAX
+            } else {
+                f.end_step().saturating_add(self.grace_steps)
+            };
             if step >= f.at_step && step <= window_end && detecting_reasons(f.kind).contains(&reason) {
                 r.detected = true;
                 r.reason = Some(reason.to_string());

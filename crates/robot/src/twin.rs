@@ -642,6 +642,7 @@ impl Twin {
         let mut info = info0;
         let schedule: FaultSchedule = self.faults.schedule_for(id);
         let mut estop_sent = vec![(false, false); schedule.faults.len()];
+        let mut slips_left: Vec<u32> = schedule.faults.iter().map(|f| f.duration_steps).collect();
         self.last_frame = None;
         let nan_at = |steps: u32| {
             schedule
@@ -720,10 +721,23 @@ impl Twin {
                             let load = friction * info.total_contact_force_n;
                             robot.axial_force_n = load;
                             let slip = load > self.cfg.robot.grip_force_limit_n && ins != 0.0;
-                            let injected_slip = schedule
-                                .active_at(steps.saturating_sub(1))
-                                .is_some_and(|f| f.kind == FaultKind::GripSlip)
-                                && ins != 0.0;
+                            // A worn gripper: from its fault's step on, the next
+                            // `duration_steps` advancing commands slip (a grip slips under load,
+                            // not while the wire is only turned).
+                            let cmd_step = steps.saturating_sub(1);
+                            let mut injected_slip = false;
+                            if ins > 0.0 {
+                                for (f, left) in schedule.faults.iter().zip(slips_left.iter_mut()) {
+                                    if f.kind == FaultKind::GripSlip
+                                        && cmd_step >= f.at_step
+                                        && *left > 0
+                                    {
+                                        *left -= 1;
+                                        injected_slip = true;
+                                        break;
+                                    }
+                                }
+                            }
                             let true_ins = if injected_slip {
                                 // The holding gripper slips completely: the carriage moves, the wire stays.
                                 slips += 1;
