@@ -109,10 +109,22 @@ fn main() -> Result<()> {
     let mut daemon = Command::new(&daemon_bin)
         .arg("--policy")
         .arg(&a.policy)
-        .args(["--anatomy", &a.anatomy, "--state", &a.state, "--namespace", &ns])
+        .args([
+            "--anatomy",
+            &a.anatomy,
+            "--state",
+            &a.state,
+            "--namespace",
+            &ns,
+        ])
         .arg("--mcap-dir")
         .arg(&mcap_dir)
-        .args(["--log-frames-every", "1000", "--period-ms", &a.period_ms.to_string()])
+        .args([
+            "--log-frames-every",
+            "1000",
+            "--period-ms",
+            &a.period_ms.to_string(),
+        ])
         .args(["--faults", &plan])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -138,7 +150,12 @@ fn main() -> Result<()> {
     while done_twin < total {
         let mut twin = Command::new(&twin_bin)
             .args(["--anatomy", &a.anatomy, "--target", "all"])
-            .args(["--trials", &trials.to_string(), "--seed", &a.seed.to_string()])
+            .args([
+                "--trials",
+                &trials.to_string(),
+                "--seed",
+                &a.seed.to_string(),
+            ])
             .args(["--namespace", &ns, "--rate-hz", "0", "--faults", &plan])
             .args(["--skip", &done_twin.to_string()])
             .stdout(Stdio::piped())
@@ -174,7 +191,10 @@ fn main() -> Result<()> {
                     if f["detected"] == true {
                         detected += 1;
                     } else if undetected.len() < 20 {
-                        undetected.push(format!("ep {} {} at {}", v["daemon_episode"], f["kind"], f["at_step"]));
+                        undetected.push(format!(
+                            "ep {} {} at {}",
+                            v["daemon_episode"], f["kind"], f["at_step"]
+                        ));
                     }
                     max_tts = max_tts.max(f["time_to_safe_ms"].as_f64().unwrap_or(0.0));
                     max_motion = max_motion.max(f["motion_after_fault_mm"].as_f64().unwrap_or(0.0));
@@ -238,9 +258,15 @@ fn main() -> Result<()> {
         }
     }
     let daemon_rss_end = rss_kib(daemon.id());
-    let _ = Command::new("kill").args(["-TERM", &daemon.id().to_string()]).status();
+    let _ = Command::new("kill")
+        .args(["-TERM", &daemon.id().to_string()])
+        .status();
     let daemon_status = daemon.wait()?;
-    let first = daemon_rss.iter().find(|(e, _)| *e >= 20).or(daemon_rss.first()).map(|x| x.1);
+    let first = daemon_rss
+        .iter()
+        .find(|(e, _)| *e >= 20)
+        .or(daemon_rss.first())
+        .map(|x| x.1);
     let summary = serde_json::json!({
         "episodes": total,
         "daemon_episodes": daemon_eps,

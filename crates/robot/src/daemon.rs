@@ -7,6 +7,7 @@
 //! and the QP filter, the one place the action is filtered) → gait → actuator command. The stages are timed; the command is published before
 //! anything is logged, and the MCAP record of the step is written after it.
 
+use crate::faults::{FaultKind, FaultLedger, FaultPlan, FaultReport, FaultSchedule};
 use crate::gait::{Gait, GaitConfig, GaitState};
 use crate::ipc::{Bus, IpcError, Pub, Sub};
 use crate::policy::{Policy, PolicyError};
@@ -15,7 +16,6 @@ use crate::protocol::{
     RobotState, TipTruth, now_ns, write_reason,
 };
 use crate::recorder::{Recorder, RecorderError};
-use crate::faults::{FaultKind, FaultLedger, FaultPlan, FaultReport, FaultSchedule};
 use crate::safety::estop::{EstopListener, EstopSignals};
 use crate::safety::filter::{FilterDecision, FilterInput, RiskSignals, StrokeLimits};
 use crate::safety::monitor::{SafetyConfig, SafetyMonitor, Transition};
@@ -784,7 +784,8 @@ impl Daemon {
         let schedule = self.cfg.faults.schedule_for(p.episode_id);
         // A hold up to k + resume periods after a fault's window still belongs to it.
         let w = &self.monitor.config().watchdog;
-        let grace = w.frame_stale_periods.max(w.heartbeat_timeout_periods) + w.resume_fresh_frames + 2;
+        let grace =
+            w.frame_stale_periods.max(w.heartbeat_timeout_periods) + w.resume_fresh_frames + 2;
         let ledger = FaultLedger::new(&schedule, grace);
         let ins = self.cfg.anatomy.insertion_mm;
         if let (Some(rec), Some(dir)) = (self.recorder.as_mut(), &self.cfg.mcap_dir) {
@@ -981,8 +982,9 @@ impl Daemon {
         // Grip-slip check on the command executed since the last acted-on frame: the encoder's
         // insertion against the perceived tip's progress.
         let slip = match ep.progress_at_send {
-            Some(p0) if robot.last_command_seq == ep.last_sent_seq
-                && ep.grip_checked_seq < robot.last_command_seq =>
+            Some(p0)
+                if robot.last_command_seq == ep.last_sent_seq
+                    && ep.grip_checked_seq < robot.last_command_seq =>
             {
                 ep.grip_checked_seq = robot.last_command_seq;
                 let exec = robot.executed_insert_mm;
@@ -1080,11 +1082,19 @@ impl Daemon {
                         FilterDecision::Act { .. } => "",
                         FilterDecision::Hold(c) => match c {
                             crate::safety::filter::HoldCause::Infeasible => "filter_infeasible",
-                            crate::safety::filter::HoldCause::SolverFailed => "filter_solver_failed",
+                            crate::safety::filter::HoldCause::SolverFailed => {
+                                "filter_solver_failed"
+                            }
                             crate::safety::filter::HoldCause::CheckFailed => "filter_check_failed",
                         },
                     };
-                    (out.action(), code, out.active.names(), out.risk_level, out.solve_us)
+                    (
+                        out.action(),
+                        code,
+                        out.active.names(),
+                        out.risk_level,
+                        out.solve_us,
+                    )
                 }
                 Err(e) => {
                     self.events.push(e.to_string());
@@ -1132,7 +1142,8 @@ impl Daemon {
         ep.last_action = filtered;
         ep.step += 1;
         ep.progress_at_send = if held { None } else { Some(progress) };
-        ep.ledger.on_motion(plan.as_ref().map_or(0.0, |p| p.insert_mm));
+        ep.ledger
+            .on_motion(plan.as_ref().map_or(0.0, |p| p.insert_mm));
         self.last_command = Instant::now();
         let stage = StageNs {
             perception: t_perc.as_nanos() as u64,

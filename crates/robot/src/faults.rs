@@ -227,7 +227,13 @@ impl FaultSchedule {
     /// [`FaultKind::ALL`]) at random, disjoint steps in `[first_step, last_step)`, each lasting
     /// 1..=`max_duration` steps. Deterministic in `seed`. Fewer faults are placed when the range is
     /// too short.
-    pub fn random(seed: u64, count: usize, first_step: u32, last_step: u32, max_duration: u32) -> Self {
+    pub fn random(
+        seed: u64,
+        count: usize,
+        first_step: u32,
+        last_step: u32,
+        max_duration: u32,
+    ) -> Self {
         let mut rng = SplitMix64(seed);
         let mut faults: Vec<Fault> = Vec::with_capacity(count);
         let max_duration = max_duration.max(1);
@@ -320,7 +326,9 @@ impl FaultPlan {
                 .and_then(|v| v.parse::<u64>().ok())
                 .ok_or_else(|| bad("SEED is not an integer"))?;
             let count = match it.next() {
-                Some(v) => v.parse::<usize>().map_err(|_| bad("COUNT is not an integer"))?,
+                Some(v) => v
+                    .parse::<usize>()
+                    .map_err(|_| bad("COUNT is not an integer"))?,
                 None => 1,
             };
             if it.next().is_some() {
@@ -442,7 +450,10 @@ impl FaultLedger {
             } else {
                 f.end_step().saturating_add(self.grace_steps)
             };
-            if step >= f.at_step && step <= window_end && detecting_reasons(f.kind).contains(&reason) {
+            if step >= f.at_step
+                && step <= window_end
+                && detecting_reasons(f.kind).contains(&reason)
+            {
                 r.detected = true;
                 r.reason = Some(reason.to_string());
                 r.time_to_safe_ms = Some(safe_ns.saturating_sub(detectable_ns) as f64 / 1e6);
@@ -506,7 +517,10 @@ mod tests {
         assert!(s.faults.iter().all(|f| f.duration_steps == 2));
         assert_eq!(s.active_at(4).map(|f| f.kind), Some(FaultKind::StaleCamera));
         assert!(s.active_at(5).is_none());
-        assert_eq!(s.starting_at(13).map(|f| f.kind), Some(FaultKind::DriverCrash));
+        assert_eq!(
+            s.starting_at(13).map(|f| f.kind),
+            Some(FaultKind::DriverCrash)
+        );
     }
 
     #[test]
@@ -533,7 +547,10 @@ mod tests {
     #[test]
     fn unknown_key_kind_and_missing_field_are_refused() {
         for (text, needle) in [
-            ("[[faults]]\nkind = \"estop\"\nat_step = 1\ncolour = 3\n", "colour"),
+            (
+                "[[faults]]\nkind = \"estop\"\nat_step = 1\ncolour = 3\n",
+                "colour",
+            ),
             ("[[faults]]\nkind = \"meteor\"\nat_step = 1\n", "meteor"),
             ("[[faults]]\nkind = \"estop\"\n", "at_step"),
             ("[[faults]]\nkind = \"estop\"\nat_step = -1\n", "at_step"),
@@ -551,11 +568,18 @@ mod tests {
     #[test]
     fn zero_duration_late_and_overlapping_faults_are_refused() {
         assert!(matches!(
-            FaultSchedule::from_toml_str("[[faults]]\nkind = \"estop\"\nat_step = 1\nduration_steps = 0\n"),
-            Err(FaultError::ZeroDuration { index: 0, kind: "estop" })
+            FaultSchedule::from_toml_str(
+                "[[faults]]\nkind = \"estop\"\nat_step = 1\nduration_steps = 0\n"
+            ),
+            Err(FaultError::ZeroDuration {
+                index: 0,
+                kind: "estop"
+            })
         ));
         assert!(matches!(
-            FaultSchedule::from_toml_str("[[faults]]\nkind = \"estop\"\nat_step = 999999\nduration_steps = 5\n"),
+            FaultSchedule::from_toml_str(
+                "[[faults]]\nkind = \"estop\"\nat_step = 999999\nduration_steps = 5\n"
+            ),
             Err(FaultError::TooLate { index: 0, .. })
         ));
         let e = FaultSchedule::from_toml_str(
@@ -563,7 +587,18 @@ mod tests {
              [[faults]]\nkind = \"estop\"\nat_step = 12\n",
         )
         .unwrap_err();
-        assert!(matches!(e, FaultError::Overlap { first: 0, second: 1, from: 12, to: 13 }), "{e}");
+        assert!(
+            matches!(
+                e,
+                FaultError::Overlap {
+                    first: 0,
+                    second: 1,
+                    from: 12,
+                    to: 13
+                }
+            ),
+            "{e}"
+        );
     }
 
     #[test]
@@ -645,10 +680,22 @@ mod tests {
         assert!(FaultPlan::parse("random:1:2:3").is_err());
         let dir = std::env::temp_dir().join(format!("vlpr-faultplan-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let fixed = FaultPlan::Fixed(FaultSchedule::from_toml_str("[[faults]]\nkind = \"grip_slip\"\nat_step = 4\nduration_steps = 2\n").unwrap());
+        let fixed = FaultPlan::Fixed(
+            FaultSchedule::from_toml_str(
+                "[[faults]]\nkind = \"grip_slip\"\nat_step = 4\nduration_steps = 2\n",
+            )
+            .unwrap(),
+        );
         let arg = fixed.to_arg(&dir).unwrap().unwrap();
         assert_eq!(FaultPlan::parse(&arg).unwrap(), fixed);
-        assert_eq!(FaultPlan::parse("random:5").unwrap().to_arg(&dir).unwrap().as_deref(), Some("random:5:1"));
+        assert_eq!(
+            FaultPlan::parse("random:5")
+                .unwrap()
+                .to_arg(&dir)
+                .unwrap()
+                .as_deref(),
+            Some("random:5:1")
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -802,7 +802,7 @@ impl Twin {
                         }
                     }
                     Some(f) if f.kind == FaultKind::MalformedPayload => {
-                        if (steps - f.at_step) % 2 == 0 {
+                        if (steps - f.at_step).is_multiple_of(2) {
                             FrameFault::WrongVersion
                         } else {
                             FrameFault::WrongSize

@@ -80,17 +80,32 @@ fn run_fault(kind: &str, duration: u32) -> (serde_json::Value, PathBuf) {
     let faults = dir.join("faults.toml");
     std::fs::write(
         &faults,
-        format!("[[faults]]\nkind = \"{kind}\"\nat_step = {AT_STEP}\nduration_steps = {duration}\n"),
+        format!(
+            "[[faults]]\nkind = \"{kind}\"\nat_step = {AT_STEP}\nduration_steps = {duration}\n"
+        ),
     )
     .unwrap();
     let policy = root().join("policies/sac-oracle-mixed/policy.safetensors");
     let mut daemon = Command::new(env!("CARGO_BIN_EXE_vlpr-daemon"))
         .args(["--policy"])
         .arg(&policy)
-        .args(["--anatomy", "coronary", "--state", "ground-truth", "--namespace", &ns])
+        .args([
+            "--anatomy",
+            "coronary",
+            "--state",
+            "ground-truth",
+            "--namespace",
+            &ns,
+        ])
         .arg("--mcap-dir")
         .arg(&dir)
-        .args(["--episodes", "1", "--period-ms", &PERIOD_MS.to_string(), "--faults"])
+        .args([
+            "--episodes",
+            "1",
+            "--period-ms",
+            &PERIOD_MS.to_string(),
+            "--faults",
+        ])
         .arg(&faults)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
@@ -98,7 +113,16 @@ fn run_fault(kind: &str, duration: u32) -> (serde_json::Value, PathBuf) {
         .unwrap();
     std::thread::sleep(Duration::from_millis(300));
     let mut twin = Command::new(env!("CARGO_BIN_EXE_vlpr-twin"))
-        .args(["--anatomy", "coronary", "--target", "LAD_distal", "--trials", "1", "--seed", "3"])
+        .args([
+            "--anatomy",
+            "coronary",
+            "--target",
+            "LAD_distal",
+            "--trials",
+            "1",
+            "--seed",
+            "3",
+        ])
         .args(["--namespace", &ns, "--rate-hz", "0", "--faults"])
         .arg(&faults)
         .stdout(Stdio::piped())
@@ -133,7 +157,9 @@ fn run_fault(kind: &str, duration: u32) -> (serde_json::Value, PathBuf) {
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 fn check(kind: &str, duration: u32) {
-    let _guard = SERIAL.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let _guard = SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
     let (ep, dir) = run_fault(kind, duration);
     let faults = ep["faults"].as_array().unwrap();
     assert_eq!(faults.len(), 1, "{kind}: {ep}");
@@ -142,15 +168,26 @@ fn check(kind: &str, duration: u32) {
     assert_eq!(f["at_step"], AT_STEP);
     assert_eq!(f["detected"], true, "{kind} not detected: {ep}");
     let tts = f["time_to_safe_ms"].as_f64().unwrap();
-    assert!(tts <= PERIOD_MS, "{kind}: time to safe {tts} ms > {PERIOD_MS} ms");
+    assert!(
+        tts <= PERIOD_MS,
+        "{kind}: time to safe {tts} ms > {PERIOD_MS} ms"
+    );
     let motion = f["motion_after_fault_mm"].as_f64().unwrap();
-    assert!(motion <= 0.05, "{kind}: {motion} mm of motion after the fault");
-    let mcap = ep["mcap"].as_str().unwrap_or_else(|| panic!("{kind}: no log: {ep}"));
+    assert!(
+        motion <= 0.05,
+        "{kind}: {motion} mm of motion after the fault"
+    );
+    let mcap = ep["mcap"]
+        .as_str()
+        .unwrap_or_else(|| panic!("{kind}: no log: {ep}"));
     let (n, steps) = read_mcap(Path::new(mcap));
     assert!(n > 0);
     // Nothing before the fault is lost: every step before it is in the log.
     for s in 1..=u64::from(AT_STEP) {
-        assert!(steps.contains(&s), "{kind}: step {s} missing from the log ({steps:?})");
+        assert!(
+            steps.contains(&s),
+            "{kind}: step {s} missing from the log ({steps:?})"
+        );
     }
     let _ = std::fs::remove_dir_all(dir);
 }

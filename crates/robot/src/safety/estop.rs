@@ -57,7 +57,9 @@ pub enum EstopError {
         message: String,
     },
     /// The event was sent but no daemon listens on the service.
-    #[error("e-stop {what} on {service:?} reached no listener: is the daemon running in this namespace?")]
+    #[error(
+        "e-stop {what} on {service:?} reached no listener: is the daemon running in this namespace?"
+    )]
     NoListener {
         /// `stop` or `reset`.
         what: &'static str,
@@ -82,7 +84,13 @@ pub fn service_name(namespace: &str) -> String {
 fn open_service(
     node: &Node<ipc::Service>,
     namespace: &str,
-) -> Result<(iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, String), EstopError> {
+) -> Result<
+    (
+        iceoryx2::service::port_factory::event::PortFactory<ipc::Service>,
+        String,
+    ),
+    EstopError,
+> {
     let full = service_name(namespace);
     let err = |message: String| EstopError::Service {
         service: full.clone(),
@@ -385,7 +393,16 @@ mod tests {
         assert_eq!(l.since_ns(), Some(10));
         // Nothing but a reset releases it.
         assert_eq!(l.apply(EstopSignals::default(), 20), None);
-        assert_eq!(l.apply(EstopSignals { unknown: 3, ..EstopSignals::default() }, 25), None);
+        assert_eq!(
+            l.apply(
+                EstopSignals {
+                    unknown: 3,
+                    ..EstopSignals::default()
+                },
+                25
+            ),
+            None
+        );
         assert!(l.is_latched());
         assert_eq!(l.apply(stop(), 30), None);
         assert_eq!(l.since_ns(), Some(10));
@@ -425,7 +442,10 @@ mod tests {
         let notifier = EstopNotifier::open(&node, &ns).unwrap();
         assert_eq!(listener.poll().unwrap(), EstopSignals::default());
         // A zero timeout returns at once (it does not block forever).
-        assert_eq!(listener.wait(Duration::ZERO).unwrap(), EstopSignals::default());
+        assert_eq!(
+            listener.wait(Duration::ZERO).unwrap(),
+            EstopSignals::default()
+        );
         assert_eq!(notifier.stop().unwrap(), 1);
         let s = listener.wait(Duration::from_secs(5)).unwrap();
         assert!(s.stop && !s.reset);

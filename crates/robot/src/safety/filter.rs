@@ -138,11 +138,16 @@ impl ActiveSet {
     }
     /// The rows in the set, in matrix order.
     pub fn iter(self) -> impl Iterator<Item = Constraint> {
-        Constraint::ALL.into_iter().filter(move |c| self.contains(*c))
+        Constraint::ALL
+            .into_iter()
+            .filter(move |c| self.contains(*c))
     }
     /// The names of the rows in the set, comma-separated (empty string for none).
     pub fn names(self) -> String {
-        self.iter().map(Constraint::name).collect::<Vec<_>>().join(",")
+        self.iter()
+            .map(Constraint::name)
+            .collect::<Vec<_>>()
+            .join(",")
     }
 }
 
@@ -319,7 +324,13 @@ fn finite(field: &'static str, v: f64) -> Result<f64, FilterError> {
     }
 }
 
-fn in_range(field: &'static str, v: f64, lo: f64, hi: f64, expected: &'static str) -> Result<f64, FilterError> {
+fn in_range(
+    field: &'static str,
+    v: f64,
+    lo: f64,
+    hi: f64,
+    expected: &'static str,
+) -> Result<f64, FilterError> {
     finite(field, v)?;
     if v < lo || v > hi {
         return Err(FilterError::OutOfRange {
@@ -371,11 +382,35 @@ impl SafetyFilter {
         max_rotate_deg: f64,
         period_s: f64,
     ) -> Result<Self, FilterError> {
-        in_range("max_translate_mm", max_translate_mm, f64::MIN_POSITIVE, 1e6, "(0, 1e6]")?;
-        in_range("max_rotate_deg", max_rotate_deg, f64::MIN_POSITIVE, 1e6, "(0, 1e6]")?;
+        in_range(
+            "max_translate_mm",
+            max_translate_mm,
+            f64::MIN_POSITIVE,
+            1e6,
+            "(0, 1e6]",
+        )?;
+        in_range(
+            "max_rotate_deg",
+            max_rotate_deg,
+            f64::MIN_POSITIVE,
+            1e6,
+            "(0, 1e6]",
+        )?;
         in_range("period_s", period_s, f64::MIN_POSITIVE, 60.0, "(0, 60]")?;
-        in_range("insert_speed_max_mm_s", cfg.insert_speed_max_mm_s, 0.0, 1e6, "[0, 1e6]")?;
-        in_range("rotate_speed_max_deg_s", cfg.rotate_speed_max_deg_s, 0.0, 1e7, "[0, 1e7]")?;
+        in_range(
+            "insert_speed_max_mm_s",
+            cfg.insert_speed_max_mm_s,
+            0.0,
+            1e6,
+            "[0, 1e6]",
+        )?;
+        in_range(
+            "rotate_speed_max_deg_s",
+            cfg.rotate_speed_max_deg_s,
+            0.0,
+            1e7,
+            "[0, 1e7]",
+        )?;
         finite("max_inserted_mm", cfg.max_inserted_mm)?;
         finite("min_inserted_mm", cfg.min_inserted_mm)?;
         if cfg.min_inserted_mm > cfg.max_inserted_mm {
@@ -403,8 +438,20 @@ impl SafetyFilter {
                 expected: "> class_low",
             });
         }
-        in_range("advance_at_high_risk_mm", cfg.advance_at_high_risk_mm, 0.0, 1e6, "[0, 1e6]")?;
-        in_range("combined_at_high_risk", cfg.combined_at_high_risk, 0.0, 2.0, "[0, 2]")?;
+        in_range(
+            "advance_at_high_risk_mm",
+            cfg.advance_at_high_risk_mm,
+            0.0,
+            1e6,
+            "[0, 1e6]",
+        )?;
+        in_range(
+            "combined_at_high_risk",
+            cfg.combined_at_high_risk,
+            0.0,
+            2.0,
+            "[0, 2]",
+        )?;
         in_range("check_tol", cfg.check_tol, 0.0, 1e-2, "[0, 1e-2]")?;
 
         let p = CscMatrix::<f64>::identity(2);
@@ -537,8 +584,20 @@ impl SafetyFilter {
             finite("action[1]", input.action[1])?,
         ];
         finite("inserted_mm", input.inserted_mm)?;
-        in_range("stroke.advance_max_mm", input.stroke.advance_max_mm, 0.0, f64::MAX, ">= 0")?;
-        in_range("stroke.retract_max_mm", input.stroke.retract_max_mm, 0.0, f64::MAX, ">= 0")?;
+        in_range(
+            "stroke.advance_max_mm",
+            input.stroke.advance_max_mm,
+            0.0,
+            f64::MAX,
+            ">= 0",
+        )?;
+        in_range(
+            "stroke.retract_max_mm",
+            input.stroke.retract_max_mm,
+            0.0,
+            f64::MAX,
+            ">= 0",
+        )?;
         let r = self.risk_level(&input.risk)?;
         self.b = self.bounds(input, r);
         let tol = self.cfg.check_tol;
@@ -564,7 +623,8 @@ impl SafetyFilter {
         self.q_buf.extend_from_slice(&[-a_pol[0], -a_pol[1]]);
         self.b_buf.clear();
         self.b_buf.extend_from_slice(&self.b);
-        if self.solver.update_q(&self.q_buf).is_err() || self.solver.update_b(&self.b_buf).is_err() {
+        if self.solver.update_q(&self.q_buf).is_err() || self.solver.update_b(&self.b_buf).is_err()
+        {
             return Ok(self.hold(HoldCause::SolverFailed, policy_violates, r, 0, started));
         }
         self.solver.solve();
@@ -573,18 +633,42 @@ impl SafetyFilter {
         match sol.status {
             SolverStatus::Solved | SolverStatus::AlmostSolved => {}
             SolverStatus::PrimalInfeasible | SolverStatus::AlmostPrimalInfeasible => {
-                return Ok(self.hold(HoldCause::Infeasible, policy_violates, r, iterations, started));
+                return Ok(self.hold(
+                    HoldCause::Infeasible,
+                    policy_violates,
+                    r,
+                    iterations,
+                    started,
+                ));
             }
             _ => {
-                return Ok(self.hold(HoldCause::SolverFailed, policy_violates, r, iterations, started));
+                return Ok(self.hold(
+                    HoldCause::SolverFailed,
+                    policy_violates,
+                    r,
+                    iterations,
+                    started,
+                ));
             }
         }
         let (Some(&x0), Some(&x1)) = (sol.x.first(), sol.x.get(1)) else {
-            return Ok(self.hold(HoldCause::SolverFailed, policy_violates, r, iterations, started));
+            return Ok(self.hold(
+                HoldCause::SolverFailed,
+                policy_violates,
+                r,
+                iterations,
+                started,
+            ));
         };
         let x = [x0, x1];
         if !x0.is_finite() || !x1.is_finite() || !Self::violated(&self.b, x, tol).is_empty() {
-            return Ok(self.hold(HoldCause::CheckFailed, policy_violates, r, iterations, started));
+            return Ok(self.hold(
+                HoldCause::CheckFailed,
+                policy_violates,
+                r,
+                iterations,
+                started,
+            ));
         }
         // Active rows: tight at the answer (slack within the check tolerance, scaled by |b|).
         let mut active = ActiveSet::default();
@@ -626,7 +710,10 @@ impl SafetyFilter {
 
     /// Converts a normalised action to (Δinsert mm, Δrotate deg).
     pub fn to_physical(&self, action: [f64; 2]) -> [f64; 2] {
-        [action[0] * self.max_translate_mm, action[1] * self.max_rotate_deg]
+        [
+            action[0] * self.max_translate_mm,
+            action[1] * self.max_rotate_deg,
+        ]
     }
 }
 
@@ -790,7 +877,10 @@ mod tests {
             })
             .unwrap();
         let a = both.action();
-        assert!((a[0] + 0.5).abs() < 1e-6 && (a[1] - 0.5).abs() < 1e-6, "{a:?}");
+        assert!(
+            (a[0] + 0.5).abs() < 1e-6 && (a[1] - 0.5).abs() < 1e-6,
+            "{a:?}"
+        );
         assert!(both.active.contains(Constraint::CombinedNP));
     }
 
@@ -822,7 +912,13 @@ mod tests {
     fn non_finite_input_is_a_typed_error() {
         let mut f = SafetyFilter::new(FilterConfig::default(), 3.0, 30.0, 0.1).unwrap();
         let e = f.filter(&free_input([f64::NAN, 0.0])).unwrap_err();
-        assert!(matches!(e, FilterError::NonFinite { field: "action[0]", .. }));
+        assert!(matches!(
+            e,
+            FilterError::NonFinite {
+                field: "action[0]",
+                ..
+            }
+        ));
         let e = f
             .filter(&FilterInput {
                 risk: RiskSignals {
@@ -832,7 +928,13 @@ mod tests {
                 ..free_input([0.0, 0.0])
             })
             .unwrap_err();
-        assert!(matches!(e, FilterError::NonFinite { field: "risk.xi", .. }));
+        assert!(matches!(
+            e,
+            FilterError::NonFinite {
+                field: "risk.xi",
+                ..
+            }
+        ));
         let e = f
             .filter(&FilterInput {
                 risk: RiskSignals {
@@ -842,7 +944,13 @@ mod tests {
                 ..free_input([0.0, 0.0])
             })
             .unwrap_err();
-        assert!(matches!(e, FilterError::OutOfRange { field: "risk.p_retraction", .. }));
+        assert!(matches!(
+            e,
+            FilterError::OutOfRange {
+                field: "risk.p_retraction",
+                ..
+            }
+        ));
     }
 
     #[test]
@@ -853,7 +961,10 @@ mod tests {
         };
         assert!(matches!(
             SafetyFilter::new(cfg, 3.0, 30.0, 0.1),
-            Err(FilterError::OutOfRange { field: "xi_high", .. })
+            Err(FilterError::OutOfRange {
+                field: "xi_high",
+                ..
+            })
         ));
         assert!(SafetyFilter::new(FilterConfig::default(), 0.0, 30.0, 0.1).is_err());
         assert!(SafetyFilter::new(FilterConfig::default(), 3.0, 30.0, f64::NAN).is_err());
@@ -889,7 +1000,9 @@ mod tests {
     impl FilterDecision {
         fn clone_kind(&self) -> u8 {
             match self {
-                FilterDecision::Act { modified: false, .. } => 0,
+                FilterDecision::Act {
+                    modified: false, ..
+                } => 0,
                 FilterDecision::Act { modified: true, .. } => 1,
                 FilterDecision::Hold(_) => 2,
             }

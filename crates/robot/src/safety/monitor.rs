@@ -8,7 +8,9 @@
 
 use super::estop::{EstopLatch, EstopSignals, LatchChange};
 use super::filter::{FilterConfig, FilterError, FilterInput, FilterOutput, SafetyFilter};
-use super::watchdog::{FrameFreshness, HoldReason, Verdict, Watchdog, WatchdogConfig, WatchdogError};
+use super::watchdog::{
+    FrameFreshness, HoldReason, Verdict, Watchdog, WatchdogConfig, WatchdogError,
+};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
@@ -149,7 +151,10 @@ impl SafetyMonitor {
         for (field, v) in [
             ("grip_slip.min_insert_mm", cfg.grip_slip.min_insert_mm),
             ("grip_slip.min_follow_ratio", cfg.grip_slip.min_follow_ratio),
-            ("grip_slip.max_axial_force_n", cfg.grip_slip.max_axial_force_n),
+            (
+                "grip_slip.max_axial_force_n",
+                cfg.grip_slip.max_axial_force_n,
+            ),
         ] {
             if !v.is_finite() || v < 0.0 {
                 return Err(SafetyError::Filter(FilterError::OutOfRange {
@@ -201,7 +206,13 @@ impl SafetyMonitor {
     }
 
     /// A camera frame that passed the arrival check.
-    pub fn on_frame(&mut self, now_ns: u64, seq: u64, capture_ns: u64, confidence: f64) -> FrameFreshness {
+    pub fn on_frame(
+        &mut self,
+        now_ns: u64,
+        seq: u64,
+        capture_ns: u64,
+        confidence: f64,
+    ) -> FrameFreshness {
         self.watchdog.on_frame(now_ns, seq, capture_ns, confidence)
     }
 
@@ -257,7 +268,10 @@ impl SafetyMonitor {
     pub fn update(&mut self, now_ns: u64) -> Option<Transition> {
         let verdict = self.watchdog.tick(now_ns);
         let wanted = if self.latch.is_latched() {
-            let at = self.pending_estop_ns.or(self.latch.since_ns()).unwrap_or(now_ns);
+            let at = self
+                .pending_estop_ns
+                .or(self.latch.since_ns())
+                .unwrap_or(now_ns);
             Some(Hold {
                 code: "estop",
                 detectable_ns: at,
@@ -281,7 +295,10 @@ impl SafetyMonitor {
         self.pending_slip = None;
         match (self.hold, wanted) {
             (None, Some(h)) => {
-                let h = Hold { since_ns: now_ns, ..h };
+                let h = Hold {
+                    since_ns: now_ns,
+                    ..h
+                };
                 self.hold = Some(h);
                 Some(Transition::Hold {
                     code: h.code,
@@ -291,7 +308,10 @@ impl SafetyMonitor {
             }
             (Some(old), Some(h)) if h.code == "estop" && old.code != "estop" => {
                 // An e-stop during a watchdog hold: a new hold of its own (it is latched).
-                let h = Hold { since_ns: now_ns, ..h };
+                let h = Hold {
+                    since_ns: now_ns,
+                    ..h
+                };
                 self.hold = Some(h);
                 Some(Transition::Hold {
                     code: h.code,
@@ -361,23 +381,48 @@ mod tests {
         let (t, tr) = feed(&mut m, 0, 0, 3);
         assert_eq!(tr, vec![Transition::Resume]);
         let t = t + 10;
-        m.on_estop(EstopSignals { stop: true, ..EstopSignals::default() }, t);
+        m.on_estop(
+            EstopSignals {
+                stop: true,
+                ..EstopSignals::default()
+            },
+            t,
+        );
         assert_eq!(
             m.update(t + 5),
-            Some(Transition::Hold { code: "estop", detectable_ns: t, since_ns: t + 5 })
+            Some(Transition::Hold {
+                code: "estop",
+                detectable_ns: t,
+                since_ns: t + 5
+            })
         );
         // Fresh data does not release an e-stop.
         let (t, tr) = feed(&mut m, t + 5, 3, 5);
         assert!(tr.is_empty() && m.is_holding());
-        m.on_estop(EstopSignals { reset: true, ..EstopSignals::default() }, t + 1);
+        m.on_estop(
+            EstopSignals {
+                reset: true,
+                ..EstopSignals::default()
+            },
+            t + 1,
+        );
         assert_eq!(m.update(t + 2), Some(Transition::Resume));
     }
 
     #[test]
     fn the_estop_latch_survives_a_new_episode() {
         let mut m = monitor();
-        m.on_estop(EstopSignals { stop: true, ..EstopSignals::default() }, 1);
-        assert!(matches!(m.update(2), Some(Transition::Hold { code: "estop", .. }) | None));
+        m.on_estop(
+            EstopSignals {
+                stop: true,
+                ..EstopSignals::default()
+            },
+            1,
+        );
+        assert!(matches!(
+            m.update(2),
+            Some(Transition::Hold { code: "estop", .. }) | None
+        ));
         m.new_episode(3).unwrap();
         let (_, tr) = feed(&mut m, 3, 0, 4);
         assert!(m.is_holding() && m.estop_latched(), "{tr:?}");
@@ -390,7 +435,11 @@ mod tests {
         m.reject("not_finite", t + 7);
         assert_eq!(
             m.update(t + 9),
-            Some(Transition::Hold { code: "not_finite", detectable_ns: t + 7, since_ns: t + 9 })
+            Some(Transition::Hold {
+                code: "not_finite",
+                detectable_ns: t + 7,
+                since_ns: t + 9
+            })
         );
     }
 
@@ -401,10 +450,19 @@ mod tests {
         assert!(!m.check_grip(3.0, 2.9, 0.0, t));
         assert!(!m.check_grip(0.5, 0.0, 0.0, t), "too small a step to judge");
         assert!(m.check_grip(3.0, 0.1, 0.0, t + 1));
-        assert!(matches!(m.update(t + 2), Some(Transition::Hold { code: "grip_slip", .. })));
+        assert!(matches!(
+            m.update(t + 2),
+            Some(Transition::Hold {
+                code: "grip_slip",
+                ..
+            })
+        ));
         let mut f = SafetyMonitor::new(
             SafetyConfig {
-                grip_slip: GripSlipConfig { max_axial_force_n: 2.0, ..GripSlipConfig::default() },
+                grip_slip: GripSlipConfig {
+                    max_axial_force_n: 2.0,
+                    ..GripSlipConfig::default()
+                },
                 ..SafetyConfig::default()
             },
             P,
@@ -435,7 +493,11 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("vlpr-safety-cfg-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let good = dir.join("good.toml");
-        std::fs::write(&good, "[watchdog]\nframe_stale_periods = 3\nresume = \"manual\"\n").unwrap();
+        std::fs::write(
+            &good,
+            "[watchdog]\nframe_stale_periods = 3\nresume = \"manual\"\n",
+        )
+        .unwrap();
         let c = SafetyConfig::from_file(&good).unwrap();
         assert_eq!(c.watchdog.frame_stale_periods, 3);
         let bad = dir.join("bad.toml");

@@ -252,20 +252,29 @@ impl Watchdog {
     }
 
     fn frame_window_ns(&self) -> u64 {
-        self.period_ns.saturating_mul(u64::from(self.cfg.frame_stale_periods))
+        self.period_ns
+            .saturating_mul(u64::from(self.cfg.frame_stale_periods))
     }
 
     fn state_window_ns(&self) -> u64 {
-        self.period_ns.saturating_mul(u64::from(self.cfg.state_stale_periods))
+        self.period_ns
+            .saturating_mul(u64::from(self.cfg.state_stale_periods))
     }
 
     fn heartbeat_window_ns(&self) -> u64 {
-        self.period_ns.saturating_mul(u64::from(self.cfg.heartbeat_timeout_periods))
+        self.period_ns
+            .saturating_mul(u64::from(self.cfg.heartbeat_timeout_periods))
     }
 
     /// A camera frame arrived at `now_ns` with sequence `seq`, capture time `t_ns` and perception
     /// confidence `confidence` (already validated as finite, in [0, 1]).
-    pub fn on_frame(&mut self, now_ns: u64, seq: u64, t_ns: u64, confidence: f64) -> FrameFreshness {
+    pub fn on_frame(
+        &mut self,
+        now_ns: u64,
+        seq: u64,
+        t_ns: u64,
+        confidence: f64,
+    ) -> FrameFreshness {
         if self.last_frame_seq.is_some_and(|last| seq <= last) {
             return FrameFreshness::Repeated;
         }
@@ -433,7 +442,11 @@ impl Watchdog {
             d = d.min(t.saturating_add(self.state_window_ns()).saturating_add(1));
         }
         let hb_from = self.last_driver_msg_ns.unwrap_or(self.started_ns);
-        d.min(hb_from.saturating_add(self.heartbeat_window_ns()).saturating_add(1))
+        d.min(
+            hb_from
+                .saturating_add(self.heartbeat_window_ns())
+                .saturating_add(1),
+        )
     }
 }
 
@@ -496,7 +509,8 @@ mod tests {
         fn frame(&mut self, confidence: f64) -> FrameFreshness {
             self.frame_seq += 1;
             let now = self.clock.now_ns();
-            self.wd.on_frame(now, self.frame_seq, now - 5_000_000, confidence)
+            self.wd
+                .on_frame(now, self.frame_seq, now - 5_000_000, confidence)
         }
         fn state(&mut self) {
             self.state_seq += 1;
@@ -547,16 +561,31 @@ mod tests {
         let last_capture = r.clock.now_ns() - 5_000_000;
         // State keeps coming; frames stop. Tick exactly at the deadline the watchdog names.
         let deadline = r.wd.next_deadline_ns();
-        assert_eq!(deadline, last_capture + u64::from(cfg.frame_stale_periods) * P + 1);
+        assert_eq!(
+            deadline,
+            last_capture + u64::from(cfg.frame_stale_periods) * P + 1
+        );
         r.clock.advance(deadline - 1 - r.clock.now_ns());
         r.state();
         assert_eq!(r.tick(), Verdict::Run, "not stale at exactly k periods");
         r.clock.advance(1);
         let v = r.tick();
-        assert!(matches!(reason(v), HoldReason::StaleFrame { age_ns } if age_ns == u64::from(cfg.frame_stale_periods) * P + 1));
+        assert!(
+            matches!(reason(v), HoldReason::StaleFrame { age_ns } if age_ns == u64::from(cfg.frame_stale_periods) * P + 1)
+        );
         // The condition became true at last capture + k periods: detected 1 ns later.
-        let Verdict::Hold { since_ns, detectable_ns, .. } = v else { panic!("expected hold") };
-        assert_eq!(detectable_ns, last_capture + u64::from(cfg.frame_stale_periods) * P);
+        let Verdict::Hold {
+            since_ns,
+            detectable_ns,
+            ..
+        } = v
+        else {
+            panic!("expected hold")
+        };
+        assert_eq!(
+            detectable_ns,
+            last_capture + u64::from(cfg.frame_stale_periods) * P
+        );
         assert_eq!(since_ns - detectable_ns, 1);
     }
 
@@ -570,10 +599,16 @@ mod tests {
             r.state();
             let now = r.clock.now_ns();
             // The same frame again (same seq, same capture time), as a frozen grabber sends it.
-            assert_eq!(r.wd.on_frame(now, seq, now - 5_000_000 - (i + 1) * P, 0.9), FrameFreshness::Repeated);
+            assert_eq!(
+                r.wd.on_frame(now, seq, now - 5_000_000 - (i + 1) * P, 0.9),
+                FrameFreshness::Repeated
+            );
             let v = r.tick();
             if i >= 1 {
-                assert!(matches!(reason(v), HoldReason::StaleFrame { .. }), "period {i}: {v:?}");
+                assert!(
+                    matches!(reason(v), HoldReason::StaleFrame { .. }),
+                    "period {i}: {v:?}"
+                );
             }
         }
     }
@@ -584,9 +619,15 @@ mod tests {
         r.run_until_running();
         r.clock.advance(P);
         let now = r.clock.now_ns();
-        assert_eq!(r.wd.on_frame(now, r.frame_seq + 1, now - 3 * P, 0.9), FrameFreshness::TooOld);
+        assert_eq!(
+            r.wd.on_frame(now, r.frame_seq + 1, now - 3 * P, 0.9),
+            FrameFreshness::TooOld
+        );
         // A capture time more than one period in the future is refused too.
-        assert_eq!(r.wd.on_frame(now, r.frame_seq + 2, now + 2 * P, 0.9), FrameFreshness::TooOld);
+        assert_eq!(
+            r.wd.on_frame(now, r.frame_seq + 2, now + 2 * P, 0.9),
+            FrameFreshness::TooOld
+        );
     }
 
     #[test]
@@ -723,7 +764,10 @@ mod tests {
         };
         assert!(matches!(
             Watchdog::new(cfg, P, 0),
-            Err(WatchdogError::OutOfRange { field: "frame_stale_periods", .. })
+            Err(WatchdogError::OutOfRange {
+                field: "frame_stale_periods",
+                ..
+            })
         ));
         assert!(Watchdog::new(WatchdogConfig::default(), 0, 0).is_err());
     }
