@@ -64,9 +64,9 @@ pub struct PerceptionConfig {
     /// Spacing of the centreline polyline, px. Default 3.
     pub centreline_step_px: f64,
     /// Signal-to-noise ratio of the wire's response at which the contrast term reaches 1.
-    /// Default 8.
+    /// Default 10.
     pub full_confidence_snr: f64,
-    /// Signal-to-noise ratio under which the contrast term is 0. Default 3.
+    /// Signal-to-noise ratio under which the contrast term is 0. Default 5.
     pub zero_confidence_snr: f64,
     /// Smallest turn of the distal `2 * tip_fit_px` of wire that is reported as a bend, degrees.
     /// Default 12.
@@ -86,8 +86,8 @@ impl Default for PerceptionConfig {
             min_track_confidence: 0.5,
             tip_fit_px: 8.0,
             centreline_step_px: 3.0,
-            full_confidence_snr: 8.0,
-            zero_confidence_snr: 3.0,
+            full_confidence_snr: 10.0,
+            zero_confidence_snr: 5.0,
             min_bend_turn_deg: 12.0,
         }
     }
@@ -233,6 +233,12 @@ pub struct Detection {
     pub contrast: f64,
     /// Signal-to-noise ratio of that response over the background's response.
     pub snr: f64,
+    /// Mean line response over the wire's pixels, 0..255 (what tracking compares the next frame's
+    /// candidates with).
+    pub strength: f64,
+    /// Whether the wire looks folded or looped (two strands at the same distance along it from the
+    /// proximal end): the tip may be the fold, so the confidence was lowered.
+    pub folded: bool,
 }
 
 /// Where the wire may be: a mask of the projected lumen (dilated) and the pixel where the wire
@@ -259,6 +265,8 @@ struct Comp {
 #[derive(Debug, Clone, Copy)]
 struct Track {
     tip_px: [f64; 2],
+    /// Mean response over the wire's pixels, 0..255.
+    strength: f64,
 }
 
 #[derive(Debug, Default, Clone)]
@@ -271,8 +279,9 @@ struct Scratch {
     dist: Vec<u32>,
     buckets: Vec<Vec<u32>>,
     mask_set: Vec<u32>,
-    bands: Vec<[f64; 3]>,
+    bands: Vec<[f64; 4]>,
     merged: Vec<u32>,
+    band_box: Vec<[f64; 4]>,
     bg: Vec<f32>,
 }
 
@@ -280,12 +289,13 @@ struct Scratch {
 /// buffers are kept, so a frame allocates nothing once the sizes have been seen.
 ///
 /// ```
-/// use vlpr_perception::{GrayFrame, Pipeline, PerceptionConfig};
-/// // A bright field with a dark diagonal wire ending at (40.5, 40.5).
+/// use vlpr_perception::{GrayFrame, Pipeline, PerceptionConfig, VesselPrior};
+/// // A bright field with a dark diagonal wire entering at (8, 8) and ending at (41, 40.5).
 /// let (w, h) = (64, 64);
 /// let mut px = vec![200u8; w * h];
 /// for i in 8..=40 { for k in 0..2 { px[i * w + i + k] = 60; } }
 /// let mut p = Pipeline::new(PerceptionConfig::default())?;
+/// p.set_prior(VesselPrior { width: w, height: h, mask: vec![1; w * h], entry_px: Some([8.5, 8.5]) })?;
 /// let det = p.process(&GrayFrame::new(w, h, &px)?)?;
 /// let tip = det.tip.expect("a wire");
 /// assert!((tip.tip_px[0] - 41.0).abs() < 1.5 && (tip.tip_px[1] - 40.5).abs() < 1.5);
@@ -302,6 +312,12 @@ pub struct Pipeline {
 }
 
 const ORTHO: u32 = 5;
+/// A geodesic band with more than this multiple of the median band's pixels holds two strands.
+const MULTI_STRAND_BAND: f64 = 1.8;
+/// Excess pixels (in median bands) over all bands that mark a folded wire.
+const MULTI_STRAND_EXCESS: f64 = 2.0;
+/// Length of the distal wire checked for folds and loops, px.
+const FOLD_WINDOW_PX: f64 = 60.0;
 /// Largest gap bridged between wire components, px.
 const GAP_PX: usize = 6;
 const DIAG: u32 = 7;
@@ -369,7 +385,7 @@ impl Pipeline {
     pub fn process(&mut self, frame: &GrayFrame<'_>) -> Result<&Detection, PerceptionError> {
         self.check_size(frame)?;
         if let Some(t) = self.track {
-            self.detect(frame, Some(t.tip_px));
+            self.detect(frame, Some((t.tip_px, t.strength)));
             let lost =
                 self.det.tip.is_none() || self.det.confidence < self.cfg.min_track_confidence;
             if !lost {
@@ -409,15 +425,17 @@ impl Pipeline {
 
     fn update_track(&mut self) {
         self.track = match self.det.tip {
-            Some(t) if self.det.confidence >= self.cfg.min_track_confidence => {
-                Some(Track { tip_px: t.tip_px })
-            }
+            Some(t) if self.det.confidence >= self.cfg.min_track_confidence => Some(Track {
+                tip_px: t.tip_px,
+                strength: self.det.strength,
+            }),
             _ => None,
         };
     }
 
     /// One detection pass over the full frame (`around = None`) or the region around a point.
-    fn detect(&mut self, frame: &GrayFrame<'_>, around: Option<[f64; 2]>) {
+    fn detect(&mut self, frame: &GrayFrame<'_>, track: Option<([f64; 2], f64)>) {
+        let around = track.map(|t| t.0);
         let (w, h) = (frame.width(), frame.height());
         let det = &mut self.det;
         let s = &mut self.s;
@@ -440,6 +458,8 @@ impl Pipeline {
         det.wire_px = 0;
         det.contrast = 0.0;
         det.snr = 0.0;
+        det.folded = false;
+        det.strength = 0.0;
         let region = match around {
             Some(c) => {
                 let r = self.cfg.track_half_size_px as f64;
@@ -491,7 +511,13 @@ impl Pipeline {
         let (best, consistency) = match around {
             Some(c) => {
                 let mut best: Option<(usize, f64)> = None;
+                // Only a component about as strong as the tracked wire (not a faint structure left
+                // where the tip was before the wire was withdrawn).
+                let strength = track.map_or(0.0, |t| t.1);
                 for (k, comp) in s.comps.iter().enumerate() {
+                    if comp.mass / (comp.len as f64) < 0.6 * strength {
+                        continue;
+                    }
                     let dmin = s.comp_px[comp.start..comp.start + comp.len]
                         .iter()
                         .map(|&li| d2(to_xy(li), c))
@@ -900,27 +926,53 @@ impl Pipeline {
         let stride = ((rw * rh) / 4096).max(1) | 1;
         let mut i = 0;
         while i < rw * rh {
-            if s.label[i] != label {
+            let inside = prior.is_none_or(|p| p.mask[(y0 + i / rw) * w + x0 + i % rw] != 0);
+            if s.label[i] != label && inside {
                 s.bg.push(s.resp[i] as f32);
             }
             i += stride;
         }
         let (mu, sd) = mean_sd(&s.bg);
         let peak_resp = peak / 255.0;
-        let snr = (peak - mu) / sd.max(2.0);
+        // Signal: the median response over the wire's pixels (a chance alignment of noise reaches
+        // the thresholds at a few pixels; a wire holds its response along its whole length).
+        s.bg.clear();
+        s.bg.extend(
+            px.iter()
+                .filter(|&&li| s.dist[li as usize] != u32::MAX)
+                .map(|&li| s.resp[li as usize] as f32),
+        );
+        let median = if s.bg.is_empty() {
+            0.0
+        } else {
+            let m = s.bg.len() / 2;
+            s.bg.select_nth_unstable_by(m, f32::total_cmp);
+            s.bg[m] as f64
+        };
+        let snr = (median - mu) / sd.max(2.0);
         let cfgc = &self.cfg;
         let contrast_term = ((snr - cfgc.zero_confidence_snr)
             / (cfgc.full_confidence_snr - cfgc.zero_confidence_snr))
             .clamp(0.0, 1.0);
         let length_term = (reached as f64 / (2.0 * cfgc.min_wire_px as f64)).min(1.0);
         let end_term = if sharp_end && end_found { 1.0 } else { 0.3 };
-        let confidence =
+        let mut confidence =
             (contrast_term * length_term * end_term * consistency * ambiguity).clamp(0.0, 1.0);
         // Centreline: centroids of geodesic bands, tip first.
         let step = (cfgc.centreline_step_px * ORTHO as f64).max(1.0) as u32;
         let nb = (dmax / step) as usize + 1;
         s.bands.clear();
-        s.bands.resize(nb, [0.0; 3]);
+        s.bands.resize(nb, [0.0; 4]);
+        s.band_box.clear();
+        s.band_box.resize(
+            nb,
+            [
+                f64::INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::NEG_INFINITY,
+            ],
+        );
         for &li in px {
             let d = s.dist[li as usize];
             if d == u32::MAX {
@@ -933,6 +985,51 @@ impl Pipeline {
             band[0] += p[0] * wgt;
             band[1] += p[1] * wgt;
             band[2] += wgt;
+            band[3] += 1.0;
+            let bx = &mut s.band_box[b.min(nb - 1)];
+            *bx = [
+                bx[0].min(p[0]),
+                bx[1].min(p[1]),
+                bx[2].max(p[0]),
+                bx[3].max(p[1]),
+            ];
+        }
+        // Two strands at one distance along the wire (a loop or a fold after a crossing): bands whose
+        // extent spans more than one cross-section.
+        let one_extent = (1.7 * (2.0 * hwhm + 1.0 + cfgc.centreline_step_px)).max(9.0);
+        // Only the distal wire matters: a loop far behind the tip does not hide it.
+        let distal = ((FOLD_WINDOW_PX / cfgc.centreline_step_px).ceil() as usize).clamp(1, nb);
+        let split_bands = s.band_box[..distal]
+            .iter()
+            .filter(|b| {
+                b[2] >= b[0] && ((b[2] - b[0]).powi(2) + (b[3] - b[1]).powi(2)).sqrt() > one_extent
+            })
+            .count();
+        if split_bands >= 2 && !det.folded {
+            confidence *= 0.3;
+            det.folded = true;
+        }
+        // Folded or looped wire: where two strands share geodesic distances (a hairpin whose tip
+        // lies back along the shaft, a loop), bands hold more than one cross-section and the tip
+        // found may be the fold. Such a frame is not trusted.
+        let last = (nb - 1).min(distal);
+        if last >= 4 {
+            s.bg.clear();
+            s.bg.extend(s.bands[1..last].iter().map(|b| b[3] as f32));
+            let m = s.bg.len() / 2;
+            s.bg.select_nth_unstable_by(m, f32::total_cmp);
+            // The reference: one cross-section (the measured width times the band's length), or the
+            // median band where that is smaller; the median alone doubles when a loop fills the view.
+            let one = (2.0 * hwhm + 1.0) * cfgc.centreline_step_px;
+            let med = (s.bg[m] as f64).min(one).max(1.0);
+            let excess: f64 = s.bands[1..last]
+                .iter()
+                .map(|b| (b[3] - MULTI_STRAND_BAND * med).max(0.0))
+                .sum();
+            if excess > MULTI_STRAND_EXCESS * med {
+                confidence *= 0.3;
+                det.folded = true;
+            }
         }
         det.centreline_px.push(tip_px);
         for band in s.bands.iter().skip(1) {
@@ -958,6 +1055,7 @@ impl Pipeline {
             turn_rad,
         });
         det.confidence = confidence;
+        det.strength = comp.mass / comp.len as f64;
         det.contrast = peak_resp;
         det.snr = snr;
     }
