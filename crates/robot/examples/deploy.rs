@@ -2,7 +2,13 @@
 //!
 //! `cargo run --release -p vlpr-robot --example deploy -- --policy P --anatomy A --target all
 //!  --trials N --seed S [--state perception|ground-truth] [--twin-config F] [--mcap-dir DIR]
-//!  [--rate-hz R] [--latency-ms L] [--log-frames-every K] [--json]`
+//!  [--rate-hz R] [--latency-ms L] [--log-frames-every K] [--faults FILE.toml|random:SEED[:N]] [--json]`
+//!
+//! With `--faults`, the twin and the daemon inject the scheduled faults in every episode (see
+//! `vlpr_robot::faults`); a `driver_crash` kills the twin, which is restarted for the remaining
+//! episodes. The summary then also has `control_period_ms`, `faults` (one entry per injected fault:
+//! `kind`, `at_step`, `detected`, `reason`, `time_to_safe_ms`, `motion_after_fault_mm`) and
+//! `mcap_readable` (logs read back completely after the run, out of `mcap_logs`).
 //!
 //! Prints one JSON line per episode (the twin's outcome joined with the daemon's latency for it)
 //! and, last, a summary: `anatomy`, `trials`, `successes`, `steps_mean`, `steps_std` (over the
@@ -25,7 +31,7 @@ use vlpr_robot::twin::TwinConfig;
 fn usage() -> &'static str {
     "usage: deploy --policy P --anatomy A [--target all|NAME] [--trials N] [--seed S] \
 [--state perception|ground-truth] [--twin-config F] [--mcap-dir DIR] [--rate-hz R] [--latency-ms L] \
-[--log-frames-every K] [--timeout-s T] [--json]"
+[--log-frames-every K] [--timeout-s T] [--faults FILE.toml|random:SEED[:N]] [--json]"
 }
 
 enum Line {
@@ -111,6 +117,7 @@ fn main() -> anyhow::Result<()> {
     let mut latency = None;
     let mut frames_every = String::from("1");
     let mut timeout_s = 1800.0f64;
+    let mut faults = vlpr_robot::faults::FaultPlan::None;
     let mut it = args.into_iter();
     while let Some(a) = it.next() {
         let mut val = || {
@@ -130,6 +137,7 @@ fn main() -> anyhow::Result<()> {
             "--latency-ms" => latency = Some(val()?),
             "--log-frames-every" => frames_every = val()?,
             "--timeout-s" => timeout_s = val()?.parse()?,
+            "--faults" => faults = vlpr_robot::faults::FaultPlan::parse(&val()?)?,
             "--json" => {}
             "-h" | "--help" => {
                 println!("{}", usage());
@@ -184,6 +192,13 @@ fn main() -> anyhow::Result<()> {
     let camera_toml = run_dir.join("camera.toml");
     std::fs::write(&camera_toml, toml::to_string(&cfg.render)?)?;
     let exe = std::env::current_exe()?;
+    let faults_arg = faults.to_arg(&run_dir)?;
+    // The control period is the camera's frame period (lockstep: a nominal 50 ms).
+    let period_ms = if cfg.camera.rate_hz > 0.0 {
+        1000.0 / cfg.camera.rate_hz
+    } else {
+        50.0
+    };
     let prefix = format!("{}-{}-s{}-", nominal.name, state, cfg.seed);
     let (tx, rx) = mpsc::channel();
     let mut children = Children {
@@ -215,20 +230,28 @@ fn main() -> anyhow::Result<()> {
             &frames_every,
         ])
         .args(["--travel-mm", &cfg.robot.travel_mm.to_string()])
+        .args(["--period-ms", &period_ms.to_string()])
+        .args(faults_arg.as_ref().map(|f| ["--faults", f.as_str()]).into_iter().flatten())
         .arg("--camera")
         .arg(&camera_toml)
         .stdout(Stdio::piped())
         .spawn()?;
     pipe(&mut daemon, tx.clone(), false);
     children.daemon = Some(daemon);
-    let mut twin = Command::new(&exe)
-        .arg("twin")
-        .arg("--config")
-        .arg(&twin_toml)
-        .stdout(Stdio::piped())
-        .spawn()?;
-    pipe(&mut twin, tx, true);
+    let spawn_twin = |skip: usize| -> std::io::Result<Child> {
+        Command::new(&exe)
+            .arg("twin")
+            .arg("--config")
+            .arg(&twin_toml)
+            .args(faults_arg.as_ref().map(|f| ["--faults", f.as_str()]).into_iter().flatten())
+            .args(["--skip", &skip.to_string()])
+            .stdout(Stdio::piped())
+            .spawn()
+    };
+    let mut twin = spawn_twin(0)?;
+    pipe(&mut twin, tx.clone(), true);
     children.twin = Some(twin);
+    let mut crashed: Vec<u64> = Vec::new();
 
     let started = Instant::now();
     let mut daemon_eps: BTreeMap<u64, serde_json::Value> = BTreeMap::new();
@@ -248,7 +271,7 @@ fn main() -> anyhow::Result<()> {
             match daemon_eps.get(&id) {
                 Some(d) => {
                     let mut o = o.clone();
-                    for k in ["latency_ms_p50", "latency_ms_p99", "mcap", "rejected"] {
+                    for k in ["latency_ms_p50", "latency_ms_p99", "mcap", "rejected", "faults", "holds"] {
                         if let (Some(m), Some(v)) = (o.as_object_mut(), d.get(k)) {
                             m.insert(k.into(), v.clone());
                         }
@@ -310,8 +333,33 @@ fn main() -> anyhow::Result<()> {
                 }
             }
             Line::TwinEof => {
-                twin_done = true;
                 let st = children.twin.as_mut().map(Child::wait).transpose()?;
+                let killed = st.is_some_and(|s| !s.success()) && twin_summary.is_none();
+                if killed && !matches!(faults, vlpr_robot::faults::FaultPlan::None) {
+                    // An injected driver crash: that episode died with the twin. Let the daemon
+                    // see the lost heartbeat, clean the dead node up, start a new twin for the rest.
+                    let done = outcomes.len() + crashed.len();
+                    let id = done as u64 + 1;
+                    crashed.push(id);
+                    let o = serde_json::json!({"episode_id": id, "end": "DriverCrash", "success": false, "steps": serde_json::Value::Null});
+                    outcomes.push(o.clone());
+                    pending.push(o);
+                    std::thread::sleep(Duration::from_millis((period_ms * 6.0) as u64 + 300));
+                    let _ = vlpr_robot::ipc::cleanup_dead_nodes();
+                    if done + 1 < episodes {
+                        let mut twin = spawn_twin(done + 1)?;
+                        pipe(&mut twin, tx.clone(), true);
+                        children.twin = Some(twin);
+                    } else {
+                        // The last episode's driver died: the operator stops the daemon.
+                        twin_done = true;
+                        if let Some(d) = children.daemon.as_mut() {
+                            let _ = Command::new("kill").args(["-TERM", &d.id().to_string()]).status();
+                        }
+                    }
+                    continue;
+                }
+                twin_done = true;
                 if st.is_some_and(|s| !s.success()) || twin_summary.is_none() {
                     anyhow::bail!("deploy: the twin failed ({st:?})");
                 }
@@ -342,6 +390,22 @@ fn main() -> anyhow::Result<()> {
         e[0] += 1;
         e[1] += usize::from(o["success"].as_bool() == Some(true));
     }
+    // Every log is read back completely (the killed-driver episodes' included).
+    let logs: Vec<String> = daemon_eps
+        .values()
+        .filter_map(|v| v["mcap"].as_str().map(String::from))
+        .collect();
+    let mut mcap_readable = 0usize;
+    for l in &logs {
+        let ok = std::fs::read(l).ok().is_some_and(|bytes| {
+            mcap::MessageStream::new(&bytes).is_ok_and(|mut it| it.all(|m| m.is_ok()))
+        });
+        if ok {
+            mcap_readable += 1;
+        } else {
+            eprintln!("deploy: log {l} does not read back completely");
+        }
+    }
     let d = daemon_summary.unwrap_or_default();
     let t = twin_summary.unwrap_or_default();
     let summary = serde_json::json!({
@@ -364,6 +428,12 @@ fn main() -> anyhow::Result<()> {
         "rejected": d["rejected"],
         "wall_s": started.elapsed().as_secs_f64(),
         "mcap": d["mcap"],
+        "control_period_ms": d["control_period_ms"],
+        "holds": d["holds"],
+        "faults": d["faults"],
+        "driver_crashes": crashed.len(),
+        "mcap_logs": logs.len(),
+        "mcap_readable": mcap_readable,
     });
     println!("{summary}");
     Ok(())
