@@ -231,7 +231,13 @@ fn main() -> anyhow::Result<()> {
         ])
         .args(["--travel-mm", &cfg.robot.travel_mm.to_string()])
         .args(["--period-ms", &period_ms.to_string()])
-        .args(faults_arg.as_ref().map(|f| ["--faults", f.as_str()]).into_iter().flatten())
+        .args(
+            faults_arg
+                .as_ref()
+                .map(|f| ["--faults", f.as_str()])
+                .into_iter()
+                .flatten(),
+        )
         .arg("--camera")
         .arg(&camera_toml)
         .stdout(Stdio::piped())
@@ -243,7 +249,13 @@ fn main() -> anyhow::Result<()> {
             .arg("twin")
             .arg("--config")
             .arg(&twin_toml)
-            .args(faults_arg.as_ref().map(|f| ["--faults", f.as_str()]).into_iter().flatten())
+            .args(
+                faults_arg
+                    .as_ref()
+                    .map(|f| ["--faults", f.as_str()])
+                    .into_iter()
+                    .flatten(),
+            )
             .args(["--skip", &skip.to_string()])
             .stdout(Stdio::piped())
             .spawn()
@@ -271,7 +283,14 @@ fn main() -> anyhow::Result<()> {
             match daemon_eps.get(&id) {
                 Some(d) => {
                     let mut o = o.clone();
-                    for k in ["latency_ms_p50", "latency_ms_p99", "mcap", "rejected", "faults", "holds"] {
+                    for k in [
+                        "latency_ms_p50",
+                        "latency_ms_p99",
+                        "mcap",
+                        "rejected",
+                        "faults",
+                        "holds",
+                    ] {
                         if let (Some(m), Some(v)) = (o.as_object_mut(), d.get(k)) {
                             m.insert(k.into(), v.clone());
                         }
@@ -354,7 +373,9 @@ fn main() -> anyhow::Result<()> {
                         // The last episode's driver died: the operator stops the daemon.
                         twin_done = true;
                         if let Some(d) = children.daemon.as_mut() {
-                            let _ = Command::new("kill").args(["-TERM", &d.id().to_string()]).status();
+                            let _ = Command::new("kill")
+                                .args(["-TERM", &d.id().to_string()])
+                                .status();
                         }
                     }
                     continue;

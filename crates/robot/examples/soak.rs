@@ -206,7 +206,7 @@ fn main() -> Result<()> {
                     }
                     let _ = std::fs::remove_file(p);
                 }
-                if daemon_eps % 50 == 0 {
+                if daemon_eps.is_multiple_of(50) {
                     println!(
                         "{}",
                         serde_json::json!({"progress_episodes": daemon_eps, "wall_s": started.elapsed().as_secs_f64(),

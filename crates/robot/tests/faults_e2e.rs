@@ -5,6 +5,7 @@
 //! For every kind: the daemon detects it with a reason of its kind, publishes a hold within one
 //! control period of the fault becoming detectable, commands no motion while the hold lasts, and
 //! its MCAP log opens and holds the steps before the fault.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
