@@ -692,16 +692,16 @@ impl Daemon {
     /// Evaluates the safety monitor; a new hold is answered with a hold command at once.
     fn safety_update(&mut self) -> Result<(), DaemonError> {
         let now = now_ns();
+        if self.monitor.driver_silent(now) {
+            // The driver is gone; a restarted one numbers its messages from 1 again.
+            self.gate.reset_sequences();
+        }
         match self.monitor.update(now) {
             Some(Transition::Hold {
                 code,
                 detectable_ns,
                 ..
             }) => {
-                if code == "heartbeat_lost" {
-                    // The driver is gone; a restarted one numbers its messages from 1 again.
-                    self.gate.reset_sequences();
-                }
                 let step = self.episode.as_ref().map_or(0, |e| e.step);
                 let sent = self.send_hold()?;
                 self.summary.holds += 1;

@@ -236,6 +236,11 @@ impl SafetyMonitor {
         change
     }
 
+    /// Whether the driver has been silent past its heartbeat limit (it died or restarts).
+    pub fn driver_silent(&self, now_ns: u64) -> bool {
+        self.watchdog.driver_silent(now_ns)
+    }
+
     /// Whether the e-stop is latched.
     pub fn estop_latched(&self) -> bool {
         self.latch.is_latched()

@@ -330,6 +330,12 @@ impl Watchdog {
         self.good_frames_since_hold = 0;
     }
 
+    /// Whether no message has come from the driver for longer than its heartbeat limit.
+    pub fn driver_silent(&self, now_ns: u64) -> bool {
+        let from = self.last_driver_msg_ns.unwrap_or(self.started_ns);
+        now_ns.saturating_sub(from) > self.heartbeat_window_ns()
+    }
+
     /// The operator confirms a resume (only meaningful with [`ResumePolicy::Manual`]).
     pub fn operator_resume(&mut self) {
         self.operator_ok = true;
@@ -638,6 +644,7 @@ mod tests {
         };
         let mut r = Rig::new(cfg);
         r.run_until_running();
+        assert!(!r.wd.driver_silent(r.clock.now_ns()));
         // Frames keep arriving (camera alive), the driver is silent.
         for i in 1..=4u64 {
             r.clock.advance(P);
@@ -647,6 +654,7 @@ mod tests {
                 assert_eq!(v, Verdict::Run, "period {i}");
             } else {
                 assert!(matches!(reason(v), HoldReason::HeartbeatLost { .. }));
+                assert!(r.wd.driver_silent(r.clock.now_ns()));
             }
         }
     }
