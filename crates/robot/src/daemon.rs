@@ -853,7 +853,14 @@ impl Daemon {
             self.summary.mcap.push(m.clone());
         }
         self.summary.episodes += 1;
-        let faults = ep.ledger.reports().to_vec();
+        // Faults whose step the episode never reached (it ended first) were never injected.
+        let faults: Vec<FaultReport> = ep
+            .ledger
+            .reports()
+            .iter()
+            .filter(|r| r.detected || u64::from(r.at_step) < ep.step)
+            .cloned()
+            .collect();
         self.summary.faults.extend(faults.iter().cloned());
         let line = serde_json::json!({
             "daemon_episode": ep.id,
