@@ -112,7 +112,7 @@ def test_bad_actions_raise_invalid_input() -> None:
 
 
 def test_stepping_an_ended_episode_is_a_state_error() -> None:
-    cfg = vb.SimConfig.from_toml("[episode]\nmax_steps = 2\nscale_limits = false\n")
+    cfg = vb.SimConfig.from_toml("[episode]\nmax_steps = 2\n")
     env = vb.Env("coronary", sim_config=cfg)
     env.reset(0)
     env.step([0.5, 0.0])

@@ -26,7 +26,6 @@ fn run(context: Context, threads: usize) -> (Vec<u32>, Trace) {
         let n = 6;
         let mut sim = SimConfig::default();
         sim.episode.max_steps = 15;
-        sim.episode.scale_limits = false;
         let sc = Scenario::Randomized {
             kinds: AnatomyKind::ALL.to_vec(),
             target: TargetChoice::Random,
