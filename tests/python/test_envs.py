@@ -54,7 +54,7 @@ def test_vector_env_matches_single_env_first_episode() -> None:
     v = gym.make_vec("vlpr/Carotid-v0", num_envs=3, vectorization_mode="vector_entry_point", context="rule")
     assert isinstance(v.unwrapped, vb.VlprVectorEnv)
     obs, _ = v.reset(seed=9)
-    assert obs.shape == (3, vb.OBS_DIM) and obs.dtype == np.float32
+    assert obs.shape == (3, vb.LOCAL_OBS_DIM) and obs.dtype == np.float32
     assert v.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
     rng = np.random.default_rng(0)
     seen_reset = False
@@ -107,7 +107,7 @@ def test_sb3_vecenv_adapter() -> None:
     assert isinstance(venv, VecEnv)
     venv.seed(4)
     obs = venv.reset()
-    assert obs.shape == (2, vb.OBS_DIM)
+    assert obs.shape == (2, vb.LOCAL_OBS_DIM)
     done_seen = False
     for _ in range(400):
         obs, rew, dones, infos = venv.step(np.ones((2, 2), np.float32))

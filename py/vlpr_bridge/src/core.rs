@@ -8,7 +8,6 @@ use std::sync::Arc;
 use vlpr_reward::{Context, EpisodeError, Phase, PhaseTracker, RewardConfig, StepReward};
 use vlpr_sim::anatomy::Anatomy;
 use vlpr_sim::expert::Expert;
-use vlpr_sim::features::OBS_DIM;
 use vlpr_sim::render::{Crop, Frame, RenderConfig, Renderer};
 use vlpr_sim::{EndReason, Env, StepInfo};
 
@@ -43,10 +42,11 @@ pub struct StepOut {
     pub oracle: Phase,
     /// Rule label of the state after the step.
     pub rule: Phase,
-    /// Observation after the step, or of the new episode where the env was reset.
-    pub obs: [f32; OBS_DIM],
+    /// Observation after the step, or of the new episode where the env was reset (length
+    /// `env.obs_dim()`, of the env's observation mode).
+    pub obs: Vec<f32>,
     /// The final observation where the env was reset in this step.
-    pub final_obs: Option<[f32; OBS_DIM]>,
+    pub final_obs: Option<Vec<f32>>,
     /// Whether the env was reset in this step.
     pub reset: bool,
 }
@@ -105,7 +105,7 @@ impl Slot {
         autoreset_seed: Option<u64>,
     ) -> BResult<StepOut> {
         let st = self.phases.step(env, action, external, cfg)?;
-        let mut obs = [0f32; OBS_DIM];
+        let mut obs = vec![0f32; env.obs_dim()];
         st.observation.write_flat(&mut obs)?;
         let mut final_obs = None;
         let mut reset = false;
@@ -113,7 +113,7 @@ impl Slot {
             && st.info.end != EndReason::Running
         {
             env.reset(seed)?;
-            final_obs = Some(obs);
+            final_obs = Some(obs.clone());
             self.on_reset(env, &mut obs)?;
             reset = true;
         }

@@ -8,8 +8,9 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rayon::prelude::*;
 use vlpr_reward::{RewardConfig, StepReward};
+use vlpr_sim::anatomy::Difficulty;
 use vlpr_sim::batch::{Autoreset, episode_seed};
-use vlpr_sim::features::{GEO_DIM, GOAL_DIM, OBS_DIM, POSE_DIM};
+use vlpr_sim::features::{GEO_DIM, GOAL_DIM, POSE_DIM};
 use vlpr_sim::render::RenderConfig;
 use vlpr_sim::{BatchEnv, EndReason, Env, Scenario, SimConfig, StepInfo, TargetChoice};
 
@@ -43,7 +44,11 @@ fn scenario(
     anatomy: Option<&Bound<'_, PyAny>>,
     kinds: Option<Vec<String>>,
     target: Option<&Bound<'_, PyAny>>,
+    difficulty: &str,
 ) -> PyResult<Scenario> {
+    let difficulty: Difficulty = difficulty
+        .parse()
+        .map_err(|e: vlpr_sim::anatomy::UnknownDifficulty| BridgeError::Config(e.to_string()))?;
     let fixed = match anatomy {
         None => None,
         Some(a) => {
@@ -85,6 +90,10 @@ fn scenario(
         (Some(_), Some(_)) => {
             Err(BridgeError::Config("give either anatomy or kinds, not both".into()).into())
         }
+        (Some(_), None) if difficulty != Difficulty::Easy => Err(BridgeError::Config(
+            "a difficulty tier needs randomised anatomies (kinds), not a fixed anatomy".into(),
+        )
+        .into()),
         (Some(a), None) => Ok(Scenario::Fixed {
             anatomy: a,
             target: choice,
@@ -97,6 +106,7 @@ fn scenario(
             Ok(Scenario::Randomized {
                 kinds,
                 target: choice,
+                difficulty,
             })
         }
         (None, None) => Err(BridgeError::Config(
@@ -205,7 +215,8 @@ pub struct PyEnv {
 #[pymethods]
 impl PyEnv {
     #[new]
-    #[pyo3(signature = (anatomy=None, *, kinds=None, target=None, context="static", sim_config=None, reward_config=None, render_config=None))]
+    #[pyo3(signature = (anatomy=None, *, kinds=None, target=None, context="static", sim_config=None, reward_config=None, render_config=None, difficulty="easy"))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         anatomy: Option<&Bound<'_, PyAny>>,
         kinds: Option<Vec<String>>,
@@ -214,8 +225,9 @@ impl PyEnv {
         sim_config: Option<PyRef<'_, PySimConfig>>,
         reward_config: Option<PyRef<'_, PyRewardConfig>>,
         render_config: Option<PyRef<'_, PyRenderConfig>>,
+        difficulty: &str,
     ) -> PyResult<Self> {
-        let sc = scenario(anatomy, kinds, target)?;
+        let sc = scenario(anatomy, kinds, target, difficulty)?;
         let c = common(context, reward_config, render_config)?;
         let cfg: SimConfig = sim_config.map(|s| s.inner.clone()).unwrap_or_default();
         let env = Env::new(cfg, sc).map_err(BridgeError::from)?;
@@ -226,7 +238,7 @@ impl PyEnv {
         })
     }
 
-    /// Starts an episode; returns (obs float32 [OBS_DIM], info).
+    /// Starts an episode; returns (obs float32 [obs_dim], info).
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
@@ -235,7 +247,7 @@ impl PyEnv {
         let (env, slot) = (&mut self.env, &mut self.slot);
         let (obs, info) = detached(py, move || {
             env.reset(seed)?;
-            let mut obs = vec![0f32; OBS_DIM];
+            let mut obs = vec![0f32; env.obs_dim()];
             slot.on_reset(env, &mut obs)?;
             Ok((obs, env.info()?.clone()))
         })?;
@@ -295,7 +307,7 @@ impl PyEnv {
         let terminated = out.info.end.is_terminal();
         let truncated = out.info.end == EndReason::StepLimit;
         Ok((
-            out.obs.to_vec().into_pyarray(py),
+            out.obs.into_pyarray(py),
             out.reward.total,
             terminated,
             truncated,
@@ -420,7 +432,7 @@ impl PyBatchEnv {
 #[pymethods]
 impl PyBatchEnv {
     #[new]
-    #[pyo3(signature = (num_envs, anatomy=None, *, kinds=None, target=None, context="static", sim_config=None, reward_config=None, render_config=None, autoreset=true))]
+    #[pyo3(signature = (num_envs, anatomy=None, *, kinds=None, target=None, context="static", sim_config=None, reward_config=None, render_config=None, autoreset=true, difficulty="easy"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         num_envs: usize,
@@ -432,8 +444,9 @@ impl PyBatchEnv {
         reward_config: Option<PyRef<'_, PyRewardConfig>>,
         render_config: Option<PyRef<'_, PyRenderConfig>>,
         autoreset: bool,
+        difficulty: &str,
     ) -> PyResult<Self> {
-        let sc = scenario(anatomy, kinds, target)?;
+        let sc = scenario(anatomy, kinds, target, difficulty)?;
         let c = common(context, reward_config, render_config)?;
         let cfg: SimConfig = sim_config.map(|s| s.inner.clone()).unwrap_or_default();
         let batch =
@@ -460,18 +473,19 @@ impl PyBatchEnv {
     }
 
     /// Resets every environment; env i's k-th episode uses `vlpr_sim::batch::episode_seed(seed, i, k)`.
-    /// Returns (obs float32 [N, OBS_DIM], info dict of arrays).
+    /// Returns (obs float32 [N, obs_dim], info dict of arrays).
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
         seed: u64,
     ) -> PyResult<(Bound<'py, numpy::PyArray2<f32>>, Bound<'py, PyDict>)> {
         let n = self.batch.len();
+        let dim = self.batch.obs_dim();
         let (batch, slots) = (&mut self.batch, &mut self.slots);
         let obs = detached(py, move || {
             batch.reset(seed)?;
-            let mut obs = vec![0f32; n * OBS_DIM];
-            obs.par_chunks_mut(OBS_DIM)
+            let mut obs = vec![0f32; n * dim];
+            obs.par_chunks_mut(dim)
                 .zip(slots.par_iter_mut())
                 .zip(batch.envs().par_iter())
                 .try_for_each(|((o, s), e)| s.on_reset(e, o))?;
@@ -500,14 +514,14 @@ impl PyBatchEnv {
                 probs: [0.0; 4],
                 oracle: s.oracle_label(),
                 rule: s.rule_label(),
-                obs: [0.0; OBS_DIM],
+                obs: Vec::new(),
                 final_obs: None,
                 reset: false,
             })
             .collect();
-        let d = batch_info(py, &outs, &self.targets())?;
+        let d = batch_info(py, &outs, &self.targets(), dim)?;
         Ok((
-            Array2::from_shape_vec((n, OBS_DIM), obs)
+            Array2::from_shape_vec((n, dim), obs)
                 .map_err(|e| BridgeError::Panic(e.to_string()))?
                 .into_pyarray(py),
             d,
@@ -515,8 +529,8 @@ impl PyBatchEnv {
     }
 
     /// Steps every environment: `actions` [N, 2]; `probs` [N, 4] is p(g | o_t) for context
-    /// `external`. Returns (obs [N, OBS_DIM] float32, reward [N] float64, terminated [N] bool,
-    /// truncated [N] bool, info dict of arrays; `final_obs` [N, OBS_DIM] and `reset` [N] bool for
+    /// `external`. Returns (obs [N, obs_dim] float32, reward [N] float64, terminated [N] bool,
+    /// truncated [N] bool, info dict of arrays; `final_obs` [N, obs_dim] and `reset` [N] bool for
     /// the environments that ended and were reset in this call).
     #[pyo3(signature = (actions, *, probs=None))]
     #[allow(clippy::type_complexity)]
@@ -596,7 +610,8 @@ impl PyBatchEnv {
                 .collect();
             Ok((outs, targets))
         })?;
-        let mut obs = Vec::with_capacity(n * OBS_DIM);
+        let dim = self.batch.obs_dim();
+        let mut obs = Vec::with_capacity(n * dim);
         for o in &outs {
             obs.extend_from_slice(&o.obs);
         }
@@ -606,9 +621,9 @@ impl PyBatchEnv {
             .iter()
             .map(|o| o.info.end == EndReason::StepLimit)
             .collect();
-        let d = batch_info(py, &outs, &targets)?;
+        let d = batch_info(py, &outs, &targets, dim)?;
         Ok((
-            Array2::from_shape_vec((n, OBS_DIM), obs)
+            Array2::from_shape_vec((n, dim), obs)
                 .map_err(|e| BridgeError::Panic(e.to_string()))?
                 .into_pyarray(py),
             reward.into_pyarray(py),
@@ -747,6 +762,7 @@ fn batch_info<'py>(
     py: Python<'py>,
     outs: &[StepOut],
     targets: &[usize],
+    obs_dim: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
     let n = outs.len();
     let d = PyDict::new(py);
@@ -822,13 +838,16 @@ fn batch_info<'py>(
             .map_err(|e| BridgeError::Panic(e.to_string()))?
             .into_pyarray(py),
     )?;
-    let fin: Vec<f32> = outs
-        .iter()
-        .flat_map(|o| o.final_obs.unwrap_or([0.0; OBS_DIM]))
-        .collect();
+    let mut fin: Vec<f32> = Vec::with_capacity(n * obs_dim);
+    for o in outs {
+        match &o.final_obs {
+            Some(f) => fin.extend_from_slice(f),
+            None => fin.extend(std::iter::repeat_n(0.0, obs_dim)),
+        }
+    }
     d.set_item(
         "final_obs",
-        Array2::from_shape_vec((n, OBS_DIM), fin)
+        Array2::from_shape_vec((n, obs_dim), fin)
             .map_err(|e| BridgeError::Panic(e.to_string()))?
             .into_pyarray(py),
     )?;

@@ -36,6 +36,23 @@ fn native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("GEO_DIM", vlpr_sim::features::GEO_DIM)?;
     m.add("LAYOUT_VERSION", vlpr_sim::features::LAYOUT_VERSION)?;
     m.add("OBS_NAMES", vlpr_sim::features::OBS_NAMES.to_vec())?;
+    m.add("LOCAL_ENV_DIM", vlpr_sim::features::LOCAL_ENV_DIM)?;
+    m.add("LOCAL_OBS_DIM", vlpr_sim::features::LOCAL_OBS_DIM)?;
+    m.add(
+        "LOCAL_LAYOUT_VERSION",
+        vlpr_sim::features::LOCAL_LAYOUT_VERSION,
+    )?;
+    m.add(
+        "LOCAL_OBS_NAMES",
+        vlpr_sim::features::LOCAL_OBS_NAMES.to_vec(),
+    )?;
+    m.add(
+        "OBS_MODES",
+        vlpr_sim::features::ObsMode::ALL
+            .iter()
+            .map(|k| k.as_str())
+            .collect::<Vec<_>>(),
+    )?;
     m.add(
         "PHASES",
         vlpr_reward::Phase::ALL

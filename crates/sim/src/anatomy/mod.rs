@@ -14,7 +14,8 @@ mod validate;
 
 pub use error::AnatomyError;
 pub use generators::{
-    AnatomyKind, CarotidParams, CoronaryParams, RenalParams, UnknownAnatomyKind, generate,
+    AnatomyKind, CarotidParams, CoronaryParams, Difficulty, RenalParams, UnknownAnatomyKind,
+    UnknownDifficulty, generate, generate_tier,
 };
 pub use io::{FORMAT_NAME, FORMAT_VERSION, load_anatomy};
 pub use path::{Bifurcation, TargetPath};

@@ -6,7 +6,7 @@ from typing import Any, Final, final
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["VlprError", "InvalidConfig", "InvalidAnatomy", "InvalidInput", "SimulationError", "SimConfig", "RewardConfig", "RenderConfig", "Anatomy", "Env", "BatchEnv", "Renderer", "load_anatomy", "bench_raw", "risk", "risk_batch", "weights", "phi", "context_reward", "static_reward", "terminal_reward", "OBS_DIM", "POSE_DIM", "ENV_DIM", "GOAL_DIM", "GEO_DIM", "LAYOUT_VERSION", "OBS_NAMES", "PHASES", "END_REASONS", "ANATOMY_KINDS", "__version__"]
+__all__ = ["VlprError", "InvalidConfig", "InvalidAnatomy", "InvalidInput", "SimulationError", "SimConfig", "RewardConfig", "RenderConfig", "Anatomy", "Env", "BatchEnv", "Renderer", "load_anatomy", "bench_raw", "risk", "risk_batch", "weights", "phi", "context_reward", "static_reward", "terminal_reward", "OBS_DIM", "POSE_DIM", "ENV_DIM", "GOAL_DIM", "GEO_DIM", "LAYOUT_VERSION", "OBS_NAMES", "LOCAL_ENV_DIM", "LOCAL_OBS_DIM", "LOCAL_LAYOUT_VERSION", "LOCAL_OBS_NAMES", "OBS_MODES", "PHASES", "END_REASONS", "ANATOMY_KINDS", "__version__"]
 
 __version__: Final[str]
 OBS_DIM: Final[int]
@@ -16,6 +16,11 @@ GOAL_DIM: Final[int]
 GEO_DIM: Final[int]
 LAYOUT_VERSION: Final[int]
 OBS_NAMES: Final[list[str]]
+LOCAL_ENV_DIM: Final[int]
+LOCAL_OBS_DIM: Final[int]
+LOCAL_LAYOUT_VERSION: Final[int]
+LOCAL_OBS_NAMES: Final[list[str]]
+OBS_MODES: Final[list[str]]
 PHASES: Final[list[str]]
 END_REASONS: Final[list[str]]
 ANATOMY_KINDS: Final[list[str]]
@@ -40,6 +45,9 @@ class SimConfig:
     def max_translate_mm(self) -> float: ...
     @property
     def max_rotate_deg(self) -> float: ...
+    @property
+    def observation(self) -> str: ...
+    def with_observation(self, mode: str) -> SimConfig: ...
 
 @final
 class RewardConfig:
@@ -95,6 +103,7 @@ class Env:
         sim_config: SimConfig | None = None,
         reward_config: RewardConfig | None = None,
         render_config: RenderConfig | None = None,
+        difficulty: str = "easy",
     ) -> Env: ...
     def reset(self, seed: int) -> tuple[npt.NDArray[np.float32], dict[str, Any]]: ...
     def step(
@@ -128,6 +137,7 @@ class BatchEnv:
         reward_config: RewardConfig | None = None,
         render_config: RenderConfig | None = None,
         autoreset: bool = True,
+        difficulty: str = "easy",
     ) -> BatchEnv: ...
     @property
     def num_envs(self) -> int: ...

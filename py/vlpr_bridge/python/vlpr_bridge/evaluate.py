@@ -8,7 +8,8 @@ episode seeds are hashed from the training seed). The last line printed is one J
 of steps with wall contact), ``peak_force_n`` (mean over episodes of the largest contact force) and
 ``peak_force_max_n`` (the largest over all trials), ``context`` and ``return_mean`` (mean episode
 return under that context's reward: ``--context static|rule|oracle``, default static; the policy's
-actions do not depend on it).
+actions do not depend on it), ``obs`` (the observation mode the trials ran with: the policy file's
+``obs_mode``, ``route`` for files older than the modes; ``--obs`` for the expert, default local).
 """
 
 from __future__ import annotations
@@ -20,21 +21,38 @@ from typing import Any
 
 import numpy as np
 
-from vlpr_bridge.envs import ENV_IDS, make_env
+from vlpr_bridge.envs import ENV_IDS, OBS_MODES, make_env
+
+SCRIPTED = ("expert", "push")
 
 
-def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static", reward_config: str | None = None) -> dict[str, Any]:
+def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static", reward_config: str | None = None,
+        obs: str | None = None) -> dict[str, Any]:
+    """Runs the trials; ``policy`` is a policy file, ``expert`` (the scripted expert) or ``push``
+    (push straight: full advance, no rotation). A policy runs in its own observation mode; ``obs``
+    must match it if given."""
     from vlpr_bridge import _native
+    from vlpr_bridge.envs import DEFAULT_OBS
 
     kw = {"reward_config": _native.RewardConfig.from_file(reward_config)} if reward_config else {}
-    env = make_env(env_id, context=context, **kw)
     act: Any
-    if policy == "expert":
-        act = lambda _obs: env.expert_action()  # noqa: E731
+    pol = None
+    if policy in SCRIPTED:
+        mode = obs or DEFAULT_OBS
     else:
         from vlpr_bridge.policy_io import load_policy
 
-        pol, _ = load_policy(policy)
+        pol, meta = load_policy(policy)
+        mode = meta["obs_mode"]
+        if obs is not None and obs != mode:
+            raise _native.InvalidConfig(f"{policy} was trained with obs={mode!r}, not {obs!r}")
+    env = make_env(env_id, obs=mode, context=context, **kw)
+    if policy == "expert":
+        act = lambda _obs: env.expert_action()  # noqa: E731
+    elif policy == "push":
+        act = lambda _obs: np.array([1.0, 0.0], np.float32)  # noqa: E731
+    else:
+        assert pol is not None
         act = pol.act
     succ_steps: list[int] = []
     contact_frac: list[float] = []
@@ -70,21 +88,23 @@ def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static
         "peak_force_n": float(np.mean(peaks)) if trials else 0.0,
         "peak_force_max_n": float(np.max(peaks)) if trials else 0.0,
         "context": context,
+        "obs": mode,
         "return_mean": float(np.mean(returns)) if trials else 0.0,
     }
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m vlpr_bridge.evaluate")
-    p.add_argument("--policy", required=True, help="a policy.safetensors file, or 'expert'")
+    p.add_argument("--policy", required=True, help="a policy.safetensors file, 'expert' (scripted expert) or 'push' (push straight)")
     p.add_argument("--env", choices=ENV_IDS, default="vlpr/Coronary-v0")
     p.add_argument("--trials", type=int, default=30)
     p.add_argument("--seed", type=int, default=5000)
     p.add_argument("--context", choices=["static", "rule", "oracle"], default="static", help="reward reported as return_mean")
     p.add_argument("--reward-config", default=None, help="reward TOML for return_mean (default: the shipped one)")
+    p.add_argument("--obs", choices=OBS_MODES, default=None, help="observation mode (default: the policy's own; local for the scripted ones)")
     p.add_argument("--json", action="store_true", help="print only the JSON line")
     a = p.parse_args(argv)
-    r = run(a.policy, a.env, a.trials, a.seed, a.context, a.reward_config)
+    r = run(a.policy, a.env, a.trials, a.seed, a.context, a.reward_config, a.obs)
     if not a.json:
         sm = "n/a" if r["steps_mean"] is None else f"{r['steps_mean']:.1f} ± {r['steps_std']:.1f}"
         print(f"{a.env} {a.policy}: {r['successes']}/{r['trials']} success, steps {sm}, contact {r['contact_fraction']:.2f}, peak force {r['peak_force_n']:.3f} N")

@@ -2,8 +2,9 @@
 
 Tensors ``layers.{k}.weight`` [out, in] and ``layers.{k}.bias`` [out], k = 0..L-1, applied as
 ``x → act(W_k x + b_k)`` for the hidden layers and ``out(W_{L-1} x + b_{L-1})`` last. Metadata
-(all strings): ``format`` = ``vlpr-policy``, ``format_version`` = ``1``, ``layout_version``,
-``obs_dim``, ``obs_names`` (JSON list), ``action_dim``, ``action_names`` (JSON), ``action_scale``
+(all strings): ``format`` = ``vlpr-policy``, ``format_version`` = ``1``, ``obs_mode`` (``local`` |
+``route``; files written before the modes existed have none and are ``route``), ``layout_version``,
+``obs_dim``, ``obs_names`` (JSON list) of that mode, ``action_dim``, ``action_names`` (JSON), ``action_scale``
 (JSON: ``max_translate_mm``, ``max_rotate_deg`` — the action is in [-1, 1]² and multiplied by
 these), ``activation`` (``relu`` | ``tanh``), ``output`` (``tanh`` | ``clip``), ``algo``, ``env``,
 ``context``, ``steps``. The Rust policy runtime refuses a file whose layout does not match.
@@ -46,7 +47,7 @@ class MlpPolicy(nn.Module):
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Actions for a batch ([N, OBS_DIM]) or one observation, float32."""
+        """Actions for a batch ([N, obs_dim]) or one observation, float32."""
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
         return self(x).numpy()
 
@@ -62,14 +63,19 @@ def export_policy(
     context: str,
     steps: int,
     sim_config: _native.SimConfig | None = None,
+    obs: str = "route",
     extra: dict[str, str] | None = None,
 ) -> Path:
-    """Writes the MLP given by its Linear layers (input first) to ``path``."""
+    """Writes the MLP given by its Linear layers (input first) to ``path``; ``obs`` is the
+    observation mode it was trained on."""
     from safetensors.torch import save_file
 
+    from vlpr_bridge.envs import layout_version, obs_dim, obs_names
+
     cfg = sim_config or _native.SimConfig()
-    if linears[0].in_features != _native.OBS_DIM or linears[-1].out_features != 2:
-        raise _native.InvalidConfig(f"policy maps {linears[0].in_features} → {linears[-1].out_features}, expected {_native.OBS_DIM} → 2")
+    dim = obs_dim(obs)
+    if linears[0].in_features != dim or linears[-1].out_features != 2:
+        raise _native.InvalidConfig(f"policy maps {linears[0].in_features} → {linears[-1].out_features}, expected {dim} → 2 (obs {obs})")
     tensors: dict[str, torch.Tensor] = {}
     for k, lin in enumerate(linears):
         tensors[f"layers.{k}.weight"] = lin.weight.detach().cpu().float().contiguous().clone()
@@ -77,9 +83,10 @@ def export_policy(
     meta = {
         "format": FORMAT,
         "format_version": str(FORMAT_VERSION),
-        "layout_version": str(_native.LAYOUT_VERSION),
-        "obs_dim": str(_native.OBS_DIM),
-        "obs_names": json.dumps(list(_native.OBS_NAMES)),
+        "obs_mode": obs,
+        "layout_version": str(layout_version(obs)),
+        "obs_dim": str(dim),
+        "obs_names": json.dumps(obs_names(obs)),
         "action_dim": "2",
         "action_names": json.dumps(list(ACTION_NAMES)),
         "action_scale": json.dumps({"max_translate_mm": cfg.max_translate_mm, "max_rotate_deg": cfg.max_rotate_deg}),
@@ -106,15 +113,28 @@ def read_metadata(path: str | Path) -> dict[str, str]:
         return dict(f.metadata() or {})
 
 
+def obs_mode_of(meta: dict[str, str]) -> str:
+    """The observation mode of a policy's metadata (``route`` for files older than the modes)."""
+    return meta.get("obs_mode", "route")
+
+
 def load_policy(path: str | Path) -> tuple[MlpPolicy, dict[str, str]]:
-    """Loads an exported policy; raises ``InvalidConfig`` if its layout does not match this build."""
+    """Loads an exported policy; raises ``InvalidConfig`` if its layout does not match this build's
+    layout of its observation mode (``meta["obs_mode"]``, filled in as ``route`` for old files)."""
     from safetensors.torch import load_file
+
+    from vlpr_bridge.envs import OBS_MODES, layout_version, obs_names
 
     meta = read_metadata(path)
     if meta.get("format") != FORMAT:
         raise _native.InvalidConfig(f"{path}: not a {FORMAT} file")
-    if meta.get("layout_version") != str(_native.LAYOUT_VERSION) or json.loads(meta.get("obs_names", "[]")) != list(_native.OBS_NAMES):
-        raise _native.InvalidConfig(f"{path}: observation layout {meta.get('layout_version')} does not match this build ({_native.LAYOUT_VERSION})")
+    mode = obs_mode_of(meta)
+    if mode not in OBS_MODES:
+        raise _native.InvalidConfig(f"{path}: unknown observation mode {mode!r}")
+    if meta.get("layout_version") != str(layout_version(mode)) or json.loads(meta.get("obs_names", "[]")) != obs_names(mode):
+        raise _native.InvalidConfig(
+            f"{path}: observation layout {meta.get('layout_version')} ({mode}) does not match this build's ({layout_version(mode)})")
+    meta["obs_mode"] = mode
     t = load_file(str(path))
     layers = []
     for k in range(int(meta["num_layers"])):
