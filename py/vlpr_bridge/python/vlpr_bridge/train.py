@@ -28,7 +28,7 @@ import torch
 
 import vlpr_bridge
 from vlpr_bridge import policy_io
-from vlpr_bridge.envs import CONTEXTS, ENV_IDS, make_vector_env
+from vlpr_bridge.envs import CONTEXTS, DEFAULT_OBS, ENV_IDS, OBS_MODES, make_vector_env, obs_dim
 
 
 def load_classifier(spec: str | None) -> Any:
@@ -46,6 +46,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--classifier", default=None, help="module:attr of the phase classifier for --context model")
     p.add_argument("--success-replay", type=float, default=0.3, help="p_succ: fraction of each SAC batch from successful episodes")
     p.add_argument("--env", choices=ENV_IDS, default="vlpr/Mixed-v0")
+    p.add_argument("--obs", choices=OBS_MODES, default=DEFAULT_OBS, help="observation mode (local: the paper's state; route: the ablation)")
     p.add_argument("--steps", type=int, default=300_000, help="total env steps")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True)
@@ -116,11 +117,12 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
     from vlpr_bridge.sac import SAC, SACConfig, SuccessReplayBuffer
 
     out: Path = args.out
-    venv = make_vector_env(args.env, args.num_envs, context=args.context, classifier=classifier, **_reward_kwargs(args))
+    venv = make_vector_env(args.env, args.num_envs, obs=args.obs, context=args.context, classifier=classifier, **_reward_kwargs(args))
     cfg = SACConfig(batch_size=args.batch_size, buffer_size=args.buffer_size, success_replay=args.success_replay,
                     learning_starts=args.learning_starts, updates_per_step=args.updates_per_step)
-    agent = SAC(vlpr_bridge.OBS_DIM, 2, cfg)
-    buf = SuccessReplayBuffer(cfg.buffer_size, vlpr_bridge.OBS_DIM, 2, args.num_envs, seed=args.seed)
+    dim = obs_dim(args.obs)
+    agent = SAC(dim, 2, cfg)
+    buf = SuccessReplayBuffer(cfg.buffer_size, dim, 2, args.num_envs, seed=args.seed)
     step = 0
     ckpt = out / "checkpoint.pt"
     rng = np.random.default_rng(args.seed)
@@ -203,7 +205,7 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
     (out / "throughput.json").write_text(json.dumps({"env_steps": step - step0, "updates": agent.updates - upd0, "wall_s": el,
                                                      "env_steps_per_s": (step - step0) / el, "updates_per_s": (agent.updates - upd0) / el}))
     return policy_io.export_policy(out / "policy.safetensors", agent.actor.export_linears(), activation="relu", output="tanh",
-                                   algo="sac", env_id=args.env, context=args.context, steps=step,
+                                   algo="sac", env_id=args.env, context=args.context, steps=step, obs=args.obs,
                                    extra={"success_replay": str(args.success_replay), "seed": str(args.seed)})
 
 
@@ -217,7 +219,7 @@ def train_sb3(args: argparse.Namespace, classifier: Any) -> Path:
     from vlpr_bridge.sb3 import VlprSB3VecEnv
 
     out: Path = args.out
-    venv = VecMonitor(VlprSB3VecEnv(make_vector_env(args.env, args.num_envs, context=args.context, classifier=classifier,
+    venv = VecMonitor(VlprSB3VecEnv(make_vector_env(args.env, args.num_envs, obs=args.obs, context=args.context, classifier=classifier,
                                                     **_reward_kwargs(args))), info_keywords=("is_success",))
     venv.seed(args.seed)
     ckpt = out / "checkpoint_sb3.zip"
@@ -258,14 +260,16 @@ def train_sb3(args: argparse.Namespace, classifier: Any) -> Path:
     else:
         kw: dict[str, Any] = {"seed": args.seed, "verbose": 0, "tensorboard_log": str(out / "tb"), "device": "cpu"}
         if args.algo in ("td3", "ddpg"):
-            kw |= {"learning_starts": min(args.learning_starts, args.steps), "batch_size": args.batch_size, "buffer_size": args.buffer_size,
+            kw |= {"learning_starts": args.learning_starts, "batch_size": args.batch_size, "buffer_size": args.buffer_size,
                    "gamma": 0.99, "learning_rate": 3e-4, "tau": 0.005,
                    "action_noise": NormalActionNoise(np.zeros(2), 0.1 * np.ones(2)), "policy_kwargs": {"net_arch": [256, 256]}}
         else:
             kw |= {"n_steps": max(16, min(2048, args.steps // args.num_envs)), "batch_size": 64, "gamma": 0.99, "learning_rate": 3e-4}
         model = cls("MlpPolicy", venv, **kw)
     t0 = time.time()
-    model.learn(total_timesteps=args.steps, callback=Progress(), reset_num_timesteps=not args.resume)
+    # SB3 adds num_timesteps to total_timesteps when it does not reset them: ask for what remains.
+    remaining = max(0, args.steps - model.num_timesteps) if args.resume else args.steps
+    model.learn(total_timesteps=remaining, callback=Progress(), reset_num_timesteps=not args.resume)
     model.save(ckpt)
     if args.algo != "ppo":
         model.save_replay_buffer(out / "replay_buffer.pkl")  # type: ignore[union-attr]
@@ -280,7 +284,8 @@ def train_sb3(args: argparse.Namespace, classifier: Any) -> Path:
         linears = policy_io.linears_of(model.policy.actor.mu)  # type: ignore[union-attr]
         activation, output = "relu", "tanh"
     return policy_io.export_policy(out / "policy.safetensors", linears, activation=activation, output=output, algo=args.algo,
-                                   env_id=args.env, context=args.context, steps=int(model.num_timesteps), extra={"seed": str(args.seed)})
+                                   env_id=args.env, context=args.context, steps=int(model.num_timesteps), obs=args.obs,
+                                   extra={"seed": str(args.seed)})
 
 
 def main(argv: list[str] | None = None) -> int:
