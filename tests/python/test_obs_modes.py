@@ -84,7 +84,8 @@ def test_exported_policy_carries_its_mode_and_evaluate_honours_it(tmp_path: Path
     path = policy_io.export_policy(tmp_path / "p.safetensors", agent.actor.export_linears(), activation="relu", output="tanh",
                                    algo="sac", env_id="vlpr/Mixed-hard-v0", context="static", steps=0, obs="local")
     pol, meta = policy_io.load_policy(path)
-    assert meta["obs_mode"] == "local" and json.loads(meta["obs_names"]) == list(vb.LOCAL_OBS_NAMES)
+    assert meta["obs_mode"] == meta["layout"] == "local" and json.loads(meta["obs_names"]) == list(vb.LOCAL_OBS_NAMES)
+    assert meta["layout_version"] == vb.LOCAL_LAYOUT_VERSION and vb.LOCAL_LAYOUT_VERSION.startswith("local-")
     r = run(str(path), "vlpr/Renal-hard-v0", 1, 123)
     assert r["obs"] == "local" and r["trials"] == 1
     with pytest.raises(vb.InvalidConfig, match="trained with obs"):
@@ -105,7 +106,7 @@ def test_exported_policy_carries_its_mode_and_evaluate_honours_it(tmp_path: Path
 def test_shipped_route_policies_still_load_and_run_in_route_mode() -> None:
     path = REPO / "policies" / "sac-static-coronary" / "policy.safetensors"
     meta = policy_io.read_metadata(path)
-    assert "obs_mode" not in meta  # written before the modes existed
+    assert meta["layout"] == "route"
     _, meta = policy_io.load_policy(path)
     assert meta["obs_mode"] == "route"
     r = run(str(path), "vlpr/Coronary-v0", 2, 5000)

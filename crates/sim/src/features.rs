@@ -2,25 +2,28 @@
 //! and, later, by the deployed daemon on the perceived tip, so that the policy sees the same state
 //! layout in training and deployment.
 //!
-//! Two observation modes ([`ObsMode`]), each with its own layout version and names:
+//! Layouts live in [`crate::layout`] (every entry named, scaled through its table entry, version
+//! derived from the table). Two observation modes ([`ObsMode`]), each with its own layout:
 //!
-//! - `route` (version [`LAYOUT_VERSION`], names [`OBS_NAMES`]): `s_pose (12) ‖ s_env (38) ‖ g_goal (4)`
-//!   = [`OBS_DIM`] floats. s_env samples the *target path* ahead of the tip, so branch choice is
-//!   given; kept as an ablation and for the policies trained with it.
-//! - `local`, the paper's state s_t = [s_env, s_pose] (version [`LOCAL_LAYOUT_VERSION`], names
-//!   [`LOCAL_OBS_NAMES`]): `s_pose (12) ‖ s_local (25) ‖ g_goal (4)` = [`LOCAL_OBS_DIM`] floats.
-//!   s_local is the vessel geometry around the tip, computed from the vessel map alone (never from
-//!   the target path): the lumen radius, centreline direction and curvature of the vessel the tip
-//!   is in, and the branches of the nearest bifurcation ahead in it with their directions and
-//!   radii, in a fixed order that does not depend on the target (the vessel continuing first, then
-//!   the side branches by take-off position). The goal enters only as g_goal, the target position
-//!   relative to the tip.
+//! - `route` ([`ROUTE`]): `s_pose (12) ‖ s_env (38) ‖ g_goal (4)` = [`OBS_DIM`] floats. s_env samples
+//!   the *target path* ahead of the tip, so branch choice is given; kept as an ablation and for the
+//!   policies trained with it.
+//! - `local` ([`LOCAL`]), the paper's state s_t = [s_env, s_pose]: `s_pose (12) ‖ s_local (25) ‖
+//!   g_goal (4)` = [`LOCAL_OBS_DIM`] floats. s_local is the vessel geometry around the tip, computed
+//!   from the vessel map alone (never from the target path): the lumen radius, centreline direction
+//!   and curvature of the vessel the tip is in, and the branches of the nearest bifurcation ahead in
+//!   it with their directions and radii, in a fixed order that does not depend on the target (the
+//!   vessel continuing first, then the side branches by take-off position). The goal enters only as
+//!   g_goal, the target position relative to the tip.
 //!
+//! The classifier's vector input ([`CLASSIFIER`]) is `s_pose ‖ g_goal ‖ s_geo` in both modes.
 //! Vectors are in the tip frame (x along the tip direction, y along the bend direction, z = x × y)
 //! unless named `world`.
 
 use crate::SimError;
 use crate::anatomy::{Anatomy, TargetPath};
+use crate::layout;
+pub use crate::layout::{CLASSIFIER, LOCAL, Layout, ROUTE};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -57,20 +60,22 @@ impl ObsMode {
         }
     }
 
-    /// Names of the flat observation's entries, in order.
-    pub fn names(self) -> &'static [&'static str] {
+    /// The mode's layout (its name is the mode's name).
+    pub fn layout(self) -> &'static Layout {
         match self {
-            ObsMode::Route => &OBS_NAMES,
-            ObsMode::Local => &LOCAL_OBS_NAMES,
+            ObsMode::Route => &ROUTE,
+            ObsMode::Local => &LOCAL,
         }
     }
 
+    /// Names of the flat observation's entries, in order.
+    pub fn names(self) -> Vec<&'static str> {
+        self.layout().names()
+    }
+
     /// Layout version of the mode (exported policies carry it; a runtime refuses a mismatch).
-    pub fn layout_version(self) -> u32 {
-        match self {
-            ObsMode::Route => LAYOUT_VERSION,
-            ObsMode::Local => LOCAL_LAYOUT_VERSION,
-        }
+    pub fn layout_version(self) -> String {
+        self.layout().version()
     }
 }
 
@@ -96,18 +101,6 @@ impl FromStr for ObsMode {
     }
 }
 
-/// Version of the `route` observation layout; exported policies carry it and the runtime checks it.
-pub const LAYOUT_VERSION: u32 = 1;
-/// Version of the `local` observation layout.
-pub const LOCAL_LAYOUT_VERSION: u32 = 2;
-/// Length of s_local (the `local` mode's vessel geometry).
-pub const LOCAL_ENV_DIM: usize = 25;
-/// Length of the `local` policy observation.
-pub const LOCAL_OBS_DIM: usize = POSE_DIM + LOCAL_ENV_DIM + GOAL_DIM;
-/// Arc ahead of the tip (and after a bifurcation) at which the local directions are taken, mm.
-pub const LOCAL_AHEAD_MM: f64 = 8.0;
-/// Branch slots of the nearest bifurcation ahead in s_local.
-pub const BIFURCATION_SLOTS: usize = 3;
 /// Length of s_pose.
 pub const POSE_DIM: usize = 12;
 /// Length of s_env.
@@ -118,6 +111,16 @@ pub const GOAL_DIM: usize = 4;
 pub const GEO_DIM: usize = 8;
 /// Length of the policy observation.
 pub const OBS_DIM: usize = POSE_DIM + ENV_DIM + GOAL_DIM;
+/// Length of the classifier's vector input `s_pose ‖ g_goal ‖ s_geo`.
+pub const CLASSIFIER_VEC_DIM: usize = POSE_DIM + GOAL_DIM + GEO_DIM;
+/// Length of s_local (the `local` mode's vessel geometry).
+pub const LOCAL_ENV_DIM: usize = 25;
+/// Length of the `local` policy observation.
+pub const LOCAL_OBS_DIM: usize = POSE_DIM + LOCAL_ENV_DIM + GOAL_DIM;
+/// Arc ahead of the tip (and after a bifurcation) at which the local directions are taken, mm.
+pub const LOCAL_AHEAD_MM: f64 = 8.0;
+/// Branch slots of the nearest bifurcation ahead in s_local.
+pub const BIFURCATION_SLOTS: usize = 3;
 /// Arc offsets of the path samples ahead of the tip, mm.
 pub const LOOKAHEAD_MM: [f64; 8] = [2.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0];
 
@@ -181,109 +184,6 @@ pub struct Observation {
     pub s_local: [f32; LOCAL_ENV_DIM],
 }
 
-/// Names of the `local` policy observation entries, in order.
-pub const LOCAL_OBS_NAMES: [&str; LOCAL_OBS_DIM] = [
-    "tip_x",
-    "tip_y",
-    "tip_z",
-    "dir_x",
-    "dir_y",
-    "dir_z",
-    "bend_x",
-    "bend_y",
-    "bend_z",
-    "inserted",
-    "last_a0",
-    "last_a1",
-    "vessel_radius",
-    "vessel_dir_x",
-    "vessel_dir_y",
-    "vessel_dir_z",
-    "vessel_ahead_dir_x",
-    "vessel_ahead_dir_y",
-    "vessel_ahead_dir_z",
-    "vessel_curvature",
-    "vessel_deviation_ratio",
-    "vessel_ahead_radius",
-    "vessel_end",
-    "bif_dist",
-    "bif_count",
-    "bif0_dir_x",
-    "bif0_dir_y",
-    "bif0_dir_z",
-    "bif0_radius",
-    "bif1_dir_x",
-    "bif1_dir_y",
-    "bif1_dir_z",
-    "bif1_radius",
-    "bif2_dir_x",
-    "bif2_dir_y",
-    "bif2_dir_z",
-    "bif2_radius",
-    "goal_x",
-    "goal_y",
-    "goal_z",
-    "goal_dist",
-];
-
-/// Names of the policy observation entries, in order.
-pub const OBS_NAMES: [&str; OBS_DIM] = [
-    "tip_x",
-    "tip_y",
-    "tip_z",
-    "dir_x",
-    "dir_y",
-    "dir_z",
-    "bend_x",
-    "bend_y",
-    "bend_z",
-    "inserted",
-    "last_a0",
-    "last_a1",
-    "ahead2_x",
-    "ahead2_y",
-    "ahead2_z",
-    "ahead4_x",
-    "ahead4_y",
-    "ahead4_z",
-    "ahead6_x",
-    "ahead6_y",
-    "ahead6_z",
-    "ahead8_x",
-    "ahead8_y",
-    "ahead8_z",
-    "ahead12_x",
-    "ahead12_y",
-    "ahead12_z",
-    "ahead16_x",
-    "ahead16_y",
-    "ahead16_z",
-    "ahead24_x",
-    "ahead24_y",
-    "ahead24_z",
-    "ahead32_x",
-    "ahead32_y",
-    "ahead32_z",
-    "radius2",
-    "radius4",
-    "radius6",
-    "radius8",
-    "radius12",
-    "radius16",
-    "radius24",
-    "radius32",
-    "next_bif",
-    "bif_dir_x",
-    "bif_dir_y",
-    "bif_dir_z",
-    "remaining",
-    "deviation_ratio",
-    "goal_x",
-    "goal_y",
-    "goal_z",
-    "goal_dist",
-];
-
 /// Tip frame: rows are the frame axes in world coordinates.
 fn tip_frame(t: &TipState) -> [Vector3<f64>; 3] {
     let x = t.tip_dir.try_normalize(1e-12).unwrap_or_else(Vector3::x);
@@ -322,9 +222,8 @@ pub fn features_at(
 ) -> Observation {
     let frame = tip_frame(tip);
     let (s, e) = (progress_mm, deviation_mm);
-    let mut s_pose = [0f32; POSE_DIM];
-    let rel = (tip.tip_mm - anatomy.insertion_mm) / 100.0;
-    let vals = [
+    let rel = tip.tip_mm - anatomy.insertion_mm;
+    let pose_raw = [
         rel.x,
         rel.y,
         rel.z,
@@ -334,60 +233,64 @@ pub fn features_at(
         frame[1].x,
         frame[1].y,
         frame[1].z,
-        tip.inserted_mm / 100.0,
+        tip.inserted_mm,
         tip.last_action[0],
         tip.last_action[1],
-    ];
-    for (o, v) in s_pose.iter_mut().zip(vals) {
-        *o = v as f32;
-    }
-    let mut s_env = [0f32; ENV_DIM];
+    ]
+    .map(Some);
+    let mut s_pose = [0f32; POSE_DIM];
+    layout::S_POSE.encode_into(&pose_raw, &mut s_pose);
+
+    let mut env_raw: [Option<f64>; ENV_DIM] = [None; ENV_DIM];
     for (k, off) in LOOKAHEAD_MM.iter().enumerate() {
         let (p, r, _) = path.at_arc(s + off);
         let v = in_frame(&frame, &(p - tip.tip_mm));
         for d in 0..3 {
-            s_env[3 * k + d] = (v[d] / 10.0) as f32;
+            env_raw[3 * k + d] = Some(v[d]);
         }
-        s_env[24 + k] = (r / 5.0) as f32;
+        env_raw[24 + k] = Some(r);
     }
     let next = path.next_bifurcation(s);
     let next_mm = next.map(|b| b.arc_mm - s);
-    s_env[32] = next_mm.map_or(5.0, |d| (d / 20.0).min(5.0)) as f32;
+    env_raw[32] = next_mm;
     if let Some(b) = next {
         let v = in_frame(&frame, &b.path_dir);
         for d in 0..3 {
-            s_env[33 + d] = v[d] as f32;
+            env_raw[33 + d] = Some(v[d]);
         }
     }
     let remaining = (path.length_mm() - s).max(0.0);
-    s_env[36] = (remaining / 100.0) as f32;
+    env_raw[36] = Some(remaining);
     let (_, r_here, tan_here) = path.at_arc(s);
-    s_env[37] = (e / r_here.max(1e-6)).min(10.0) as f32;
+    let deviation_ratio = e / r_here.max(1e-6);
+    env_raw[37] = Some(deviation_ratio);
+    let mut s_env = [0f32; ENV_DIM];
+    layout::S_ENV_ROUTE.encode_into(&env_raw, &mut s_env);
+
     let tgt_pt = path.points_mm.last().copied().unwrap_or(tip.tip_mm);
     let g = in_frame(&frame, &(tgt_pt - tip.tip_mm));
     let dist = (tgt_pt - tip.tip_mm).norm();
-    let g_goal = [
-        (g[0] / 50.0) as f32,
-        (g[1] / 50.0) as f32,
-        (g[2] / 50.0) as f32,
-        (dist / 100.0) as f32,
-    ];
+    let mut g_goal = [0f32; GOAL_DIM];
+    layout::G_GOAL.encode_into(&[g[0], g[1], g[2], dist].map(Some), &mut g_goal);
+
     let (_, _, t_a) = path.at_arc(s - 2.0);
     let (_, _, t_b) = path.at_arc(s + 2.0);
     let curv = t_a.dot(&t_b).clamp(-1.0, 1.0).acos() / 4.0;
     let since = path.prev_bifurcation(s).map(|b| s - b.arc_mm);
     let angle = tip.tip_dir.dot(&tan_here).clamp(-1.0, 1.0).acos();
     let n_branches = next.map_or(0, |b| 1 + b.other_branches.len());
-    let s_geo = [
-        (curv * 10.0) as f32,
-        (r_here / 5.0) as f32,
-        next_mm.map_or(3.0, |d| (d / 10.0).min(3.0)) as f32,
-        since.map_or(3.0, |d| (d / 5.0).min(3.0)) as f32,
-        (remaining / 15.0).min(20.0) as f32,
-        (angle / std::f64::consts::PI) as f32,
-        (n_branches as f64 / 4.0) as f32,
-        s_env[37],
+    let geo_raw = [
+        Some(curv),
+        Some(r_here),
+        next_mm,
+        since,
+        Some(remaining),
+        Some(angle),
+        Some(n_branches as f64),
+        Some(deviation_ratio),
     ];
+    let mut s_geo = [0f32; GEO_DIM];
+    layout::S_GEO.encode_into(&geo_raw, &mut s_geo);
     Observation {
         s_pose,
         s_env,
@@ -441,7 +344,19 @@ fn local_geometry(
     frame: &[Vector3<f64>; 3],
     anatomy: &Anatomy,
 ) -> [f32; LOCAL_ENV_DIM] {
+    let raw = local_geometry_raw(tip, frame, anatomy);
     let mut out = [0f32; LOCAL_ENV_DIM];
+    layout::S_ENV_LOCAL.encode_into(&raw, &mut out);
+    out
+}
+
+/// The raw values of s_local, in the order of [`layout::S_ENV_LOCAL`] (`None`: absent).
+fn local_geometry_raw(
+    tip: &TipState,
+    frame: &[Vector3<f64>; 3],
+    anatomy: &Anatomy,
+) -> [Option<f64>; LOCAL_ENV_DIM] {
+    let mut out: [Option<f64>; LOCAL_ENV_DIM] = [None; LOCAL_ENV_DIM];
     let Some((bi, arc, dist)) = host_vessel(anatomy, &tip.tip_mm) else {
         return out;
     };
@@ -458,20 +373,20 @@ fn local_geometry(
     let tv = in_frame(frame, &t);
     let tav = in_frame(frame, &t_ahead);
     let head = [
-        r / 5.0,
+        r,
         tv[0],
         tv[1],
         tv[2],
         tav[0],
         tav[1],
         tav[2],
-        curv * 10.0,
-        (dist / r.max(1e-6)).min(10.0),
-        r_ahead / 5.0,
-        ((len - arc).max(0.0) / 100.0).min(3.0),
+        curv,
+        dist / r.max(1e-6),
+        r_ahead,
+        (len - arc).max(0.0),
     ];
     for (o, v) in out.iter_mut().zip(head) {
-        *o = v as f32;
+        *o = Some(v);
     }
     // The nearest bifurcation ahead in this vessel: children leaving at or after the tip (an
     // ostium up to one lumen radius behind still counts: the tip is at it), with the children
@@ -481,7 +396,7 @@ fn local_geometry(
         .into_iter()
         .filter(|&(_, a)| a >= arc - r)
         .collect();
-    out[11] = 5.0;
+    out[12] = Some(0.0);
     let Some(&(_, a_bif)) = children.first() else {
         return out;
     };
@@ -490,7 +405,7 @@ fn local_geometry(
         .filter(|&&(_, a)| a <= a_bif + 3.0)
         .map(|&(c, _)| c)
         .collect();
-    out[11] = (((a_bif - arc).max(0.0)) / 20.0).min(5.0) as f32;
+    out[11] = Some((a_bif - arc).max(0.0));
     let mut slots: Vec<(Vector3<f64>, f64)> = Vec::with_capacity(BIFURCATION_SLOTS);
     if let Some(d) = ahead_dir(b, a_bif) {
         let (_, rc) = b.at_arc((a_bif + 0.5 * LOCAL_AHEAD_MM).min(len));
@@ -503,14 +418,14 @@ fn local_geometry(
             slots.push((d, rc));
         }
     }
-    out[12] = (slots.len() as f64 / 4.0) as f32;
+    out[12] = Some(slots.len() as f64);
     for (k, (d, rc)) in slots.iter().take(BIFURCATION_SLOTS).enumerate() {
         let v = in_frame(frame, d);
         let base = 13 + 4 * k;
-        out[base] = v[0] as f32;
-        out[base + 1] = v[1] as f32;
-        out[base + 2] = v[2] as f32;
-        out[base + 3] = (rc / 5.0) as f32;
+        out[base] = Some(v[0]);
+        out[base + 1] = Some(v[1]);
+        out[base + 2] = Some(v[2]);
+        out[base + 3] = Some(*rc);
     }
     out
 }

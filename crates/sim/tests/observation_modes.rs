@@ -6,8 +6,7 @@ use nalgebra::Vector3;
 use vlpr_sim::anatomy::{AnatomyKind, generate};
 use vlpr_sim::batch::{Autoreset, BatchEnv};
 use vlpr_sim::features::{
-    self, LOCAL_ENV_DIM, LOCAL_OBS_DIM, LOCAL_OBS_NAMES, OBS_DIM, OBS_NAMES, ObsMode, POSE_DIM,
-    TipState,
+    self, LOCAL, LOCAL_ENV_DIM, LOCAL_OBS_DIM, OBS_DIM, ObsMode, POSE_DIM, ROUTE, TipState,
 };
 use vlpr_sim::{Env, Scenario, SimConfig, SimError, TargetChoice};
 
@@ -22,17 +21,19 @@ fn local_config() -> SimConfig {
 fn modes_have_their_own_dims_names_and_versions() {
     assert_eq!(ObsMode::Route.dim(), OBS_DIM);
     assert_eq!(ObsMode::Local.dim(), LOCAL_OBS_DIM);
-    assert_eq!(ObsMode::Route.names(), &OBS_NAMES[..]);
-    assert_eq!(ObsMode::Local.names(), &LOCAL_OBS_NAMES[..]);
+    assert_eq!(ObsMode::Route.names(), ROUTE.names());
+    assert_eq!(ObsMode::Local.names(), LOCAL.names());
+    assert_eq!(LOCAL.dim(), LOCAL_OBS_DIM);
+    assert!(ObsMode::Local.layout_version().starts_with("local-"));
     assert_ne!(
         ObsMode::Route.layout_version(),
         ObsMode::Local.layout_version()
     );
-    let mut names = LOCAL_OBS_NAMES.to_vec();
+    let mut names = LOCAL.names();
     names.sort_unstable();
     names.dedup();
     assert_eq!(names.len(), LOCAL_OBS_DIM, "local names are not unique");
-    for n in LOCAL_OBS_NAMES {
+    for n in LOCAL.names() {
         assert!(
             !n.starts_with("ahead") && n != "remaining" && !n.starts_with("radius"),
             "route entry {n} in the local layout"

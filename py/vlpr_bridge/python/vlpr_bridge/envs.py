@@ -69,19 +69,23 @@ def _check_obs(obs: str) -> str:
     return obs
 
 
+def obs_names(obs: str = DEFAULT_OBS) -> list[str]:
+    """Names of the flat observation's entries of a mode, in order (its layout has the mode's name)."""
+    from vlpr_bridge import layout
+
+    return layout.names(_check_obs(obs))
+
+
 def obs_dim(obs: str = DEFAULT_OBS) -> int:
     """Length of the flat observation of a mode."""
-    return _native.LOCAL_OBS_DIM if _check_obs(obs) == "local" else _native.OBS_DIM
+    return len(obs_names(obs))
 
 
-def obs_names(obs: str = DEFAULT_OBS) -> list[str]:
-    """Names of the flat observation's entries of a mode, in order."""
-    return list(_native.LOCAL_OBS_NAMES if _check_obs(obs) == "local" else _native.OBS_NAMES)
-
-
-def layout_version(obs: str = DEFAULT_OBS) -> int:
+def layout_version(obs: str = DEFAULT_OBS) -> str:
     """Layout version of a mode (exported policies carry it)."""
-    return int(_native.LOCAL_LAYOUT_VERSION if _check_obs(obs) == "local" else _native.LAYOUT_VERSION)
+    from vlpr_bridge import layout
+
+    return layout.version(_check_obs(obs))
 
 
 def observation_space(obs: str = DEFAULT_OBS) -> spaces.Box:

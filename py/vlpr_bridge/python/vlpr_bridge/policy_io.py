@@ -2,12 +2,16 @@
 
 Tensors ``layers.{k}.weight`` [out, in] and ``layers.{k}.bias`` [out], k = 0..L-1, applied as
 ``x → act(W_k x + b_k)`` for the hidden layers and ``out(W_{L-1} x + b_{L-1})`` last. Metadata
-(all strings): ``format`` = ``vlpr-policy``, ``format_version`` = ``1``, ``obs_mode`` (``local`` |
-``route``; files written before the modes existed have none and are ``route``), ``layout_version``,
-``obs_dim``, ``obs_names`` (JSON list) of that mode, ``action_dim``, ``action_names`` (JSON), ``action_scale``
+(all strings): ``format`` = ``vlpr-policy``, ``format_version`` = ``1``, ``layout`` (the
+observation mode the policy was trained on, ``local`` | ``route``, which is also its layout's name;
+files written before it existed are ``route``), ``layout_version`` (derived from the layout's names
+and scales, see :mod:`vlpr_bridge.layout`), ``obs_dim``, ``obs_names`` (JSON list) of that layout,
+``action_dim``, ``action_names`` (JSON), ``action_scale``
 (JSON: ``max_translate_mm``, ``max_rotate_deg`` — the action is in [-1, 1]² and multiplied by
 these), ``activation`` (``relu`` | ``tanh``), ``output`` (``tanh`` | ``clip``), ``algo``, ``env``,
-``context``, ``steps``. The Rust policy runtime refuses a file whose layout does not match.
+``context``, ``steps``. :func:`load_policy` refuses a file whose layout version or entry names are
+not this build's (:class:`vlpr_bridge.layout.LayoutMismatch`, naming both versions); a runtime that
+loads these files elsewhere must do the same. Files are written atomically.
 """
 
 from __future__ import annotations
@@ -21,6 +25,8 @@ import torch
 from torch import nn
 
 from vlpr_bridge import _native
+from vlpr_bridge import layout as _layout
+from vlpr_bridge.atomic import atomic_write_bytes
 
 FORMAT = "vlpr-policy"
 FORMAT_VERSION = 1
@@ -68,9 +74,9 @@ def export_policy(
 ) -> Path:
     """Writes the MLP given by its Linear layers (input first) to ``path``; ``obs`` is the
     observation mode it was trained on."""
-    from safetensors.torch import save_file
+    from safetensors.torch import save
 
-    from vlpr_bridge.envs import layout_version, obs_dim, obs_names
+    from vlpr_bridge.envs import obs_dim
 
     cfg = sim_config or _native.SimConfig()
     dim = obs_dim(obs)
@@ -83,10 +89,10 @@ def export_policy(
     meta = {
         "format": FORMAT,
         "format_version": str(FORMAT_VERSION),
-        "obs_mode": obs,
-        "layout_version": str(layout_version(obs)),
+        "layout": obs,
+        "layout_version": _layout.version(obs),
         "obs_dim": str(dim),
-        "obs_names": json.dumps(obs_names(obs)),
+        "obs_names": json.dumps(_layout.names(obs)),
         "action_dim": "2",
         "action_names": json.dumps(list(ACTION_NAMES)),
         "action_scale": json.dumps({"max_translate_mm": cfg.max_translate_mm, "max_rotate_deg": cfg.max_rotate_deg}),
@@ -100,8 +106,7 @@ def export_policy(
     }
     meta.update(extra or {})
     p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    save_file(tensors, str(p), metadata=meta)
+    atomic_write_bytes(p, save(tensors, metadata=meta))
     return p
 
 
@@ -114,26 +119,25 @@ def read_metadata(path: str | Path) -> dict[str, str]:
 
 
 def obs_mode_of(meta: dict[str, str]) -> str:
-    """The observation mode of a policy's metadata (``route`` for files older than the modes)."""
-    return meta.get("obs_mode", "route")
+    """The observation mode of a policy's metadata (its ``layout``; ``route`` for files older than it)."""
+    return meta.get("layout", "route")
 
 
 def load_policy(path: str | Path) -> tuple[MlpPolicy, dict[str, str]]:
-    """Loads an exported policy; raises ``InvalidConfig`` if its layout does not match this build's
-    layout of its observation mode (``meta["obs_mode"]``, filled in as ``route`` for old files)."""
+    """Loads an exported policy; raises :class:`~vlpr_bridge.layout.LayoutMismatch` (an ``InvalidConfig``) if its
+    observation layout is not this build's layout of its mode (``meta["layout"]``, ``route`` for files
+    older than the modes). The returned metadata has ``obs_mode`` set to that mode."""
     from safetensors.torch import load_file
 
-    from vlpr_bridge.envs import OBS_MODES, layout_version, obs_names
+    from vlpr_bridge.envs import OBS_MODES
 
     meta = read_metadata(path)
     if meta.get("format") != FORMAT:
         raise _native.InvalidConfig(f"{path}: not a {FORMAT} file")
     mode = obs_mode_of(meta)
     if mode not in OBS_MODES:
-        raise _native.InvalidConfig(f"{path}: unknown observation mode {mode!r}")
-    if meta.get("layout_version") != str(layout_version(mode)) or json.loads(meta.get("obs_names", "[]")) != obs_names(mode):
-        raise _native.InvalidConfig(
-            f"{path}: observation layout {meta.get('layout_version')} ({mode}) does not match this build's ({layout_version(mode)})")
+        raise _native.InvalidConfig(f"{path}: unknown observation mode {mode!r} (expected one of {OBS_MODES})")
+    _layout.check(meta.get("layout_version"), mode, path=path, names_found=json.loads(meta.get("obs_names", "[]")))
     meta["obs_mode"] = mode
     t = load_file(str(path))
     layers = []

@@ -262,7 +262,8 @@ def figures(t: dict[str, Any], out: Path) -> None:
     ax.set_ylabel("success (periodic held-out evaluation)")
     ax.set_ylim(-0.02, 1.02)
     ax.axhline(0.9, color="grey", lw=0.5, ls="--")
-    ax.legend(fontsize=7)
+    if t["curves"]:
+        ax.legend(fontsize=7)
     _save(fig, out / "learning_curves.png")
     fig, ax = plt.subplots(figsize=(7.5, 3.6))
     methods = [m for m in METHODS if any(r["method"] == m for r in t["summary"])]
