@@ -46,3 +46,18 @@ def test_smoke_sweep_writes_the_table_resumes_and_matches_a_trial_alone(tmp_path
     assert table1.main(["--smoke", "--out", str(alone), "--difficulty", "hard", "--trial", "sac_standard:1"]) == 0
     a = json.loads((alone / "runs" / "sac_standard-s1" / "result.json").read_text())
     assert a["curve"] == sac["curve"] and a["cells"] == sac["cells"]
+
+
+def test_tiers_table_lists_expert_push_and_trained_rows(tmp_path: Path) -> None:
+    from vlpr_bridge import tiers
+
+    t1 = {"settings": {"difficulty": "hard", "budget": 30000},
+          "summary": [{"method": "sac_standard", "anatomy": "renal", "seeds": 2, "success_mean": 0.25, "successes": 15, "trials": 60},
+                      {"method": "manual", "anatomy": "renal", "seeds": 1, "success_mean": 0.9, "successes": 27, "trials": 30}]}
+    (tmp_path / "t.json").write_text(json.dumps(t1))
+    trained = tiers.trained_rows(tmp_path / "t.json")
+    assert [r["policy"] for r in trained] == ["sac_standard"]
+    cells = [{"difficulty": "hard", "anatomy": "renal", "policy": p, "successes": k, "trials": 30} for p, k in (("expert", 27), ("push", 3))]
+    md = tiers.markdown(cells, trained)
+    assert "| hard | renal | 27/30 | 3/30 | sac_standard 25% (2 seeds, 30000 steps) |" in md
+    assert "| hard | coronary | – | – | – |" in md
