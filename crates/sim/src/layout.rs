@@ -340,8 +340,6 @@ pub static S_GEO: Block = Block {
     ],
 };
 
-const VESSEL: &str =
-    "the host vessel (the branch whose centreline is nearest the tip relative to its radius)";
 const BIF_SLOT_DIR: &str = "unit direction of a branch at the nearest bifurcation ahead in the host vessel (slot 0 the vessel continuing, then its side branches by take-off), over its first 8 mm, tip frame (0 if no such slot)";
 const BIF_SLOT_RADIUS: &str =
     "lumen radius of that branch 4 mm past the bifurcation, mm (0 if no such slot)";

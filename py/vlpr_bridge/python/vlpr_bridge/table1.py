@@ -133,6 +133,8 @@ def run_trial(cfg: dict[str, Any]) -> dict[str, Any]:
     cfg = dict(cfg) | {"train_env": tier_env_id("mixed", cfg["difficulty"])}
     curve_path = run / "curve.json"
     curve: list[dict[str, Any]] = json.loads(curve_path.read_text()) if curve_path.exists() else []
+    if not any((run / f).exists() for f in ("checkpoint.pt", "checkpoint_sb3.zip")):
+        curve = []  # evaluation points without the training state they came from: start the trial over
     if spec["algo"] == "expert":
         policy = "expert"
     else:
