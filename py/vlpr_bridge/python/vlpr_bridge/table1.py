@@ -355,7 +355,9 @@ def main(argv: list[str] | None = None) -> int:
             if a.address:
                 ray.init(address=a.address)
             else:
-                ray.init(num_cpus=a.max_concurrent, include_dashboard=False, log_to_driver=False, configure_logging=False)
+                # address="local": always a new local instance, never another sweep's running one
+                ray.init(address="local", num_cpus=a.max_concurrent, include_dashboard=False, log_to_driver=False,
+                         configure_logging=False)
             trainable = tune.with_resources(lambda c: _tune_summary(run_trial(base | {"method": c["trial"][0], "seed": c["trial"][1]})),
                                             {"cpu": 1})
             tuner = tune.Tuner(

@@ -64,6 +64,8 @@ class CompactConfig:
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["channels"] = list(self.channels)
+        if self.geo:
+            del d["geo"]  # the full model: configs written before the variant existed read the same
         return d
 
     @staticmethod
