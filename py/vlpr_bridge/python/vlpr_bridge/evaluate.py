@@ -1,5 +1,7 @@
 """Evaluation: ``python -m vlpr_bridge.evaluate --policy runs/NAME/policy.safetensors|expert
---env vlpr/Coronary-v0 --trials 30 --seed 5000 --json``.
+--env vlpr/Coronary-v0 --trials 30 --seed 5000 --json``, or on any anatomy file or 3D Slicer folder:
+``--anatomy PATH [--target NAME]`` (every trial on that anatomy; the target fixed, else drawn per
+trial; `cargo run --release -p vlpr-sim --example anatomy -- inspect PATH` shows what the import did).
 
 Trial k runs one episode with the simulator seed ``seed + k`` (held out from training, whose
 episode seeds are hashed from the training seed). The last line printed is one JSON object:
@@ -26,15 +28,24 @@ from vlpr_bridge.envs import ENV_IDS, OBS_MODES, make_env
 SCRIPTED = ("expert", "push")
 
 
-def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static", reward_config: str | None = None,
-        obs: str | None = None) -> dict[str, Any]:
+def run(
+    policy: str,
+    env_id: str,
+    trials: int,
+    seed: int,
+    context: str = "static",
+    reward_config: str | None = None,
+    anatomy: str | None = None,
+    target: str | None = None,
+    obs: str | None = None,
+) -> dict[str, Any]:
     """Runs the trials; ``policy`` is a policy file, ``expert`` (the scripted expert) or ``push``
     (push straight: full advance, no rotation). A policy runs in its own observation mode; ``obs``
     must match it if given."""
     from vlpr_bridge import _native
     from vlpr_bridge.envs import DEFAULT_OBS
 
-    kw = {"reward_config": _native.RewardConfig.from_file(reward_config)} if reward_config else {}
+    kw: dict[str, Any] = {"reward_config": _native.RewardConfig.from_file(reward_config)} if reward_config else {}
     act: Any
     pol = None
     if policy in SCRIPTED:
@@ -46,7 +57,12 @@ def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static
         mode = meta["obs_mode"]
         if obs is not None and obs != mode:
             raise _native.InvalidConfig(f"{policy} was trained with obs={mode!r}, not {obs!r}")
-    env = make_env(env_id, obs=mode, context=context, **kw)
+    if anatomy is not None:
+        from vlpr_bridge.envs import VlprEnv
+
+        env = VlprEnv(_native.load_anatomy(anatomy), obs=mode, context=context, target=target, **kw)
+    else:
+        env = make_env(env_id, obs=mode, context=context, **kw)
     if policy == "expert":
         act = lambda _obs: env.expert_action()  # noqa: E731
     elif policy == "push":
@@ -76,8 +92,10 @@ def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static
         peaks.append(peak)
         returns.append(ret)
     n = len(succ_steps)
+    extra = {"anatomy": anatomy, "target": target} if anatomy is not None else {}
     return {
-        "env": env_id,
+        **extra,
+        "env": env_id if anatomy is None else "anatomy",
         "policy": policy,
         "trials": trials,
         "successes": n,
@@ -101,13 +119,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=5000)
     p.add_argument("--context", choices=["static", "rule", "oracle"], default="static", help="reward reported as return_mean")
     p.add_argument("--reward-config", default=None, help="reward TOML for return_mean (default: the shipped one)")
+    p.add_argument("--anatomy", default=None, help="an anatomy .json file or a 3D Slicer folder (instead of --env)")
+    p.add_argument("--target", default=None, help="with --anatomy: the target name (default: one drawn per trial)")
     p.add_argument("--obs", choices=OBS_MODES, default=None, help="observation mode (default: the policy's own; local for the scripted ones)")
     p.add_argument("--json", action="store_true", help="print only the JSON line")
     a = p.parse_args(argv)
-    r = run(a.policy, a.env, a.trials, a.seed, a.context, a.reward_config, a.obs)
+    if a.target is not None and a.anatomy is None:
+        p.error("--target needs --anatomy")
+    r = run(a.policy, a.env, a.trials, a.seed, a.context, a.reward_config, a.anatomy, a.target, a.obs)
     if not a.json:
         sm = "n/a" if r["steps_mean"] is None else f"{r['steps_mean']:.1f} ± {r['steps_std']:.1f}"
-        print(f"{a.env} {a.policy}: {r['successes']}/{r['trials']} success, steps {sm}, contact {r['contact_fraction']:.2f}, peak force {r['peak_force_n']:.3f} N")
+        print(f"{a.anatomy or a.env} {a.policy}: {r['successes']}/{r['trials']} success, steps {sm}, contact {r['contact_fraction']:.2f}, peak force {r['peak_force_n']:.3f} N")
     print(json.dumps(r))
     return 0
 
