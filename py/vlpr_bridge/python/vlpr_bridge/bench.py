@@ -2,7 +2,9 @@
 
 ``raw_env_steps_per_s``: the Rust ``vlpr_sim::BatchEnv`` stepped in a Rust loop (no Python);
 ``vector_env_steps_per_s``: the Gymnasium :class:`~vlpr_bridge.envs.VlprVectorEnv` (static context,
-random actions drawn in NumPy). ``--steps`` counts batch steps (each of ``--envs`` env steps).
+random actions drawn in NumPy; ``--obs``, default ``route``, the observation the raw loop computes,
+so that the overhead compares like with like; ``--obs local`` shows the local mode's cost).
+``--steps`` counts batch steps (each of ``--envs`` env steps).
 The last line printed is the JSON object; ``bridge_overhead`` = 1 − vector/raw.
 """
 
@@ -25,16 +27,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--anatomy", default="coronary")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--obs", choices=["route", "local"], default="route", help="observation mode of the vector env")
     a = p.parse_args(argv)
     raw = _native.bench_raw(a.envs, a.steps, anatomy=a.anatomy, seed=a.seed)
-    v = VlprVectorEnv(a.envs, a.anatomy, context="static")
+    v = VlprVectorEnv(a.envs, a.anatomy, obs=a.obs, context="static")
     v.reset(seed=a.seed)
     rng = np.random.default_rng(a.seed)
     t0 = time.perf_counter()
     for _ in range(a.steps):
         v.step(rng.uniform(-1.0, 1.0, (a.envs, 2)))
     vec = a.envs * a.steps / (time.perf_counter() - t0)
-    print(json.dumps({"envs": a.envs, "steps": a.steps, "anatomy": a.anatomy, "raw_env_steps_per_s": round(raw, 1),
+    print(json.dumps({"envs": a.envs, "steps": a.steps, "anatomy": a.anatomy, "obs": a.obs, "raw_env_steps_per_s": round(raw, 1),
                       "vector_env_steps_per_s": round(vec, 1), "bridge_overhead": round(1.0 - vec / raw, 4)}))
     return 0
 
