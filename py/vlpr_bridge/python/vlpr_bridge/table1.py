@@ -284,6 +284,19 @@ def figures(t: dict[str, Any], out: Path) -> None:
     _save(fig, out / "success_by_anatomy.png")
 
 
+def _sweep_command(argv: list[str]) -> str:
+    """The sweep's command line: ``argv`` without ``--aggregate-only`` and ``--trial X``."""
+    out, skip = [], False
+    for x in argv:
+        if skip:
+            skip = False
+        elif x == "--trial":
+            skip = True
+        elif x != "--aggregate-only" and not x.startswith("--trial="):
+            out.append(x)
+    return " ".join(["python -m vlpr_bridge.table1", *out])
+
+
 def trials_of(methods: list[str], seeds: list[int]) -> list[tuple[str, int]]:
     """Trials in run order: every method's first seed before any second seed (so a partial sweep
     has a row per method); ``manual`` once, with seed 0."""
@@ -374,7 +387,7 @@ def main(argv: list[str] | None = None) -> int:
     results = [json.loads(p.read_text()) for m, s in order if (p := out / "runs" / trial_name(m, s) / "result.json").exists()]
     missing = [trial_name(m, s) for m, s in order if not (out / "runs" / trial_name(m, s) / "result.json").exists()]
     settings = {k: v for k, v in base.items() if k != "out"} | {"seeds": seeds, "methods": methods, "missing": missing,
-                                                                 "command": " ".join(["python -m vlpr_bridge.table1", *(argv or sys.argv[1:])])}
+                                                                 "command": _sweep_command(argv or sys.argv[1:])}
     t = aggregate(out, results, settings)
     _atomic_write(out / "table1.json", json.dumps(t, indent=1))
     _atomic_write(out / "table1.md", markdown(t))
