@@ -15,7 +15,7 @@ DEPS_STAMP := $(VENV)/.deps-stamp
 # `--no-deps` torch without the nvidia wheels does not import (libcudart/libcublasLt missing), so
 # there is no smaller install. pip's cache (~/.cache/pip) makes a rebuilt venv much faster.
 
-.PHONY: test demo rust-test rust-lint toolchain bench clean venv py-develop py-stubtest py-test py-bench
+.PHONY: test demo demo-expert rust-build rust-test rust-lint toolchain bench clean venv py-develop py-stubtest py-test py-bench
 
 toolchain:
 	@command -v $(CARGO) >/dev/null || { echo "cargo not found: install Rust (rustup) first"; exit 1; }
@@ -26,8 +26,7 @@ rust-lint: toolchain
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --workspace --release --all-targets -- -D warnings
 
-rust-test: toolchain
-	$(CARGO) build --workspace --release --all-targets
+rust-test: rust-build
 	$(CARGO) test --workspace --release
 
 $(DEPS_STAMP): requirements-dev.txt
@@ -53,14 +52,34 @@ py-bench: py-develop
 test: rust-lint rust-test py-test
 	@echo "all tests passed"
 
-demo: toolchain
-	$(CARGO) run --release -p vlpr-sim --example expert -- --anatomy coronary --target all --trials 3 --seed 1 --episodes --frames out/demo
-	$(CARGO) run --release -p vlpr-sim --example expert -- --anatomy carotid --target all --trials 3 --seed 1 --episodes --frames out/demo
-	$(CARGO) run --release -p vlpr-sim --example expert -- --anatomy renal --target all --trials 3 --seed 1 --episodes --frames out/demo
-	@echo "frames written under out/demo"
+# `demo`, `demo-expert` and `bench` build exactly what `rust-test` builds (`--workspace --release
+# --all-targets`, so the features resolve the same way and a tested tree recompiles nothing) and run
+# the example binaries from target/release/examples. `cargo run -p <crate>` would resolve features for
+# that package alone and recompile about 20 crates (4 minutes on a built tree).
+EXAMPLES := target/release/examples
 
-bench: toolchain
-	$(CARGO) run --release -p vlpr-sim --example throughput -- --anatomy coronary --model cosserat --envs 1 --steps 2000
+rust-build: toolchain
+	$(CARGO) build --workspace --release --all-targets
+
+# The main job: the deployed loop (twin and daemon over iceoryx2) of the shipped Mixed policy on the
+# three reference anatomies, with perception state; MCAP logs under out/demo/, summaries printed.
+DEMO_POLICY := policies/sac-oracle-mixed/policy.safetensors
+demo: rust-build
+	@mkdir -p out/demo
+	set -o pipefail; for a in coronary carotid renal; do \
+	  $(EXAMPLES)/deploy --policy $(DEMO_POLICY) --anatomy $$a --target all --trials 1 --seed 1 --state perception --mcap-dir out/demo --json | tail -n 1 || exit 1; \
+	done
+	@echo "MCAP logs written under out/demo (open them in Foxglove, or: python -m vlpr_bridge.plots run --mcap FILE)"
+
+# The scripted expert in the simulator, with PNG frames.
+demo-expert: rust-build
+	$(EXAMPLES)/expert --anatomy coronary --target all --trials 3 --seed 1 --episodes --frames out/demo-expert
+	$(EXAMPLES)/expert --anatomy carotid --target all --trials 3 --seed 1 --episodes --frames out/demo-expert
+	$(EXAMPLES)/expert --anatomy renal --target all --trials 3 --seed 1 --episodes --frames out/demo-expert
+	@echo "frames written under out/demo-expert"
+
+bench: rust-build
+	$(EXAMPLES)/throughput --anatomy coronary --model cosserat --envs 1 --steps 2000
 
 clean:
 	$(CARGO) clean

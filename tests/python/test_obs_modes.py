@@ -86,8 +86,14 @@ def test_exported_policy_carries_its_mode_and_evaluate_honours_it(tmp_path: Path
     pol, meta = policy_io.load_policy(path)
     assert meta["obs_mode"] == meta["layout"] == "local" and json.loads(meta["obs_names"]) == list(vb.LOCAL_OBS_NAMES)
     assert meta["layout_version"] == vb.LOCAL_LAYOUT_VERSION and vb.LOCAL_LAYOUT_VERSION.startswith("local-")
+    # a randomised evaluation checks its anatomies against the training run's config
+    cfg = {"args": {"env": "vlpr/Mixed-hard-v0", "seed": 1, "num_envs": 1, "steps": 10, "resume": False}}
+    (tmp_path / "config.json").write_text(json.dumps(cfg))
     r = run(str(path), "vlpr/Renal-hard-v0", 1, 123)
     assert r["obs"] == "local" and r["trials"] == 1
+    # a tier id always randomises: no reference anatomy
+    with pytest.raises(vb.InvalidConfig, match="difficulty tier"):
+        run(str(path), "vlpr/Renal-hard-v0", 1, 123, anatomies="reference")
     with pytest.raises(vb.InvalidConfig, match="trained with obs"):
         run(str(path), "vlpr/Renal-hard-v0", 1, 123, obs="route")
     # A local-sized network cannot be exported as a route policy.
@@ -109,10 +115,18 @@ def test_shipped_route_policies_still_load_and_run_in_route_mode() -> None:
     assert meta["layout"] == "route"
     _, meta = policy_io.load_policy(path)
     assert meta["obs_mode"] == "route"
-    r = run(str(path), "vlpr/Coronary-v0", 2, 5000)
+    r = run(str(path), "vlpr/Coronary-v0", 2, 5000, anatomies="reference")  # its training anatomy
     assert r["obs"] == "route" and r["successes"] == 2
 
 
 def test_scripted_push_straight_never_rotates() -> None:
     r = run("push", "vlpr/Renal-hard-v0", 2, 77)
     assert r["policy"] == "push" and r["obs"] == "local"
+
+
+def test_a_tier_run_counts_as_randomised_for_the_held_out_check(tmp_path: Path) -> None:
+    from vlpr_bridge.evaluate import training_anatomies
+
+    (tmp_path / "config.json").write_text(json.dumps({"args": {"env": "vlpr/Renal-hard-v0", "seed": 3, "num_envs": 2, "steps": 20, "resume": False}}))
+    drawn = training_anatomies(tmp_path / "policy.safetensors")
+    assert drawn and all(k == "renal" for k, _ in drawn)

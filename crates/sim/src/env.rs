@@ -176,8 +176,8 @@ impl Env {
                 target,
                 difficulty,
             } => {
-                let kind = kinds[rng.index(kinds.len())];
-                let anatomy = crate::anatomy::generate_tier(kind, rng.next_u64(), *difficulty);
+                let (kind, anatomy_seed) = randomized_draw(kinds, &mut rng)?;
+                let anatomy = crate::anatomy::generate_tier(kind, anatomy_seed, *difficulty);
                 let t = match target {
                     TargetChoice::Index(i) => (*i).min(anatomy.targets.len().saturating_sub(1)),
                     TargetChoice::Random => rng.index(anatomy.targets.len()),
@@ -218,7 +218,9 @@ impl Env {
             inserted.max(wire_cfg.segment_mm),
             rotation,
         )?;
-        let tip = wire.nodes_mm()[0];
+        let tip = wire
+            .tip_mm()
+            .ok_or_else(|| SimError::Diverged("the wire has no nodes after reset".into()))?;
         let limits = ep.limits_for(world.path.length_mm(), wire_cfg.length_mm);
         let mut state = State {
             world,
@@ -231,7 +233,7 @@ impl Env {
             unsafe_force_n: wire_cfg.unsafe_force_n,
             limits,
         };
-        let info = measure(&state, ep, None, 0, 0.0, 0.0, 0);
+        let info = measure(&state, ep, None, 0, 0.0, 0.0, 0)?;
         state.info = info;
         self.state = Some(state);
         self.info()
@@ -260,7 +262,10 @@ impl Env {
             (a[0] * ep.max_translate_mm).clamp(ep.min_inserted_mm - before, max_ins - before);
         let d_rot = a[1] * ep.max_rotate_deg.to_radians();
         state.wire.actuate(&state.world.lumen, d_ins, d_rot)?;
-        let tip = state.wire.nodes_mm()[0];
+        let tip = state
+            .wire
+            .tip_mm()
+            .ok_or_else(|| SimError::Diverged("the wire has no nodes".into()))?;
         state.tip_history = [state.tip_history[1], state.tip_history[2], tip];
         state.tip_history_len = (state.tip_history_len + 1).min(3);
         state.last_action = a;
@@ -274,7 +279,7 @@ impl Env {
             inserted_delta,
             d_rot,
             prev.contact_steps,
-        );
+        )?;
         state.info = info;
         Ok(&state.info)
     }
@@ -352,9 +357,45 @@ impl Env {
     }
 }
 
+/// The anatomy kind and generator seed a randomised scenario draws first from an episode's RNG.
+fn randomized_draw(
+    kinds: &[crate::anatomy::AnatomyKind],
+    rng: &mut SplitMix64,
+) -> Result<(crate::anatomy::AnatomyKind, u64), SimError> {
+    let kind = kinds.get(rng.index(kinds.len())).copied().ok_or_else(|| {
+        SimError::InvalidConfig("a randomised scenario needs at least one kind".into())
+    })?;
+    Ok((kind, rng.next_u64()))
+}
+
+/// The anatomy (kind, generator seed) that episode seed `seed` of `Scenario::Randomized { kinds, .. }`
+/// generates: the same draw as [`Env::reset`]. Evaluation uses it to prove that its anatomies are
+/// disjoint from a training run's.
+pub fn randomized_anatomy_of(
+    kinds: &[crate::anatomy::AnatomyKind],
+    seed: u64,
+) -> Result<(crate::anatomy::AnatomyKind, u64), SimError> {
+    randomized_draw(kinds, &mut SplitMix64::new(seed))
+}
+
+/// The deepest penetration of the wire's surface beyond the lumen wall over all nodes, mm (≤ 0
+/// when the whole wire is inside).
+fn max_penetration_mm(s: &State) -> f64 {
+    let r = s.wire.radius_mm();
+    s.wire
+        .nodes_mm()
+        .iter()
+        .zip(s.wire.hosts())
+        .map(|(p, &h)| s.world.lumen.query_local(h, p, r).clearance_mm)
+        .fold(f64::NEG_INFINITY, f64::max)
+}
+
 fn tip_state(s: &State) -> TipState {
     let nodes = s.wire.nodes_mm();
-    let tip = nodes[0];
+    let tip = nodes
+        .first()
+        .copied()
+        .unwrap_or(s.world.anatomy.insertion_mm);
     let dir = nodes.get(1).map_or(s.world.anatomy.insertion_dir, |p| {
         (tip - p)
             .try_normalize(1e-12)
@@ -419,7 +460,7 @@ fn measure(
     inserted_delta: f64,
     d_rot: f64,
     tau_prev: u32,
-) -> StepInfo {
+) -> Result<StepInfo, SimError> {
     let tip = tip_state(s);
     let path = &s.world.path;
     let anatomy = &s.world.anatomy;
@@ -442,16 +483,30 @@ fn measure(
                     .dot(&(seg.b_mm - seg.a_mm).normalize())
                     .max(0.0)
         });
-    let tgt = &anatomy.targets[path.target];
+    let tgt = anatomy.targets.get(path.target).ok_or_else(|| {
+        SimError::InvalidConfig(format!(
+            "target {} out of range for anatomy {:?}",
+            path.target, anatomy.name
+        ))
+    })?;
     let lineage = anatomy.lineage(tgt.branch);
     let wrong_branch = match lineage.iter().position(|&b| b == tip_branch) {
-        None => true,
+        // Hosted by a side branch's tube but still inside the lumen of the path branch it leaves
+        // (a tip riding the wall past an ostium, where both tubes overlap): not yet off the path.
+        None => !anatomy.branches[tip_branch]
+            .attach
+            .as_ref()
+            .is_some_and(|a| {
+                lineage.contains(&a.parent)
+                    && s.world.lumen.inside_branch(a.parent, &tip.tip_mm, 0.0)
+            }),
         Some(k) if k + 1 < lineage.len() => {
             // Overshoot: still in an ancestor but past the take-off of the next path branch.
-            let next = lineage[k + 1];
-            anatomy.branches[next]
-                .attach
-                .as_ref()
+            let next = lineage.get(k + 1).copied().unwrap_or(tip_branch);
+            anatomy
+                .branches
+                .get(next)
+                .and_then(|b| b.attach.as_ref())
                 .is_some_and(|a| tip_arc > a.arc_mm + ep.overshoot_margin_mm)
                 // A tip already inside the next branch's tube (near its ostium) is not overshooting.
                 && !s.world.lumen.inside_branch(next, &tip.tip_mm, 0.0)
@@ -463,7 +518,13 @@ fn measure(
     } else {
         0.0
     };
-    let (target_pt, target_radius) = anatomy.branches[tgt.branch].at_arc(tgt.arc_mm);
+    let (target_pt, target_radius) = anatomy
+        .branches
+        .get(tgt.branch)
+        .map(|b| b.at_arc(tgt.arc_mm))
+        .ok_or_else(|| {
+            SimError::InvalidConfig(format!("target branch {} out of range", tgt.branch))
+        })?;
     let target_distance = (tip.tip_mm - target_pt).norm();
     let contact_steps = tau_prev + u32::from(contact && step > 0);
     // Within the success radius, or within the target's lumen radius where the vessel is wider (a
@@ -476,12 +537,14 @@ fn measure(
         EndReason::Success
     } else if max_f > s.unsafe_force_n {
         EndReason::UnsafeForce
+    } else if max_penetration_mm(s) > ep.unsafe_penetration_radii * s.wire.radius_mm() {
+        EndReason::UnsafePenetration
     } else if step >= s.limits.max_steps {
         EndReason::StepLimit
     } else {
         EndReason::Running
     };
-    StepInfo {
+    Ok(StepInfo {
         step,
         tip_mm: tip.tip_mm.into(),
         tip_dir: tip.tip_dir.into(),
@@ -506,7 +569,7 @@ fn measure(
         remaining_mm: (path.length_mm() - progress).max(0.0),
         target_distance_mm: target_distance,
         end,
-    }
+    })
 }
 
 #[cfg(test)]

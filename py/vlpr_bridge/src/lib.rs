@@ -10,9 +10,9 @@ use pyo3::types::{PyDict, PyList};
 
 mod anatomy;
 mod config;
-mod core;
 mod env;
 mod errors;
+mod perception;
 mod reward;
 
 /// `{layout name: {"version", "names", "blocks": {block: names}, "entries": [{name, block, raw,
@@ -64,8 +64,11 @@ fn native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<env::PyBatchEnv>()?;
     m.add_class::<env::PyRenderer>()?;
     m.add_function(wrap_pyfunction!(anatomy::load_anatomy, m)?)?;
+    m.add_function(wrap_pyfunction!(anatomy::anatomy_draws, m)?)?;
+    m.add_function(wrap_pyfunction!(anatomy::episode_seeds, m)?)?;
     m.add_function(wrap_pyfunction!(env::bench_raw, m)?)?;
     reward::register(m)?;
+    perception::register(m)?;
     m.add("OBS_DIM", vlpr_sim::features::OBS_DIM)?;
     m.add("POSE_DIM", vlpr_sim::features::POSE_DIM)?;
     m.add("ENV_DIM", vlpr_sim::features::ENV_DIM)?;
@@ -90,6 +93,7 @@ fn native(m: &Bound<'_, PyModule>) -> PyResult<()> {
             .map(|k| k.as_str())
             .collect::<Vec<_>>(),
     )?;
+    m.add("DEFAULT_REWARD_TOML", vlpr_reward::DEFAULT_TOML)?;
     m.add(
         "PHASES",
         vlpr_reward::Phase::ALL

@@ -10,7 +10,7 @@ use vlpr_reward::{Phase, Phi, RewardConfig};
 use vlpr_sim::EndReason;
 
 use crate::config::PyRewardConfig;
-use crate::errors::{BridgeError, detached};
+use crate::errors::{BridgeError, detached, guard};
 
 fn cfg(c: Option<PyRef<'_, PyRewardConfig>>) -> RewardConfig {
     c.map(|c| c.inner.clone()).unwrap_or_default()
@@ -32,7 +32,8 @@ fn phase_of(p: &Bound<'_, PyAny>) -> PyResult<Phase> {
 #[pyfunction]
 #[pyo3(signature = (tau, e, kappa, *, config=None))]
 fn risk(tau: f64, e: f64, kappa: f64, config: Option<PyRef<'_, PyRewardConfig>>) -> PyResult<f64> {
-    Ok(vlpr_reward::risk(tau, e, kappa, &cfg(config).risk).map_err(BridgeError::from)?)
+    let c = cfg(config);
+    Ok(guard(|| Ok(vlpr_reward::risk(tau, e, kappa, &c.risk)?))?)
 }
 
 /// ξ of N states (float64 [N]).
@@ -72,7 +73,8 @@ fn weights<'py>(
     xi: f64,
     config: Option<PyRef<'py, PyRewardConfig>>,
 ) -> PyResult<Bound<'py, PyArray2<f64>>> {
-    let w = vlpr_reward::weights(phase_of(phase)?, xi, &cfg(config)).map_err(BridgeError::from)?;
+    let (p, c) = (phase_of(phase)?, cfg(config));
+    let w = guard(|| Ok(vlpr_reward::weights(p, xi, &c)?))?;
     mat(py, &w)
 }
 
@@ -99,33 +101,44 @@ fn phi<'py>(
     )
 }
 
+fn shape_error(array: &'static str, expected: &str, got: &[usize]) -> PyErr {
+    BridgeError::Shape {
+        array,
+        expected: expected.to_owned(),
+        got: got.to_vec(),
+    }
+    .into()
+}
+
 fn rows4(p: &PyArrayLike2<'_, f64, AllowTypeChange>) -> PyResult<Vec<[f64; 4]>> {
     let a = p.as_array();
     if a.shape().get(1) != Some(&4) {
-        return Err(BridgeError::Input(format!(
-            "probs must have shape [N, 4], got {:?}",
-            a.shape()
-        ))
-        .into());
+        return Err(shape_error("probs", "[N, 4]", a.shape()));
     }
-    Ok(a.rows()
-        .into_iter()
-        .map(|r| [r[0], r[1], r[2], r[3]])
-        .collect())
+    let mut out = Vec::with_capacity(a.nrows());
+    for r in a.rows() {
+        let v: Vec<f64> = r.iter().copied().collect();
+        out.push(
+            <[f64; 4]>::try_from(v.as_slice())
+                .map_err(|_| shape_error("probs", "[N, 4]", a.shape()))?,
+        );
+    }
+    Ok(out)
 }
 
 fn mats(p: &PyArrayLike3<'_, f64, AllowTypeChange>) -> PyResult<Vec<[[f64; 2]; 2]>> {
     let a = p.as_array();
-    if a.shape()[1..] != [2, 2] {
-        return Err(BridgeError::Input(format!(
-            "phi must have shape [N, 2, 2], got {:?}",
-            a.shape()
-        ))
-        .into());
+    if a.shape().get(1..) != Some(&[2, 2][..]) {
+        return Err(shape_error("phi", "[N, 2, 2]", a.shape()));
     }
-    Ok(a.outer_iter()
-        .map(|m| [[m[[0, 0]], m[[0, 1]]], [m[[1, 0]], m[[1, 1]]]])
-        .collect())
+    let mut out = Vec::with_capacity(a.len_of(numpy::ndarray::Axis(0)));
+    for m in a.outer_iter() {
+        let v: Vec<f64> = m.iter().copied().collect();
+        let f = <[f64; 4]>::try_from(v.as_slice())
+            .map_err(|_| shape_error("phi", "[N, 2, 2]", a.shape()))?;
+        out.push([[f[0], f[1]], [f[2], f[3]]]);
+    }
+    Ok(out)
 }
 
 /// r = Σ_g p_g ⟨W_g(ξ), Φ⟩_F per row: probs [N, 4], phi [N, 2, 2], xi [N] → float64 [N].
@@ -161,11 +174,13 @@ fn static_reward<'py>(
     config: Option<PyRef<'py, PyRewardConfig>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let c = cfg(config);
-    let out = mats(&phi)?
-        .iter()
-        .map(|m| vlpr_reward::static_reward(&Phi(*m), &c))
-        .collect::<Result<Vec<_>, _>>()
-        .map_err(BridgeError::from)?;
+    let ms = mats(&phi)?;
+    let out = guard(|| {
+        Ok(ms
+            .iter()
+            .map(|m| vlpr_reward::static_reward(&Phi(*m), &c))
+            .collect::<Result<Vec<_>, _>>()?)
+    })?;
     Ok(out.into_pyarray(py))
 }
 
@@ -179,9 +194,11 @@ fn terminal_reward(end: &str, config: Option<PyRef<'_, PyRewardConfig>>) -> PyRe
         "step_limit" => EndReason::StepLimit,
         "unsafe_force" => EndReason::UnsafeForce,
         "unsafe_penetration" => EndReason::UnsafePenetration,
+        "diverged" => EndReason::Diverged,
         _ => return Err(BridgeError::Input(format!("unknown end reason `{end}`")).into()),
     };
-    Ok(vlpr_reward::terminal_reward(e, &cfg(config)))
+    let c = cfg(config);
+    Ok(guard(|| Ok(vlpr_reward::terminal_reward(e, &c)))?)
 }
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {

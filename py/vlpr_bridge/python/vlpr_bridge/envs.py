@@ -17,7 +17,11 @@ ablation and for the policies trained with it; the layouts are :func:`obs_names`
 callable that takes a batch o_t = ``{"image": uint8 [N, S, S], "s_pose": float32 [N, 12], "g_goal":
 float32 [N, 4], "s_geo": float32 [N, 8]}`` and returns p(g | o_t) as [N, 4] (rows summing to 1, in
 the order of :data:`vlpr_bridge.PHASES`); ``render_mode="rgb_array"`` (the fluoroscopy frame as
-H×W×3 uint8); ``sim_config``, ``reward_config``, ``render_config``.
+H×W×3 uint8); ``sim_config``, ``reward_config``, ``render_config``; ``state`` in ``sim | perception``
+(single env only): with ``perception`` the observation is computed from the perception estimate on
+the rendered frame (:class:`vlpr_bridge.perception.Perception`: detection, tracking, registration to
+the vessel map) and the robot's own state (inserted length, accumulated rotation, last action), not
+from the simulator's tip; ``info["perception"]`` carries the estimate's confidence, mode and tip.
 
 Reward of the step t → t+1: ``r_t = Σ_g p(g | o_t) ⟨W_g(ξ_t), Φ_{t+1}⟩_F + terminal`` (``static``:
 ⟨W_static, Φ⟩_F + terminal). For ``oracle``/``rule`` p(g | o_t) is the one-hot label of state t; for
@@ -46,6 +50,7 @@ Classifier = Callable[[Mapping[str, np.ndarray]], Any]
 CONTEXTS = ("static", "rule", "oracle", "model")
 OBS_MODES = ("local", "route")
 DEFAULT_OBS = "local"
+STATES = ("sim", "perception")
 # Observations are normalised (lengths /10 to /100 mm, ratios clamped); no entry comes near this.
 OBS_BOUND = 100.0
 DIFFICULTIES = ("easy", "hard")
@@ -161,10 +166,17 @@ class VlprEnv(gym.Env[np.ndarray, np.ndarray]):
         sim_config: _native.SimConfig | None = None,
         reward_config: _native.RewardConfig | None = None,
         render_config: _native.RenderConfig | None = None,
+        state: str = "sim",
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise _native.InvalidConfig(f"unknown render_mode {render_mode!r}")
+        if state not in STATES:
+            raise _native.InvalidConfig(f"unknown state {state!r} (expected one of {STATES})")
         self.render_mode = render_mode
+        self.state = state
+        self._render_config = render_config
+        self._perception: _native.Perception | None = None
+        self._rotation_deg = 0.0
         self.context = context
         self.classifier = classifier
         self.obs_mode = _check_obs(obs)
@@ -199,14 +211,36 @@ class VlprEnv(gym.Env[np.ndarray, np.ndarray]):
         episode_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**63 - 1))
         obs, info = self._env.reset(episode_seed)
         self._classify(True)
+        if self.state == "perception":
+            anatomy, target = self._env.anatomy, self._env.target
+            if anatomy is None or target is None:
+                raise _native.SimulationError("env has no world after reset")
+            # The view and the vessel map of this episode's anatomy (a randomised one changes per episode).
+            self._perception = _native.Perception(anatomy, target, render_config=self._render_config)
+            self._rotation_deg = 0.0
+            obs = self._perceive(info, (0.0, 0.0))
         return obs, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = self._env.step(np.asarray(action, dtype=np.float64), probs=self._probs)
+        a = np.asarray(action, dtype=np.float64)
+        obs, reward, terminated, truncated, info = self._env.step(a, probs=self._probs)
         self._classify(False)
         if self._probs is not None and self.context == "model":
             info["model_phase"] = int(np.argmax(self._probs))
+        if self.state == "perception":
+            self._rotation_deg += float(np.degrees(info["rotate_delta_rad"]))
+            clipped = np.clip(a, -1.0, 1.0)
+            obs = self._perceive(info, (float(clipped[0]), float(clipped[1])))
         return obs, reward, terminated, truncated, info
+
+    def _perceive(self, info: dict[str, Any], last_action: tuple[float, float]) -> np.ndarray:
+        """The observation from the perception estimate on the rendered frame and the robot state."""
+        if self._perception is None:
+            raise _native.SimulationError("perception used before reset")
+        frame = self._env.render_frame()["pixels"]
+        out = self._perception.process(frame, inserted_mm=float(info["inserted_mm"]), rotation_deg=self._rotation_deg, last_action=last_action, obs=self.obs_mode)
+        info["perception"] = {k: out[k] for k in ("confidence", "mode", "detected", "tip_px", "tip_mm", "measured", "lift_confidence")}
+        return np.asarray(out["obs"], dtype=np.float32)
 
     def expert_action(self) -> np.ndarray:
         """The scripted expert's action for the current state."""
@@ -224,7 +258,9 @@ class VlprVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     Autoreset happens in the same step (``AutoresetMode.SAME_STEP``): an env that ended returns the
     first observation of its next episode, its last one is in ``info["final_obs"][i]`` with
     ``info["_final_obs"][i]`` (= ``info["reset"][i]``) set; the other info arrays describe the step
-    just taken. Env i's k-th episode uses the seed ``episode_seed(seed, i, k)`` of vlpr-sim.
+    just taken. Env i's k-th episode uses the seed ``episode_seed(seed, i, k)`` of vlpr-sim. An env
+whose simulation diverges ends its episode as truncated (``info["diverged"][i]``, end ``diverged``),
+is counted in :attr:`diverged_episodes` and autoresets; the other envs are unaffected.
     """
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.SAME_STEP}
@@ -299,6 +335,11 @@ class VlprVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             info["model_phase"] = np.argmax(self._probs, axis=1).astype(np.int64)
         return obs, reward, terminated, truncated, info
 
+    @property
+    def diverged_episodes(self) -> int:
+        """Episodes that ended by a simulator divergence, over all envs."""
+        return int(self._batch.diverged_episodes)
+
     def expert_actions(self) -> np.ndarray:
         """The scripted expert's actions for the current states, [N, 2]."""
         return self._batch.expert_actions()
@@ -310,13 +351,15 @@ class VlprVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
 
 def make_env(env_id: str, **kwargs: Any) -> VlprEnv:
-    """The single env of a registered id, without Gymnasium's wrappers."""
-    return VlprEnv(_ANATOMY_OF[env_id], **_defaults(env_id, kwargs))
+    """The single env of a registered id, without Gymnasium's wrappers (an unknown id: ``InvalidConfig``)."""
+    kw = _defaults(env_id, kwargs)
+    return VlprEnv(_ANATOMY_OF[env_id], **kw)
 
 
 def make_vector_env(env_id: str, num_envs: int, **kwargs: Any) -> VlprVectorEnv:
-    """The Rust-backed vector env of a registered id."""
-    return VlprVectorEnv(num_envs, _ANATOMY_OF[env_id], **_defaults(env_id, kwargs))
+    """The Rust-backed vector env of a registered id (an unknown id: ``InvalidConfig``)."""
+    kw = _defaults(env_id, kwargs)
+    return VlprVectorEnv(num_envs, _ANATOMY_OF[env_id], **kw)
 
 
 def _id_kwargs(env_id: str) -> dict[str, Any]:
@@ -329,7 +372,10 @@ def _id_kwargs(env_id: str) -> dict[str, Any]:
 def _defaults(env_id: str, kwargs: dict[str, Any]) -> dict[str, Any]:
     if env_id not in _ANATOMY_OF:
         raise _native.InvalidConfig(f"unknown env id {env_id!r} (expected one of {ENV_IDS})")
-    return _id_kwargs(env_id) | dict(kwargs)
+    kw = _id_kwargs(env_id) | dict(kwargs)
+    if _ANATOMY_OF[env_id] == "mixed":
+        kw.pop("randomize_anatomy", None)  # Mixed-v0 (and its tiers) always draw a randomised anatomy
+    return kw
 
 
 def _vector_entry(anatomy: str, extra: dict[str, Any]) -> Callable[..., VlprVectorEnv]:
