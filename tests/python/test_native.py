@@ -112,7 +112,8 @@ def test_bad_actions_raise_invalid_input() -> None:
 
 
 def test_stepping_an_ended_episode_is_a_state_error() -> None:
-    cfg = vb.SimConfig.from_toml("[episode]\nmax_steps = 2\n")
+    # scale_limits off: max_steps is then the limit itself, not a floor (issue 11)
+    cfg = vb.SimConfig.from_toml("[episode]\nmax_steps = 2\nscale_limits = false\n")
     env = vb.Env("coronary", sim_config=cfg)
     env.reset(0)
     env.step([0.5, 0.0])

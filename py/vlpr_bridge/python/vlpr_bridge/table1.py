@@ -89,7 +89,9 @@ def _train_chunk(cfg: dict[str, Any], spec: dict[str, Any], run: Path, steps: in
             "--steps", str(steps), "--seed", str(cfg["seed"]), "--out", str(run), "--num-envs", str(cfg["num_envs"]),
             "--learning-starts", str(cfg["learning_starts"]), "--updates-per-step", str(cfg["updates_per_step"]),
             "--batch-size", str(cfg["batch_size"]), "--buffer-size", str(cfg["buffer_size"]),
-            "--checkpoint-every", str(10**12), "--torch-threads", "1", "--no-progress", "--resume"]
+            "--checkpoint-every", str(10**12), "--torch-threads", "1", "--no-progress"]
+    if (run / "config.json").is_file():
+        argv.append("--resume")  # train refuses --resume without the run's config (the first chunk has none)
     if spec["algo"] == "sac":
         argv += ["--success-replay", str(spec["success_replay"])]
     if spec["context"] == "model":

@@ -31,7 +31,7 @@ import torch
 import vlpr_bridge
 from vlpr_bridge import policy_io
 from vlpr_bridge.atomic import atomic_path, atomic_write_text
-from vlpr_bridge.envs import CONTEXTS, DEFAULT_OBS, ENV_IDS, OBS_MODES, make_vector_env, obs_dim
+from vlpr_bridge.envs import CONTEXTS, DEFAULT_OBS, ENV_IDS, OBS_MODES, layout_version, make_vector_env, obs_dim
 
 
 def load_classifier(spec: str | None) -> Any:
@@ -354,7 +354,7 @@ def run_config(args: argparse.Namespace) -> dict[str, Any]:
         commit, dirty = None, None
     reward_toml = Path(args.reward_config).read_text() if args.reward_config else _native.DEFAULT_REWARD_TOML
     return {"args": a, "argv": sys.argv, "git_commit": commit, "git_dirty": dirty, "package_version": vlpr_bridge.__version__,
-            "layout_version": vlpr_bridge.LAYOUT_VERSION, "reward_toml": reward_toml,
+            "layout_version": layout_version(args.obs), "reward_toml": reward_toml,
             # the training env is built with the default SimConfig; its full JSON (the values of sim.toml)
             "sim_config": json.loads(_native.SimConfig().to_json())}
 
