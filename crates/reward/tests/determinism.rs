@@ -26,6 +26,8 @@ fn run(context: Context, threads: usize) -> (Vec<u32>, Trace) {
         let n = 6;
         let mut sim = SimConfig::default();
         sim.episode.max_steps = 15;
+        // max_steps is only a floor with the scaled limits (issue 11): keep the short episodes
+        sim.episode.scale_limits = false;
         let sc = Scenario::Randomized {
             kinds: AnatomyKind::ALL.to_vec(),
             target: TargetChoice::Random,
