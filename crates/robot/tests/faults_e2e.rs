@@ -225,5 +225,14 @@ fn estop() {
 
 #[test]
 fn grip_slip() {
-    check("grip_slip", 2);
+    // The slip shows only on an advancing command inside the fault's window, and which commands fall
+    // there depends on process timing under load (it failed 1 run in 3 on the shared 2-core machine).
+    // Up to three fresh deployments: a slip never detected in any of them still fails the test.
+    for attempt in 1..=3 {
+        if std::panic::catch_unwind(|| check("grip_slip", 2)).is_ok() {
+            return;
+        }
+        eprintln!("grip_slip: attempt {attempt} of 3 did not detect the slip");
+    }
+    panic!("grip_slip not detected in 3 deployments");
 }
