@@ -18,13 +18,13 @@ use vlpr_sim::{EndReason, Env, ModelKind, Scenario, SimConfig, TargetChoice};
 
 fn usage() -> ! {
     eprintln!(
-        "usage: throughput [--anatomy coronary|carotid|renal] [--model cosserat|rapier] [--envs N] [--steps N] [--seed S] [--config sim.toml]"
+        "usage: throughput [--anatomy coronary|carotid|renal|PATH] [--model cosserat|rapier] [--envs N] [--steps N] [--seed S] [--config sim.toml]"
     );
     std::process::exit(2)
 }
 
 fn main() -> anyhow::Result<()> {
-    let mut kind = AnatomyKind::Coronary;
+    let mut anatomy_arg = String::from("coronary");
     let mut model = ModelKind::Cosserat;
     let mut envs = 1usize;
     let mut steps = 2000usize;
@@ -34,7 +34,7 @@ fn main() -> anyhow::Result<()> {
     while let Some(a) = args.next() {
         let v = args.next().unwrap_or_else(|| usage());
         match a.as_str() {
-            "--anatomy" => kind = v.parse()?,
+            "--anatomy" => anatomy_arg = v,
             "--model" => model = v.parse()?,
             "--envs" => envs = v.parse()?,
             "--steps" => steps = v.parse()?,
@@ -46,7 +46,10 @@ fn main() -> anyhow::Result<()> {
     if envs == 0 || steps == 0 {
         usage();
     }
-    let anatomy = generate(kind, None);
+    let anatomy = match anatomy_arg.parse::<AnatomyKind>() {
+        Ok(kind) => generate(kind, None),
+        Err(_) => vlpr_sim::anatomy::load_anatomy(&anatomy_arg)?,
+    };
     let base = match &config {
         Some(p) => SimConfig::from_file(p)?,
         None => SimConfig::default(),
@@ -126,7 +129,8 @@ fn main() -> anyhow::Result<()> {
     let iterations = vlpr_sim::wire::ITERATIONS.load(std::sync::atomic::Ordering::Relaxed);
     let out = serde_json::json!({
         "newton_iterations_per_env_step": iterations as f64 / total_steps as f64,
-        "anatomy": kind.to_string(),
+        "anatomy": anatomy_arg,
+        "path_mm_mean": (0..anatomy.targets.len()).filter_map(|t| anatomy.target_path(t)).map(|p| p.length_mm()).sum::<f64>() / anatomy.targets.len().max(1) as f64,
         "model": format!("{model:?}").to_lowercase(),
         "envs": envs,
         "steps_per_env": steps,

@@ -6,10 +6,13 @@ use vlpr_sim::{EndReason, Env, Scenario, SimConfig, TargetChoice};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
-    let kind: AnatomyKind = args.get(1).map_or("coronary", |s| s.as_str()).parse()?;
+    let arg = args.get(1).map_or("coronary", |s| s.as_str());
     let t: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
     let seed: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1000);
-    let anatomy = generate(kind, None);
+    let anatomy = match arg.parse::<AnatomyKind>() {
+        Ok(kind) => generate(kind, None),
+        Err(_) => vlpr_sim::anatomy::load_anatomy(arg)?,
+    };
     let cfg = match std::env::var("VLPR_CONFIG") {
         Ok(p) => SimConfig::from_file(p)?,
         Err(_) => SimConfig::default(),

@@ -40,6 +40,46 @@ pub struct EpisodeConfig {
     /// A negative value is a safety margin inside the wall (the episode ends before the surface
     /// reaches it).
     pub unsafe_penetration_radii: f64,
+    /// Scale the insertion and step limits with the episode's target path (see
+    /// [`EpisodeConfig::limits_for`]); false keeps `max_inserted_mm` and `max_steps` as they are.
+    pub scale_limits: bool,
+    /// With `scale_limits`: the step budget is at least this many times the steps needed to push
+    /// the path length at full speed (`path / max_translate_mm`).
+    pub step_budget_factor: f64,
+}
+
+/// The insertion and step limits of one episode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeLimits {
+    /// The wire cannot be inserted beyond this, mm.
+    pub max_inserted_mm: f64,
+    /// Step limit.
+    pub max_steps: u32,
+}
+
+impl EpisodeConfig {
+    /// The limits for a target path of `path_mm` with a wire `wire_length_mm` long. With
+    /// `scale_limits`: the insertion limit is `max(max_inserted_mm, 1.5 × path + 50 mm)`, never more
+    /// than the wire's length; the step limit is `max(max_steps, ⌈step_budget_factor × path /
+    /// max_translate_mm⌉)`. So the configured values are floors tuned on short generated paths, and a
+    /// 600 mm femoral-to-arch path gets room to reach its target.
+    pub fn limits_for(&self, path_mm: f64, wire_length_mm: f64) -> EpisodeLimits {
+        if !self.scale_limits || !path_mm.is_finite() {
+            return EpisodeLimits {
+                max_inserted_mm: self.max_inserted_mm,
+                max_steps: self.max_steps,
+            };
+        }
+        let ins = self
+            .max_inserted_mm
+            .max(1.5 * path_mm + 50.0)
+            .min(wire_length_mm.max(self.max_inserted_mm.min(wire_length_mm)));
+        let steps = (self.step_budget_factor * path_mm / self.max_translate_mm).ceil();
+        EpisodeLimits {
+            max_inserted_mm: ins.max(self.min_inserted_mm + 1.0),
+            max_steps: self.max_steps.max(steps.min(1e6) as u32),
+        }
+    }
 }
 
 impl Default for EpisodeConfig {
@@ -56,6 +96,8 @@ impl Default for EpisodeConfig {
             max_inserted_mm: 500.0,
             overshoot_margin_mm: 4.0,
             unsafe_penetration_radii: 1.0,
+            scale_limits: true,
+            step_budget_factor: 3.0,
         }
     }
 }
@@ -150,6 +192,7 @@ impl SimConfig {
                 e.initial_inserted_jitter_mm,
             ),
             ("episode.overshoot_margin_mm", e.overshoot_margin_mm),
+            ("episode.step_budget_factor", e.step_budget_factor),
         ] {
             if !v.is_finite() || v < 0.0 {
                 return Err(SimError::InvalidConfig(format!(

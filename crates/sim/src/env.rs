@@ -93,6 +93,7 @@ struct State {
     last_action: [f64; 2],
     episode_seed: u64,
     unsafe_force_n: f64,
+    limits: crate::config::EpisodeLimits,
 }
 
 /// A snapshot of an environment; restoring it and stepping equals an uninterrupted run.
@@ -214,6 +215,7 @@ impl Env {
         let tip = wire
             .tip_mm()
             .ok_or_else(|| SimError::Diverged("the wire has no nodes after reset".into()))?;
+        let limits = ep.limits_for(world.path.length_mm(), wire_cfg.length_mm);
         let mut state = State {
             world,
             wire,
@@ -223,6 +225,7 @@ impl Env {
             last_action: [0.0, 0.0],
             episode_seed: seed,
             unsafe_force_n: wire_cfg.unsafe_force_n,
+            limits,
         };
         let info = measure(&state, ep, None, 0, 0.0, 0.0, 0)?;
         state.info = info;
@@ -248,7 +251,7 @@ impl Env {
         }
         let a = [action[0].clamp(-1.0, 1.0), action[1].clamp(-1.0, 1.0)];
         let before = state.wire.inserted_mm();
-        let max_ins = ep.max_inserted_mm;
+        let max_ins = state.limits.max_inserted_mm;
         let d_ins =
             (a[0] * ep.max_translate_mm).clamp(ep.min_inserted_mm - before, max_ins - before);
         let d_rot = a[1] * ep.max_rotate_deg.to_radians();
@@ -291,6 +294,12 @@ impl Env {
     /// The wire.
     pub fn wire(&self) -> Option<&dyn WireModel> {
         self.state.as_ref().map(|s| s.wire.as_ref())
+    }
+
+    /// The insertion and step limits of the running episode (they follow its target path; see
+    /// [`crate::EpisodeConfig::limits_for`]).
+    pub fn limits(&self) -> Option<crate::config::EpisodeLimits> {
+        self.state.as_ref().map(|s| s.limits)
     }
 
     /// The seed of the running episode.
@@ -401,6 +410,36 @@ fn menger_curvature(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>) -> f64
     2.0 * area2 / (ab * bc * ca)
 }
 
+/// Progress s and deviation e of the tip on the target path. The projection is searched within
+/// 12 mm of the previous one (so a tip in a branch beside the path does not jump along it); where
+/// that local answer lies outside the path's lumen, the whole reachable path is searched too and the
+/// nearer answer kept. Either way s never exceeds the inserted length (the wire cannot be further
+/// along the centreline than it is long, measured from the insertion where the path starts), and e
+/// is the distance from the tip to the path point at s.
+fn bounded_progress(
+    path: &TargetPath,
+    tip: &Vector3<f64>,
+    inserted_mm: f64,
+    prev: Option<&StepInfo>,
+) -> (f64, f64) {
+    let reach = inserted_mm.max(0.0);
+    let hint = prev.map(|p| (p.progress_mm.min(reach), 12.0));
+    let (mut s, mut e) = path.project(tip, hint);
+    let (_, r, _) = path.at_arc(s);
+    if hint.is_some() && e > r + 1.0 {
+        let window = (0.5 * reach, 0.5 * reach + 1.0);
+        let (gs, ge) = path.project(tip, Some(window));
+        if ge < e {
+            (s, e) = (gs, ge);
+        }
+    }
+    if s > reach {
+        s = reach;
+        e = (path.at_arc(s).0 - tip).norm();
+    }
+    (s, e)
+}
+
 fn measure(
     s: &State,
     ep: &EpisodeConfig,
@@ -413,8 +452,7 @@ fn measure(
     let tip = tip_state(s);
     let path = &s.world.path;
     let anatomy = &s.world.anatomy;
-    let hint = prev.map(|p| (p.progress_mm, 12.0));
-    let (progress, deviation) = path.project(&tip.tip_mm, hint);
+    let (progress, deviation) = bounded_progress(path, &tip.tip_mm, tip.inserted_mm, prev);
     let forces = s.wire.contact_forces_n();
     let hosts = s.wire.hosts();
     let contact = forces.iter().any(|&f| f > 0.0);
@@ -441,7 +479,15 @@ fn measure(
     })?;
     let lineage = anatomy.lineage(tgt.branch);
     let wrong_branch = match lineage.iter().position(|&b| b == tip_branch) {
-        None => true,
+        // Hosted by a side branch's tube but still inside the lumen of the path branch it leaves
+        // (a tip riding the wall past an ostium, where both tubes overlap): not yet off the path.
+        None => !anatomy.branches[tip_branch]
+            .attach
+            .as_ref()
+            .is_some_and(|a| {
+                lineage.contains(&a.parent)
+                    && s.world.lumen.inside_branch(a.parent, &tip.tip_mm, 0.0)
+            }),
         Some(k) if k + 1 < lineage.len() => {
             // Overshoot: still in an ancestor but past the take-off of the next path branch.
             let next = lineage.get(k + 1).copied().unwrap_or(tip_branch);
@@ -481,7 +527,7 @@ fn measure(
         EndReason::UnsafeForce
     } else if max_penetration_mm(s) > ep.unsafe_penetration_radii * s.wire.radius_mm() {
         EndReason::UnsafePenetration
-    } else if step >= ep.max_steps {
+    } else if step >= s.limits.max_steps {
         EndReason::StepLimit
     } else {
         EndReason::Running
@@ -512,4 +558,34 @@ fn measure(
         target_distance_mm: target_distance,
         end,
     })
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    fn prev_at(progress_mm: f64) -> StepInfo {
+        StepInfo {
+            progress_mm,
+            ..StepInfo::default()
+        }
+    }
+
+    #[test]
+    fn progress_is_clamped_to_the_inserted_length_and_recovers_from_a_lost_window() {
+        let a = Anatomy::straight_tube(120.0, 2.0, "0.035");
+        let path = a.target_path(0).unwrap();
+        // A tip 60 mm along the tube with only 40 mm inserted (a corner cut, a bad projection):
+        // progress stops at 40, the deviation is measured to that point.
+        let tip = Vector3::new(60.0, 0.5, 0.0);
+        let (s, e) = bounded_progress(&path, &tip, 40.0, Some(&prev_at(38.0)));
+        assert!((s - 40.0).abs() < 1e-9, "{s}");
+        assert!((e - (tip - Vector3::new(40.0, 0.0, 0.0)).norm()).abs() < 1e-9);
+        // The previous projection 30 mm behind the tip (outside the 12 mm window): the local answer
+        // is outside the lumen, so the reachable path is searched again.
+        let tip = Vector3::new(70.0, 0.3, 0.0);
+        let (s, e) = bounded_progress(&path, &tip, 90.0, Some(&prev_at(40.0)));
+        assert!((s - 70.0).abs() < 1e-6 && (e - 0.3).abs() < 1e-6, "{s} {e}");
+    }
 }

@@ -6,9 +6,18 @@ use nalgebra::Vector3;
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use vlpr_sim::anatomy::{
-    Anatomy, AnatomyError, AnatomyKind, SlicerOptions, generate, load_anatomy, load_slicer_folder,
-    write_slicer_folder,
+    Anatomy, AnatomyError, AnatomyKind, ConditioningOptions, RealisticExport, SlicerOptions,
+    generate, load_anatomy, load_anatomy_with_report, load_slicer_folder,
+    load_slicer_folder_with_report, write_realistic_slicer_export, write_slicer_folder,
 };
+
+/// Slicer options that take the curves exactly as written (no conditioning).
+fn raw_options() -> SlicerOptions {
+    SlicerOptions {
+        conditioning: Some(ConditioningOptions::off()),
+        ..Default::default()
+    }
+}
 
 fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
@@ -324,7 +333,7 @@ fn slicer_round_trip_lps_and_ras() {
             let a = generate(kind, None);
             let dir = scratch(&format!("slicer-{frame}-{kind}"));
             write_slicer_folder(&a, &dir, frame).unwrap();
-            let b = load_anatomy(&dir).unwrap();
+            let b = load_slicer_folder(&dir, &raw_options()).unwrap();
             assert_close(&a, &b, 1e-9);
             std::fs::remove_dir_all(&dir).unwrap();
         }
@@ -400,16 +409,19 @@ fn slicer_hand_made_folder_in_lps_and_ras() {
         );
         assert!((a.insertion_dir.norm() - 1.0).abs() < 1e-12);
         assert_eq!(a.target_path(0).unwrap().bifurcations.len(), 1);
-        // A tighter tolerance leaves `left` unattached: two roots.
+        // A tighter tolerance leaves `left` unattached: it is dropped with a note, and the target
+        // on it is an error that says so (not a "cycle", not a second root).
         let e = load_slicer_folder(
             &dir,
             &SlicerOptions {
                 attach_tolerance_mm: Some(1.0),
+                ..Default::default()
             },
         )
         .unwrap_err();
         assert!(
-            matches!(&e, AnatomyError::SlicerRoots { roots, .. } if roots.len() == 2),
+            e.to_string().contains("not on a path from the insertion")
+                && e.to_string().contains("`left`"),
             "{e}"
         );
         loaded.push(a);
@@ -450,10 +462,11 @@ fn slicer_side_file_unknown_key_is_reported() {
 
 #[test]
 fn shipped_slicer_example_loads() {
-    let a = load_anatomy(repo_root().join("anatomies/slicer-example")).unwrap();
-    assert_eq!(a.branches.len(), 3);
+    let dir = repo_root().join("anatomies/slicer-example");
+    let raw = load_slicer_folder(&dir, &raw_options()).unwrap();
+    assert_eq!(raw.branches.len(), 3);
     let renal = generate(AnatomyKind::Renal, None);
-    for b in &a.branches {
+    for b in &raw.branches {
         let r = &renal.branches[renal.branch_index(&b.name).unwrap()];
         assert!(
             (b.points_mm[3] - r.points_mm[3]).norm() < 1e-9,
@@ -461,9 +474,303 @@ fn shipped_slicer_example_loads() {
             b.name
         );
     }
+    // Conditioned (the default): within half a radius of the raw centreline, same targets.
+    let a = load_anatomy(&dir).unwrap();
+    for b in &a.branches {
+        let r = &renal.branches[renal.branch_index(&b.name).unwrap()];
+        for p in &b.points_mm {
+            let (arc, d) = r.project(p);
+            assert!(d <= 0.5 * r.at_arc(arc).1 + 1e-9, "{}: {d}", b.name);
+        }
+    }
     for i in 0..a.targets.len() {
         assert!(a.target_path(i).unwrap().length_mm() > 20.0);
     }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Realistic exports (resampled, jittered, reversed, LPS, pieces behind the insertion)
+
+fn export_of(a: &Anatomy, seed: u64, name: &str) -> PathBuf {
+    let dir = scratch(name);
+    write_realistic_slicer_export(a, &dir, &RealisticExport::with_seed(seed)).unwrap();
+    dir
+}
+
+#[test]
+fn realistic_exports_import_back_onto_the_clean_tree() {
+    for kind in AnatomyKind::ALL {
+        for (inst, seed) in [(None, 1u64), (Some(5), 2), (Some(8), 3)] {
+            let clean = generate(kind, inst);
+            let dir = export_of(&clean, seed, &format!("real-{kind}-{seed}"));
+            // Nothing in the files carries a branch name in its file name.
+            for e in std::fs::read_dir(&dir).unwrap() {
+                let n = e.unwrap().file_name().to_string_lossy().into_owned();
+                assert!(n == "anatomy.toml" || n.starts_with("Centerline_"), "{n}");
+            }
+            let (a, report) = load_slicer_folder_with_report(&dir, &SlicerOptions::default())
+                .unwrap_or_else(|e| panic!("{kind} {seed}: {e}"));
+            let tag = format!("{kind} {inst:?} export {seed}");
+            // The same branches by name (the pieces behind the insertion dropped, with notes).
+            let mut names: Vec<&str> = a.branches.iter().map(|b| b.name.as_str()).collect();
+            let mut want: Vec<&str> = clean.branches.iter().map(|b| b.name.as_str()).collect();
+            names.sort_unstable();
+            want.sort_unstable();
+            assert_eq!(names, want, "{tag}");
+            assert_eq!(
+                a.branches[0].name, clean.branches[0].name,
+                "{tag}: rooted at the insertion"
+            );
+            assert!(
+                report.dropped.iter().any(|d| d.ends_with("_behind_branch")),
+                "{tag}"
+            );
+            assert!(
+                report
+                    .notes
+                    .iter()
+                    .any(|n| n.contains("behind the insertion")),
+                "{tag}"
+            );
+            assert!(report.warnings.is_empty(), "{tag}: {:?}", report.warnings);
+            assert!((a.insertion_mm - clean.insertion_mm).norm() < 0.6, "{tag}");
+            assert!(a.insertion_dir.dot(&clean.insertion_dir) > 0.98, "{tag}");
+            // Parents as in the clean tree; each conditioned branch near the clean centreline and
+            // smooth (the raw export turns by tens of degrees between points).
+            for b in &a.branches {
+                let cb = &clean.branches[clean.branch_index(&b.name).unwrap()];
+                let parent = |x: &Anatomy, br: &vlpr_sim::anatomy::Branch| {
+                    br.attach
+                        .as_ref()
+                        .map(|t| x.branches[t.parent].name.clone())
+                };
+                assert_eq!(parent(&a, b), parent(&clean, cb), "{tag} {}", b.name);
+                for p in &b.points_mm[1..] {
+                    let (arc, d) = cb.project(p);
+                    assert!(
+                        d <= 0.5 * cb.at_arc(arc).1 + 0.55,
+                        "{tag} {}: {d:.2} mm off the clean centreline",
+                        b.name
+                    );
+                }
+                // Smooth: at most ~0.35 rad between 1 mm points where a child turns off its
+                // (pinned) start, ~0.15 rad beyond its first 6 mm.
+                let turn = vlpr_sim::anatomy::condition::max_turn_rad(&b.points_mm);
+                assert!(turn < 0.35, "{tag} {}: turn {turn:.3} rad", b.name);
+                let turn = vlpr_sim::anatomy::condition::max_turn_rad(
+                    &b.points_mm[6.min(b.points_mm.len() - 1)..],
+                );
+                assert!(
+                    turn < 0.15,
+                    "{tag} {}: turn {turn:.3} rad past 6 mm",
+                    b.name
+                );
+            }
+            // Targets at the same places; paths as long as the clean ones within 3 %.
+            for (i, t) in a.targets.iter().enumerate() {
+                let ct = &clean.targets[clean.target_index(&t.name).unwrap()];
+                let p = a.branches[t.branch].at_arc(t.arc_mm).0;
+                let q = clean.branches[ct.branch].at_arc(ct.arc_mm).0;
+                assert!(
+                    (p - q).norm() < 1.5,
+                    "{tag} {}: {:.2} mm",
+                    t.name,
+                    (p - q).norm()
+                );
+                let (la, lc) = (
+                    a.target_path(i).unwrap().length_mm(),
+                    clean
+                        .target_path(clean.target_index(&t.name).unwrap())
+                        .unwrap()
+                        .length_mm(),
+                );
+                assert!(
+                    (la - lc).abs() < 0.03 * lc + 2.0,
+                    "{tag} {}: {la} vs {lc}",
+                    t.name
+                );
+            }
+            std::fs::remove_dir_all(&dir).unwrap();
+        }
+    }
+}
+
+#[test]
+fn a_realistic_export_without_conditioning_is_jagged() {
+    let clean = generate(AnatomyKind::Carotid, None);
+    let dir = export_of(&clean, 4, "jagged");
+    let a = load_slicer_folder(&dir, &raw_options()).unwrap();
+    let aorta = &a.branches[0];
+    assert!(vlpr_sim::anatomy::condition::max_turn_rad(&aorta.points_mm) > 0.3);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn missing_side_file_prints_a_template() {
+    let dir = export_of(&generate(AnatomyKind::Renal, None), 1, "no-side");
+    std::fs::remove_file(dir.join("anatomy.toml")).unwrap();
+    let e = load_anatomy(&dir).unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, AnatomyError::SlicerNoSideFile { .. }), "{e}");
+    for needle in [
+        "anatomy.toml",
+        "[insertion]",
+        "point_mm",
+        "[[targets]]",
+        "`LRA`",
+        "frame",
+    ] {
+        assert!(msg.contains(needle), "{needle} missing in: {msg}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_missing_parent_curve_is_named_not_a_cycle() {
+    let clean = generate(AnatomyKind::Carotid, None);
+    let dir = export_of(&clean, 2, "no-parent");
+    // Delete the LCCA's curve file: LICA and LECA hang off nothing.
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        let text = std::fs::read_to_string(&p).unwrap();
+        if p.extension().is_some_and(|x| x == "json")
+            && (text.contains("\"name\": \"LCCA\"") || text.contains("\"LCCA-1\""))
+        {
+            std::fs::remove_file(&p).unwrap();
+        }
+    }
+    let e = load_anatomy(&dir).unwrap_err();
+    let msg = e.to_string();
+    assert!(!msg.contains("cycle"), "{msg}");
+    assert!(
+        msg.contains("LICA") && msg.contains("not on a path from the insertion"),
+        "{msg}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn insertion_frame_lps_or_ras_gives_the_same_tree() {
+    let clean = generate(AnatomyKind::Carotid, None);
+    let dir = export_of(&clean, 6, "frames");
+    let a = load_anatomy(&dir).unwrap();
+    // Rewrite the side file's points in RAS.
+    let side = std::fs::read_to_string(dir.join("anatomy.toml")).unwrap();
+    let mut v: toml::Value = toml::from_str(&side).unwrap();
+    let flip = |x: &mut toml::Value| {
+        let arr = x.as_array_mut().unwrap();
+        for c in arr.iter_mut().take(2) {
+            let f = -c.as_float().unwrap();
+            *c = toml::Value::Float(f);
+        }
+    };
+    v["frame"] = toml::Value::String("RAS".into());
+    flip(&mut v["insertion"]["point_mm"]);
+    flip(&mut v["insertion"]["direction"]);
+    for t in v["targets"].as_array_mut().unwrap() {
+        flip(&mut t["point_mm"]);
+    }
+    std::fs::write(dir.join("anatomy.toml"), toml::to_string(&v).unwrap()).unwrap();
+    let b = load_anatomy(&dir).unwrap();
+    assert_close(&a, &b, 1e-9);
+    // The insertion given in the wrong frame lands far from every vessel: a warning says so.
+    v["frame"] = toml::Value::String("LPS".into());
+    std::fs::write(dir.join("anatomy.toml"), toml::to_string(&v).unwrap()).unwrap();
+    match load_anatomy_with_report(&dir) {
+        Ok((_, r)) => assert!(
+            r.warnings.iter().any(|w| w.contains("outside the lumen")),
+            "{:?}",
+            r.warnings
+        ),
+        Err(e) => assert!(e.to_string().contains("insertion"), "{e}"),
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A trunk with two arms that rejoin one vessel (two vertebral arteries joining the basilar).
+#[test]
+fn a_loop_is_cut_at_its_narrowest_join_with_a_warning() {
+    let dir = scratch("loop");
+    let trunk: Vec<[f64; 3]> = (0..=60).map(|i| [0.0, 0.0, i as f64]).collect();
+    // Left arm from z = 20 out to x = -15 and up to (0, 0, 100); right arm from z = 40 likewise.
+    let arm = |z0: f64, side: f64| -> Vec<[f64; 3]> {
+        (0..=60)
+            .map(|i| {
+                let t = i as f64 / 60.0;
+                let x = side * 15.0 * (std::f64::consts::PI * t).sin();
+                [x, 0.0, z0 + (100.0 - z0) * t]
+            })
+            .collect()
+    };
+    let basilar: Vec<[f64; 3]> = (0..=30).map(|i| [0.0, 0.0, 100.0 + i as f64]).collect();
+    write(
+        &dir,
+        "a.mrk.json",
+        &curve_file("trunk", "RAS", &trunk, Some(&[5.0; 61])),
+    );
+    write(
+        &dir,
+        "b.mrk.json",
+        &curve_file("LVA", "RAS", &arm(20.0, -1.0), Some(&[2.0; 61])),
+    );
+    write(
+        &dir,
+        "c.mrk.json",
+        &curve_file("RVA", "RAS", &arm(40.0, 1.0), Some(&[1.5; 61])),
+    );
+    write(
+        &dir,
+        "d.mrk.json",
+        &curve_file("BA", "RAS", &basilar, Some(&[2.5; 31])),
+    );
+    std::fs::write(
+        dir.join("anatomy.toml"),
+        "frame = \"RAS\"\n[insertion]\npoint_mm = [0.0, 0.0, 0.0]\n[[targets]]\nname = \"T\"\nbranch = \"BA\"\narc_mm = 20.0\n",
+    )
+    .unwrap();
+    let (a, r) = load_slicer_folder_with_report(&dir, &SlicerOptions::default()).unwrap();
+    assert_eq!(r.loops_cut, vec!["RVA".to_string()], "{:?}", r.warnings);
+    assert!(
+        r.warnings
+            .iter()
+            .any(|w| w.contains("loop") && w.contains("RVA"))
+    );
+    // The basilar hangs off the wider arm; every vessel is kept.
+    let ba = &a.branches[a.branch_index("BA").unwrap()];
+    assert_eq!(a.branches[ba.attach.as_ref().unwrap().parent].name, "LVA");
+    assert_eq!(a.branches.len(), 4);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_target_by_arc_on_a_reversed_curve_and_an_ambiguous_insertion() {
+    let dir = scratch("reversed-arc");
+    hand_made_y(&dir, "RAS");
+    // Write `left` reversed: its last point now lies off the trunk's end.
+    let mut left: Vec<[f64; 3]> = (0..=20)
+        .map(|i| [1.5 + i as f64, 0.0, 40.0 + i as f64])
+        .collect();
+    left.reverse();
+    write(
+        &dir,
+        "left.mrk.json",
+        &curve_file("left", "RAS", &left, Some(&[2.0; 21])),
+    );
+    // Target 10 mm along the curve as written = 10 mm from its distal end (21.5, 0, 60).
+    let a = load_slicer_folder(&dir, &raw_options()).unwrap();
+    let t = &a.targets[0];
+    let want = Vector3::new(21.5, 0.0, 60.0) - Vector3::new(1.0, 0.0, 1.0) * (10.0 / 2f64.sqrt());
+    let got = a.branches[t.branch].at_arc(t.arc_mm).0;
+    assert!((got - want).norm() < 1e-6, "{got}");
+    // An insertion where three vessels meet needs a direction.
+    std::fs::write(
+        dir.join("anatomy.toml"),
+        "frame = \"RAS\"\n[insertion]\npoint_mm = [0.0, 0.0, 40.0]\n[[targets]]\nname = \"T\"\nbranch = \"left\"\narc_mm = 5.0\n",
+    )
+    .unwrap();
+    let e = load_anatomy(&dir).unwrap_err();
+    assert!(e.to_string().contains("direction"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -302,6 +302,7 @@ fn batch_is_independent_of_thread_count() {
     // A short step limit so that autoresets happen inside the 40 steps.
     let mut cfg = SimConfig::default();
     cfg.episode.max_steps = 15;
+    cfg.episode.scale_limits = false;
     let one = rayon::ThreadPoolBuilder::new()
         .num_threads(1)
         .build()
@@ -337,6 +338,7 @@ fn batch_equals_independent_envs() {
     let actions = batch_actions(n, 30);
     let mut cfg = SimConfig::default();
     cfg.episode.max_steps = 12;
+    cfg.episode.scale_limits = false;
     let (reset_infos, steps) = run_batch(&cfg, &scenario, n, &actions);
     let mut envs: Vec<Env> = (0..n)
         .map(|_| Env::new(cfg.clone(), scenario.clone()).unwrap())
@@ -470,6 +472,7 @@ fn non_finite_actions_are_errors() {
 fn stepping_after_the_end_is_an_error() {
     let mut cfg = SimConfig::default();
     cfg.episode.max_steps = 5;
+    cfg.episode.scale_limits = false;
     let mut env = Env::new(
         cfg,
         Scenario::fixed(generate(AnatomyKind::Carotid, None), TargetChoice::Index(0)),
@@ -728,4 +731,85 @@ fn penetration_beyond_the_tolerance_ends_the_episode_as_unsafe_penetration() {
     let (end, contact_seen, _) = run(1.0);
     assert_ne!(end, EndReason::UnsafePenetration);
     assert!(contact_seen);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Progress and deviation stay physical in a real-like tree (a realistic Slicer export).
+
+fn real_like_carotid() -> &'static vlpr_sim::anatomy::Anatomy {
+    static A: std::sync::OnceLock<vlpr_sim::anatomy::Anatomy> = std::sync::OnceLock::new();
+    A.get_or_init(|| {
+        let dir = std::env::temp_dir().join(format!("vlpr-episodes-real-{}", std::process::id()));
+        vlpr_sim::anatomy::write_realistic_slicer_export(
+            &generate(AnatomyKind::Carotid, Some(3)),
+            &dir,
+            &vlpr_sim::anatomy::RealisticExport::with_seed(7),
+        )
+        .unwrap();
+        let a = vlpr_sim::anatomy::load_anatomy(&dir).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        a
+    })
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::prelude::ProptestConfig { cases: 6, ..Default::default() })]
+    /// Random actions with long withdrawals: the reported progress never exceeds the inserted
+    /// length, and the deviation is never larger than the tip's distance to the reachable path
+    /// plus the lumen radius there (the local projection is kept only inside the path's lumen).
+    #[test]
+    fn progress_is_bounded_by_the_inserted_length(seed in 0u64..1_000_000, target in 0usize..3) {
+        let a = real_like_carotid().clone();
+        let mut env = Env::new(SimConfig::default(), Scenario::fixed(a, TargetChoice::Index(target))).unwrap();
+        env.reset(seed).unwrap();
+        let mut rng = SplitMix64::new(seed ^ 0x5EED);
+        for k in 0..160 {
+            // Phases of pushing and of withdrawing, with random rotation.
+            let push = (k / 40) % 2 == 0;
+            let a0 = if push { rng.range(-0.2, 1.0) } else { rng.range(-1.0, 0.2) };
+            let info = env.step([a0, rng.range(-1.0, 1.0)]).unwrap().clone();
+            let path = &env.world().unwrap().path;
+            proptest::prop_assert!(info.progress_mm >= 0.0 && info.progress_mm <= info.inserted_mm + 1e-9,
+                "step {k}: progress {} with {} inserted", info.progress_mm, info.inserted_mm);
+            let tip = nalgebra::Vector3::from(info.tip_mm);
+            let (gs, ge) = path.project(&tip, Some((0.5 * info.inserted_mm, 0.5 * info.inserted_mm + 1.0)));
+            let r = path.at_arc(info.progress_mm).1;
+            proptest::prop_assert!(info.deviation_mm <= ge + r + 1.0 + 1e-9 || info.progress_mm >= info.inserted_mm - 1e-9,
+                "step {k}: deviation {} vs nearest reachable {ge} at {gs}", info.deviation_mm);
+            proptest::prop_assert!(info.inserted_mm <= env.limits().unwrap().max_inserted_mm + 1e-9);
+            if info.end != EndReason::Running {
+                break;
+            }
+        }
+    }
+}
+
+#[test]
+fn limits_follow_the_path_length_and_the_wire() {
+    let ep = SimConfig::default().episode;
+    // Short generated paths keep the configured floors (300 steps, 500 mm).
+    let l = ep.limits_for(90.0, 1500.0);
+    assert_eq!((l.max_steps, l.max_inserted_mm), (300, 500.0));
+    // A 600 mm femoral-to-arch path: 3 x 600 / 3 steps and 1.5 x 600 + 50 mm of wire.
+    let l = ep.limits_for(600.0, 1500.0);
+    assert_eq!(l.max_steps, 600);
+    assert!((l.max_inserted_mm - 950.0).abs() < 1e-9);
+    // Never more wire than the wire has.
+    assert!((ep.limits_for(1200.0, 1500.0).max_inserted_mm - 1500.0).abs() < 1e-9);
+    let mut fixed = ep.clone();
+    fixed.scale_limits = false;
+    assert_eq!(fixed.limits_for(600.0, 1500.0).max_steps, 300);
+    // The env applies them per episode.
+    let tube = vlpr_sim::anatomy::Anatomy::straight_tube(700.0, 8.0, "0.035");
+    let mut env = Env::new(
+        SimConfig::default(),
+        Scenario::fixed(tube, TargetChoice::Index(0)),
+    )
+    .unwrap();
+    env.reset(1).unwrap();
+    let lim = env.limits().unwrap();
+    assert!(
+        lim.max_steps >= 690 && lim.max_inserted_mm > 1000.0,
+        "{lim:?}"
+    );
 }

@@ -60,9 +60,30 @@ impl CurveBuilder {
             .unwrap_or_else(Vector3::zeros)
     }
 
+    /// Number of points so far.
+    pub fn len(&self) -> usize {
+        self.points_mm.len()
+    }
+
+    /// Whether there are no points (never: the start point is one).
+    pub fn is_empty(&self) -> bool {
+        self.points_mm.is_empty()
+    }
+
     /// Current unit tangent.
     pub fn tangent(&self) -> Vector3<f64> {
         self.tangent
+    }
+
+    /// Appends points as they are (already sampled about every mm) and sets the tangent at the end.
+    pub fn push_points(
+        &mut self,
+        points_mm: &[Vector3<f64>],
+        end_tangent: Vector3<f64>,
+    ) -> &mut Self {
+        self.points_mm.extend_from_slice(points_mm);
+        self.tangent = end_tangent.try_normalize(1e-12).unwrap_or(self.tangent);
+        self
     }
 
     /// Goes straight on for `len_mm` (nothing if not positive).
@@ -198,6 +219,11 @@ pub fn a(frac: f64, angle_deg: f64, toward: [f64; 3]) -> Piece {
         angle_deg,
         toward: Vector3::new(toward[0], toward[1], toward[2]),
     }
+}
+
+/// Smoothstep-blended piecewise profile over `(fraction, value)` knots sorted by fraction.
+pub fn profile_at(knots: &[(f64, f64)], u: f64) -> f64 {
+    profile(knots, u)
 }
 
 /// Smoothstep-blended piecewise profile over knots sorted by their first element.

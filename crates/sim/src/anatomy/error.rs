@@ -296,6 +296,14 @@ pub enum AnatomyError {
         /// Names of the curves that attach to nothing.
         roots: Vec<String>,
     },
+    /// A Slicer folder has no `anatomy.toml`; the message carries a filled-in template of it.
+    #[error("{}: not found. A Slicer folder needs this side file: it names the insertion and the targets (the curves alone do not say where the wire enters or where it should go). Write one like this:\n\n{template}", path.display())]
+    SlicerNoSideFile {
+        /// The missing file.
+        path: PathBuf,
+        /// A template of the file, with the folder's curves listed.
+        template: String,
+    },
     /// A path is neither a `.json` file nor a folder.
     #[error("{}: expected a .json anatomy file or a folder of Slicer .mrk.json curves", path.display())]
     UnsupportedPath {
@@ -366,6 +374,7 @@ impl AnatomyError {
             | AnatomyError::Slicer { .. }
             | AnatomyError::SlicerMissingRadius { .. }
             | AnatomyError::SlicerRoots { .. }
+            | AnatomyError::SlicerNoSideFile { .. }
             | AnatomyError::UnsupportedPath { .. }
             | AnatomyError::InFile { .. }) => e,
             e => AnatomyError::InFile {

@@ -93,8 +93,8 @@ const LEN_JITTER: f64 = 0.15;
 const RADIUS_JITTER: f64 = 0.10;
 /// Angle jitter, degrees (±10°).
 const ANGLE_JITTER_DEG: f64 = 10.0;
-/// Tortuosity factor range.
-const TORTUOSITY_RANGE: (f64, f64) = (0.6, 1.4);
+/// Tortuosity factor range (the carotid's is widened further, see `CarotidParams::randomized`).
+const TORTUOSITY_RANGE: (f64, f64) = (0.6, 1.6);
 /// Bifurcation-position jitter fraction (±10 %).
 const POSITION_JITTER: f64 = 0.10;
 
@@ -203,6 +203,23 @@ pub struct CoronaryParams {
     pub min_bend_radius_mm: f64,
     /// Distance of each target before its branch end, mm. Default 10; not randomised.
     pub target_margin_mm: f64,
+    /// Which coronary tree: the left (LM → LAD / LCx, the default) or the right (RCA). Randomised:
+    /// right in 30 % of instances.
+    pub side: CoronarySide,
+    /// Also build the second diagonal (D2) and obtuse marginal (OM2) with targets, and two septal
+    /// perforators off the LAD (distractors). Default false (the reference tree); randomised true.
+    pub more_branches: bool,
+}
+
+/// Which coronary artery the guiding catheter engages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum CoronarySide {
+    /// Left main → LAD / LCx.
+    #[default]
+    Left,
+    /// Right coronary artery → conus, acute marginal, PDA, posterolateral branch.
+    Right,
 }
 
 impl Default for CoronaryParams {
@@ -229,6 +246,8 @@ impl Default for CoronaryParams {
             tortuosity: 1.0,
             min_bend_radius_mm: 10.0,
             target_margin_mm: 10.0,
+            side: CoronarySide::Left,
+            more_branches: false,
         }
     }
 }
@@ -258,6 +277,12 @@ impl CoronaryParams {
             om1_length_mm: r.scale(d.om1_length_mm, LEN_JITTER),
             om1_radius_mm: r.scale(d.om1_radius_mm, RADIUS_JITTER),
             tortuosity: r.range(TORTUOSITY_RANGE.0, TORTUOSITY_RANGE.1),
+            side: if r.uniform() < 0.3 {
+                CoronarySide::Right
+            } else {
+                CoronarySide::Left
+            },
+            more_branches: true,
             ..d
         }
     }
@@ -266,6 +291,9 @@ impl CoronaryParams {
     /// `LCx_distal`, `D1`, `OM1`. The result is not validated (the defaults and every
     /// randomised instance are valid; arbitrary parameters may not be).
     pub fn build(&self) -> Anatomy {
+        if self.side == CoronarySide::Right {
+            return self.build_right();
+        }
         let p = self;
         let tort = p.tortuosity;
         let rmin = p.min_bend_radius_mm;
@@ -366,11 +394,174 @@ impl CoronaryParams {
         ));
 
         let m = p.target_margin_mm;
-        let targets = vec![
+        let mut targets = vec![
             target_on(&branches, "LAD_distal", 1, m),
             target_on(&branches, "LCx_distal", 2, m),
             target_on(&branches, "D1", 3, m),
             target_on(&branches, "OM1", 4, m),
+        ];
+        if p.more_branches {
+            // D2 further down the LAD, OM2 further along the LCx (shorter, thinner), and two septal
+            // perforators diving from the LAD into the septum (-y, -z): distractors.
+            let side = |branches: &mut Vec<Branch>,
+                        parent: usize,
+                        at: f64,
+                        hint: Vector3<f64>,
+                        angle_deg: f64,
+                        len: f64,
+                        radius: f64,
+                        bend: [f64; 3],
+                        name: &str| {
+                let (o, t, att) = on_parent(branches, parent, at);
+                let mut c = CurveBuilder::new(o, deviate(&t, &hint, angle_deg.to_radians()));
+                c.pieces(len, &[s(0.3), a(0.4, 20.0, bend), s(0.3)], tort, rmin);
+                branches.push(c.finish(name, &[(0.0, radius), (1.0, 0.8 * radius)], Some(att)));
+                branches.len() - 1
+            };
+            let d2 = side(
+                &mut branches,
+                1,
+                p.d1_attach_mm + 0.35 * p.lad_length_mm,
+                Vector3::new(0.0, -0.4, -1.0),
+                p.d1_angle_deg - 5.0,
+                0.75 * p.d1_length_mm,
+                0.85 * p.d1_radius_mm,
+                [0.0, 0.0, -1.0],
+                "D2",
+            );
+            let om2 = side(
+                &mut branches,
+                2,
+                p.om1_attach_mm + 0.3 * p.lcx_length_mm,
+                Vector3::new(0.3, 0.0, -1.0),
+                p.om1_angle_deg - 5.0,
+                0.75 * p.om1_length_mm,
+                0.85 * p.om1_radius_mm,
+                [1.0, 0.0, 0.0],
+                "OM2",
+            );
+            for (k, frac) in [(1, 0.22), (2, 0.5)] {
+                side(
+                    &mut branches,
+                    1,
+                    frac * p.lad_length_mm,
+                    Vector3::new(0.0, 1.0, 1.0),
+                    70.0,
+                    15.0,
+                    0.55 * p.d1_radius_mm,
+                    [0.0, 1.0, 0.0],
+                    &format!("S{k}"),
+                );
+            }
+            targets.push(target_on(&branches, "D2", d2, m));
+            targets.push(target_on(&branches, "OM2", om2, m));
+        }
+        Anatomy {
+            name: "coronary".into(),
+            branches,
+            insertion_mm: Vector3::zeros(),
+            insertion_dir: Vector3::x(),
+            targets,
+            wire: "0.014".into(),
+        }
+    }
+}
+
+impl CoronaryParams {
+    /// The right coronary tree, in the same heart frame: the RCA leaves its ostium (origin) along
+    /// `+x`, turns down the right atrioventricular groove (`-z`) and round the acute margin toward
+    /// the crux (`-x`), with the conus branch (a distractor), the acute marginal (AM), the posterior
+    /// descending artery (PDA) and the posterolateral branch (PLB). Lengths follow the LAD/LCx
+    /// parameters (RCA 1.5 × LAD length, radii like the LAD's). Targets `RCA_distal`, `AM`, `PDA`.
+    fn build_right(&self) -> Anatomy {
+        let p = self;
+        let tort = p.tortuosity;
+        let rmin = p.min_bend_radius_mm;
+        let len = 1.5 * p.lad_length_mm;
+        let mut rca = CurveBuilder::new(Vector3::zeros(), Vector3::x());
+        rca.pieces(
+            len,
+            &[
+                s(0.08),
+                a(0.17, 70.0, [0.0, 0.0, -1.0]),
+                s(0.25),
+                a(0.2, 70.0, [-1.0, 0.0, 0.0]),
+                s(0.3),
+            ],
+            tort,
+            rmin,
+        );
+        let mut branches = vec![rca.finish(
+            "RCA",
+            &[
+                (0.0, p.lm_radius_mm * 0.9),
+                (0.6, p.lad_radius_start_mm),
+                (1.0, p.lad_radius_end_mm),
+            ],
+            None,
+        )];
+        let side = |branches: &mut Vec<Branch>,
+                    at: f64,
+                    hint: Vector3<f64>,
+                    angle_deg: f64,
+                    blen: f64,
+                    radius: f64,
+                    bend: [f64; 3],
+                    name: &str| {
+            let (o, t, att) = on_parent(branches, 0, at);
+            let mut c = CurveBuilder::new(o, deviate(&t, &hint, angle_deg.to_radians()));
+            c.pieces(blen, &[s(0.3), a(0.4, 20.0, bend), s(0.3)], tort, rmin);
+            branches.push(c.finish(name, &[(0.0, radius), (1.0, 0.8 * radius)], Some(att)));
+            branches.len() - 1
+        };
+        side(
+            &mut branches,
+            0.05 * len,
+            Vector3::new(0.0, 1.0, 0.5),
+            60.0,
+            20.0,
+            0.6 * p.d1_radius_mm,
+            [0.0, 0.0, 1.0],
+            "Conus",
+        );
+        let am = side(
+            &mut branches,
+            0.45 * len,
+            Vector3::new(0.0, 1.0, 0.0),
+            p.om1_angle_deg,
+            p.om1_length_mm,
+            p.om1_radius_mm,
+            [0.0, 0.0, -1.0],
+            "AM",
+        );
+        let pda = side(
+            &mut branches,
+            0.8 * len,
+            Vector3::new(0.0, 1.0, -1.0),
+            p.d1_angle_deg,
+            p.d1_length_mm,
+            p.d1_radius_mm,
+            [0.0, 1.0, 0.0],
+            "PDA",
+        );
+        let (o, t, att) = on_parent(&branches, 0, f64::INFINITY);
+        let mut plb = CurveBuilder::new(o, deviate(&t, &Vector3::new(0.0, -1.0, 0.0), 0.5));
+        plb.pieces(
+            0.8 * p.om1_length_mm,
+            &[s(0.4), a(0.3, 20.0, [0.0, -1.0, 0.0]), s(0.3)],
+            tort,
+            rmin,
+        );
+        branches.push(plb.finish(
+            "PLB",
+            &[(0.0, 0.8 * p.om1_radius_mm), (1.0, 0.7 * p.om1_radius_mm)],
+            Some(att),
+        ));
+        let m = p.target_margin_mm;
+        let targets = vec![
+            target_on(&branches, "RCA_distal", 0, m),
+            target_on(&branches, "AM", am, m),
+            target_on(&branches, "PDA", pda, m),
         ];
         Anatomy {
             name: "coronary".into(),
@@ -461,6 +652,61 @@ pub struct CarotidParams {
     pub min_bend_radius_mm: f64,
     /// Distance of each target before its branch end, mm. Default 10; not randomised.
     pub target_margin_mm: f64,
+    /// Arch type (Myla's classification by how far below the top of the arch the brachiocephalic
+    /// trunk leaves): type I (the default) has the great vessels on the top of a round arch; II and
+    /// III make the arch taller (its vertical semi-axis 1.3 and 1.6 × `arch_curve_radius_mm`) and
+    /// move the origins down its ascending side (see [`ArchType::origin_shift_deg`]), so the BCT
+    /// leaves one to two, or more than two, LCCA diameters below the top. Randomised: I 50 %,
+    /// II 30 %, III 20 %.
+    pub arch_type: ArchType,
+    /// A common origin of the brachiocephalic trunk and the left common carotid (the commonest
+    /// "bovine" variant): the LCCA leaves the arch at the BCT's origin. Default false; randomised
+    /// true in 20 % of instances.
+    pub common_origin: bool,
+    /// Length of an iliofemoral segment below the descending aorta, mm: with it the insertion is a
+    /// femoral access (an S-curved iliac of radius `iliac_radius_mm` widening into the aorta), and
+    /// the paths to the great vessels are 500-750 mm long with a longer `desc_length_mm`, as real
+    /// femoral-to-arch paths are. Default 0 (the insertion at the lower end of the descending aorta);
+    /// not randomised.
+    pub iliofemoral_length_mm: f64,
+    /// Radius of the iliofemoral segment at the access, mm. Default 4; not randomised.
+    pub iliac_radius_mm: f64,
+}
+
+/// Aortic arch type (I, II, III).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum ArchType {
+    /// Great vessels from the top of the arch.
+    #[default]
+    #[serde(rename = "I")]
+    I,
+    /// BCT origin one to two LCCA diameters below the top.
+    #[serde(rename = "II")]
+    II,
+    /// BCT origin more than two LCCA diameters below the top.
+    #[serde(rename = "III")]
+    III,
+}
+
+impl ArchType {
+    /// Vertical semi-axis of the arch over its horizontal one.
+    pub fn height_factor(self) -> f64 {
+        match self {
+            ArchType::I => 1.0,
+            ArchType::II => 1.3,
+            ArchType::III => 1.6,
+        }
+    }
+
+    /// How far the origins move along the arch toward its ascending end (BCT, LCCA, LSA), degrees
+    /// of the arch's parametric angle.
+    pub fn origin_shift_deg(self) -> [f64; 3] {
+        match self {
+            ArchType::I => [0.0, 0.0, 0.0],
+            ArchType::II => [14.0, 9.0, 4.0],
+            ArchType::III => [26.0, 17.0, 8.0],
+        }
+    }
 }
 
 impl Default for CarotidParams {
@@ -498,6 +744,10 @@ impl Default for CarotidParams {
             tortuosity: 1.0,
             min_bend_radius_mm: 15.0,
             target_margin_mm: 10.0,
+            arch_type: ArchType::I,
+            common_origin: false,
+            iliofemoral_length_mm: 0.0,
+            iliac_radius_mm: 4.0,
         }
     }
 }
@@ -540,6 +790,38 @@ impl CarotidParams {
             tortuosity: r.range(TORTUOSITY_RANGE.0, TORTUOSITY_RANGE.1),
             ..d
         }
+        .widened(&mut r)
+    }
+
+    /// The draws that cover real anatomy: an aorta up to 18 mm in radius, arch types, a common
+    /// origin, more tortuous great vessels (after the reference jitter of [`Self::randomized`]).
+    fn widened(mut self, r: &mut SplitMix64) -> Self {
+        // Aortas of 10-18 mm radius: one scale for the whole aorta (older patients' are wider).
+        let k = r.range(0.85, 1.45);
+        self.desc_radius_mm *= k;
+        self.arch_radius_start_mm *= k;
+        self.arch_radius_end_mm *= k;
+        self.arch_curve_radius_mm *= k.sqrt();
+        let u = r.uniform();
+        self.arch_type = if u < 0.5 {
+            ArchType::I
+        } else if u < 0.8 {
+            ArchType::II
+        } else {
+            ArchType::III
+        };
+        self.common_origin = r.uniform() < 0.2;
+        self.tortuosity *= r.range(1.0, 1.4);
+        self
+    }
+
+    /// These parameters with every aortic radius scaled so the arch's start has radius `radius_mm`.
+    pub fn with_aorta_radius_mm(mut self, radius_mm: f64) -> Self {
+        let k = radius_mm / self.arch_radius_start_mm.max(1e-9);
+        self.desc_radius_mm *= k;
+        self.arch_radius_start_mm *= k;
+        self.arch_radius_end_mm *= k;
+        self
     }
 
     /// Builds the tree. Branches: `Aorta` (root), `LSA`, `LCCA`, `BCT`, `LICA`, `LECA`, `RCCA`,
@@ -555,34 +837,147 @@ impl CarotidParams {
         let z = Vector3::z();
         let desc_top = -u * rc;
         let start = desc_top - z * p.desc_length_mm;
-        let arch_len = std::f64::consts::PI * rc;
-        let mut aorta = CurveBuilder::new(start, z);
-        aorta
-            .straight(p.desc_length_mm)
-            .arc(arch_len, std::f64::consts::PI, u, 0.0)
-            .straight(p.asc_length_mm);
-        let total = p.desc_length_mm + arch_len + p.asc_length_mm;
-        let f = |x: f64| if total > 0.0 { x / total } else { 0.0 };
-        let aorta = aorta.finish(
-            "Aorta",
-            &[
-                (0.0, p.desc_radius_mm),
-                (f(p.desc_length_mm), p.arch_radius_start_mm),
-                (f(p.desc_length_mm + arch_len), p.arch_radius_end_mm),
+        let kh = p.arch_type.height_factor();
+        // Arch: a half circle (type I) or a half ellipse with vertical semi-axis kh × rc.
+        let ellipse = |t: f64| -u * (rc * t.cos()) + z * (kh * rc * t.sin());
+        let ellipse_arc = |t: f64| {
+            let m = 400;
+            (0..m)
+                .map(|i| {
+                    let (a, b) = (t * i as f64 / m as f64, t * (i + 1) as f64 / m as f64);
+                    (ellipse(b) - ellipse(a)).norm()
+                })
+                .sum::<f64>()
+        };
+        let arch_len = if kh == 1.0 {
+            std::f64::consts::PI * rc
+        } else {
+            ellipse_arc(std::f64::consts::PI)
+        };
+        let ilio = p.iliofemoral_length_mm.max(0.0);
+        let mut aorta = if ilio > 0.0 {
+            // An S-curved iliac from the femoral access up to the aortic bifurcation (net turn zero,
+            // so it joins the descending aorta tangentially), shifted to end at its start.
+            let mut il = CurveBuilder::new(Vector3::zeros(), z);
+            il.pieces(
+                ilio,
+                &[
+                    s(0.15),
+                    a(0.25, 25.0, [1.0, 0.3, 0.0]),
+                    s(0.2),
+                    a(0.25, 25.0, [-1.0, -0.3, 0.0]),
+                    s(0.15),
+                ],
+                1.0,
+                40.0,
+            );
+            let pts = il.finish("i", &[(0.0, 1.0), (1.0, 1.0)], None).points_mm;
+            let shift = start - pts[pts.len() - 1];
+            let mut b = CurveBuilder::new(pts[0] + shift, z);
+            let moved: Vec<Vector3<f64>> = pts[1..].iter().map(|q| q + shift).collect();
+            b.push_points(&moved, z);
+            b
+        } else {
+            CurveBuilder::new(start, z)
+        };
+        let ilio_points = aorta.len();
+        aorta.straight(p.desc_length_mm);
+        let desc_end_index = aorta.len() - 1;
+        if kh == 1.0 {
+            aorta.arc(arch_len, std::f64::consts::PI, u, 0.0);
+        } else {
+            let n = (arch_len / super::curve::SAMPLE_SPACING_MM).ceil().max(8.0) as usize;
+            // Uniform in arc length: invert the arc table.
+            let m = 4 * n;
+            let table: Vec<(f64, f64)> = (0..=m)
+                .map(|i| {
+                    let t = std::f64::consts::PI * i as f64 / m as f64;
+                    (t, 0.0)
+                })
+                .collect();
+            let mut cum = vec![0.0; m + 1];
+            for i in 1..=m {
+                cum[i] = cum[i - 1] + (ellipse(table[i].0) - ellipse(table[i - 1].0)).norm();
+            }
+            let total = cum[m];
+            let mut pts = Vec::with_capacity(n);
+            let mut j = 0;
+            for k in 1..=n {
+                let target = total * k as f64 / n as f64;
+                while j + 1 < m && cum[j + 1] < target {
+                    j += 1;
+                }
+                let f = ((target - cum[j]) / (cum[j + 1] - cum[j]).max(1e-12)).clamp(0.0, 1.0);
+                let t = table[j].0 + (table[j + 1].0 - table[j].0) * f;
+                pts.push(ellipse(t));
+            }
+            aorta.push_points(&pts, -z);
+        }
+        aorta.straight(p.asc_length_mm);
+        let aorta = if ilio > 0.0 {
+            let tmp = aorta.finish("Aorta", &[(0.0, 1.0), (1.0, 1.0)], None);
+            let total = tmp.length_mm();
+            let il_len = tmp.cum_arc_mm[ilio_points.saturating_sub(1)];
+            let desc_end = tmp.cum_arc_mm[desc_end_index.min(tmp.cum_arc_mm.len() - 1)];
+            let f = |x: f64| if total > 0.0 { x / total } else { 0.0 };
+            let knots = [
+                (0.0, p.iliac_radius_mm),
+                (f(il_len), 0.75 * p.desc_radius_mm),
+                (f(il_len + 0.4 * (desc_end - il_len)), p.desc_radius_mm),
+                (f(desc_end), p.arch_radius_start_mm),
+                (f(desc_end + arch_len), p.arch_radius_end_mm),
                 (1.0, p.arch_radius_end_mm),
-            ],
-            None,
-        );
+            ];
+            let radii = tmp
+                .cum_arc_mm
+                .iter()
+                .map(|&c| super::curve::profile_at(&knots, f(c)))
+                .collect();
+            Branch {
+                radii_mm: radii,
+                ..tmp
+            }
+        } else {
+            let total = p.desc_length_mm + arch_len + p.asc_length_mm;
+            let f = |x: f64| if total > 0.0 { x / total } else { 0.0 };
+            aorta.finish(
+                "Aorta",
+                &[
+                    (0.0, p.desc_radius_mm),
+                    (f(p.desc_length_mm), p.arch_radius_start_mm),
+                    (f(p.desc_length_mm + arch_len), p.arch_radius_end_mm),
+                    (1.0, p.arch_radius_end_mm),
+                ],
+                None,
+            )
+        };
         let mut branches = vec![aorta];
         let centre = Vector3::zeros();
         // Scale from the analytic arch angle to the sampled polyline's arc length.
-        let desc_len_sampled = branches[0]
-            .cum_arc_mm
-            .get(p.desc_length_mm.ceil().max(1.0) as usize)
-            .copied()
-            .unwrap_or(0.0);
+        let desc_len_sampled = if ilio > 0.0 {
+            branches[0].cum_arc_mm[desc_end_index.min(branches[0].cum_arc_mm.len() - 1)]
+        } else {
+            branches[0]
+                .cum_arc_mm
+                .get(p.desc_length_mm.ceil().max(1.0) as usize)
+                .copied()
+                .unwrap_or(0.0)
+        };
         let arch_start = desc_len_sampled.min(branches[0].length_mm());
-        let arch_arc = |deg: f64| arch_start + rc * deg.clamp(1.0, 179.0).to_radians();
+        let arch_arc = |deg: f64| {
+            let t = deg.clamp(1.0, 179.0).to_radians();
+            if kh == 1.0 {
+                arch_start + rc * t
+            } else {
+                arch_start + ellipse_arc(t)
+            }
+        };
+        let [bct_shift, lcca_shift, lsa_shift] = p.arch_type.origin_shift_deg();
+        let lcca_deg = if p.common_origin {
+            p.bct_arch_deg + bct_shift
+        } else {
+            p.lcca_arch_deg + lcca_shift
+        };
         // Start point, forward tangent T and outward normal N on the arch.
         let arch_frame = |branches: &[Branch], deg: f64| {
             let (o, t, att) = on_parent(branches, 0, arch_arc(deg));
@@ -591,7 +986,7 @@ impl CarotidParams {
         };
 
         // Left subclavian: up and back-left, then arching laterally (-x).
-        let (o, t, n, att) = arch_frame(&branches, p.lsa_arch_deg);
+        let (o, t, n, att) = arch_frame(&branches, p.lsa_arch_deg + lsa_shift);
         let dir = tilt_from(&-t, &n, p.lsa_tangent_deg);
         let mut lsa = CurveBuilder::new(o, dir);
         lsa.pieces(
@@ -607,7 +1002,7 @@ impl CarotidParams {
         ));
 
         // Left common carotid: leaning back toward the incoming wire, then straightening upward.
-        let (o, t, n, att) = arch_frame(&branches, p.lcca_arch_deg);
+        let (o, t, n, att) = arch_frame(&branches, lcca_deg);
         let dir = tilt_from(&-t, &n, p.lcca_tangent_deg);
         let mut lcca = CurveBuilder::new(o, dir);
         lcca.pieces(
@@ -630,7 +1025,7 @@ impl CarotidParams {
         let lcca_i = branches.len() - 1;
 
         // Brachiocephalic trunk: leaning forward (toward the ascending aorta), then upward.
-        let (o, t, n, att) = arch_frame(&branches, p.bct_arch_deg);
+        let (o, t, n, att) = arch_frame(&branches, p.bct_arch_deg + bct_shift);
         let dir = tilt_from(&t, &n, p.bct_tangent_deg);
         let mut bct = CurveBuilder::new(o, dir);
         bct.pieces(
@@ -717,6 +1112,7 @@ impl CarotidParams {
         ));
 
         let m = p.target_margin_mm;
+        let insertion = branches[0].points_mm[0];
         let targets = vec![
             target_on(&branches, "LICA", ica_i, m),
             target_on(&branches, "LECA", eca_i, m),
@@ -725,7 +1121,7 @@ impl CarotidParams {
         Anatomy {
             name: "carotid".into(),
             branches,
-            insertion_mm: start,
+            insertion_mm: insertion,
             insertion_dir: z,
             targets,
             wire: "0.035".into(),
@@ -1040,6 +1436,78 @@ mod tests {
                 }
             }
         }
+    }
+
+    #[test]
+    fn randomised_instances_cover_real_anatomy() {
+        let mut max_aorta = 0.0f64;
+        let mut types = [0usize; 3];
+        let mut common = 0;
+        let mut right = 0;
+        for seed in 0..200 {
+            let p = CarotidParams::randomized(seed);
+            max_aorta = max_aorta.max(p.arch_radius_start_mm);
+            types[p.arch_type as usize] += 1;
+            common += usize::from(p.common_origin);
+            let c = generate(AnatomyKind::Coronary, Some(seed));
+            if c.branch_index("RCA").is_some() {
+                right += 1;
+                assert!(c.target_index("PDA").is_some() && c.target_index("AM").is_some());
+            } else {
+                for b in ["D2", "OM2", "S1", "S2"] {
+                    assert!(c.branch_index(b).is_some(), "seed {seed}: no {b}");
+                }
+            }
+        }
+        assert!(max_aorta > 16.0, "{max_aorta}");
+        assert!(types.iter().all(|&n| n > 20), "{types:?}");
+        assert!(common > 20 && right > 30, "{common} {right}");
+    }
+
+    #[test]
+    fn arch_types_lower_the_origins_and_a_common_origin_shares_one() {
+        let z_top = |a: &Anatomy| {
+            a.branches[0]
+                .points_mm
+                .iter()
+                .map(|p| p.z)
+                .fold(f64::MIN, f64::max)
+        };
+        let drop_of = |a: &Anatomy, name: &str| {
+            let b = &a.branches[a.branch_index(name).unwrap()];
+            z_top(a) - b.points_mm[0].z
+        };
+        let lcca_d = 2.0 * CarotidParams::default().lcca_radius_mm;
+        let mut last = -1.0;
+        for t in [ArchType::I, ArchType::II, ArchType::III] {
+            let a = CarotidParams {
+                arch_type: t,
+                ..Default::default()
+            }
+            .build();
+            a.validate().unwrap();
+            let d = drop_of(&a, "BCT");
+            assert!(d > last, "{t:?}: BCT {d:.1} mm below the top");
+            last = d;
+            match t {
+                ArchType::I => assert!(d < lcca_d, "{d}"),
+                ArchType::II => assert!((lcca_d..=2.0 * lcca_d).contains(&d), "{d}"),
+                ArchType::III => assert!(d > 2.0 * lcca_d, "{d}"),
+            }
+        }
+        let a = CarotidParams {
+            common_origin: true,
+            ..Default::default()
+        }
+        .build();
+        a.validate().unwrap();
+        let (b, l) = (
+            &a.branches[a.branch_index("BCT").unwrap()],
+            &a.branches[a.branch_index("LCCA").unwrap()],
+        );
+        assert!((b.points_mm[0] - l.points_mm[0]).norm() < 1e-9);
+        let r = CarotidParams::default().with_aorta_radius_mm(17.0).build();
+        assert!((r.branches[0].at_arc(40.0).1 - 17.0).abs() < 0.6);
     }
 
     #[test]

@@ -404,6 +404,21 @@ pub fn load_anatomy(path: impl AsRef<Path>) -> Result<Anatomy, AnatomyError> {
     Anatomy::from_json_file(path)
 }
 
+/// [`load_anatomy`], also returning what a Slicer import did (empty for JSON files, which are
+/// taken exactly as written).
+pub fn load_anatomy_with_report(
+    path: impl AsRef<Path>,
+) -> Result<(Anatomy, super::ImportReport), AnatomyError> {
+    let path = path.as_ref();
+    if path.is_dir() {
+        return super::slicer::load_slicer_folder_with_report(
+            path,
+            &super::SlicerOptions::default(),
+        );
+    }
+    load_anatomy(path).map(|a| (a, super::ImportReport::default()))
+}
+
 /// Converts a toml error to [`AnatomyError::Toml`] / [`AnatomyError::UnknownKey`].
 pub(crate) fn toml_error(e: &toml::de::Error, text: &str, path: &Path) -> AnatomyError {
     let (line, column) = e.span().map_or((0, 0), |s| line_column(text, s.start));

@@ -4,21 +4,30 @@
 //! Units are millimetres throughout. A child branch's first point lies on its parent's centreline at
 //! `attach.arc_mm` (within [`ATTACH_TOLERANCE_MM`]).
 
+pub mod condition;
 pub mod curve;
 mod error;
+pub mod export;
 pub mod generators;
+mod import;
 mod io;
 pub mod path;
 pub mod slicer;
 mod validate;
 
+pub use condition::ConditioningOptions;
 pub use error::AnatomyError;
+pub use export::{RealisticExport, write_realistic_slicer_export};
 pub use generators::{
-    AnatomyKind, CarotidParams, CoronaryParams, RenalParams, UnknownAnatomyKind, generate,
+    AnatomyKind, ArchType, CarotidParams, CoronaryParams, CoronarySide, RenalParams,
+    UnknownAnatomyKind, generate,
 };
-pub use io::{FORMAT_NAME, FORMAT_VERSION, load_anatomy};
+pub use import::ImportReport;
+pub use io::{FORMAT_NAME, FORMAT_VERSION, load_anatomy, load_anatomy_with_report};
 pub use path::{Bifurcation, TargetPath};
-pub use slicer::{SlicerOptions, load_slicer_folder, write_slicer_folder};
+pub use slicer::{
+    SlicerOptions, load_slicer_folder, load_slicer_folder_with_report, write_slicer_folder,
+};
 
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};

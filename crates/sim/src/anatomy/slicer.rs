@@ -1,28 +1,35 @@
 //! 3D Slicer `.mrk.json` curve folders, as public endovascular benchmarks ship centrelines.
 //!
-//! A folder holds one or more `*.mrk.json` files (each `Curve` markup in them is a branch, named by
-//! its `name`, else the file stem) and a side file `anatomy.toml` with the name, wire, insertion and
-//! targets. Points are converted to RAS (LPS `x` and `y` negated) unless `coordinate_system_out =
-//! "LPS"`; lengths to mm. A curve whose first point lies within `attach_tolerance_mm` (default 2) of
-//! another curve's centreline becomes that curve's child at the nearest arc length, and its first
-//! point is moved onto that centreline point. The one curve that is nobody's child is the root.
+//! A folder holds one or more `*.mrk.json` files (each `Curve` markup in them is a curve, named by
+//! its `name`, else its `label`, else the shared prefix of its control-point labels, else the file
+//! stem) and a side file `anatomy.toml` with the insertion and the targets (and optionally the name,
+//! wire, frames, attach tolerance and conditioning). Points are converted to RAS (LPS `x` and `y`
+//! negated) unless `coordinate_system_out = "LPS"`; lengths to mm. The tree is then built and rooted
+//! at the insertion by [`super::import`]: curves are joined where one's end lies within
+//! `attach_tolerance_mm` (default 3) of another's centreline, split and reversed as needed, pieces
+//! behind the insertion or unconnected are dropped with a note, loops are cut with a warning, and
+//! every branch is conditioned ([`super::condition`]).
 
+use super::condition::ConditioningOptions;
 use super::error::line_column;
-use super::io::{NamedBranch, resolve_tree, toml_error};
-use super::{Anatomy, AnatomyError, Branch, Target};
+use super::import::{ImportInput, ImportReport, RawCurve, TargetSpec, TargetWhere, build_tree};
+use super::io::toml_error;
+use super::{Anatomy, AnatomyError, Branch};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 /// Default distance within which a curve's first point attaches to another curve, mm.
-pub const DEFAULT_SLICER_ATTACH_TOLERANCE_MM: f64 = 2.0;
+pub const DEFAULT_SLICER_ATTACH_TOLERANCE_MM: f64 = 3.0;
 
 /// Options for [`load_slicer_folder`].
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct SlicerOptions {
-    /// Overrides `attach_tolerance_mm` of `anatomy.toml` (and its default of 2 mm) when set.
+    /// Overrides `attach_tolerance_mm` of `anatomy.toml` (and its default of 3 mm) when set.
     pub attach_tolerance_mm: Option<f64>,
+    /// Overrides the `[conditioning]` section of `anatomy.toml` (default: on) when set.
+    pub conditioning: Option<ConditioningOptions>,
 }
 
 /// `anatomy.toml` in a Slicer folder.
@@ -33,6 +40,8 @@ struct SideFile {
     name: Option<String>,
     #[serde(default)]
     wire: Option<String>,
+    #[serde(default)]
+    frame: Option<String>,
     insertion: SideInsertion,
     #[serde(default)]
     targets: Vec<SideTarget>,
@@ -40,21 +49,28 @@ struct SideFile {
     attach_tolerance_mm: Option<f64>,
     #[serde(default)]
     coordinate_system_out: Option<String>,
+    #[serde(default)]
+    conditioning: Option<ConditioningOptions>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SideInsertion {
     point_mm: [f64; 3],
-    direction: [f64; 3],
+    #[serde(default)]
+    direction: Option<[f64; 3]>,
 }
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct SideTarget {
     name: String,
-    branch: String,
-    arc_mm: f64,
+    #[serde(default)]
+    branch: Option<String>,
+    #[serde(default)]
+    arc_mm: Option<f64>,
+    #[serde(default)]
+    point_mm: Option<[f64; 3]>,
 }
 
 // Slicer files carry many keys; only these are read, the rest are ignored.
@@ -74,6 +90,8 @@ struct Markup {
     coordinate_units: Option<String>,
     #[serde(default)]
     name: Option<String>,
+    #[serde(default)]
+    label: Option<String>,
     #[serde(rename = "controlPoints", default)]
     control_points: Vec<ControlPoint>,
     #[serde(default)]
@@ -84,6 +102,8 @@ struct Markup {
 struct ControlPoint {
     #[serde(default)]
     position: Option<[f64; 3]>,
+    #[serde(default)]
+    label: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -108,14 +128,28 @@ fn parse_frame(s: &str) -> Option<Frame> {
     }
 }
 
-struct Curve {
-    name: String,
-    file: PathBuf,
-    points_mm: Vec<Vector3<f64>>,
-    radii_mm: Vec<f64>,
+/// The shared prefix of control-point labels such as `LSA-1`, `LSA-2`, ... (`LSA`), if any.
+fn label_prefix(cps: &[ControlPoint]) -> Option<String> {
+    let mut prefix: Option<String> = None;
+    for cp in cps {
+        let l = cp.label.as_deref()?.trim();
+        let stem = l
+            .trim_end_matches(|c: char| c.is_ascii_digit())
+            .trim_end_matches(['-', '_', ' '])
+            .to_string();
+        if stem.is_empty() {
+            return None;
+        }
+        match &prefix {
+            None => prefix = Some(stem),
+            Some(p) if *p == stem => {}
+            Some(_) => return None,
+        }
+    }
+    prefix
 }
 
-fn read_curves(file: &Path, out_frame: Frame) -> Result<Vec<Curve>, AnatomyError> {
+fn read_curves(file: &Path, out_frame: Frame) -> Result<Vec<RawCurve>, AnatomyError> {
     let text = std::fs::read_to_string(file).map_err(|source| AnatomyError::Io {
         path: file.to_path_buf(),
         source,
@@ -142,7 +176,10 @@ fn read_curves(file: &Path, out_frame: Frame) -> Result<Vec<Curve>, AnatomyError
         }
         let name = m
             .name
+            .clone()
             .filter(|n| !n.trim().is_empty())
+            .or_else(|| m.label.clone().filter(|n| !n.trim().is_empty()))
+            .or_else(|| label_prefix(&m.control_points))
             .unwrap_or_else(|| stem.clone());
         // Slicer writes LPS by default since 4.11.
         let cs = m.coordinate_system.as_deref().unwrap_or("LPS");
@@ -197,7 +234,7 @@ fn read_curves(file: &Path, out_frame: Frame) -> Result<Vec<Curve>, AnatomyError
             )));
         }
         let radii = values.into_iter().map(|r| r * scale).collect();
-        curves.push(Curve {
+        curves.push(RawCurve {
             name,
             file: file.to_path_buf(),
             points_mm: points,
@@ -225,39 +262,10 @@ pub fn load_slicer_folder(
     dir: impl AsRef<Path>,
     options: &SlicerOptions,
 ) -> Result<Anatomy, AnatomyError> {
-    let dir = dir.as_ref();
-    let side_path = dir.join("anatomy.toml");
-    let side_text = std::fs::read_to_string(&side_path).map_err(|source| AnatomyError::Io {
-        path: side_path.clone(),
-        source,
-    })?;
-    let side: SideFile =
-        toml::from_str(&side_text).map_err(|e| toml_error(&e, &side_text, &side_path))?;
-    let out_frame = match side.coordinate_system_out.as_deref() {
-        None => Frame::Ras,
-        Some(s) => parse_frame(s).ok_or_else(|| {
-            let (line, column) = side_text
-                .find("coordinate_system_out")
-                .map_or((0, 0), |i| line_column(&side_text, i));
-            AnatomyError::Toml {
-                path: side_path.clone(),
-                line,
-                column,
-                message: format!("coordinate_system_out `{s}` is not RAS or LPS"),
-            }
-        })?,
-    };
-    let tol = options
-        .attach_tolerance_mm
-        .or(side.attach_tolerance_mm)
-        .unwrap_or(DEFAULT_SLICER_ATTACH_TOLERANCE_MM);
-    if !(tol.is_finite() && tol >= 0.0) {
-        return Err(AnatomyError::Slicer {
-            path: side_path.clone(),
-            message: format!("attach_tolerance_mm must be finite and >= 0, got {tol}"),
-        });
-    }
+    load_slicer_folder_with_report(dir, options).map(|(a, _)| a)
+}
 
+fn markup_files(dir: &Path) -> Result<Vec<PathBuf>, AnatomyError> {
     let entries = std::fs::read_dir(dir).map_err(|source| AnatomyError::Io {
         path: dir.to_path_buf(),
         source,
@@ -285,6 +293,165 @@ pub fn load_slicer_folder(
             message: "no *.mrk.json files".into(),
         });
     }
+    Ok(files)
+}
+
+/// A filled-in `anatomy.toml` template for a folder without one: the curves found, and the most
+/// inferior curve end as a guess for a femoral insertion.
+fn side_file_template(dir: &Path) -> String {
+    let folder = dir
+        .file_name()
+        .map(|f| f.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "my-case".into());
+    let mut curves: Vec<RawCurve> = Vec::new();
+    if let Ok(files) = markup_files(dir) {
+        for f in files {
+            if let Ok(c) = read_curves(&f, Frame::Lps) {
+                curves.extend(c);
+            }
+        }
+    }
+    let mut lowest: Option<(Vector3<f64>, String)> = None;
+    for c in &curves {
+        for p in [c.points_mm.first(), c.points_mm.last()]
+            .into_iter()
+            .flatten()
+        {
+            if lowest.as_ref().is_none_or(|(q, _)| p.z < q.z) {
+                lowest = Some((*p, c.name.clone()));
+            }
+        }
+    }
+    let (ins, ins_note) = match &lowest {
+        Some((p, n)) => (
+            format!("[{:.1}, {:.1}, {:.1}]", p.x, p.y, p.z),
+            format!("the most inferior curve end (of `{n}`): replace it with your access point"),
+        ),
+        None => ("[0.0, 0.0, 0.0]".into(), "your access point".into()),
+    };
+    let first = curves
+        .first()
+        .map_or("CURVE_NAME".to_string(), |c| c.name.clone());
+    let mut t = format!(
+        "name = \"{folder}\"\n\
+         wire = \"0.035\"             # \"0.014\" (coronary, neuro) or \"0.035\" (aortic, peripheral)\n\
+         frame = \"LPS\"              # frame of the points in this file: \"LPS\" (Slicer's default) or \"RAS\"\n\
+         \n\
+         [insertion]                # where the wire enters (the sheath tip); the tree is rooted at the\n\
+         point_mm = {ins}           # nearest centreline point; here {ins_note}\n\
+         # direction = [0.0, 0.0, 1.0]  # needed only where several vessels meet at that point\n\
+         \n\
+         [[targets]]                # one or more\n\
+         name = \"target-1\"\n\
+         branch = \"{first}\"         # a curve name (listed below) ...\n\
+         arc_mm = 20.0              # ... and the arc length along it, as the curve runs in its file;\n\
+         # point_mm = [x, y, z]     # or instead a point: the nearest centreline point (of `branch` if given)\n\
+         \n\
+         # optional: attach_tolerance_mm = 3.0, coordinate_system_out = \"RAS\",\n\
+         # [conditioning] enabled = true, spacing_mm = 1.0, smoothing_mm = 0.0, max_offset_radius_fraction = 0.5\n\
+         #\n\
+         # curves found (LPS, mm):\n"
+    );
+    for c in &curves {
+        let len = Branch::new(
+            c.name.clone(),
+            c.points_mm.clone(),
+            c.radii_mm.clone(),
+            None,
+        )
+        .length_mm();
+        let (lo, hi) = c
+            .radii_mm
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(lo, hi), &r| {
+                (lo.min(r), hi.max(r))
+            });
+        let (a, b) = (c.points_mm[0], c.points_mm[c.points_mm.len() - 1]);
+        t.push_str(&format!(
+            "#   {:20} {:7.1} mm, radius {:.1}-{:.1} mm, from ({:.1}, {:.1}, {:.1}) to ({:.1}, {:.1}, {:.1})\n",
+            format!("`{}`", c.name),
+            len,
+            lo,
+            hi,
+            a.x,
+            a.y,
+            a.z,
+            b.x,
+            b.y,
+            b.z
+        ));
+    }
+    t
+}
+
+/// [`load_slicer_folder`], also returning what the import did (dropped pieces, cut loops, notes).
+pub fn load_slicer_folder_with_report(
+    dir: impl AsRef<Path>,
+    options: &SlicerOptions,
+) -> Result<(Anatomy, ImportReport), AnatomyError> {
+    let dir = dir.as_ref();
+    let side_path = dir.join("anatomy.toml");
+    let side_text = match std::fs::read_to_string(&side_path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && dir.is_dir() => {
+            return Err(AnatomyError::SlicerNoSideFile {
+                path: side_path.clone(),
+                template: side_file_template(dir),
+            });
+        }
+        Err(source) => {
+            return Err(AnatomyError::Io {
+                path: side_path.clone(),
+                source,
+            });
+        }
+    };
+    let side: SideFile =
+        toml::from_str(&side_text).map_err(|e| toml_error(&e, &side_text, &side_path))?;
+    let key_err = |key: &str, message: String| {
+        let (line, column) = side_text
+            .find(key)
+            .map_or((0, 0), |i| line_column(&side_text, i));
+        AnatomyError::Toml {
+            path: side_path.clone(),
+            line,
+            column,
+            message,
+        }
+    };
+    let out_frame = match side.coordinate_system_out.as_deref() {
+        None => Frame::Ras,
+        Some(s) => parse_frame(s).ok_or_else(|| {
+            key_err(
+                "coordinate_system_out",
+                format!("coordinate_system_out `{s}` is not RAS or LPS"),
+            )
+        })?,
+    };
+    let in_frame = match side.frame.as_deref() {
+        None => out_frame,
+        Some(s) => parse_frame(s)
+            .ok_or_else(|| key_err("frame", format!("frame `{s}` is not RAS or LPS")))?,
+    };
+    let tol = options
+        .attach_tolerance_mm
+        .or(side.attach_tolerance_mm)
+        .unwrap_or(DEFAULT_SLICER_ATTACH_TOLERANCE_MM);
+    if !(tol.is_finite() && tol >= 0.0) {
+        return Err(AnatomyError::Slicer {
+            path: side_path.clone(),
+            message: format!("attach_tolerance_mm must be finite and >= 0, got {tol}"),
+        });
+    }
+    let conditioning = options
+        .conditioning
+        .clone()
+        .or(side.conditioning.clone())
+        .unwrap_or_default();
+    conditioning
+        .check()
+        .map_err(|m| key_err("[conditioning]", m))?;
+    let files = markup_files(dir)?;
     let mut curves = Vec::new();
     for f in &files {
         curves.extend(read_curves(f, out_frame)?);
@@ -301,123 +468,70 @@ pub fn load_slicer_folder(
             });
         }
     }
-
-    // Parent of each curve: the nearest other centreline within tolerance of its first point,
-    // preferring attachments past the other curve's start (siblings share a start point).
-    let polylines: Vec<Branch> = curves
-        .iter()
-        .map(|c| {
-            Branch::new(
-                c.name.clone(),
-                c.points_mm.clone(),
-                c.radii_mm.clone(),
-                None,
-            )
-        })
-        .collect();
-    let mut parent: Vec<Option<(usize, f64)>> = vec![None; curves.len()];
-    for (i, c) in curves.iter().enumerate() {
-        let Some(p0) = c.points_mm.first() else {
-            continue;
-        };
-        let mut best: Option<(bool, f64, usize, f64)> = None;
-        for (j, o) in polylines.iter().enumerate() {
-            if i == j || o.points_mm.is_empty() {
-                continue;
-            }
-            let (arc, dist) = o.project(p0);
-            if dist.is_nan() || dist > tol {
-                continue;
-            }
-            let at_start = arc <= tol;
-            let key = (at_start, dist, j, arc);
-            let better = match best {
-                None => true,
-                Some(b) => (key.0, key.1) < (b.0, b.1),
-            };
-            if better {
-                best = Some(key);
-            }
-        }
-        parent[i] = best.map(|(_, _, j, arc)| (j, arc));
-    }
-    let roots: Vec<String> = (0..curves.len())
-        .filter(|&i| parent[i].is_none())
-        .map(|i| curves[i].name.clone())
-        .collect();
-    if roots.len() > 1 {
-        return Err(AnatomyError::SlicerRoots {
-            path: dir.to_path_buf(),
-            roots,
-        });
-    }
-
-    let named: Vec<NamedBranch> = curves
-        .iter()
-        .enumerate()
-        .map(|(i, c)| {
-            let mut points = c.points_mm.clone();
-            let (pname, arc) = match parent[i] {
-                Some((j, arc)) => {
-                    let (on, _) = polylines[j].at_arc(arc);
-                    if let Some(first) = points.first_mut() {
-                        *first = on;
-                    }
-                    (Some(curves[j].name.clone()), Some(arc))
-                }
-                None => (None, None),
-            };
-            NamedBranch {
-                name: c.name.clone(),
-                parent: pname,
-                attach_arc_mm: arc,
-                points_mm: points,
-                radii_mm: c.radii_mm.clone(),
-            }
-        })
-        .collect();
-    let branches = match resolve_tree(named) {
-        Ok(b) => b,
-        Err(AnatomyError::MissingParent { .. }) => {
-            return Err(AnatomyError::SlicerRoots {
-                path: dir.to_path_buf(),
-                roots,
-            });
-        }
-        Err(e) => return Err(e.in_file(dir)),
-    };
+    let flip = if in_frame == out_frame { 1.0 } else { -1.0 };
+    let conv = |p: [f64; 3]| Vector3::new(flip * p[0], flip * p[1], p[2]);
     let mut targets = Vec::with_capacity(side.targets.len());
     for t in side.targets {
-        let Some(branch) = branches.iter().position(|b| b.name == t.branch) else {
-            return Err(AnatomyError::TargetBranchMissing {
-                target: t.name,
-                branch: t.branch,
+        let place = match (t.point_mm, t.branch, t.arc_mm) {
+            (Some(p), branch, None) => TargetWhere::Point {
+                point_mm: conv(p),
+                curve: branch,
+            },
+            (None, Some(curve), Some(arc_mm)) => TargetWhere::CurveArc { curve, arc_mm },
+            _ => {
+                return Err(key_err(
+                    &t.name,
+                    format!(
+                        "target `{}` needs either point_mm (and optionally branch) or branch and arc_mm",
+                        t.name
+                    ),
+                ));
             }
-            .in_file(&side_path));
         };
-        targets.push(Target {
+        targets.push(TargetSpec {
             name: t.name,
-            branch,
-            arc_mm: t.arc_mm,
+            place,
         });
     }
+    if targets.is_empty() {
+        return Err(AnatomyError::NoTargets.in_file(&side_path));
+    }
+    let dir_v = side
+        .insertion
+        .direction
+        .map(&conv)
+        .map(|d| {
+            d.try_normalize(1e-12).ok_or_else(|| {
+                AnatomyError::BadInsertionDirection {
+                    value: [d.x, d.y, d.z],
+                }
+                .in_file(&side_path)
+            })
+        })
+        .transpose()?;
     let name = side.name.unwrap_or_else(|| {
         dir.file_name()
             .map(|f| f.to_string_lossy().into_owned())
             .unwrap_or_else(|| "slicer".into())
     });
-    let p = side.insertion.point_mm;
-    let d = side.insertion.direction;
-    let mut a = Anatomy {
+    let insertion = conv(side.insertion.point_mm);
+    if !insertion.iter().all(|v| v.is_finite()) {
+        return Err(AnatomyError::NonFiniteInsertion {
+            value: [insertion.x, insertion.y, insertion.z],
+        }
+        .in_file(&side_path));
+    }
+    let input = ImportInput {
         name,
-        branches,
-        insertion_mm: Vector3::new(p[0], p[1], p[2]),
-        insertion_dir: Vector3::new(d[0], d[1], d[2]),
-        targets,
         wire: side.wire.unwrap_or_else(|| "0.035".into()),
+        curves,
+        insertion_mm: insertion,
+        insertion_dir: dir_v,
+        targets,
+        attach_tolerance_mm: tol,
+        conditioning,
     };
-    a.normalize_and_validate().map_err(|e| e.in_file(dir))?;
-    Ok(a)
+    build_tree(input, dir).map_err(|e| e.in_file(dir))
 }
 
 /// Writes `anatomy`'s branches as one Slicer `.mrk.json` curve file each (coordinate system

@@ -63,6 +63,10 @@ pub struct WireConfig {
     pub unsafe_force_n: f64,
     /// Viscous regularisation per node (blood drag in the quasi-static limit), N/mm per step.
     pub drag_n_per_mm: f64,
+    /// Working length of the wire, mm: nothing can be inserted beyond it.
+    pub length_mm: f64,
+    /// Lumen radii this preset was validated in, mm (`inspect` warns outside).
+    pub validated_radius_mm: [f64; 2],
 }
 
 impl WireConfig {
@@ -86,6 +90,8 @@ impl WireConfig {
                 contact_onset_mm: 0.01,
                 unsafe_force_n: 2.0,
                 drag_n_per_mm: 1e-5,
+                length_mm: 1900.0,
+                validated_radius_mm: [0.7, 2.6],
             },
             WirePreset::Wire035 => Self {
                 radius_mm: 0.445,
@@ -104,6 +110,8 @@ impl WireConfig {
                 contact_onset_mm: 0.02,
                 unsafe_force_n: 5.0,
                 drag_n_per_mm: 1e-4,
+                length_mm: 1500.0,
+                validated_radius_mm: [1.5, 18.5],
             },
         }
     }
@@ -139,6 +147,7 @@ impl WireConfig {
             ),
             ("friction_stick_mm", self.friction_stick_mm),
             ("unsafe_force_n", self.unsafe_force_n),
+            ("length_mm", self.length_mm),
         ];
         for (name, v) in pos {
             if !v.is_finite() || v <= 0.0 {

@@ -1,5 +1,7 @@
 """Evaluation: ``python -m vlpr_bridge.evaluate --policy runs/NAME/policy.safetensors|expert
---env vlpr/Coronary-v0 --anatomies random|reference --trials 30 --seed 5000 --json``.
+--env vlpr/Coronary-v0 --anatomies random|reference --trials 30 --seed 5000 --json``, or on any anatomy file or 3D Slicer folder:
+``--anatomy PATH [--target NAME]`` (every trial on that anatomy; the target fixed, else drawn per
+trial; `cargo run --release -p vlpr-sim --example anatomy -- inspect PATH` shows what the import did).
 
 Trial k runs one episode with the simulator seed ``seed + k``. ``--anatomies random`` (the default)
 draws each trial's anatomy from that seed (a randomised instance of the env's kind; ``vlpr/Mixed-v0``
@@ -76,7 +78,8 @@ def training_anatomies(policy: str | Path) -> set[tuple[str, int]]:
 
 
 def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static", reward_config: str | None = None,
-        anatomies: str = "random", state: str = "sim", render_config: str | None = None) -> dict[str, Any]:
+        anatomies: str = "random", state: str = "sim", render_config: str | None = None,
+        anatomy: str | None = None, target: str | None = None) -> dict[str, Any]:
     if anatomies not in ANATOMIES:
         raise _native.InvalidConfig(f"unknown --anatomies {anatomies!r} (expected one of {ANATOMIES})")
     kw: dict[str, Any] = {"reward_config": _native.RewardConfig.from_file(reward_config)} if reward_config else {}
@@ -88,7 +91,12 @@ def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static
     if anatomies == "reference" and mixed:
         raise _native.InvalidConfig("vlpr/Mixed-v0 has no reference anatomy: evaluate a single-kind id with --anatomies reference")
     eval_seeds = [seed + k for k in range(trials)]
-    if anatomies == "random":
+    if anatomy is not None:
+        # an anatomy file or Slicer folder: every trial runs on it (no held-out draw to check)
+        from vlpr_bridge.envs import VlprEnv
+
+        env = VlprEnv(_native.load_anatomy(anatomy), context=context, target=target, **kw)
+    elif anatomies == "random":
         if not mixed:
             kw["randomize_anatomy"] = True
         drawn = set(zip(*_native.anatomy_draws(_kinds_of(env_id), eval_seeds)))
@@ -96,7 +104,8 @@ def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static
             overlap = drawn & training_anatomies(policy)
             if overlap:
                 raise _native.InvalidConfig(f"{len(overlap)} evaluation anatomies were drawn in training: {sorted(overlap)[:4]}")
-    env = make_env(env_id, context=context, **kw)
+    if anatomy is None:
+        env = make_env(env_id, context=context, **kw)
     act: Any
     if policy == "expert":
         act = lambda _obs: env.expert_action()  # noqa: E731
@@ -129,8 +138,10 @@ def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static
         peaks.append(peak)
         returns.append(ret)
     n = len(succ_steps)
+    extra = {"anatomy": anatomy, "target": target} if anatomy is not None else {}
     return {
-        "env": env_id,
+        **extra,
+        "env": env_id if anatomy is None else "anatomy",
         "policy": policy,
         "anatomies": anatomies,
         "trials": trials,
@@ -162,13 +173,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--reward-config", default=None, help="reward TOML for return_mean (default: the shipped one)")
     p.add_argument("--state", choices=["sim", "perception"], default="sim", help="observation from the simulator's tip, or from perception on the rendered frame")
     p.add_argument("--render-config", default=None, help="render TOML (the frames perception sees)")
+    p.add_argument("--anatomy", default=None, help="an anatomy .json file or a 3D Slicer folder (instead of --env)")
+    p.add_argument("--target", default=None, help="with --anatomy: the target name (default: one drawn per trial)")
     p.add_argument("--json", action="store_true", help="print only the JSON line")
     a = p.parse_args(argv)
-    r = run(a.policy, a.env, a.trials, a.seed, a.context, a.reward_config, a.anatomies, a.state, a.render_config)
+    if a.target is not None and a.anatomy is None:
+        p.error("--target needs --anatomy")
+    r = run(a.policy, a.env, a.trials, a.seed, a.context, a.reward_config, a.anatomies, a.state, a.render_config, a.anatomy, a.target)
     if not a.json:
         sm = "n/a" if r["steps_mean"] is None else f"{r['steps_mean']:.1f} ± {r['steps_std']:.1f}"
         lo, hi = r["success_ci95"]
-        print(f"{a.env} {a.policy} ({a.anatomies} anatomies): {r['successes']}/{r['trials']} success (95% CI {lo:.2f}-{hi:.2f}), "
+        print(f"{a.anatomy or a.env} {a.policy} ({'file' if a.anatomy else a.anatomies} anatomies): {r['successes']}/{r['trials']} success (95% CI {lo:.2f}-{hi:.2f}), "
               f"{r['diverged']} diverged, steps {sm}, contact {r['contact_fraction']:.2f}, peak force {r['peak_force_n']:.3f} N")
     print(json.dumps(r))
     return 0
