@@ -412,21 +412,43 @@ fn menger_curvature(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>) -> f64
 
 /// Progress s and deviation e of the tip on the target path. The projection is searched within
 /// 12 mm of the previous one (so a tip in a branch beside the path does not jump along it); where
-/// that local answer lies outside the path's lumen, the whole reachable path is searched too and the
-/// nearer answer kept. Either way s never exceeds the inserted length (the wire cannot be further
-/// along the centreline than it is long, measured from the insertion where the path starts), and e
-/// is the distance from the tip to the path point at s.
+/// that local answer lies farther from the path than its lumen radius and the tip is outside every
+/// path branch's lumen (`in_path_lumen`: a tip that left the path), the whole reachable path is
+/// searched too and the nearer answer kept. A tip inside a path vessel keeps the local answer: in a
+/// wide aorta at a side branch's ostium the local and the global projections differ by millimetres,
+/// and jumping between them scrambles the route the policy sees. Either way s never exceeds the inserted length plus the lumen radius there
+/// (the wire cannot be further along the centreline than it is long, measured from the insertion
+/// where the path starts, except that a wire riding the wall reaches a side branch's centreline,
+/// which leaves from the parent's axis, up to one parent radius early; with the bare inserted length
+/// as the bound, a tip at a renal ostium of a 10 mm aorta read as still in the aorta), and e is the
+/// distance from the tip to the path point at s.
+/// How far a wire `inserted_mm` long can reach along the path beyond its own length: the widest
+/// lumen it has passed through (a wire riding the wall of a vessel meets the centreline of a branch
+/// leaving it up to one radius early).
+fn corner_slack_mm(path: &TargetPath, inserted_mm: f64) -> f64 {
+    let passed = path
+        .arc_mm
+        .iter()
+        .zip(&path.radii_mm)
+        .take_while(|(a, _)| **a <= inserted_mm)
+        .map(|(_, r)| *r)
+        .fold(0.0, f64::max);
+    passed.max(path.at_arc(inserted_mm).1)
+}
+
 fn bounded_progress(
     path: &TargetPath,
     tip: &Vector3<f64>,
     inserted_mm: f64,
     prev: Option<&StepInfo>,
+    in_path_lumen: impl Fn(&Vector3<f64>) -> bool,
 ) -> (f64, f64) {
-    let reach = inserted_mm.max(0.0);
+    let inserted = inserted_mm.max(0.0);
+    let reach = inserted + corner_slack_mm(path, inserted);
     let hint = prev.map(|p| (p.progress_mm.min(reach), 12.0));
     let (mut s, mut e) = path.project(tip, hint);
     let (_, r, _) = path.at_arc(s);
-    if hint.is_some() && e > r + 1.0 {
+    if hint.is_some() && e > r + 1.0 && !in_path_lumen(tip) {
         let window = (0.5 * reach, 0.5 * reach + 1.0);
         let (gs, ge) = path.project(tip, Some(window));
         if ge < e {
@@ -452,7 +474,20 @@ fn measure(
     let tip = tip_state(s);
     let path = &s.world.path;
     let anatomy = &s.world.anatomy;
-    let (progress, deviation) = bounded_progress(path, &tip.tip_mm, tip.inserted_mm, prev);
+    let tgt = anatomy.targets.get(path.target).ok_or_else(|| {
+        SimError::InvalidConfig(format!(
+            "target {} out of range for anatomy {:?}",
+            path.target, anatomy.name
+        ))
+    })?;
+    let lineage = anatomy.lineage(tgt.branch);
+    let in_path_lumen = |p: &Vector3<f64>| {
+        lineage
+            .iter()
+            .any(|&b| s.world.lumen.inside_branch(b, p, 0.0))
+    };
+    let (progress, deviation) =
+        bounded_progress(path, &tip.tip_mm, tip.inserted_mm, prev, in_path_lumen);
     let forces = s.wire.contact_forces_n();
     let hosts = s.wire.hosts();
     let contact = forces.iter().any(|&f| f > 0.0);
@@ -471,19 +506,13 @@ fn measure(
                     .dot(&(seg.b_mm - seg.a_mm).normalize())
                     .max(0.0)
         });
-    let tgt = anatomy.targets.get(path.target).ok_or_else(|| {
-        SimError::InvalidConfig(format!(
-            "target {} out of range for anatomy {:?}",
-            path.target, anatomy.name
-        ))
-    })?;
-    let lineage = anatomy.lineage(tgt.branch);
     let wrong_branch = match lineage.iter().position(|&b| b == tip_branch) {
         // Hosted by a side branch's tube but still inside the lumen of the path branch it leaves
         // (a tip riding the wall past an ostium, where both tubes overlap): not yet off the path.
-        None => !anatomy.branches[tip_branch]
-            .attach
-            .as_ref()
+        None => !anatomy
+            .branches
+            .get(tip_branch)
+            .and_then(|b| b.attach.as_ref())
             .is_some_and(|a| {
                 lineage.contains(&a.parent)
                     && s.world.lumen.inside_branch(a.parent, &tip.tip_mm, 0.0)
@@ -576,16 +605,23 @@ mod tests {
     fn progress_is_clamped_to_the_inserted_length_and_recovers_from_a_lost_window() {
         let a = Anatomy::straight_tube(120.0, 2.0, "0.035");
         let path = a.target_path(0).unwrap();
-        // A tip 60 mm along the tube with only 40 mm inserted (a corner cut, a bad projection):
-        // progress stops at 40, the deviation is measured to that point.
+        // A tip 60 mm along the tube (radius 2) with only 40 mm inserted (a bad projection):
+        // progress stops at 40 + 2, the deviation is measured to that point.
         let tip = Vector3::new(60.0, 0.5, 0.0);
-        let (s, e) = bounded_progress(&path, &tip, 40.0, Some(&prev_at(38.0)));
-        assert!((s - 40.0).abs() < 1e-9, "{s}");
-        assert!((e - (tip - Vector3::new(40.0, 0.0, 0.0)).norm()).abs() < 1e-9);
+        let (s, e) = bounded_progress(&path, &tip, 40.0, Some(&prev_at(38.0)), |_| false);
+        assert!((s - 42.0).abs() < 1e-9, "{s}");
+        assert!((e - (tip - Vector3::new(42.0, 0.0, 0.0)).norm()).abs() < 1e-9);
+        // Within one radius of the inserted length the projection stands (a wall-riding wire).
+        let tip = Vector3::new(41.5, 1.0, 0.0);
+        let (s, _) = bounded_progress(&path, &tip, 40.0, Some(&prev_at(38.0)), |_| false);
+        assert!((s - 41.5).abs() < 1e-6, "{s}");
         // The previous projection 30 mm behind the tip (outside the 12 mm window): the local answer
         // is outside the lumen, so the reachable path is searched again.
         let tip = Vector3::new(70.0, 0.3, 0.0);
-        let (s, e) = bounded_progress(&path, &tip, 90.0, Some(&prev_at(40.0)));
+        let (s, e) = bounded_progress(&path, &tip, 90.0, Some(&prev_at(40.0)), |_| false);
         assert!((s - 70.0).abs() < 1e-6 && (e - 0.3).abs() < 1e-6, "{s} {e}");
+        // The same tip reported inside a path vessel keeps the local answer (no jump).
+        let (s, _) = bounded_progress(&path, &tip, 90.0, Some(&prev_at(40.0)), |_| true);
+        assert!(s <= 52.0 + 1e-9, "{s}");
     }
 }

@@ -755,7 +755,7 @@ fn real_like_carotid() -> &'static vlpr_sim::anatomy::Anatomy {
 proptest::proptest! {
     #![proptest_config(proptest::prelude::ProptestConfig { cases: 6, ..Default::default() })]
     /// Random actions with long withdrawals: the reported progress never exceeds the inserted
-    /// length, and the deviation is never larger than the tip's distance to the reachable path
+    /// length plus the widest lumen radius passed, and the deviation is never larger than the tip's distance to the reachable path
     /// plus the lumen radius there (the local projection is kept only inside the path's lumen).
     #[test]
     fn progress_is_bounded_by_the_inserted_length(seed in 0u64..1_000_000, target in 0usize..3) {
@@ -769,12 +769,14 @@ proptest::proptest! {
             let a0 = if push { rng.range(-0.2, 1.0) } else { rng.range(-1.0, 0.2) };
             let info = env.step([a0, rng.range(-1.0, 1.0)]).unwrap().clone();
             let path = &env.world().unwrap().path;
-            proptest::prop_assert!(info.progress_mm >= 0.0 && info.progress_mm <= info.inserted_mm + 1e-9,
-                "step {k}: progress {} with {} inserted", info.progress_mm, info.inserted_mm);
+            let slack = path.arc_mm.iter().zip(&path.radii_mm).filter(|(a, _)| **a <= info.inserted_mm)
+                .map(|(_, r)| *r).fold(path.at_arc(info.inserted_mm).1, f64::max);
+            proptest::prop_assert!(info.progress_mm >= 0.0 && info.progress_mm <= info.inserted_mm + slack + 1e-9,
+                "step {k}: progress {} with {} inserted (+ radius {slack})", info.progress_mm, info.inserted_mm);
             let tip = nalgebra::Vector3::from(info.tip_mm);
             let (gs, ge) = path.project(&tip, Some((0.5 * info.inserted_mm, 0.5 * info.inserted_mm + 1.0)));
             let r = path.at_arc(info.progress_mm).1;
-            proptest::prop_assert!(info.deviation_mm <= ge + r + 1.0 + 1e-9 || info.progress_mm >= info.inserted_mm - 1e-9,
+            proptest::prop_assert!(info.deviation_mm <= ge + r + 1.0 + 1e-9 || info.progress_mm >= info.inserted_mm + slack - 1e-9,
                 "step {k}: deviation {} vs nearest reachable {ge} at {gs}", info.deviation_mm);
             proptest::prop_assert!(info.inserted_mm <= env.limits().unwrap().max_inserted_mm + 1e-9);
             if info.end != EndReason::Running {
