@@ -80,3 +80,33 @@ def test_train_defaults_are_the_shipped_recipe(tmp_path: Path) -> None:
     keep = ("batch_pairs", "lr", "weight_decay", "class_boost", "balance", "val_fraction")
     assert {k: mine["training"]["train_config"][k] for k in keep} == {k: shipped["training"]["train_config"][k] for k in keep}
     assert shipped["training"]["train_config"]["steps"] == 12000
+
+
+def test_image_and_pose_only_variant_ignores_s_geo(tmp_path: Path) -> None:
+    import numpy as np
+
+    from vlpr_bridge.classifier import compact, load_classifier
+
+    mask = compact.geo_mask(2, True)
+    assert mask.shape == (3 * compact.VEC_DIM + 3,)
+    assert mask.sum() == 3 * (compact.VEC_DIM - len(compact.GEO_INDEX)) and len(compact.GEO_INDEX) == 8
+    parts = list(dataset.record_episodes(range(4), seed=5, max_steps=25))
+    ds = dataset.load(dataset.write(tmp_path / "d", parts, command="test"))
+    main(["train", "--data", str(tmp_path / "d"), "--out", str(tmp_path / "m"), "--no-geo", "--steps", "2", "--batch-pairs", "8",
+          "--history", "2", "--vec-hidden", "16", "--z-dim", "8", "--threads", "1", "--no-progress"])
+    clf = load_classifier(tmp_path / "m")
+    assert not clf.net.cfg.geo
+    d = ds.with_history(2)
+    x = d.inputs(np.arange(12))
+    scrambled = dict(x)
+    rng = np.random.default_rng(0)
+    scrambled["s_geo"] = rng.normal(size=np.shape(x["s_geo"])).astype(np.float32) * 5
+    hist = np.array(x["history"])  # (s_pose, g_goal, s_geo) of steps t..t-k: scramble s_geo in each
+    hist[:, :, compact.GEO_INDEX] = rng.normal(size=hist[:, :, compact.GEO_INDEX].shape) * 5
+    scrambled["history"] = hist.astype(np.float32)
+    np.testing.assert_allclose(clf(x), clf(scrambled), rtol=1e-6)
+    # the full model does see s_geo
+    train_compact(ds, tmp_path / "full", TrainConfig(steps=2, batch_pairs=8), LossWeights(),
+                  arch=CompactConfig(history=2, diff_scale=25.0, vec_hidden=16, z_dim=8), progress=False)
+    full = load_classifier(tmp_path / "full")
+    assert not np.allclose(full(x), full(scrambled))

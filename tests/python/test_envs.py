@@ -60,7 +60,7 @@ def test_vector_env_matches_single_env_first_episode() -> None:
     assert isinstance(v.unwrapped, vb.VlprVectorEnv)
     assert v.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
     obs, _ = v.reset(seed=9)
-    assert obs.shape == (n, vb.OBS_DIM) and obs.dtype == np.float32
+    assert obs.shape == (n, vb.LOCAL_OBS_DIM) and obs.dtype == np.float32  # local: the default mode
     seeds = vb._native.episode_seeds(9, n, 1)
     singles = [vb.VlprEnv("carotid", context="rule") for _ in range(n)]
     single_obs = [s.reset(seed=int(seeds[i]))[0] for i, s in enumerate(singles)]
@@ -154,7 +154,7 @@ def test_sb3_vecenv_adapter() -> None:
     assert isinstance(venv, VecEnv)
     venv.seed(4)
     obs = venv.reset()
-    assert obs.shape == (2, vb.OBS_DIM)
+    assert obs.shape == (2, vb.LOCAL_OBS_DIM)
     done_seen = False
     for _ in range(400):
         obs, rew, dones, infos = venv.step(np.ones((2, 2), np.float32))

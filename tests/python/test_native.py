@@ -112,7 +112,8 @@ def test_bad_actions_raise_invalid_input() -> None:
 
 
 def test_stepping_an_ended_episode_is_a_state_error() -> None:
-    cfg = vb.SimConfig.from_toml("[episode]\nmax_steps = 2\n")
+    # scale_limits off: max_steps is then the limit itself, not a floor (issue 11)
+    cfg = vb.SimConfig.from_toml("[episode]\nmax_steps = 2\nscale_limits = false\n")
     env = vb.Env("coronary", sim_config=cfg)
     env.reset(0)
     env.step([0.5, 0.0])
@@ -225,7 +226,10 @@ def test_gil_released_during_batch_step() -> None:
         t.start()
         barrier.wait()
         state[0] = 1
-        b.step(np.ones((16, 2)))
+        # Several steps: a worker the OS schedules late (a loaded machine) still gets in during one of
+        # them if step releases the GIL; between steps the main thread never lets go of it.
+        for _ in range(20):
+            b.step(np.ones((16, 2)))
         state[0] = 2
         t.join()
     finally:

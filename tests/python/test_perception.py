@@ -31,6 +31,11 @@ def test_perception_on_a_rendered_frame() -> None:
     assert out["mode"] == "full_frame"
     out = p.process(frame["pixels"], inserted_mm=30.0, rotation_deg=0.0, last_action=(0.5, 0.0))
     assert out["mode"] == "tracked"
+    # The same estimate in the local layout (the default env mode); an unknown mode is refused.
+    out_l = p.process(frame["pixels"], inserted_mm=30.0, rotation_deg=0.0, last_action=(0.5, 0.0), obs="local")
+    assert out_l["obs"].shape == (_native.LOCAL_OBS_DIM,) and np.isfinite(out_l["obs"]).all()
+    with pytest.raises(_native.InvalidConfig):
+        p.process(frame["pixels"], inserted_mm=30.0, obs="panorama")
 
 
 def test_bad_frames_raise_typed_errors() -> None:
@@ -65,7 +70,11 @@ def test_preprocess_rgb_inverts_and_stretches() -> None:
 def test_env_state_perception_gives_observations_from_the_estimate() -> None:
     env = make_env("vlpr/Coronary-v0", state="perception", target=0)
     obs, _ = env.reset(seed=4)
-    assert obs.shape == (_native.OBS_DIM,) and np.isfinite(obs).all()
+    # the env's observation mode (local by default) is the one perception computes
+    assert obs.shape == (_native.LOCAL_OBS_DIM,) and np.isfinite(obs).all()
+    route = make_env("vlpr/Coronary-v0", state="perception", target=0, obs="route")
+    obs_r, _ = route.reset(seed=4)
+    assert obs_r.shape == (_native.OBS_DIM,) and np.isfinite(obs_r).all()
     sim = make_env("vlpr/Coronary-v0", target=0)
     obs_sim, _ = sim.reset(seed=4)
     for _ in range(5):

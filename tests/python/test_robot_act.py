@@ -15,11 +15,12 @@ from vlpr_bridge.policy_io import load_policy
 POLICIES = sorted((REPO / "policies").glob("*/policy.safetensors"))
 
 
-def _observations(policy) -> np.ndarray:
-    """Real states from short rollouts of the policy on each reference anatomy, plus random ones."""
+def _observations(policy, obs_mode: str = "route") -> np.ndarray:
+    """Real states (in the policy's observation mode) from short rollouts of the policy on each
+    reference anatomy, plus random ones."""
     rows = []
     for env_id in ("vlpr/Coronary-v0", "vlpr/Carotid-v0", "vlpr/Renal-v0"):
-        env = make_env(env_id)
+        env = make_env(env_id, obs=obs_mode)
         obs, _ = env.reset(seed=11)
         for _ in range(20):
             rows.append(obs.copy())
@@ -34,8 +35,8 @@ def _observations(policy) -> np.ndarray:
 @pytest.mark.slow
 @pytest.mark.parametrize("path", POLICIES, ids=[p.parent.name for p in POLICIES])
 def test_rust_runtime_matches_torch(tmp_path, path):
-    policy, _ = load_policy(path)
-    obs = _observations(policy)
+    policy, meta = load_policy(path)
+    obs = _observations(policy, meta["obs_mode"])
     np.save(tmp_path / "obs.npy", obs)
     out = tmp_path / "act.npy"
     cmd = ["cargo", "run", "-q", "--release", "-p", "vlpr-robot", "--example", "act", "--",

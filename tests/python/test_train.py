@@ -33,10 +33,10 @@ def test_smoke_training_exports(algo: str, tmp_path: Path) -> None:
     last = run_module("vlpr_bridge.train", *args).strip().splitlines()[-1]
     assert json.loads(last)["algo"] == algo
     pol, meta = policy_io.load_policy(out / "policy.safetensors")
-    assert meta["algo"] == algo and meta["layout_version"] == vb.LAYOUT_VERSION and meta["layout"] == "route"
-    assert json.loads(meta["obs_names"]) == list(vb.OBS_NAMES)
+    assert meta["algo"] == algo and meta["layout"] == "local" and meta["layout_version"] == vb.LOCAL_LAYOUT_VERSION
+    assert json.loads(meta["obs_names"]) == list(vb.LOCAL_OBS_NAMES)
     assert json.loads(meta["action_scale"])["max_translate_mm"] > 0
-    a = pol.act(np.zeros((3, vb.OBS_DIM), np.float32))
+    a = pol.act(np.zeros((3, vb.LOCAL_OBS_DIM), np.float32))
     assert a.shape == (3, 2) and np.all(np.abs(a) <= 1.0)
     assert (out / "progress.csv").exists() and any((out / "tb").rglob("events.*"))
     if algo == "sac":

@@ -40,8 +40,8 @@
 //! assert!(err_px < 3.0, "{err_px}");
 //! let robot = RobotState { inserted_mm: wire.inserted_mm(), rotation_deg: 0.0, last_action: [1.0, 0.0] };
 //! let lifted = reg.lift(det, &robot)?;
-//! let obs = reg.observation(&lifted);
-//! assert_eq!(obs.to_flat().len(), vlpr_sim::features::OBS_DIM);
+//! let obs = reg.observation(&lifted, vlpr_sim::features::ObsMode::Local);
+//! assert_eq!(obs.to_flat().len(), vlpr_sim::features::LOCAL_OBS_DIM);
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 #![warn(missing_docs)]

@@ -44,7 +44,7 @@ use serde::{Deserialize, Serialize};
 use std::cmp::Ordering;
 use std::collections::BinaryHeap;
 use vlpr_sim::anatomy::{Anatomy, TargetPath};
-use vlpr_sim::features::{Observation, TipState, features_at};
+use vlpr_sim::features::{ObsMode, Observation, TipState, features_at};
 use vlpr_sim::render::Renderer;
 
 /// Scale of the cost of a candidate lying short of the inserted length along the tree, mm.
@@ -770,14 +770,16 @@ impl Registration {
         Ok(lifted)
     }
 
-    /// The policy observation of a lifted state (`features_at` with its path projection).
-    pub fn observation(&self, lifted: &Lifted) -> Observation {
+    /// The policy observation of a lifted state (`features_at` with its path projection) in the
+    /// observation mode `mode` the policy was trained on.
+    pub fn observation(&self, lifted: &Lifted, mode: ObsMode) -> Observation {
         features_at(
             &lifted.tip,
             &self.anatomy,
             &self.path,
             lifted.progress_mm,
             lifted.deviation_mm,
+            mode,
         )
     }
 }

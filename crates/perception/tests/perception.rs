@@ -201,8 +201,11 @@ fn rendered_frames_give_a_sub_pixel_tip_and_a_lift_on_the_vessel() {
         assert!((lifted.tip.tip_dir.norm() - 1.0).abs() < 1e-9);
         assert!(lifted.tip.bend_dir.dot(&lifted.tip.tip_dir).abs() < 1e-6);
         assert_eq!(lifted.tip.inserted_mm, robot.inserted_mm);
-        let obs = reg.observation(&lifted).to_flat();
-        assert!(obs.iter().all(|v| v.is_finite()));
+        for mode in vlpr_sim::features::ObsMode::ALL {
+            let obs = reg.observation(&lifted, mode).to_flat();
+            assert_eq!(obs.len(), mode.dim());
+            assert!(obs.iter().all(|v| v.is_finite()));
+        }
         env.step([0.6, 0.0]).unwrap();
     }
     // A frame of another size is refused, naming both sizes.

@@ -21,7 +21,7 @@ use rayon::prelude::*;
 use vlpr_sim::anatomy::Anatomy;
 use vlpr_sim::batch::episode_seed;
 use vlpr_sim::expert::Expert;
-use vlpr_sim::features::{OBS_DIM, Observation};
+use vlpr_sim::features::Observation;
 use vlpr_sim::render::{Crop, Frame, RenderConfig, Renderer};
 use vlpr_sim::{EndReason, Env, Scenario, SimConfig, SimError, StepInfo};
 
@@ -54,10 +54,11 @@ pub struct EpisodeStep {
     pub oracle: Phase,
     /// Rule label of the state after the step.
     pub rule: Phase,
-    /// Observation after the step, or of the new episode where the env was reset.
-    pub obs: [f32; OBS_DIM],
+    /// Observation after the step, or of the new episode where the env was reset (length
+    /// `env.obs_dim()`, of the env's observation mode).
+    pub obs: Vec<f32>,
     /// The final observation where the env was reset in this step.
-    pub final_obs: Option<[f32; OBS_DIM]>,
+    pub final_obs: Option<Vec<f32>>,
     /// Whether the env was reset in this step.
     pub reset: bool,
     /// Why the step diverged, where it did.
@@ -97,7 +98,7 @@ pub struct EpisodeEnv {
     base_seed: u64,
     episode: u64,
     needs_reset: bool,
-    last_obs: [f32; OBS_DIM],
+    last_obs: Vec<f32>,
     diverged_episodes: u64,
     fault: Option<Fault>,
 }
@@ -130,7 +131,7 @@ impl EpisodeEnv {
             base_seed: 0,
             episode: 0,
             needs_reset: true,
-            last_obs: [0.0; OBS_DIM],
+            last_obs: Vec::new(),
             diverged_episodes: 0,
             fault: None,
         })
@@ -161,6 +162,11 @@ impl EpisodeEnv {
         self.env.world().map_or(0, |w| w.target())
     }
 
+    /// Length of this env's observation (of its observation mode).
+    pub fn obs_dim(&self) -> usize {
+        self.env.obs_dim()
+    }
+
     /// Episodes of this env that ended by divergence.
     pub fn diverged_episodes(&self) -> u64 {
         self.diverged_episodes
@@ -180,8 +186,8 @@ impl EpisodeEnv {
     /// simulator's own observation of the state (computed by the phase tracker for the labels);
     /// a perception source computes a `TipState` from the rendered frame instead and calls
     /// `vlpr_sim::features::features_at` with it here.
-    fn observe(&self, privileged: &Observation) -> Result<[f32; OBS_DIM], EpisodeError> {
-        let mut out = [0f32; OBS_DIM];
+    fn observe(&self, privileged: &Observation) -> Result<Vec<f32>, EpisodeError> {
+        let mut out = vec![0f32; self.env.obs_dim()];
         match self.source {
             ObservationSource::Simulator => privileged.write_flat(&mut out)?,
         }
@@ -193,20 +199,20 @@ impl EpisodeEnv {
         &mut self,
         base_seed: u64,
         episode: u64,
-    ) -> Result<[f32; OBS_DIM], EpisodeError> {
+    ) -> Result<Vec<f32>, EpisodeError> {
         self.base_seed = base_seed;
         self.episode = episode;
         self.reset_seed(episode_seed(base_seed, self.index, episode))
     }
 
     /// Starts an episode with an explicit simulator seed.
-    pub fn reset_seed(&mut self, seed: u64) -> Result<[f32; OBS_DIM], EpisodeError> {
+    pub fn reset_seed(&mut self, seed: u64) -> Result<Vec<f32>, EpisodeError> {
         self.needs_reset = true;
         self.env.reset(seed)?;
         self.expert.reset();
         let o = self.phases.on_reset(&self.env)?;
         let obs = self.observe(&o)?;
-        self.last_obs = obs;
+        self.last_obs.clone_from(&obs);
         self.needs_reset = false;
         Ok(obs)
     }
@@ -241,7 +247,7 @@ impl EpisodeEnv {
         let mut out = match res {
             Ok(Ok(st)) => {
                 let obs = self.observe(&st.observation)?;
-                self.last_obs = obs;
+                self.last_obs.clone_from(&obs);
                 EpisodeStep {
                     info: st.info,
                     reward: st.reward,
@@ -261,7 +267,7 @@ impl EpisodeEnv {
         if out.info.end != EndReason::Running {
             self.needs_reset = true;
             if autoreset {
-                let fin = out.obs;
+                let fin = std::mem::take(&mut out.obs);
                 out.obs = self.reset_next()?;
                 out.final_obs = Some(fin);
                 out.reset = true;
@@ -294,7 +300,7 @@ impl EpisodeEnv {
             probs: [0.0; 4],
             oracle: self.phases.oracle_label(),
             rule: self.phases.rule_label(),
-            obs: self.last_obs,
+            obs: self.last_obs.clone(),
             final_obs: None,
             reset: false,
             diverged: Some(why),
@@ -303,7 +309,7 @@ impl EpisodeEnv {
 
     /// Starts the next episode; an episode whose reset itself diverges is skipped (counted), up
     /// to three times.
-    fn reset_next(&mut self) -> Result<[f32; OBS_DIM], EpisodeError> {
+    fn reset_next(&mut self) -> Result<Vec<f32>, EpisodeError> {
         let mut last = None;
         for _ in 0..3 {
             self.episode += 1;
@@ -453,14 +459,20 @@ impl ContextBatch {
         &self.reward
     }
 
+    /// Length of one env's observation (every env of a batch shares the simulator config, hence
+    /// the observation mode).
+    pub fn obs_dim(&self) -> usize {
+        self.envs.first().map_or(0, EpisodeEnv::obs_dim)
+    }
+
     /// Diverged episodes over all envs.
     pub fn diverged_episodes(&self) -> u64 {
         self.envs.iter().map(EpisodeEnv::diverged_episodes).sum()
     }
 
-    /// Resets every env to its episode 0 of `seed`; returns the observations, `N × OBS_DIM`.
+    /// Resets every env to its episode 0 of `seed`; returns the observations, `N × obs_dim`.
     pub fn reset(&mut self, seed: u64) -> Result<Vec<f32>, EpisodeError> {
-        let obs: Vec<[f32; OBS_DIM]> = self
+        let obs: Vec<Vec<f32>> = self
             .envs
             .par_iter_mut()
             .enumerate()

@@ -4,7 +4,7 @@
 #![allow(clippy::unwrap_used)]
 
 use vlpr_reward::{Context, ContextBatch, EpisodeStep, Fault, RewardConfig};
-use vlpr_sim::anatomy::AnatomyKind;
+use vlpr_sim::anatomy::{AnatomyKind, Difficulty};
 use vlpr_sim::rng::SplitMix64;
 use vlpr_sim::{Scenario, SimConfig, TargetChoice};
 
@@ -26,9 +26,12 @@ fn run(context: Context, threads: usize) -> (Vec<u32>, Trace) {
         let n = 6;
         let mut sim = SimConfig::default();
         sim.episode.max_steps = 15;
+        // max_steps is only a floor with the scaled limits (issue 11): keep the short episodes
+        sim.episode.scale_limits = false;
         let sc = Scenario::Randomized {
             kinds: AnatomyKind::ALL.to_vec(),
             target: TargetChoice::Random,
+            difficulty: Difficulty::Easy,
         };
         let mut b =
             ContextBatch::new(sim, sc, n, context, RewardConfig::shipped().unwrap(), true).unwrap();
@@ -48,7 +51,10 @@ fn run(context: Context, threads: usize) -> (Vec<u32>, Trace) {
             let p = (context == Context::External).then_some(probs.as_slice());
             let out: Vec<EpisodeStep> = b.step(&acts, p).unwrap();
             trace.push((
-                out.iter().flat_map(|o| o.obs).map(f32::to_bits).collect(),
+                out.iter()
+                    .flat_map(|o| o.obs.iter().copied())
+                    .map(f32::to_bits)
+                    .collect(),
                 out.iter().map(|o| o.reward.total.to_bits()).collect(),
                 out.iter().map(EpisodeStep::terminated).collect(),
                 out.iter().map(EpisodeStep::truncated).collect(),
@@ -56,7 +62,11 @@ fn run(context: Context, threads: usize) -> (Vec<u32>, Trace) {
                     .map(|o| o.oracle.index() * 4 + o.rule.index())
                     .collect(),
                 out.iter()
-                    .map(|o| o.final_obs.map_or(vec![], |f| f.map(f32::to_bits).to_vec()))
+                    .map(|o| {
+                        o.final_obs
+                            .as_ref()
+                            .map_or(vec![], |f| f.iter().map(|x| x.to_bits()).collect())
+                    })
                     .collect(),
             ));
         }

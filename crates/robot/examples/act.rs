@@ -2,13 +2,12 @@
 //!
 //! `cargo run --release -p vlpr-robot --example act -- --policy P --obs IN.npy --out OUT.npy`
 //!
-//! IN.npy: N×OBS_DIM float32 (or float64) observations; OUT.npy: N×2 float32 actions (the
+//! IN.npy: N×obs_dim float32 (the policy's layout, `route` or `local`) (or float64) observations; OUT.npy: N×2 float32 actions (the
 //! deterministic mean, squashed as the exported file says). Prints a JSON line with `n`, `obs_dim`
 //! and the mean time per action.
 use std::path::PathBuf;
 use vlpr_robot::npy;
 use vlpr_robot::policy::Policy;
-use vlpr_sim::features::OBS_DIM;
 
 fn main() -> anyhow::Result<()> {
     let mut policy = None;
@@ -34,8 +33,13 @@ fn main() -> anyhow::Result<()> {
     };
     let mut p = Policy::load(&policy)?;
     let (x, n, d) = npy::read_f32_2d(&obs)?;
-    if d != OBS_DIM {
-        anyhow::bail!("{}: {d} columns, the policy takes {OBS_DIM}", obs.display());
+    if d != p.obs_dim() {
+        anyhow::bail!(
+            "{}: {d} columns, the {} policy takes {}",
+            obs.display(),
+            p.obs_mode(),
+            p.obs_dim()
+        );
     }
     let t = std::time::Instant::now();
     let y = p.act_batch(&x)?;
@@ -43,7 +47,7 @@ fn main() -> anyhow::Result<()> {
     npy::write_f32_2d(&out, &y, n, 2)?;
     println!(
         "{}",
-        serde_json::json!({"n": n, "obs_dim": d, "us_per_action": us, "out": out.display().to_string()})
+        serde_json::json!({"n": n, "obs_dim": d, "layout": p.obs_mode().as_str(), "us_per_action": us, "out": out.display().to_string()})
     );
     Ok(())
 }

@@ -29,7 +29,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 use vlpr_reward::RiskParams;
 use vlpr_sim::anatomy::{Anatomy, TargetPath};
-use vlpr_sim::features::{OBS_DIM, TipState, features_at};
+use vlpr_sim::features::{TipState, features_at};
 
 /// Where the daemon's tip state comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -412,7 +412,8 @@ pub struct Daemon {
     recorder: Option<Recorder>,
     robot: Option<RobotState>,
     episode: Option<Episode>,
-    obs: [f32; OBS_DIM],
+    /// The policy observation, of the policy's observation mode (`Policy::obs_dim` floats).
+    obs: Vec<f32>,
     events: Vec<String>,
     stage_samples: [Samples; 7],
     all_latency: Samples,
@@ -499,6 +500,7 @@ impl Daemon {
             Some(_) => Some(Recorder::new()?),
             None => None,
         };
+        let obs_dim = policy.obs_dim();
         Ok(Self {
             frames: bus.subscriber()?,
             states: bus.subscriber()?,
@@ -517,7 +519,7 @@ impl Daemon {
             recorder,
             robot: None,
             episode: None,
-            obs: [0.0; OBS_DIM],
+            obs: vec![0.0; obs_dim],
             events: Vec::with_capacity(16),
             stage_samples: std::array::from_fn(|_| Samples::with_capacity(1 << 14)),
             all_latency: Samples::with_capacity(1 << 14),
@@ -1023,7 +1025,15 @@ impl Daemon {
             inserted_mm: robot.insertion_mm,
             last_action: ep.last_action,
         };
-        let obs = features_at(&tip, &self.cfg.anatomy, &ep.path, progress, deviation);
+        // In the layout the policy file says it was trained on (`Policy::obs_mode`).
+        let obs = features_at(
+            &tip,
+            &self.cfg.anatomy,
+            &ep.path,
+            progress,
+            deviation,
+            self.policy.obs_mode(),
+        );
         obs.write_flat(&mut self.obs)
             .map_err(|e| DaemonError::Estimate(e.to_string()))?;
         ep.tip_history = [ep.tip_history[1], ep.tip_history[2], est.tip_mm];

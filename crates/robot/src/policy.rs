@@ -4,14 +4,16 @@
 //! File format (format `vlpr-policy`, `format_version` 1): tensors `layers.{k}.weight` [out, in] and
 //! `layers.{k}.bias` [out], f32, k = 0..num_layers-1; hidden layers `act(W x + b)` with
 //! `activation` ∈ {relu, tanh}, the last one `out(W x + b)` with `output` ∈ {tanh, clip}. The
-//! metadata's `layout_version`, `obs_dim` and `obs_names` must equal this build's feature layout
-//! ([`vlpr_sim::features`]), `action_dim` must be 2; anything else is a typed [`PolicyError`].
+//! metadata's `layout` names the observation mode the policy was trained on (`route` | `local`;
+//! files written before it existed are `route`); its `layout_version`, `obs_dim` and `obs_names`
+//! must equal this build's layout of that mode ([`vlpr_sim::layout`]), `action_dim` must be 2;
+//! anything else is a typed [`PolicyError`]. [`Policy::obs_mode`] tells the daemon which
+//! observation to compute.
 
 use safetensors::{Dtype, SafeTensors};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use vlpr_sim::features::OBS_DIM;
-use vlpr_sim::layout::ROUTE;
+use vlpr_sim::features::ObsMode;
 
 /// Format name in the metadata.
 pub const FORMAT: &str = "vlpr-policy";
@@ -110,6 +112,8 @@ pub struct Policy {
     pub max_rotate_deg: f64,
     /// All metadata strings.
     pub metadata: HashMap<String, String>,
+    mode: ObsMode,
+    names: Vec<&'static str>,
     scratch: [Vec<f32>; 2],
 }
 
@@ -155,6 +159,18 @@ impl Policy {
                 message: format!("{fv}, this runtime reads {FORMAT_VERSION}"),
             });
         }
+        let mode: ObsMode = match md.get("layout") {
+            None => ObsMode::Route,
+            Some(l) => l.parse().map_err(|e: vlpr_sim::features::UnknownObsMode| {
+                PolicyError::Metadata {
+                    path: p(),
+                    key: "layout",
+                    message: e.to_string(),
+                }
+            })?,
+        };
+        let (want_version, want_dim, want_names) =
+            (mode.layout_version(), mode.dim(), mode.names());
         let lv = get("layout_version")?;
         let names: Vec<String> =
             serde_json::from_str(&get("obs_names")?).map_err(|e| PolicyError::Metadata {
@@ -163,19 +179,17 @@ impl Policy {
                 message: e.to_string(),
             })?;
         let obs_dim = get("obs_dim")?;
-        let expected_version = ROUTE.version();
-        let expected_names = ROUTE.names();
-        if lv != expected_version
-            || obs_dim != OBS_DIM.to_string()
+        if lv != want_version
+            || obs_dim != want_dim.to_string()
             || names
                 .iter()
                 .map(String::as_str)
-                .ne(expected_names.iter().copied())
+                .ne(want_names.iter().copied())
         {
             return Err(PolicyError::Layout {
                 path: p(),
-                got: format!("v{lv}, {obs_dim} entries"),
-                expected: format!("v{expected_version}, {OBS_DIM} entries"),
+                got: format!("{mode} layout {lv}, {obs_dim} entries"),
+                expected: format!("{mode} layout {want_version}, {want_dim} entries"),
             });
         }
         let ad = get("action_dim")?;
@@ -247,7 +261,7 @@ impl Policy {
             message: e.to_string(),
         })?;
         let mut layers = Vec::with_capacity(n_layers);
-        let mut n_prev = OBS_DIM;
+        let mut n_prev = want_dim;
         for k in 0..n_layers {
             let wname = format!("layers.{k}.weight");
             let bname = format!("layers.{k}.bias");
@@ -298,30 +312,47 @@ impl Policy {
             max_translate_mm,
             max_rotate_deg,
             metadata: md,
-            scratch: [vec![0.0; width], vec![0.0; width]],
+            mode,
+            names: want_names,
+            scratch: [
+                vec![0.0; width.max(want_dim)],
+                vec![0.0; width.max(want_dim)],
+            ],
         })
     }
 
-    /// The deterministic action a ∈ [-1, 1]² for one observation of [`OBS_DIM`] floats.
-    /// Allocation-free.
+    /// The observation mode (layout) the policy was trained on and takes.
+    pub fn obs_mode(&self) -> ObsMode {
+        self.mode
+    }
+
+    /// Length of the observation the policy takes.
+    pub fn obs_dim(&self) -> usize {
+        self.names.len()
+    }
+
+    /// The deterministic action a ∈ [-1, 1]² for one observation of [`Policy::obs_dim`] floats
+    /// (the layout of [`Policy::obs_mode`]). Allocation-free.
     pub fn act(&mut self, obs: &[f32]) -> Result<[f32; 2], PolicyError> {
-        if obs.len() != OBS_DIM {
+        let dim = self.obs_dim();
+        if obs.len() != dim {
             return Err(PolicyError::Input(format!(
-                "observation has {} floats, expected {OBS_DIM}",
-                obs.len()
+                "observation has {} floats, the {} policy takes {dim}",
+                obs.len(),
+                self.mode
             )));
         }
         if let Some(i) = obs.iter().position(|v| !v.is_finite()) {
             return Err(PolicyError::Input(format!(
                 "observation entry {i} ({}) is not finite",
-                ROUTE.names().get(i).copied().unwrap_or("?")
+                self.names.get(i).copied().unwrap_or("?")
             )));
         }
         let [s0, s1] = &mut self.scratch;
         let n = self.layers.len();
         let mut cur: &mut Vec<f32> = s0;
         let mut nxt: &mut Vec<f32> = s1;
-        cur[..OBS_DIM].copy_from_slice(obs);
+        cur[..dim].copy_from_slice(obs);
         for (k, l) in self.layers.iter().enumerate() {
             let x = &cur[..l.n_in];
             for (o, (row, b)) in nxt[..l.n_out]
@@ -351,16 +382,17 @@ impl Policy {
         Ok(a)
     }
 
-    /// Actions for `n` observations, row-major [n, OBS_DIM] → [n, 2].
+    /// Actions for `n` observations, row-major [n, obs_dim] → [n, 2].
     pub fn act_batch(&mut self, obs: &[f32]) -> Result<Vec<f32>, PolicyError> {
-        if !obs.len().is_multiple_of(OBS_DIM) {
+        let dim = self.obs_dim();
+        if !obs.len().is_multiple_of(dim) {
             return Err(PolicyError::Input(format!(
-                "{} floats is not a multiple of {OBS_DIM}",
+                "{} floats is not a multiple of {dim}",
                 obs.len()
             )));
         }
-        let mut out = Vec::with_capacity(obs.len() / OBS_DIM * 2);
-        for row in obs.chunks_exact(OBS_DIM) {
+        let mut out = Vec::with_capacity(obs.len() / dim * 2);
+        for row in obs.chunks_exact(dim) {
             out.extend_from_slice(&self.act(row)?);
         }
         Ok(out)
@@ -425,10 +457,11 @@ mod tests {
     fn loads_the_shipped_policy_and_acts_in_range() {
         let mut p = Policy::load(shipped()).unwrap();
         assert_eq!(p.max_translate_mm, 3.0);
-        let a = p.act(&[0.1; OBS_DIM]).unwrap();
+        assert_eq!(p.obs_mode(), ObsMode::Route);
+        let a = p.act(&[0.1; vlpr_sim::features::OBS_DIM]).unwrap();
         assert!(a.iter().all(|v| v.abs() <= 1.0));
         assert!(p.act(&[0.0; 3]).is_err());
-        let mut bad = [0.0; OBS_DIM];
+        let mut bad = [0.0; vlpr_sim::features::OBS_DIM];
         bad[5] = f32::NAN;
         assert!(matches!(p.act(&bad), Err(PolicyError::Input(_))));
     }
@@ -465,12 +498,101 @@ mod tests {
         let mut m3 = md.clone();
         m3.insert("format".into(), "other".into());
         assert!(matches!(
-            Policy::from_bytes(&write(m3, tensors), Path::new("x")),
+            Policy::from_bytes(&write(m3, tensors.clone()), Path::new("x")),
             Err(PolicyError::Metadata { .. })
         ));
         assert!(matches!(
             Policy::from_bytes(b"garbage", Path::new("x")),
             Err(PolicyError::Format { .. })
+        ));
+        // A route policy labelled local has the route layout's version: refused.
+        let mut m4 = md.clone();
+        m4.insert("layout".into(), "local".into());
+        assert!(matches!(
+            Policy::from_bytes(&write(m4, tensors.clone()), Path::new("x")),
+            Err(PolicyError::Layout { .. })
+        ));
+        let mut m5 = md.clone();
+        m5.insert("layout".into(), "panorama".into());
+        assert!(matches!(
+            Policy::from_bytes(&write(m5, tensors), Path::new("x")),
+            Err(PolicyError::Metadata { key: "layout", .. })
+        ));
+    }
+
+    /// A one-layer policy of observation mode `mode`: a0 = tanh(obs[0]), a1 = tanh(-obs[1]).
+    fn linear_policy(mode: ObsMode, md_of: impl Fn(&mut HashMap<String, String>)) -> Vec<u8> {
+        let d = mode.dim();
+        let mut w = vec![0f32; 2 * d];
+        w[0] = 1.0;
+        w[d + 1] = -1.0;
+        let wb: Vec<u8> = w.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let bb: Vec<u8> = [0f32; 2].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let tw = safetensors::tensor::TensorView::new(Dtype::F32, vec![2, d], &wb).unwrap();
+        let tb = safetensors::tensor::TensorView::new(Dtype::F32, vec![2], &bb).unwrap();
+        let mut md: HashMap<String, String> = [
+            ("format", FORMAT.to_string()),
+            ("format_version", FORMAT_VERSION.to_string()),
+            ("layout", mode.as_str().to_string()),
+            ("layout_version", mode.layout_version()),
+            ("obs_dim", d.to_string()),
+            ("obs_names", serde_json::to_string(&mode.names()).unwrap()),
+            ("action_dim", "2".into()),
+            ("activation", "relu".into()),
+            ("output", "tanh".into()),
+            (
+                "action_scale",
+                r#"{"max_translate_mm": 3.0, "max_rotate_deg": 30.0}"#.into(),
+            ),
+            ("num_layers", "1".into()),
+        ]
+        .into_iter()
+        .map(|(k, v)| (k.to_string(), v))
+        .collect();
+        md_of(&mut md);
+        safetensors::serialize(
+            vec![
+                ("layers.0.weight".to_string(), tw),
+                ("layers.0.bias".into(), tb),
+            ],
+            Some(md),
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn accepts_route_and_local_policies_each_with_its_own_layout() {
+        for mode in ObsMode::ALL {
+            let mut p = Policy::from_bytes(&linear_policy(mode, |_| {}), Path::new("x")).unwrap();
+            assert_eq!(p.obs_mode(), mode);
+            assert_eq!(p.obs_dim(), mode.dim());
+            let mut obs = vec![0f32; mode.dim()];
+            obs[0] = 0.5;
+            obs[1] = 0.25;
+            let a = p.act(&obs).unwrap();
+            assert!((a[0] - 0.5f32.tanh()).abs() < 1e-6);
+            assert!((a[1] + 0.25f32.tanh()).abs() < 1e-6);
+            let other = ObsMode::ALL.into_iter().find(|m| *m != mode).unwrap();
+            assert!(matches!(
+                p.act(&vec![0f32; other.dim()]),
+                Err(PolicyError::Input(_))
+            ));
+        }
+        // A local file claiming the route layout's version (or another mode's names) is refused.
+        let b = linear_policy(ObsMode::Local, |md| {
+            md.insert("layout_version".into(), ObsMode::Route.layout_version());
+        });
+        assert!(matches!(
+            Policy::from_bytes(&b, Path::new("x")),
+            Err(PolicyError::Layout { .. })
+        ));
+        // Without a `layout` key a file is a route policy: a local-sized one is refused.
+        let b = linear_policy(ObsMode::Local, |md| {
+            md.remove("layout");
+        });
+        assert!(matches!(
+            Policy::from_bytes(&b, Path::new("x")),
+            Err(PolicyError::Layout { .. })
         ));
     }
 }

@@ -2,7 +2,6 @@
 //! state, so results do not depend on the number of threads.
 
 use crate::env::{Env, Scenario};
-use crate::features::OBS_DIM;
 use crate::{EndReason, SimConfig, SimError, StepInfo};
 use rayon::prelude::*;
 
@@ -22,7 +21,7 @@ pub enum Autoreset {
 pub struct BatchStep {
     /// Per-env info of the step just taken.
     pub infos: Vec<StepInfo>,
-    /// Observations after the step (after autoreset where it happened), `N × OBS_DIM`.
+    /// Observations after the step (after autoreset where it happened), `N × obs_dim`.
     pub obs: Vec<f32>,
     /// For environments that ended and were reset in this call, their final observation.
     pub final_obs: Vec<Option<Vec<f32>>>,
@@ -113,16 +112,22 @@ impl BatchEnv {
         env.reset(seed).cloned()
     }
 
-    /// Observations of every environment, `N × OBS_DIM`.
+    /// Length of one env's flat observation (every env of a batch shares the config).
+    pub fn obs_dim(&self) -> usize {
+        self.envs.first().map_or(0, Env::obs_dim)
+    }
+
+    /// Observations of every environment, `N × obs_dim`.
     pub fn observations(&self, out: &mut [f32]) -> Result<(), SimError> {
-        if out.len() != self.envs.len() * OBS_DIM {
+        let obs_dim = self.obs_dim();
+        if out.len() != self.envs.len() * obs_dim {
             return Err(SimError::InvalidConfig(format!(
                 "observation buffer has {} floats, expected {}",
                 out.len(),
-                self.envs.len() * OBS_DIM
+                self.envs.len() * obs_dim
             )));
         }
-        out.par_chunks_mut(OBS_DIM)
+        out.par_chunks_mut(obs_dim)
             .zip(self.envs.par_iter())
             .try_for_each(|(o, env)| env.observation_into(o))
     }
@@ -138,6 +143,7 @@ impl BatchEnv {
         }
         let base = self.base_seed;
         let auto = self.autoreset;
+        let obs_dim = self.obs_dim();
         let results: Vec<Result<EnvStepOut, SimError>> = self
             .envs
             .par_iter_mut()
@@ -146,14 +152,14 @@ impl BatchEnv {
             .enumerate()
             .map(|(i, ((env, ep), a))| {
                 let info = env.step(*a)?.clone();
-                let mut obs = vec![0f32; OBS_DIM];
+                let mut obs = vec![0f32; obs_dim];
                 env.observation_into(&mut obs)?;
                 let mut final_obs = None;
                 let mut reset = false;
                 if auto == Autoreset::SameStep && info.end != EndReason::Running {
                     *ep += 1;
                     env.reset(episode_seed(base, i, *ep))?;
-                    let mut o2 = vec![0f32; OBS_DIM];
+                    let mut o2 = vec![0f32; obs_dim];
                     env.observation_into(&mut o2)?;
                     final_obs = Some(std::mem::replace(&mut obs, o2));
                     reset = true;
@@ -163,7 +169,7 @@ impl BatchEnv {
             .collect();
         let mut out = BatchStep {
             infos: Vec::with_capacity(n),
-            obs: Vec::with_capacity(n * OBS_DIM),
+            obs: Vec::with_capacity(n * obs_dim),
             final_obs: Vec::with_capacity(n),
         };
         for r in results {

@@ -2,6 +2,7 @@
 
 use crate::SimError;
 use crate::anatomy::Anatomy;
+use crate::features::ObsMode;
 use crate::wire::{ModelKind, SolverConfig, WireConfig, WirePreset};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -118,6 +119,9 @@ pub struct SimConfig {
     pub solver: SolverConfig,
     /// Episode parameters.
     pub episode: EpisodeConfig,
+    /// Policy observation mode: `"route"` (default here, the layout of the shipped policies) or
+    /// `"local"` (the paper's state; the default of the Python envs and of Table I).
+    pub observation: ObsMode,
 }
 
 impl Default for SimConfig {
@@ -129,6 +133,7 @@ impl Default for SimConfig {
             wire_035: WireConfig::preset(WirePreset::Wire035),
             solver: SolverConfig::default(),
             episode: EpisodeConfig::default(),
+            observation: ObsMode::Route,
         }
     }
 }

@@ -1,6 +1,6 @@
 //! Episodes: `Env::reset(seed)` / `Env::step(action)` with a ∈ [-1, 1]² (translation, rotation).
 
-use crate::anatomy::{Anatomy, AnatomyKind, TargetPath};
+use crate::anatomy::{Anatomy, AnatomyKind, Difficulty, TargetPath};
 use crate::config::{EpisodeConfig, SimConfig};
 use crate::features::{self, Observation, TipState};
 use crate::lumen::Lumen;
@@ -35,6 +35,8 @@ pub enum Scenario {
         kinds: Vec<AnatomyKind>,
         /// The target within the drawn anatomy.
         target: TargetChoice,
+        /// The generators' difficulty tier.
+        difficulty: Difficulty,
     },
 }
 
@@ -169,9 +171,13 @@ impl Env {
                     }
                 }
             }
-            Scenario::Randomized { kinds, target } => {
+            Scenario::Randomized {
+                kinds,
+                target,
+                difficulty,
+            } => {
                 let (kind, anatomy_seed) = randomized_draw(kinds, &mut rng)?;
-                let anatomy = crate::anatomy::generate(kind, Some(anatomy_seed));
+                let anatomy = crate::anatomy::generate_tier(kind, anatomy_seed, *difficulty);
                 let t = match target {
                     TargetChoice::Index(i) => (*i).min(anatomy.targets.len().saturating_sub(1)),
                     TargetChoice::Random => rng.index(anatomy.targets.len()),
@@ -320,10 +326,16 @@ impl Env {
             &s.world.path,
             s.info.progress_mm,
             s.info.deviation_mm,
+            self.cfg.observation,
         ))
     }
 
-    /// Writes the flat observation vector into `out` (length [`features::OBS_DIM`]).
+    /// Length of the flat observation (of the configured [`features::ObsMode`]).
+    pub fn obs_dim(&self) -> usize {
+        self.cfg.observation.dim()
+    }
+
+    /// Writes the flat observation vector into `out` (length [`Env::obs_dim`]).
     pub fn observation_into(&self, out: &mut [f32]) -> Result<(), SimError> {
         let o = self.observation()?;
         o.write_flat(out)

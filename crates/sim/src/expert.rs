@@ -332,9 +332,12 @@ impl Expert {
         };
         // After a failed attempt, aim off by a growing offset on alternating sides (an expert varies
         // the approach instead of repeating it) and approach more slowly.
+        // That includes a bifurcation the path passes by: a pre-bent tip that keeps dropping into the
+        // side branch with its bend turned away needs another roll angle, not the same one again.
         let offset = RETRY_OFFSETS_RAD[(self.retries as usize) % RETRY_OFFSETS_RAD.len()];
+        let vary = turning || near_bif.is_some();
         let angle =
-            signed_angle(&bend, &desired, &shaft).map(|a| a + if turning { offset } else { 0.0 });
+            signed_angle(&bend, &desired, &shaft).map(|a| a + if vary { offset } else { 0.0 });
         let slow = self.cfg.slow_translate / (1.0 + 0.5 * self.retries.min(4) as f64);
         // Near ±180° the sign of the error flips from one step to the next; keep turning the way we
         // were turning, or the tip only rocks in place.

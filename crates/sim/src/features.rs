@@ -2,16 +2,104 @@
 //! and, later, by the deployed daemon on the perceived tip, so that the policy sees the same state
 //! layout in training and deployment.
 //!
-//! Layout ([`ROUTE`] in [`crate::layout`]: every entry named, scaled through its table entry, version
-//! derived from the table): the policy observation is `s_pose (12) ‖ s_env (38) ‖ g_goal (4)` =
-//! [`OBS_DIM`] floats; the classifier's vector input ([`CLASSIFIER`]) is `s_pose ‖ g_goal ‖ s_geo`. Vectors are in the tip frame
-//! (x along the tip direction, y along the bend direction, z = x × y) unless named `world`.
+//! Layouts live in [`crate::layout`] (every entry named, scaled through its table entry, version
+//! derived from the table). Two observation modes ([`ObsMode`]), each with its own layout:
+//!
+//! - `route` ([`ROUTE`]): `s_pose (12) ‖ s_env (38) ‖ g_goal (4)` = [`OBS_DIM`] floats. s_env samples
+//!   the *target path* ahead of the tip, so branch choice is given; kept as an ablation and for the
+//!   policies trained with it.
+//! - `local` ([`LOCAL`]), the paper's state s_t = [s_env, s_pose]: `s_pose (12) ‖ s_local (25) ‖
+//!   g_goal (4)` = [`LOCAL_OBS_DIM`] floats. s_local is the vessel geometry around the tip, computed
+//!   from the vessel map alone (never from the target path): the lumen radius, centreline direction
+//!   and curvature of the vessel the tip is in, and the branches of the nearest bifurcation ahead in
+//!   it with their directions and radii, in a fixed order that does not depend on the target (the
+//!   vessel continuing first, then the side branches by take-off position). The goal enters only as
+//!   g_goal, the target position relative to the tip.
+//!
+//! The classifier's vector input ([`CLASSIFIER`]) is `s_pose ‖ g_goal ‖ s_geo` in both modes.
+//! Vectors are in the tip frame (x along the tip direction, y along the bend direction, z = x × y)
+//! unless named `world`.
 
 use crate::SimError;
 use crate::anatomy::{Anatomy, TargetPath};
 use crate::layout;
-pub use crate::layout::{CLASSIFIER, Layout, ROUTE};
+pub use crate::layout::{CLASSIFIER, LOCAL, Layout, ROUTE};
 use nalgebra::Vector3;
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::str::FromStr;
+
+/// Which policy observation the feature function writes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ObsMode {
+    /// The first layout: target-path samples ahead of the tip (branch choice given).
+    #[default]
+    Route,
+    /// The paper's state: local vessel geometry, tip pose, goal relative to the tip.
+    Local,
+}
+
+impl ObsMode {
+    /// Both modes, in a fixed order.
+    pub const ALL: [ObsMode; 2] = [ObsMode::Route, ObsMode::Local];
+
+    /// The lowercase name (`"route"`, `"local"`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ObsMode::Route => "route",
+            ObsMode::Local => "local",
+        }
+    }
+
+    /// Length of the flat policy observation.
+    pub fn dim(self) -> usize {
+        match self {
+            ObsMode::Route => OBS_DIM,
+            ObsMode::Local => LOCAL_OBS_DIM,
+        }
+    }
+
+    /// The mode's layout (its name is the mode's name).
+    pub fn layout(self) -> &'static Layout {
+        match self {
+            ObsMode::Route => &ROUTE,
+            ObsMode::Local => &LOCAL,
+        }
+    }
+
+    /// Names of the flat observation's entries, in order.
+    pub fn names(self) -> Vec<&'static str> {
+        self.layout().names()
+    }
+
+    /// Layout version of the mode (exported policies carry it; a runtime refuses a mismatch).
+    pub fn layout_version(self) -> String {
+        self.layout().version()
+    }
+}
+
+impl fmt::Display for ObsMode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// An unknown observation mode name.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown observation mode `{0}` (expected route or local)")]
+pub struct UnknownObsMode(pub String);
+
+impl FromStr for ObsMode {
+    type Err = UnknownObsMode;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "route" => Ok(ObsMode::Route),
+            "local" => Ok(ObsMode::Local),
+            _ => Err(UnknownObsMode(s.to_string())),
+        }
+    }
+}
 
 /// Length of s_pose.
 pub const POSE_DIM: usize = 12;
@@ -25,6 +113,14 @@ pub const GEO_DIM: usize = 8;
 pub const OBS_DIM: usize = POSE_DIM + ENV_DIM + GOAL_DIM;
 /// Length of the classifier's vector input `s_pose ‖ g_goal ‖ s_geo`.
 pub const CLASSIFIER_VEC_DIM: usize = POSE_DIM + GOAL_DIM + GEO_DIM;
+/// Length of s_local (the `local` mode's vessel geometry).
+pub const LOCAL_ENV_DIM: usize = 25;
+/// Length of the `local` policy observation.
+pub const LOCAL_OBS_DIM: usize = POSE_DIM + LOCAL_ENV_DIM + GOAL_DIM;
+/// Arc ahead of the tip (and after a bifurcation) at which the local directions are taken, mm.
+pub const LOCAL_AHEAD_MM: f64 = 8.0;
+/// Branch slots of the nearest bifurcation ahead in s_local.
+pub const BIFURCATION_SLOTS: usize = 3;
 /// Arc offsets of the path samples ahead of the tip, mm.
 pub const LOOKAHEAD_MM: [f64; 8] = [2.0, 4.0, 6.0, 8.0, 12.0, 16.0, 24.0, 32.0];
 
@@ -75,6 +171,17 @@ pub struct Observation {
     pub remaining_mm: f64,
     /// Lumen radius at the projection, mm.
     pub lumen_radius_mm: f64,
+    /// Which flat observation [`Observation::write_flat`] writes.
+    pub mode: ObsMode,
+    /// s_local (mode `local`; zeros in mode `route`): lumen radius /5 mm (1), centreline tangent
+    /// (3) and the tangent [`LOCAL_AHEAD_MM`] ahead (3) in the tip frame, centreline curvature
+    /// ×10 mm (1), distance from the centreline over the radius clamped to 10 (1), radius ahead
+    /// /5 mm (1), arc to the vessel's end /100 mm clamped to 3 (1), arc to the nearest bifurcation
+    /// ahead /20 mm clamped to 5 (1), number of branches there /4 (1), and [`BIFURCATION_SLOTS`]
+    /// branch slots of (direction in the tip frame (3), radius /5 mm (1)), zeros where empty: the
+    /// vessel continuing past the bifurcation first, then the side branches leaving there in order
+    /// of take-off. Nothing in it depends on the target.
+    pub s_local: [f32; LOCAL_ENV_DIM],
 }
 
 /// Tip frame: rows are the frame axes in world coordinates.
@@ -102,12 +209,16 @@ fn in_frame(f: &[Vector3<f64>; 3], v: &Vector3<f64>) -> [f64; 3] {
 /// [`crate::StepInfo`]'s projection, so that the observation and the step info (and the oracle labels
 /// computed from it) never disagree about where on the path the tip is; projecting again, even near
 /// the same arc, can pick another local minimum on a tortuous path.
+///
+/// `mode` picks the flat observation; s_pose, g_goal and s_geo (the classifier's cues) are the same
+/// in both modes.
 pub fn features_at(
     tip: &TipState,
     anatomy: &Anatomy,
     path: &TargetPath,
     progress_mm: f64,
     deviation_mm: f64,
+    mode: ObsMode,
 ) -> Observation {
     let frame = tip_frame(tip);
     let (s, e) = (progress_mm, deviation_mm);
@@ -191,27 +302,159 @@ pub fn features_at(
         since_bifurcation_mm: since,
         remaining_mm: remaining,
         lumen_radius_mm: r_here,
+        mode,
+        s_local: match mode {
+            ObsMode::Route => [0.0; LOCAL_ENV_DIM],
+            ObsMode::Local => local_geometry(tip, &frame, anatomy),
+        },
     }
 }
 
+/// The vessel the tip is in, from the vessel map alone: the branch whose centreline is nearest
+/// relative to its radius (near an ostium the parent, whose lumen holds the tip, wins over the
+/// child's first millimetres); ties go to the lower index. Returns (branch, arc, distance), mm.
+pub fn host_vessel(anatomy: &Anatomy, p: &Vector3<f64>) -> Option<(usize, f64, f64)> {
+    let mut best: Option<(usize, f64, f64, f64)> = None;
+    for (i, b) in anatomy.branches.iter().enumerate() {
+        let (arc, d) = b.project(p);
+        let (_, r) = b.at_arc(arc);
+        let ratio = d / r.max(1e-6);
+        if best.is_none_or(|(_, _, _, q)| ratio < q) {
+            best = Some((i, arc, d, ratio));
+        }
+    }
+    best.map(|(i, a, d, _)| (i, a, d))
+}
+
+/// Unit direction from the point at `arc0` of branch `b` to the point `LOCAL_AHEAD_MM` further
+/// (clamped to the branch), or `None` for a branch too short to give one.
+fn ahead_dir(b: &crate::anatomy::Branch, arc0: f64) -> Option<Vector3<f64>> {
+    let a1 = (arc0 + LOCAL_AHEAD_MM).min(b.length_mm());
+    if a1 - arc0 < 0.5 {
+        return None;
+    }
+    let (p0, _) = b.at_arc(arc0);
+    let (p1, _) = b.at_arc(a1);
+    (p1 - p0).try_normalize(1e-9)
+}
+
+/// s_local of a tip (see [`Observation::s_local`]).
+fn local_geometry(
+    tip: &TipState,
+    frame: &[Vector3<f64>; 3],
+    anatomy: &Anatomy,
+) -> [f32; LOCAL_ENV_DIM] {
+    let raw = local_geometry_raw(tip, frame, anatomy);
+    let mut out = [0f32; LOCAL_ENV_DIM];
+    layout::S_ENV_LOCAL.encode_into(&raw, &mut out);
+    out
+}
+
+/// The raw values of s_local, in the order of [`layout::S_ENV_LOCAL`] (`None`: absent).
+fn local_geometry_raw(
+    tip: &TipState,
+    frame: &[Vector3<f64>; 3],
+    anatomy: &Anatomy,
+) -> [Option<f64>; LOCAL_ENV_DIM] {
+    let mut out: [Option<f64>; LOCAL_ENV_DIM] = [None; LOCAL_ENV_DIM];
+    let Some((bi, arc, dist)) = host_vessel(anatomy, &tip.tip_mm) else {
+        return out;
+    };
+    let b = &anatomy.branches[bi];
+    let len = b.length_mm();
+    let (_, r) = b.at_arc(arc);
+    let t = b.tangent_at_arc(arc);
+    let a_ahead = (arc + LOCAL_AHEAD_MM).min(len);
+    let t_ahead = b.tangent_at_arc(a_ahead);
+    let (_, r_ahead) = b.at_arc(a_ahead);
+    let t_a = b.tangent_at_arc((arc - 2.0).max(0.0));
+    let t_b = b.tangent_at_arc((arc + 2.0).min(len));
+    let curv = t_a.dot(&t_b).clamp(-1.0, 1.0).acos() / 4.0;
+    let tv = in_frame(frame, &t);
+    let tav = in_frame(frame, &t_ahead);
+    let head = [
+        r,
+        tv[0],
+        tv[1],
+        tv[2],
+        tav[0],
+        tav[1],
+        tav[2],
+        curv,
+        dist / r.max(1e-6),
+        r_ahead,
+        (len - arc).max(0.0),
+    ];
+    for (o, v) in out.iter_mut().zip(head) {
+        *o = Some(v);
+    }
+    // The nearest bifurcation ahead in this vessel: children leaving at or after the tip (an
+    // ostium up to one lumen radius behind still counts: the tip is at it), with the children
+    // leaving within 3 mm of the first grouped into the same bifurcation.
+    let children: Vec<(usize, f64)> = anatomy
+        .children(bi)
+        .into_iter()
+        .filter(|&(_, a)| a >= arc - r)
+        .collect();
+    out[12] = Some(0.0);
+    let Some(&(_, a_bif)) = children.first() else {
+        return out;
+    };
+    let group: Vec<usize> = children
+        .iter()
+        .filter(|&&(_, a)| a <= a_bif + 3.0)
+        .map(|&(c, _)| c)
+        .collect();
+    out[11] = Some((a_bif - arc).max(0.0));
+    let mut slots: Vec<(Vector3<f64>, f64)> = Vec::with_capacity(BIFURCATION_SLOTS);
+    if let Some(d) = ahead_dir(b, a_bif) {
+        let (_, rc) = b.at_arc((a_bif + 0.5 * LOCAL_AHEAD_MM).min(len));
+        slots.push((d, rc));
+    }
+    for &c in &group {
+        let cb = &anatomy.branches[c];
+        if let Some(d) = ahead_dir(cb, 0.0) {
+            let (_, rc) = cb.at_arc((0.5 * LOCAL_AHEAD_MM).min(cb.length_mm()));
+            slots.push((d, rc));
+        }
+    }
+    out[12] = Some(slots.len() as f64);
+    for (k, (d, rc)) in slots.iter().take(BIFURCATION_SLOTS).enumerate() {
+        let v = in_frame(frame, d);
+        let base = 13 + 4 * k;
+        out[base] = Some(v[0]);
+        out[base + 1] = Some(v[1]);
+        out[base + 2] = Some(v[2]);
+        out[base + 3] = Some(*rc);
+    }
+    out
+}
+
 impl Observation {
-    /// Writes `s_pose ‖ s_env ‖ g_goal` into `out` (length [`OBS_DIM`]).
+    /// Writes the flat policy observation of [`Observation::mode`] into `out` (length
+    /// `mode.dim()`): `s_pose ‖ s_env ‖ g_goal` (route) or `s_pose ‖ s_local ‖ g_goal` (local).
     pub fn write_flat(&self, out: &mut [f32]) -> Result<(), SimError> {
-        if out.len() != OBS_DIM {
+        let dim = self.mode.dim();
+        if out.len() != dim {
             return Err(SimError::InvalidConfig(format!(
-                "observation buffer has {} floats, expected {OBS_DIM}",
-                out.len()
+                "observation buffer has {} floats, expected {dim} (mode {})",
+                out.len(),
+                self.mode
             )));
         }
+        let env: &[f32] = match self.mode {
+            ObsMode::Route => &self.s_env,
+            ObsMode::Local => &self.s_local,
+        };
         out[..POSE_DIM].copy_from_slice(&self.s_pose);
-        out[POSE_DIM..POSE_DIM + ENV_DIM].copy_from_slice(&self.s_env);
-        out[POSE_DIM + ENV_DIM..].copy_from_slice(&self.g_goal);
+        out[POSE_DIM..POSE_DIM + env.len()].copy_from_slice(env);
+        out[POSE_DIM + env.len()..].copy_from_slice(&self.g_goal);
         Ok(())
     }
 
     /// The flat policy observation.
     pub fn to_flat(&self) -> Vec<f32> {
-        let mut v = vec![0.0; OBS_DIM];
+        let mut v = vec![0.0; self.mode.dim()];
         let _ = self.write_flat(&mut v);
         v
     }

@@ -10,10 +10,10 @@
 //! datasets) are refused on load. The versions of the shipped layouts are also pinned in a test,
 //! so that a change shows up in review.
 //!
-//! Two layouts exist today: [`ROUTE`], the policy observation `s_pose ‖ s_env ‖ g_goal` of the
-//! `route` observation mode, and [`CLASSIFIER`], the classifier's vector input
-//! `s_pose ‖ g_goal ‖ s_geo`. A second observation mode adds its own `Layout` constant (its own
-//! blocks) and an entry in [`LAYOUTS`]; nothing else here changes.
+//! Three layouts exist: [`ROUTE`], the policy observation `s_pose ‖ s_env ‖ g_goal` of the `route`
+//! observation mode, [`LOCAL`], the policy observation `s_pose ‖ s_local ‖ g_goal` of the `local`
+//! mode (the paper's state), and [`CLASSIFIER`], the classifier's vector input
+//! `s_pose ‖ g_goal ‖ s_geo`.
 
 use std::fmt::Write as _;
 
@@ -340,6 +340,93 @@ pub static S_GEO: Block = Block {
     ],
 };
 
+const BIF_SLOT_DIR: &str = "unit direction of a branch at the nearest bifurcation ahead in the host vessel (slot 0 the vessel continuing, then its side branches by take-off), over its first 8 mm, tip frame (0 if no such slot)";
+const BIF_SLOT_RADIUS: &str =
+    "lumen radius of that branch 4 mm past the bifurcation, mm (0 if no such slot)";
+
+/// s_env of the `local` mode (s_local): the vessel geometry around the tip from the vessel map alone,
+/// nothing of the target path.
+pub static S_ENV_LOCAL: Block = Block {
+    name: "s_local",
+    entries: &[
+        div(
+            "vessel_radius",
+            "lumen radius of the host vessel at the tip's nearest centreline point, mm",
+            5.0,
+        ),
+        id(
+            "vessel_dir_x",
+            "unit centreline tangent of the host vessel there (distal), tip frame",
+        ),
+        id(
+            "vessel_dir_y",
+            "unit centreline tangent of the host vessel there (distal), tip frame",
+        ),
+        id(
+            "vessel_dir_z",
+            "unit centreline tangent of the host vessel there (distal), tip frame",
+        ),
+        id(
+            "vessel_ahead_dir_x",
+            "unit centreline tangent of the host vessel 8 mm further, tip frame",
+        ),
+        id(
+            "vessel_ahead_dir_y",
+            "unit centreline tangent of the host vessel 8 mm further, tip frame",
+        ),
+        id(
+            "vessel_ahead_dir_z",
+            "unit centreline tangent of the host vessel 8 mm further, tip frame",
+        ),
+        Entry::new(
+            "vessel_curvature",
+            "host-vessel turning angle between the tangents 2 mm behind and ahead over 4 mm, rad/mm",
+            Scale::Mul(10.0),
+        ),
+        id(
+            "vessel_deviation_ratio",
+            "distance from the host-vessel centreline over its radius",
+        )
+        .clamped(10.0),
+        div(
+            "vessel_ahead_radius",
+            "lumen radius of the host vessel 8 mm further, mm",
+            5.0,
+        ),
+        div("vessel_end", "arc to the end of the host vessel, mm", 100.0).clamped(3.0),
+        div(
+            "bif_dist",
+            "arc to the nearest bifurcation ahead in the host vessel, mm",
+            20.0,
+        )
+        .clamped(5.0)
+        .or_absent(5.0),
+        div(
+            "bif_count",
+            "branches at that bifurcation (the vessel continuing and its side branches), count",
+            4.0,
+        ),
+        id("bif0_dir_x", BIF_SLOT_DIR),
+        id("bif0_dir_y", BIF_SLOT_DIR),
+        id("bif0_dir_z", BIF_SLOT_DIR),
+        div("bif0_radius", BIF_SLOT_RADIUS, 5.0),
+        id("bif1_dir_x", BIF_SLOT_DIR),
+        id("bif1_dir_y", BIF_SLOT_DIR),
+        id("bif1_dir_z", BIF_SLOT_DIR),
+        div("bif1_radius", BIF_SLOT_RADIUS, 5.0),
+        id("bif2_dir_x", BIF_SLOT_DIR),
+        id("bif2_dir_y", BIF_SLOT_DIR),
+        id("bif2_dir_z", BIF_SLOT_DIR),
+        div("bif2_radius", BIF_SLOT_RADIUS, 5.0),
+    ],
+};
+
+/// The policy observation of the `local` mode (the paper's state): `s_pose ‖ s_local ‖ g_goal`.
+pub static LOCAL: Layout = Layout {
+    name: "local",
+    blocks: &[&S_POSE, &S_ENV_LOCAL, &G_GOAL],
+};
+
 /// The policy observation of the `route` mode: `s_pose ‖ s_env ‖ g_goal`.
 pub static ROUTE: Layout = Layout {
     name: "route",
@@ -353,7 +440,7 @@ pub static CLASSIFIER: Layout = Layout {
 };
 
 /// Every layout, by name.
-pub static LAYOUTS: [&Layout; 2] = [&ROUTE, &CLASSIFIER];
+pub static LAYOUTS: [&Layout; 3] = [&ROUTE, &LOCAL, &CLASSIFIER];
 
 /// The layout called `name`.
 pub fn layout(name: &str) -> Option<&'static Layout> {
@@ -372,12 +459,14 @@ mod tests {
         assert_eq!(G_GOAL.entries.len(), GOAL_DIM);
         assert_eq!(S_GEO.entries.len(), GEO_DIM);
         assert_eq!(ROUTE.dim(), OBS_DIM);
+        assert_eq!(S_ENV_LOCAL.entries.len(), crate::features::LOCAL_ENV_DIM);
+        assert_eq!(LOCAL.dim(), crate::features::LOCAL_OBS_DIM);
         assert_eq!(CLASSIFIER.dim(), CLASSIFIER_VEC_DIM);
     }
 
     #[test]
     fn names_are_unique_across_all_blocks() {
-        let mut all: Vec<&str> = [&S_POSE, &S_ENV_ROUTE, &G_GOAL, &S_GEO]
+        let mut all: Vec<&str> = [&S_POSE, &S_ENV_ROUTE, &S_ENV_LOCAL, &G_GOAL, &S_GEO]
             .iter()
             .flat_map(|b| b.entries.iter().map(|e| e.name))
             .collect();
@@ -393,6 +482,7 @@ mod tests {
     #[test]
     fn shipped_versions_are_pinned() {
         assert_eq!(ROUTE.version(), "route-83ef7ed6");
+        assert_eq!(LOCAL.version(), "local-8715e31f");
         assert_eq!(CLASSIFIER.version(), "classifier-78caf17b");
     }
 

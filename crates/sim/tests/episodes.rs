@@ -334,6 +334,7 @@ fn batch_equals_independent_envs() {
     let scenario = Scenario::Randomized {
         kinds: ALL_KINDS.to_vec(),
         target: TargetChoice::Random,
+        difficulty: vlpr_sim::anatomy::Difficulty::Easy,
     };
     let actions = batch_actions(n, 30);
     let mut cfg = SimConfig::default();
@@ -583,6 +584,7 @@ fn randomized_scenario_resets_and_steps() {
     let scenario = Scenario::Randomized {
         kinds: ALL_KINDS.to_vec(),
         target: TargetChoice::Random,
+        difficulty: vlpr_sim::anatomy::Difficulty::Easy,
     };
     let mut env = Env::new(SimConfig::default(), scenario).unwrap();
     let mut names = Vec::new();

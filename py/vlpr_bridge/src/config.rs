@@ -57,12 +57,29 @@ impl PySimConfig {
         self.inner.episode.max_rotate_deg
     }
 
+    /// Policy observation mode: `"route"` or `"local"`.
+    #[getter]
+    fn observation(&self) -> &'static str {
+        self.inner.observation.as_str()
+    }
+
+    /// A copy with the observation mode `mode` (`"route"` or `"local"`).
+    fn with_observation(&self, mode: &str) -> PyResult<Self> {
+        let m: vlpr_sim::features::ObsMode = mode
+            .parse()
+            .map_err(|e: vlpr_sim::features::UnknownObsMode| BridgeError::Config(e.to_string()))?;
+        let mut inner = self.inner.clone();
+        inner.observation = m;
+        Ok(Self { inner })
+    }
+
     fn __repr__(&self) -> String {
         format!(
-            "SimConfig(max_steps={}, max_translate_mm={}, max_rotate_deg={})",
+            "SimConfig(max_steps={}, max_translate_mm={}, max_rotate_deg={}, observation={:?})",
             self.max_steps(),
             self.max_translate_mm(),
-            self.max_rotate_deg()
+            self.max_rotate_deg(),
+            self.observation()
         )
     }
 }

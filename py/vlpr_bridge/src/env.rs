@@ -10,7 +10,8 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use rayon::prelude::*;
 use vlpr_reward::{Context, ContextBatch, EpisodeEnv, EpisodeStep, Fault, RewardConfig};
-use vlpr_sim::features::{GEO_DIM, GOAL_DIM, OBS_DIM, POSE_DIM};
+use vlpr_sim::anatomy::Difficulty;
+use vlpr_sim::features::{GEO_DIM, GOAL_DIM, POSE_DIM};
 use vlpr_sim::render::RenderConfig;
 use vlpr_sim::{EndReason, Scenario, SimConfig, StepInfo, TargetChoice};
 
@@ -66,7 +67,11 @@ fn scenario(
     anatomy: Option<&Bound<'_, PyAny>>,
     kinds: Option<Vec<String>>,
     target: Option<&Bound<'_, PyAny>>,
+    difficulty: &str,
 ) -> PyResult<Scenario> {
+    let difficulty: Difficulty = difficulty
+        .parse()
+        .map_err(|e: vlpr_sim::anatomy::UnknownDifficulty| BridgeError::Config(e.to_string()))?;
     let fixed = match anatomy {
         None => None,
         Some(a) => {
@@ -111,6 +116,10 @@ fn scenario(
         (Some(_), Some(_)) => {
             Err(BridgeError::Config("give either anatomy or kinds, not both".into()).into())
         }
+        (Some(_), None) if difficulty != Difficulty::Easy => Err(BridgeError::Config(
+            "a difficulty tier needs randomised anatomies (kinds), not a fixed anatomy".into(),
+        )
+        .into()),
         (Some(a), None) => Ok(Scenario::Fixed {
             anatomy: a,
             target: choice,
@@ -123,6 +132,7 @@ fn scenario(
             Ok(Scenario::Randomized {
                 kinds,
                 target: choice,
+                difficulty,
             })
         }
         (None, None) => Err(BridgeError::Config(
@@ -382,7 +392,8 @@ impl PyEnv {
 #[pymethods]
 impl PyEnv {
     #[new]
-    #[pyo3(signature = (anatomy=None, *, kinds=None, target=None, context="static", sim_config=None, reward_config=None, render_config=None))]
+    #[pyo3(signature = (anatomy=None, *, kinds=None, target=None, context="static", sim_config=None, reward_config=None, render_config=None, difficulty="easy"))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
         anatomy: Option<&Bound<'_, PyAny>>,
         kinds: Option<Vec<String>>,
@@ -391,14 +402,15 @@ impl PyEnv {
         sim_config: Option<PyRef<'_, PySimConfig>>,
         reward_config: Option<PyRef<'_, PyRewardConfig>>,
         render_config: Option<PyRef<'_, PyRenderConfig>>,
+        difficulty: &str,
     ) -> PyResult<Self> {
-        let sc = scenario(anatomy, kinds, target)?;
+        let sc = scenario(anatomy, kinds, target, difficulty)?;
         let c = common(context, sim_config, reward_config, render_config)?;
         let ep = guard(|| Ok(EpisodeEnv::new(c.sim.clone(), sc, c.ctx, &c.reward, 0)?))?;
         Ok(Self { ep, c })
     }
 
-    /// Starts an episode; returns (obs float32 [OBS_DIM], info).
+    /// Starts an episode; returns (obs float32 [obs_dim], info).
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
@@ -579,7 +591,7 @@ impl PyBatchEnv {
 #[pymethods]
 impl PyBatchEnv {
     #[new]
-    #[pyo3(signature = (num_envs, anatomy=None, *, kinds=None, target=None, context="static", sim_config=None, reward_config=None, render_config=None, autoreset=true))]
+    #[pyo3(signature = (num_envs, anatomy=None, *, kinds=None, target=None, context="static", sim_config=None, reward_config=None, render_config=None, autoreset=true, difficulty="easy"))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         num_envs: usize,
@@ -591,8 +603,9 @@ impl PyBatchEnv {
         reward_config: Option<PyRef<'_, PyRewardConfig>>,
         render_config: Option<PyRef<'_, PyRenderConfig>>,
         autoreset: bool,
+        difficulty: &str,
     ) -> PyResult<Self> {
-        let sc = scenario(anatomy, kinds, target)?;
+        let sc = scenario(anatomy, kinds, target, difficulty)?;
         let c = common(context, sim_config, reward_config, render_config)?;
         let batch = guard(|| {
             Ok(ContextBatch::new(
@@ -618,7 +631,7 @@ impl PyBatchEnv {
     }
 
     /// Resets every environment; env i's k-th episode uses `vlpr_sim::batch::episode_seed(seed, i, k)`.
-    /// Returns (obs float32 [N, OBS_DIM], info dict of arrays).
+    /// Returns (obs float32 [N, obs_dim], info dict of arrays).
     fn reset<'py>(
         &mut self,
         py: Python<'py>,
@@ -636,12 +649,12 @@ impl PyBatchEnv {
             Ok((obs, infos))
         })?;
         let d = info_dict(py, &self.rows(&infos, None), true)?;
-        Ok((arr2(n, OBS_DIM, obs)?.into_pyarray(py), d))
+        Ok((arr2(n, self.batch.obs_dim(), obs)?.into_pyarray(py), d))
     }
 
     /// Steps every environment: `actions` [N, 2]; `probs` [N, 4] is p(g | o_t) for context
-    /// `external`. Returns (obs [N, OBS_DIM] float32, reward [N] float64, terminated [N] bool,
-    /// truncated [N] bool, info dict of arrays; `final_obs` [N, OBS_DIM] and `reset` [N] bool for
+    /// `external`. Returns (obs [N, obs_dim] float32, reward [N] float64, terminated [N] bool,
+    /// truncated [N] bool, info dict of arrays; `final_obs` [N, obs_dim] and `reset` [N] bool for
     /// the environments that ended and were reset in this call; `diverged` [N] bool where the
     /// episode ended by divergence, counted in `diverged_episodes`).
     #[pyo3(signature = (actions, *, probs=None))]
@@ -689,20 +702,24 @@ impl PyBatchEnv {
         };
         let batch = &mut self.batch;
         let outs = detached(py, move || Ok(batch.step(&acts, ps.as_deref())?))?;
-        let mut obs = Vec::with_capacity(n * OBS_DIM);
-        let mut fin = Vec::with_capacity(n * OBS_DIM);
+        let dim = self.batch.obs_dim();
+        let mut obs = Vec::with_capacity(n * dim);
+        let mut fin = Vec::with_capacity(n * dim);
         for o in &outs {
             obs.extend_from_slice(&o.obs);
-            fin.extend_from_slice(&o.final_obs.unwrap_or([0.0; OBS_DIM]));
+            match &o.final_obs {
+                Some(f) => fin.extend_from_slice(f),
+                None => fin.extend(std::iter::repeat_n(0.0, dim)),
+            }
         }
         let reward: Vec<f64> = outs.iter().map(|o| o.reward.total).collect();
         let terminated: Vec<bool> = outs.iter().map(EpisodeStep::terminated).collect();
         let truncated: Vec<bool> = outs.iter().map(EpisodeStep::truncated).collect();
         let infos: Vec<StepInfo> = outs.iter().map(|o| o.info.clone()).collect();
         let d = info_dict(py, &self.rows(&infos, Some(&outs)), true)?;
-        d.set_item("final_obs", arr2(n, OBS_DIM, fin)?.into_pyarray(py))?;
+        d.set_item("final_obs", arr2(n, dim, fin)?.into_pyarray(py))?;
         Ok((
-            arr2(n, OBS_DIM, obs)?.into_pyarray(py),
+            arr2(n, dim, obs)?.into_pyarray(py),
             reward.into_pyarray(py),
             terminated.into_pyarray(py),
             truncated.into_pyarray(py),
@@ -905,9 +922,10 @@ fn image_dict<'py>(
 /// Steps a `vlpr_reward::ContextBatch` (the vector env's own code path: static context, autoreset
 /// in the same step) `steps` times with the GIL released and no Python in the loop; returns env
 /// steps per second. `actions` [steps, N, 2] gives the actions (the same ones `bench` then feeds the
-/// vector env, so both run the same episodes); without it they are drawn from `seed`.
+/// vector env, so both run the same episodes); without it they are drawn from `seed`. `obs` is the
+/// observation mode (`"route"` | `"local"`) the batch computes.
 #[pyfunction]
-#[pyo3(signature = (num_envs, steps, *, anatomy="coronary", seed=0, actions=None))]
+#[pyo3(signature = (num_envs, steps, *, anatomy="coronary", seed=0, actions=None, obs="route"))]
 pub fn bench_raw(
     py: Python<'_>,
     num_envs: usize,
@@ -915,8 +933,16 @@ pub fn bench_raw(
     anatomy: &str,
     seed: u64,
     actions: Option<numpy::PyArrayLike3<'_, f64, AllowTypeChange>>,
+    obs: &str,
 ) -> PyResult<f64> {
     let kind = parse_kind(anatomy)?;
+    let mode: vlpr_sim::features::ObsMode = obs
+        .parse()
+        .map_err(|e: vlpr_sim::features::UnknownObsMode| BridgeError::Config(e.to_string()))?;
+    let sim = SimConfig {
+        observation: mode,
+        ..SimConfig::default()
+    };
     let given: Option<Vec<f64>> = match &actions {
         None => None,
         Some(a) => {
@@ -935,7 +961,7 @@ pub fn bench_raw(
             TargetChoice::Random,
         );
         let mut b = ContextBatch::new(
-            SimConfig::default(),
+            sim,
             sc,
             num_envs,
             Context::Static,

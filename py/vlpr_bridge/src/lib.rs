@@ -82,6 +82,17 @@ fn native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     )?;
     m.add("CLASSIFIER_NAMES", vlpr_sim::layout::CLASSIFIER.names())?;
     m.add("LAYOUTS", layouts(m.py())?)?;
+    m.add("LOCAL_ENV_DIM", vlpr_sim::features::LOCAL_ENV_DIM)?;
+    m.add("LOCAL_OBS_DIM", vlpr_sim::features::LOCAL_OBS_DIM)?;
+    m.add("LOCAL_LAYOUT_VERSION", vlpr_sim::layout::LOCAL.version())?;
+    m.add("LOCAL_OBS_NAMES", vlpr_sim::layout::LOCAL.names())?;
+    m.add(
+        "OBS_MODES",
+        vlpr_sim::features::ObsMode::ALL
+            .iter()
+            .map(|k| k.as_str())
+            .collect::<Vec<_>>(),
+    )?;
     m.add("DEFAULT_REWARD_TOML", vlpr_reward::DEFAULT_TOML)?;
     m.add(
         "PHASES",

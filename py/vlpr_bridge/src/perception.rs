@@ -79,8 +79,9 @@ impl PyPerception {
     /// Detects and lifts the tip in a uint8 [H, W] frame. Returns dict(confidence, mode
     /// ('full_frame' | 'tracked'), detected, tip_px (x, y) or None, dir_px, centreline_px float64 [K, 2],
     /// mask uint8 [H, W], tip_mm [3], tip_dir [3], bend_dir [3], progress_mm, deviation_mm, measured,
-    /// obs float32 [OBS_DIM]). `last_action` defaults to (0, 0).
-    #[pyo3(signature = (pixels, *, inserted_mm, rotation_deg=0.0, last_action=None))]
+    /// obs float32 [obs_dim] of observation mode `obs`, `"route"` or `"local"`). `last_action`
+    /// defaults to (0, 0).
+    #[pyo3(signature = (pixels, *, inserted_mm, rotation_deg=0.0, last_action=None, obs="route"))]
     fn process<'py>(
         &mut self,
         py: Python<'py>,
@@ -88,7 +89,11 @@ impl PyPerception {
         inserted_mm: f64,
         rotation_deg: f64,
         last_action: Option<(f64, f64)>,
+        obs: &str,
     ) -> PyResult<Bound<'py, PyDict>> {
+        let mode: vlpr_sim::features::ObsMode = obs
+            .parse()
+            .map_err(|e: vlpr_sim::features::UnknownObsMode| BridgeError::Config(e.to_string()))?;
         let last_action = last_action.unwrap_or((0.0, 0.0));
         let shape = pixels.as_array().shape().to_vec();
         let (h, w) = (shape[0], shape[1]);
@@ -103,7 +108,7 @@ impl PyPerception {
             let frame = GrayFrame::new(w, h, &buf).map_err(err)?;
             let det = pipeline.process(&frame).map_err(err)?;
             let lifted = registration.lift(det, &robot).map_err(err)?;
-            let obs = registration.observation(&lifted).to_flat();
+            let obs = registration.observation(&lifted, mode).to_flat();
             Ok((det.clone(), lifted, obs))
         })?;
         let (det, lifted, obs) = out;

@@ -1518,3 +1518,132 @@ mod tests {
         assert!(toml::from_str::<RenalParams>("bogus = 1").is_err());
     }
 }
+
+/// A difficulty tier of the randomised generators.
+///
+/// `easy` is [`generate`]'s randomisation (take-offs within ±10° of the reference ones, which lean
+/// toward the wire's direction of travel, so a pre-bent tip pushed straight often catches them).
+/// `hard` draws, on top of that, take-offs that defeat a straight push: acute and retrograde
+/// branches that need a retraction, a rotation of the shaped tip into the ostium and a re-entry.
+/// Coronary: D1 and OM1 leave at 75–105° from their parent (against the direction of travel at
+/// the top of the range), 20 % thinner, with the bend scale (tortuosity) in [1.2, 1.6] and the
+/// LAD / LCx deviating 45–60° from the left main. Carotid (a type III-like arch): the great
+/// vessels arise 0–10° further along the arch and point back against the wire's direction of
+/// travel (LCCA 50–75° from the arch's backward tangent, brachiocephalic trunk 100–125° from its
+/// forward one). Renal: the renal arteries leave 55–75° from the caudal axis (pointing down,
+/// against a femoral approach), with segmental branches 40–55° off the renal axis.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Difficulty {
+    /// The randomisation of [`generate`].
+    #[default]
+    Easy,
+    /// Acute and retrograde take-offs (see the type's docs).
+    Hard,
+}
+
+impl Difficulty {
+    /// Both tiers, easiest first.
+    pub const ALL: [Difficulty; 2] = [Difficulty::Easy, Difficulty::Hard];
+
+    /// The lowercase name (`"easy"`, `"hard"`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Difficulty::Easy => "easy",
+            Difficulty::Hard => "hard",
+        }
+    }
+}
+
+impl fmt::Display for Difficulty {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// An unknown difficulty tier name.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown difficulty `{0}` (expected easy or hard)")]
+pub struct UnknownDifficulty(pub String);
+
+impl FromStr for Difficulty {
+    type Err = UnknownDifficulty;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "easy" => Ok(Difficulty::Easy),
+            "hard" => Ok(Difficulty::Hard),
+            _ => Err(UnknownDifficulty(s.to_string())),
+        }
+    }
+}
+
+/// A randomised instance of a difficulty tier (deterministic per seed; `Easy` equals
+/// `generate(kind, Some(seed))`).
+pub fn generate_tier(kind: AnatomyKind, seed: u64, difficulty: Difficulty) -> Anatomy {
+    if difficulty == Difficulty::Easy {
+        return generate(kind, Some(seed));
+    }
+    let mut r = SplitMix64::from_state(seed ^ 0x4A_5D00_0000_0007);
+    match kind {
+        AnatomyKind::Coronary => {
+            let b = CoronaryParams::randomized(seed);
+            CoronaryParams {
+                d1_angle_deg: r.range(75.0, 105.0),
+                om1_angle_deg: r.range(75.0, 105.0),
+                d1_radius_mm: 0.8 * b.d1_radius_mm,
+                om1_radius_mm: 0.8 * b.om1_radius_mm,
+                tortuosity: r.range(1.2, 1.6),
+                lad_deviation_deg: r.range(45.0, 60.0),
+                lcx_deviation_deg: r.range(45.0, 60.0),
+                ..b
+            }
+            .build()
+        }
+        AnatomyKind::Carotid => {
+            let b = CarotidParams::randomized(seed);
+            let shift = r.range(0.0, 10.0);
+            CarotidParams {
+                lcca_arch_deg: b.lcca_arch_deg + shift,
+                bct_arch_deg: b.bct_arch_deg + shift,
+                lcca_tangent_deg: r.range(50.0, 75.0),
+                bct_tangent_deg: r.range(100.0, 125.0),
+                ..b
+            }
+            .build()
+        }
+        AnatomyKind::Renal => {
+            let b = RenalParams::randomized(seed);
+            RenalParams {
+                renal_takeoff_deg: r.range(55.0, 75.0),
+                segmental_angle_deg: r.range(40.0, 55.0),
+                ..b
+            }
+            .build()
+        }
+    }
+}
+
+#[cfg(test)]
+mod tier_tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used)]
+    use super::*;
+
+    #[test]
+    fn hard_instances_are_valid_deterministic_and_differ_from_easy() {
+        for kind in AnatomyKind::ALL {
+            for seed in 0..60u64 {
+                let h = generate_tier(kind, seed, Difficulty::Hard);
+                h.validate()
+                    .unwrap_or_else(|e| panic!("{kind} hard seed {seed}: {e}"));
+                assert_eq!(h, generate_tier(kind, seed, Difficulty::Hard));
+                assert_ne!(h, generate_tier(kind, seed, Difficulty::Easy));
+            }
+            assert_eq!(
+                generate_tier(kind, 5, Difficulty::Easy),
+                generate(kind, Some(5))
+            );
+        }
+        assert_eq!("HARD".parse::<Difficulty>().unwrap(), Difficulty::Hard);
+        assert!("medium".parse::<Difficulty>().is_err());
+    }
+}

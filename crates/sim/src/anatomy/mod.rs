@@ -19,8 +19,8 @@ pub use condition::ConditioningOptions;
 pub use error::AnatomyError;
 pub use export::{RealisticExport, write_realistic_slicer_export};
 pub use generators::{
-    AnatomyKind, ArchType, CarotidParams, CoronaryParams, CoronarySide, RenalParams,
-    UnknownAnatomyKind, generate,
+    AnatomyKind, ArchType, CarotidParams, CoronaryParams, CoronarySide, Difficulty, RenalParams,
+    UnknownAnatomyKind, UnknownDifficulty, generate, generate_tier,
 };
 pub use import::ImportReport;
 pub use io::{FORMAT_NAME, FORMAT_VERSION, load_anatomy, load_anatomy_with_report};

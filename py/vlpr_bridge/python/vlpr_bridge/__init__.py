@@ -1,7 +1,8 @@
 """vlpr_bridge: Python front of the VL-PR guidewire-navigation simulator.
 
 `import vlpr_bridge` registers the Gymnasium ids ``vlpr/Coronary-v0``, ``vlpr/Carotid-v0``,
-``vlpr/Renal-v0`` and ``vlpr/Mixed-v0`` (a randomised anatomy and target per episode). The native
+``vlpr/Renal-v0`` and ``vlpr/Mixed-v0`` (a randomised anatomy and target per episode), and the
+difficulty tiers ``vlpr/{Coronary,Carotid,Renal,Mixed}-{easy,hard}-v0``. The native
 layer (`vlpr_bridge._native`) wraps `vlpr-sim` and `vlpr-reward`; every error it raises derives from
 :class:`VlprError`.
 """
@@ -13,7 +14,11 @@ from vlpr_bridge._native import (
     GEO_DIM,
     GOAL_DIM,
     LAYOUT_VERSION,
+    LOCAL_LAYOUT_VERSION,
+    LOCAL_OBS_DIM,
+    LOCAL_OBS_NAMES,
     OBS_DIM,
+    OBS_MODES,
     OBS_NAMES,
     PHASES,
     POSE_DIM,
@@ -34,19 +39,24 @@ from vlpr_bridge._native import (
     load_anatomy,
 )
 from vlpr_bridge import reward
-from vlpr_bridge.envs import ENV_IDS, VlprEnv, VlprVectorEnv, register_envs
+from vlpr_bridge.envs import DIFFICULTIES, ENV_IDS, VlprEnv, VlprVectorEnv, obs_dim, obs_names, register_envs, tier_env_id
 
 register_envs()
 
 __all__ = [
     "ANATOMY_KINDS",
+    "DIFFICULTIES",
     "END_REASONS",
     "ENV_DIM",
     "ENV_IDS",
     "GEO_DIM",
     "GOAL_DIM",
     "LAYOUT_VERSION",
+    "LOCAL_LAYOUT_VERSION",
+    "LOCAL_OBS_DIM",
+    "LOCAL_OBS_NAMES",
     "OBS_DIM",
+    "OBS_MODES",
     "OBS_NAMES",
     "PHASES",
     "POSE_DIM",
@@ -67,6 +77,9 @@ __all__ = [
     "VlprVectorEnv",
     "__version__",
     "load_anatomy",
+    "obs_dim",
+    "obs_names",
     "register_envs",
     "reward",
+    "tier_env_id",
 ]

@@ -6,7 +6,7 @@ from typing import Any, Final, final
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["VlprError", "InvalidConfig", "InvalidAnatomy", "InvalidInput", "SimulationError", "StateError", "SimConfig", "RewardConfig", "RenderConfig", "Anatomy", "Env", "BatchEnv", "Renderer", "load_anatomy", "anatomy_draws", "episode_seeds", "bench_raw", "risk", "risk_batch", "weights", "phi", "context_reward", "static_reward", "terminal_reward", "OBS_DIM", "POSE_DIM", "ENV_DIM", "GOAL_DIM", "GEO_DIM", "LAYOUT_VERSION", "OBS_NAMES", "CLASSIFIER_LAYOUT_VERSION", "CLASSIFIER_NAMES", "LAYOUTS", "DEFAULT_REWARD_TOML", "PHASES", "END_REASONS", "ANATOMY_KINDS", "__version__", "Perception", "preprocess_rgb"]
+__all__ = ["VlprError", "InvalidConfig", "InvalidAnatomy", "InvalidInput", "SimulationError", "StateError", "SimConfig", "RewardConfig", "RenderConfig", "Anatomy", "Env", "BatchEnv", "Renderer", "load_anatomy", "anatomy_draws", "episode_seeds", "bench_raw", "risk", "risk_batch", "weights", "phi", "context_reward", "static_reward", "terminal_reward", "OBS_DIM", "POSE_DIM", "ENV_DIM", "GOAL_DIM", "GEO_DIM", "LAYOUT_VERSION", "OBS_NAMES", "CLASSIFIER_LAYOUT_VERSION", "CLASSIFIER_NAMES", "LAYOUTS", "DEFAULT_REWARD_TOML", "LOCAL_ENV_DIM", "LOCAL_OBS_DIM", "LOCAL_LAYOUT_VERSION", "LOCAL_OBS_NAMES", "OBS_MODES", "PHASES", "END_REASONS", "ANATOMY_KINDS", "__version__", "Perception", "preprocess_rgb"]
 
 __version__: Final[str]
 OBS_DIM: Final[int]
@@ -19,6 +19,11 @@ OBS_NAMES: Final[list[str]]
 CLASSIFIER_LAYOUT_VERSION: Final[str]
 CLASSIFIER_NAMES: Final[list[str]]
 LAYOUTS: Final[dict[str, dict[str, Any]]]
+LOCAL_ENV_DIM: Final[int]
+LOCAL_OBS_DIM: Final[int]
+LOCAL_LAYOUT_VERSION: Final[str]
+LOCAL_OBS_NAMES: Final[list[str]]
+OBS_MODES: Final[list[str]]
 DEFAULT_REWARD_TOML: Final[str]
 PHASES: Final[list[str]]
 END_REASONS: Final[list[str]]
@@ -50,6 +55,9 @@ class SimConfig:
     def max_translate_mm(self) -> float: ...
     @property
     def max_rotate_deg(self) -> float: ...
+    @property
+    def observation(self) -> str: ...
+    def with_observation(self, mode: str) -> SimConfig: ...
 
 @final
 class RewardConfig:
@@ -109,6 +117,7 @@ class Env:
         sim_config: SimConfig | None = None,
         reward_config: RewardConfig | None = None,
         render_config: RenderConfig | None = None,
+        difficulty: str = "easy",
     ) -> Env: ...
     def reset(self, seed: int) -> tuple[npt.NDArray[np.float32], dict[str, Any]]: ...
     def step(
@@ -145,6 +154,7 @@ class BatchEnv:
         reward_config: RewardConfig | None = None,
         render_config: RenderConfig | None = None,
         autoreset: bool = True,
+        difficulty: str = "easy",
     ) -> BatchEnv: ...
     @property
     def num_envs(self) -> int: ...
@@ -192,11 +202,18 @@ class Perception:
         inserted_mm: float,
         rotation_deg: float = 0.0,
         last_action: tuple[float, float] | None = None,
+        obs: str = "route",
     ) -> dict[str, Any]: ...
 
 def preprocess_rgb(rgb: npt.NDArray[np.uint8], *, invert: bool = True) -> npt.NDArray[np.uint8]: ...
 def bench_raw(
-    num_envs: int, steps: int, *, anatomy: str = "coronary", seed: int = 0, actions: npt.ArrayLike | None = None
+    num_envs: int,
+    steps: int,
+    *,
+    anatomy: str = "coronary",
+    seed: int = 0,
+    actions: npt.ArrayLike | None = None,
+    obs: str = "route",
 ) -> float: ...
 def risk(tau: float, e: float, kappa: float, *, config: RewardConfig | None = None) -> float: ...
 def risk_batch(

@@ -4,7 +4,9 @@
 in a Rust loop, no Python; ``vector_env_steps_per_s``: the Gymnasium
 :class:`~vlpr_bridge.envs.VlprVectorEnv` (static context, random actions drawn in NumPy), which steps
 the very same ``ContextBatch``: the difference is the Python side alone (argument conversion, the info
-dict, NumPy). ``--steps`` counts batch steps (each of ``--envs`` env steps).
+dict, NumPy). ``--obs`` (default ``route``) is the observation mode of both halves, so that the overhead
+compares like with like; ``--obs local`` shows the local mode's cost. ``--steps`` counts batch steps
+(each of ``--envs`` env steps).
 The last line printed is the JSON object; ``bridge_overhead`` = 1 − vector/raw.
 """
 
@@ -27,6 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--steps", type=int, default=5000)
     p.add_argument("--anatomy", default="coronary")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--obs", choices=["route", "local"], default="route", help="observation mode of both halves")
     p.add_argument("--rounds", type=int, default=10, help="alternate raw and vector in this many rounds")
     a = p.parse_args(argv)
     # The same actions and seeds: both halves run the same episodes through the same ContextBatch.
@@ -41,9 +44,9 @@ def main(argv: list[str] | None = None) -> int:
         n = len(acts)
         if n == 0:
             continue
-        rate = _native.bench_raw(a.envs, n, anatomy=a.anatomy, seed=a.seed + k, actions=acts)
+        rate = _native.bench_raw(a.envs, n, anatomy=a.anatomy, seed=a.seed + k, actions=acts, obs=a.obs)
         raw_s += n * a.envs / rate
-        v = VlprVectorEnv(a.envs, a.anatomy, context="static")
+        v = VlprVectorEnv(a.envs, a.anatomy, obs=a.obs, context="static")
         v.reset(seed=a.seed + k)
         t0 = time.perf_counter()
         for t in range(n):
@@ -51,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
         vec_s += time.perf_counter() - t0
     raw = a.envs * a.steps / max(raw_s, 1e-9)
     vec = a.envs * a.steps / max(vec_s, 1e-9)
-    print(json.dumps({"envs": a.envs, "steps": a.steps, "anatomy": a.anatomy, "raw_env_steps_per_s": round(raw, 1),
+    print(json.dumps({"envs": a.envs, "steps": a.steps, "anatomy": a.anatomy, "obs": a.obs, "raw_env_steps_per_s": round(raw, 1),
                       "vector_env_steps_per_s": round(vec, 1), "bridge_overhead": round(1.0 - vec / raw, 4), "rounds": rounds}))
     return 0
 

@@ -5,7 +5,15 @@ Ids (registered by ``import vlpr_bridge``): ``vlpr/Coronary-v0``, ``vlpr/Carotid
 ``randomize_anatomy=True``; a target drawn per episode unless ``target`` is given) and
 ``vlpr/Mixed-v0`` (a randomised anatomy of any kind and a random target per episode).
 
-Keyword options: ``context`` in ``static | rule | oracle | model``; ``classifier`` for ``model``: a
+Difficulty tiers (randomised anatomies, a random target per episode, ``difficulty`` fixed by the
+id): ``vlpr/{Coronary,Carotid,Renal,Mixed}-{easy,hard}-v0``. ``easy`` is the randomisation of the
+ids above; ``hard`` has acute and retrograde take-offs that a straight push does not enter
+(``vlpr_sim::anatomy::Difficulty``; measured in docs/RESULTS.md, issue 15).
+
+Keyword options: ``obs`` in ``local | route`` (default ``local``, the paper's state s_t = [s_env,
+s_pose]: local vessel geometry, tip pose and the goal relative to the tip, nothing of the route;
+``route`` is the first layout, whose s_env samples the target path ahead of the tip, kept as an
+ablation and for the policies trained with it; the layouts are :func:`obs_names`); ``context`` in ``static | rule | oracle | model``; ``classifier`` for ``model``: a
 callable that takes a batch o_t = ``{"image": uint8 [N, S, S], "s_pose": float32 [N, 12], "g_goal":
 float32 [N, 4], "s_geo": float32 [N, 8]}`` and returns p(g | o_t) as [N, 4] (rows summing to 1, in
 the order of :data:`vlpr_bridge.PHASES`); ``render_mode="rgb_array"`` (the fluoroscopy frame as
@@ -40,16 +48,58 @@ from vlpr_bridge import _native
 
 Classifier = Callable[[Mapping[str, np.ndarray]], Any]
 CONTEXTS = ("static", "rule", "oracle", "model")
+OBS_MODES = ("local", "route")
+DEFAULT_OBS = "local"
 STATES = ("sim", "perception")
 # Observations are normalised (lengths /10 to /100 mm, ratios clamped); no entry comes near this.
 OBS_BOUND = 100.0
-ENV_IDS = ("vlpr/Coronary-v0", "vlpr/Carotid-v0", "vlpr/Renal-v0", "vlpr/Mixed-v0")
-_ANATOMY_OF = {"vlpr/Coronary-v0": "coronary", "vlpr/Carotid-v0": "carotid", "vlpr/Renal-v0": "renal", "vlpr/Mixed-v0": "mixed"}
+DIFFICULTIES = ("easy", "hard")
+_BASE_IDS = {"vlpr/Coronary-v0": "coronary", "vlpr/Carotid-v0": "carotid", "vlpr/Renal-v0": "renal", "vlpr/Mixed-v0": "mixed"}
+# id -> (anatomy, difficulty): the tier ids always randomise the anatomy
+TIER_IDS = {f"vlpr/{a.capitalize()}-{d}-v0": (a, d) for d in DIFFICULTIES for a in ("coronary", "carotid", "renal", "mixed")}
+_ANATOMY_OF = dict(_BASE_IDS) | {k: a for k, (a, _) in TIER_IDS.items()}
+ENV_IDS = tuple(_ANATOMY_OF)
 
 
-def observation_space() -> spaces.Box:
-    """Single-env observation space: float32 [OBS_DIM] (layout ``OBS_NAMES``)."""
-    return spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(_native.OBS_DIM,), dtype=np.float32)
+def tier_env_id(anatomy: str, difficulty: str) -> str:
+    """The env id of an anatomy (``coronary|carotid|renal|mixed``) in a difficulty tier."""
+    if difficulty not in DIFFICULTIES:
+        raise _native.InvalidConfig(f"unknown difficulty {difficulty!r} (expected one of {DIFFICULTIES})")
+    return f"vlpr/{anatomy.capitalize()}-{difficulty}-v0"
+
+
+def _check_obs(obs: str) -> str:
+    if obs not in OBS_MODES:
+        raise _native.InvalidConfig(f"unknown observation mode {obs!r} (expected one of {OBS_MODES})")
+    return obs
+
+
+def obs_names(obs: str = DEFAULT_OBS) -> list[str]:
+    """Names of the flat observation's entries of a mode, in order (its layout has the mode's name)."""
+    from vlpr_bridge import layout
+
+    return layout.names(_check_obs(obs))
+
+
+def obs_dim(obs: str = DEFAULT_OBS) -> int:
+    """Length of the flat observation of a mode."""
+    return len(obs_names(obs))
+
+
+def layout_version(obs: str = DEFAULT_OBS) -> str:
+    """Layout version of a mode (exported policies carry it)."""
+    from vlpr_bridge import layout
+
+    return layout.version(_check_obs(obs))
+
+
+def observation_space(obs: str = DEFAULT_OBS) -> spaces.Box:
+    """Single-env observation space of a mode: float32 [obs_dim(obs)] (layout :func:`obs_names`)."""
+    return spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(obs_dim(obs),), dtype=np.float32)
+
+
+def _sim_config(sim_config: _native.SimConfig | None, obs: str) -> _native.SimConfig:
+    return (sim_config or _native.SimConfig()).with_observation(_check_obs(obs))
 
 
 def action_space() -> spaces.Box:
@@ -57,16 +107,20 @@ def action_space() -> spaces.Box:
     return spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 
 
-def _scenario(anatomy: str | _native.Anatomy, randomize_anatomy: bool) -> dict[str, Any]:
+def _scenario(anatomy: str | _native.Anatomy, randomize_anatomy: bool, difficulty: str = "easy") -> dict[str, Any]:
+    if difficulty not in DIFFICULTIES:
+        raise _native.InvalidConfig(f"unknown difficulty {difficulty!r} (expected one of {DIFFICULTIES})")
     if isinstance(anatomy, _native.Anatomy):
-        if randomize_anatomy:
-            raise _native.InvalidConfig("randomize_anatomy needs a kind name, not an Anatomy")
+        if randomize_anatomy or difficulty != "easy":
+            raise _native.InvalidConfig("randomize_anatomy and a difficulty tier need a kind name, not an Anatomy")
         return {"anatomy": anatomy}
     if anatomy == "mixed":
-        return {"kinds": list(_native.ANATOMY_KINDS)}
+        return {"kinds": list(_native.ANATOMY_KINDS), "difficulty": difficulty}
     if anatomy not in _native.ANATOMY_KINDS:
         raise _native.InvalidConfig(f"unknown anatomy {anatomy!r} (expected one of {list(_native.ANATOMY_KINDS)} or 'mixed')")
-    return {"kinds": [anatomy]} if randomize_anatomy else {"anatomy": anatomy}
+    if randomize_anatomy or difficulty != "easy":
+        return {"kinds": [anatomy], "difficulty": difficulty}
+    return {"anatomy": anatomy}
 
 
 def _native_context(context: str, classifier: Classifier | None) -> str:
@@ -102,9 +156,11 @@ class VlprEnv(gym.Env[np.ndarray, np.ndarray]):
         self,
         anatomy: str | _native.Anatomy = "coronary",
         *,
+        obs: str = DEFAULT_OBS,
         context: str = "static",
         classifier: Classifier | None = None,
         randomize_anatomy: bool = False,
+        difficulty: str = "easy",
         target: int | str | None = None,
         render_mode: str | None = None,
         sim_config: _native.SimConfig | None = None,
@@ -123,15 +179,16 @@ class VlprEnv(gym.Env[np.ndarray, np.ndarray]):
         self._rotation_deg = 0.0
         self.context = context
         self.classifier = classifier
+        self.obs_mode = _check_obs(obs)
         self._env = _native.Env(
-            **_scenario(anatomy, randomize_anatomy),
+            **_scenario(anatomy, randomize_anatomy, difficulty),
             target=target,
             context=_native_context(context, classifier),
-            sim_config=sim_config,
+            sim_config=_sim_config(sim_config, obs),
             reward_config=reward_config,
             render_config=render_config,
         )
-        self.observation_space = observation_space()
+        self.observation_space = observation_space(obs)
         self.action_space = action_space()
         self._probs: np.ndarray | None = None
 
@@ -181,7 +238,7 @@ class VlprEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._perception is None:
             raise _native.SimulationError("perception used before reset")
         frame = self._env.render_frame()["pixels"]
-        out = self._perception.process(frame, inserted_mm=float(info["inserted_mm"]), rotation_deg=self._rotation_deg, last_action=last_action)
+        out = self._perception.process(frame, inserted_mm=float(info["inserted_mm"]), rotation_deg=self._rotation_deg, last_action=last_action, obs=self.obs_mode)
         info["perception"] = {k: out[k] for k in ("confidence", "mode", "detected", "tip_px", "tip_mm", "measured", "lift_confidence")}
         return np.asarray(out["obs"], dtype=np.float32)
 
@@ -213,9 +270,11 @@ is counted in :attr:`diverged_episodes` and autoresets; the other envs are unaff
         num_envs: int = 8,
         anatomy: str | _native.Anatomy = "coronary",
         *,
+        obs: str = DEFAULT_OBS,
         context: str = "static",
         classifier: Classifier | None = None,
         randomize_anatomy: bool = False,
+        difficulty: str = "easy",
         target: int | str | None = None,
         render_mode: str | None = None,
         sim_config: _native.SimConfig | None = None,
@@ -228,16 +287,17 @@ is counted in :attr:`diverged_episodes` and autoresets; the other envs are unaff
         self.render_mode = render_mode
         self.context = context
         self.classifier = classifier
+        self.obs_mode = _check_obs(obs)
         self._batch = _native.BatchEnv(
             self.num_envs,
-            **_scenario(anatomy, randomize_anatomy),
+            **_scenario(anatomy, randomize_anatomy, difficulty),
             target=target,
             context=_native_context(context, classifier),
-            sim_config=sim_config,
+            sim_config=_sim_config(sim_config, obs),
             reward_config=reward_config,
             render_config=render_config,
         )
-        self.single_observation_space = observation_space()
+        self.single_observation_space = observation_space(obs)
         self.single_action_space = action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -302,32 +362,40 @@ def make_vector_env(env_id: str, num_envs: int, **kwargs: Any) -> VlprVectorEnv:
     return VlprVectorEnv(num_envs, _ANATOMY_OF[env_id], **kw)
 
 
+def _id_kwargs(env_id: str) -> dict[str, Any]:
+    if env_id in TIER_IDS:
+        anatomy, difficulty = TIER_IDS[env_id]
+        return {"randomize_anatomy": True, "difficulty": difficulty}
+    return {}
+
+
 def _defaults(env_id: str, kwargs: dict[str, Any]) -> dict[str, Any]:
     if env_id not in _ANATOMY_OF:
         raise _native.InvalidConfig(f"unknown env id {env_id!r} (expected one of {ENV_IDS})")
-    kw = dict(kwargs)
+    kw = _id_kwargs(env_id) | dict(kwargs)
     if _ANATOMY_OF[env_id] == "mixed":
-        kw.pop("randomize_anatomy", None)  # Mixed-v0 always draws a randomised anatomy
+        kw.pop("randomize_anatomy", None)  # Mixed-v0 (and its tiers) always draw a randomised anatomy
     return kw
 
 
-def _vector_entry(anatomy: str) -> Callable[..., VlprVectorEnv]:
+def _vector_entry(anatomy: str, extra: dict[str, Any]) -> Callable[..., VlprVectorEnv]:
     def make(num_envs: int = 1, **kwargs: Any) -> VlprVectorEnv:
         kwargs.setdefault("anatomy", anatomy)
-        return VlprVectorEnv(num_envs, **kwargs)
+        return VlprVectorEnv(num_envs, **(extra | kwargs))
 
     return make
 
 
 def register_envs() -> None:
-    """Registers the four ids (idempotent)."""
+    """Registers every id of :data:`ENV_IDS` (idempotent)."""
     for env_id, anatomy in _ANATOMY_OF.items():
         if env_id in gym.registry:
             continue
+        extra = _id_kwargs(env_id)
         gym.register(
             id=env_id,
             entry_point="vlpr_bridge.envs:VlprEnv",
-            vector_entry_point=_vector_entry(anatomy),
-            kwargs={"anatomy": anatomy},
+            vector_entry_point=_vector_entry(anatomy, extra),
+            kwargs={"anatomy": anatomy} | extra,
             disable_env_checker=False,
         )

@@ -20,7 +20,11 @@ the fraction of steps with wall contact), ``peak_force_n`` (mean over episodes o
 force) and ``peak_force_max_n`` (the largest over all trials), ``diverged`` (episodes that ended by
 a simulator divergence; counted as failures), ``ends`` (end reasons), ``context`` and
 ``return_mean`` (mean episode return under that context's reward: ``--context static|rule|oracle``,
-default static; the policy's actions do not depend on it).
+default static; the policy's actions do not depend on it), ``obs`` (the observation mode the trials
+ran with: the policy file's ``obs_mode``, ``route`` for files older than the modes; ``--obs`` for the
+scripted policies, default local). ``--policy`` is a policy file, ``expert`` (the scripted expert) or
+``push`` (push straight: full advance, no rotation). The difficulty-tier ids
+(``vlpr/*-easy|hard-v0``) always draw randomised anatomies, so they take ``--anatomies random`` only.
 """
 
 from __future__ import annotations
@@ -35,9 +39,10 @@ from typing import Any
 import numpy as np
 
 from vlpr_bridge import _native
-from vlpr_bridge.envs import _ANATOMY_OF, ENV_IDS, make_env
+from vlpr_bridge.envs import _ANATOMY_OF, DEFAULT_OBS, ENV_IDS, OBS_MODES, TIER_IDS, make_env
 
 ANATOMIES = ("random", "reference")
+SCRIPTED = ("expert", "push")
 
 
 def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -68,7 +73,8 @@ def training_anatomies(policy: str | Path) -> set[tuple[str, int]]:
     if str(cfg.get("resume", False)) not in ("False", "false", "0"):
         raise _native.InvalidConfig(f"{cfg_file}: a resumed run's episode seeds cannot be rebuilt")
     env_id = str(cfg["env"])
-    if _ANATOMY_OF.get(env_id) != "mixed" and str(cfg.get("randomize_anatomy", False)) in ("False", "false", "0"):
+    randomized = _ANATOMY_OF.get(env_id) == "mixed" or env_id in TIER_IDS
+    if not randomized and str(cfg.get("randomize_anatomy", False)) in ("False", "false", "0"):
         return set()
     seed, n, steps = int(cfg["seed"]), int(cfg["num_envs"]), int(cfg["steps"])
     # every env steps once per batch step, so it runs at most steps / n + 1 episodes
@@ -79,9 +85,24 @@ def training_anatomies(policy: str | Path) -> set[tuple[str, int]]:
 
 def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static", reward_config: str | None = None,
         anatomies: str = "random", state: str = "sim", render_config: str | None = None,
-        anatomy: str | None = None, target: str | None = None) -> dict[str, Any]:
+        anatomy: str | None = None, target: str | None = None, obs: str | None = None) -> dict[str, Any]:
+    """Runs the trials; ``policy`` is a policy file, ``expert`` (the scripted expert) or ``push``
+    (push straight: full advance, no rotation). A policy runs in its own observation mode; ``obs``
+    must match it if given (the scripted ones run in ``obs``, default local)."""
     if anatomies not in ANATOMIES:
         raise _native.InvalidConfig(f"unknown --anatomies {anatomies!r} (expected one of {ANATOMIES})")
+    if obs is not None and obs not in OBS_MODES:
+        raise _native.InvalidConfig(f"unknown observation mode {obs!r} (expected one of {OBS_MODES})")
+    pol = None
+    if policy in SCRIPTED:
+        mode = obs or DEFAULT_OBS
+    else:
+        from vlpr_bridge.policy_io import load_policy
+
+        pol, meta = load_policy(policy)
+        mode = meta["obs_mode"]
+        if obs is not None and obs != mode:
+            raise _native.InvalidConfig(f"{policy} was trained with obs={mode!r}, not {obs!r}")
     kw: dict[str, Any] = {"reward_config": _native.RewardConfig.from_file(reward_config)} if reward_config else {}
     if state != "sim":
         kw["state"] = state
@@ -90,29 +111,31 @@ def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static
     mixed = _ANATOMY_OF.get(env_id) == "mixed"
     if anatomies == "reference" and mixed:
         raise _native.InvalidConfig("vlpr/Mixed-v0 has no reference anatomy: evaluate a single-kind id with --anatomies reference")
+    if anatomies == "reference" and anatomy is None and env_id in TIER_IDS:
+        raise _native.InvalidConfig(f"{env_id} is a difficulty tier, which always draws randomised anatomies: use --anatomies random")
     eval_seeds = [seed + k for k in range(trials)]
     if anatomy is not None:
         # an anatomy file or Slicer folder: every trial runs on it (no held-out draw to check)
         from vlpr_bridge.envs import VlprEnv
 
-        env = VlprEnv(_native.load_anatomy(anatomy), context=context, target=target, **kw)
+        env = VlprEnv(_native.load_anatomy(anatomy), obs=mode, context=context, target=target, **kw)
     elif anatomies == "random":
-        if not mixed:
+        if not mixed and env_id not in TIER_IDS:
             kw["randomize_anatomy"] = True
         drawn = set(zip(*_native.anatomy_draws(_kinds_of(env_id), eval_seeds)))
-        if policy != "expert":
+        if policy not in SCRIPTED:
             overlap = drawn & training_anatomies(policy)
             if overlap:
                 raise _native.InvalidConfig(f"{len(overlap)} evaluation anatomies were drawn in training: {sorted(overlap)[:4]}")
     if anatomy is None:
-        env = make_env(env_id, context=context, **kw)
+        env = make_env(env_id, obs=mode, context=context, **kw)
     act: Any
     if policy == "expert":
         act = lambda _obs: env.expert_action()  # noqa: E731
+    elif policy == "push":
+        act = lambda _obs: np.array([1.0, 0.0], np.float32)  # noqa: E731
     else:
-        from vlpr_bridge.policy_io import load_policy
-
-        pol, _ = load_policy(policy)
+        assert pol is not None
         act = pol.act
     succ_steps: list[int] = []
     contact_frac: list[float] = []
@@ -156,6 +179,7 @@ def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static
         "diverged": ends.get("diverged", 0),
         "ends": ends,
         "context": context,
+        "obs": mode,
         "return_mean": float(np.mean(returns)) if trials else 0.0,
         "state": state,
     }
@@ -163,7 +187,7 @@ def run(policy: str, env_id: str, trials: int, seed: int, context: str = "static
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m vlpr_bridge.evaluate")
-    p.add_argument("--policy", required=True, help="a policy.safetensors file, or 'expert'")
+    p.add_argument("--policy", required=True, help="a policy.safetensors file, 'expert' (scripted expert) or 'push' (push straight)")
     p.add_argument("--env", choices=ENV_IDS, default="vlpr/Coronary-v0")
     p.add_argument("--anatomies", choices=ANATOMIES, default="random",
                    help="random: a held-out randomised anatomy per trial (checked against the training run); reference: the fixed one")
@@ -175,11 +199,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--render-config", default=None, help="render TOML (the frames perception sees)")
     p.add_argument("--anatomy", default=None, help="an anatomy .json file or a 3D Slicer folder (instead of --env)")
     p.add_argument("--target", default=None, help="with --anatomy: the target name (default: one drawn per trial)")
+    p.add_argument("--obs", choices=OBS_MODES, default=None, help="observation mode (default: the policy's own; local for the scripted ones)")
     p.add_argument("--json", action="store_true", help="print only the JSON line")
     a = p.parse_args(argv)
     if a.target is not None and a.anatomy is None:
         p.error("--target needs --anatomy")
-    r = run(a.policy, a.env, a.trials, a.seed, a.context, a.reward_config, a.anatomies, a.state, a.render_config, a.anatomy, a.target)
+    r = run(a.policy, a.env, a.trials, a.seed, a.context, a.reward_config, a.anatomies, a.state, a.render_config, a.anatomy, a.target, a.obs)
     if not a.json:
         sm = "n/a" if r["steps_mean"] is None else f"{r['steps_mean']:.1f} ± {r['steps_std']:.1f}"
         lo, hi = r["success_ci95"]

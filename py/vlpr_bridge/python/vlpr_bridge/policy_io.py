@@ -3,8 +3,10 @@
 Tensors ``layers.{k}.weight`` [out, in] and ``layers.{k}.bias`` [out], k = 0..L-1, applied as
 ``x → act(W_k x + b_k)`` for the hidden layers and ``out(W_{L-1} x + b_{L-1})`` last. Metadata
 (all strings): ``format`` = ``vlpr-policy``, ``format_version`` = ``1``, ``layout`` (the
-observation mode, ``route``), ``layout_version`` (derived from the layout's names and scales, see
-:mod:`vlpr_bridge.layout`), ``obs_dim``, ``obs_names`` (JSON list), ``action_dim``, ``action_names`` (JSON), ``action_scale``
+observation mode the policy was trained on, ``local`` | ``route``, which is also its layout's name;
+files written before it existed are ``route``), ``layout_version`` (derived from the layout's names
+and scales, see :mod:`vlpr_bridge.layout`), ``obs_dim``, ``obs_names`` (JSON list) of that layout,
+``action_dim``, ``action_names`` (JSON), ``action_scale``
 (JSON: ``max_translate_mm``, ``max_rotate_deg`` — the action is in [-1, 1]² and multiplied by
 these), ``activation`` (``relu`` | ``tanh``), ``output`` (``tanh`` | ``clip``), ``algo``, ``env``,
 ``context``, ``steps``. :func:`load_policy` refuses a file whose layout version or entry names are
@@ -51,7 +53,7 @@ class MlpPolicy(nn.Module):
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Actions for a batch ([N, OBS_DIM]) or one observation, float32."""
+        """Actions for a batch ([N, obs_dim]) or one observation, float32."""
         x = torch.as_tensor(np.asarray(obs, dtype=np.float32))
         return self(x).numpy()
 
@@ -67,14 +69,19 @@ def export_policy(
     context: str,
     steps: int,
     sim_config: _native.SimConfig | None = None,
+    obs: str = "route",
     extra: dict[str, str] | None = None,
 ) -> Path:
-    """Writes the MLP given by its Linear layers (input first) to ``path``."""
+    """Writes the MLP given by its Linear layers (input first) to ``path``; ``obs`` is the
+    observation mode it was trained on."""
     from safetensors.torch import save
 
+    from vlpr_bridge.envs import obs_dim
+
     cfg = sim_config or _native.SimConfig()
-    if linears[0].in_features != _native.OBS_DIM or linears[-1].out_features != 2:
-        raise _native.InvalidConfig(f"policy maps {linears[0].in_features} → {linears[-1].out_features}, expected {_native.OBS_DIM} → 2")
+    dim = obs_dim(obs)
+    if linears[0].in_features != dim or linears[-1].out_features != 2:
+        raise _native.InvalidConfig(f"policy maps {linears[0].in_features} → {linears[-1].out_features}, expected {dim} → 2 (obs {obs})")
     tensors: dict[str, torch.Tensor] = {}
     for k, lin in enumerate(linears):
         tensors[f"layers.{k}.weight"] = lin.weight.detach().cpu().float().contiguous().clone()
@@ -82,10 +89,10 @@ def export_policy(
     meta = {
         "format": FORMAT,
         "format_version": str(FORMAT_VERSION),
-        "layout": _layout.ROUTE,
-        "layout_version": _layout.version(_layout.ROUTE),
-        "obs_dim": str(_native.OBS_DIM),
-        "obs_names": json.dumps(list(_native.OBS_NAMES)),
+        "layout": obs,
+        "layout_version": _layout.version(obs),
+        "obs_dim": str(dim),
+        "obs_names": json.dumps(_layout.names(obs)),
         "action_dim": "2",
         "action_names": json.dumps(list(ACTION_NAMES)),
         "action_scale": json.dumps({"max_translate_mm": cfg.max_translate_mm, "max_rotate_deg": cfg.max_rotate_deg}),
@@ -111,16 +118,27 @@ def read_metadata(path: str | Path) -> dict[str, str]:
         return dict(f.metadata() or {})
 
 
+def obs_mode_of(meta: dict[str, str]) -> str:
+    """The observation mode of a policy's metadata (its ``layout``; ``route`` for files older than it)."""
+    return meta.get("layout", "route")
+
+
 def load_policy(path: str | Path) -> tuple[MlpPolicy, dict[str, str]]:
     """Loads an exported policy; raises :class:`~vlpr_bridge.layout.LayoutMismatch` (an ``InvalidConfig``) if its
-    observation layout is not this build's."""
+    observation layout is not this build's layout of its mode (``meta["layout"]``, ``route`` for files
+    older than the modes). The returned metadata has ``obs_mode`` set to that mode."""
     from safetensors.torch import load_file
+
+    from vlpr_bridge.envs import OBS_MODES
 
     meta = read_metadata(path)
     if meta.get("format") != FORMAT:
         raise _native.InvalidConfig(f"{path}: not a {FORMAT} file")
-    _layout.check(meta.get("layout_version"), meta.get("layout", _layout.ROUTE), path=path,
-                  names_found=json.loads(meta.get("obs_names", "[]")))
+    mode = obs_mode_of(meta)
+    if mode not in OBS_MODES:
+        raise _native.InvalidConfig(f"{path}: unknown observation mode {mode!r} (expected one of {OBS_MODES})")
+    _layout.check(meta.get("layout_version"), mode, path=path, names_found=json.loads(meta.get("obs_names", "[]")))
+    meta["obs_mode"] = mode
     t = load_file(str(path))
     layers = []
     for k in range(int(meta["num_layers"])):

@@ -31,7 +31,7 @@ import torch
 import vlpr_bridge
 from vlpr_bridge import policy_io
 from vlpr_bridge.atomic import atomic_path, atomic_write_text
-from vlpr_bridge.envs import CONTEXTS, ENV_IDS, make_vector_env
+from vlpr_bridge.envs import CONTEXTS, DEFAULT_OBS, ENV_IDS, OBS_MODES, layout_version, make_vector_env, obs_dim
 
 
 def load_classifier(spec: str | None) -> Any:
@@ -49,6 +49,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--classifier", default=None, help="module:attr of the phase classifier for --context model")
     p.add_argument("--success-replay", type=float, default=0.3, help="p_succ: fraction of each SAC batch from successful episodes")
     p.add_argument("--env", choices=ENV_IDS, default="vlpr/Mixed-v0")
+    p.add_argument("--obs", choices=OBS_MODES, default=DEFAULT_OBS, help="observation mode (local: the paper's state; route: the ablation)")
     p.add_argument("--steps", type=int, default=300_000, help="total env steps")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, required=True)
@@ -152,11 +153,12 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
     from vlpr_bridge.sac import SAC, SACConfig, SuccessReplayBuffer
 
     out: Path = args.out
-    venv = make_vector_env(args.env, args.num_envs, context=args.context, classifier=classifier, **_reward_kwargs(args))
+    venv = make_vector_env(args.env, args.num_envs, obs=args.obs, context=args.context, classifier=classifier, **_reward_kwargs(args))
     cfg = SACConfig(batch_size=args.batch_size, buffer_size=args.buffer_size, success_replay=args.success_replay,
                     learning_starts=args.learning_starts, updates_per_step=args.updates_per_step)
-    agent = SAC(vlpr_bridge.OBS_DIM, 2, cfg)
-    buf = SuccessReplayBuffer(cfg.buffer_size, vlpr_bridge.OBS_DIM, 2, args.num_envs, seed=args.seed)
+    dim = obs_dim(args.obs)
+    agent = SAC(dim, 2, cfg)
+    buf = SuccessReplayBuffer(cfg.buffer_size, dim, 2, args.num_envs, seed=args.seed)
     step = 0
     rng = np.random.default_rng(args.seed)
     latest = read_checkpoint_pointer(out) if args.resume else None
@@ -242,7 +244,7 @@ def train_sac(args: argparse.Namespace, classifier: Any) -> Path:
                                                            "env_steps_per_s": (step - step0) / el,
                                                            "updates_per_s": (agent.updates - upd0) / el, "diverged_episodes": log.diverged}))
     return policy_io.export_policy(out / "policy.safetensors", agent.actor.export_linears(), activation="relu", output="tanh",
-                                   algo="sac", env_id=args.env, context=args.context, steps=step,
+                                   algo="sac", env_id=args.env, context=args.context, steps=step, obs=args.obs,
                                    extra={"success_replay": str(args.success_replay), "seed": str(args.seed)})
 
 
@@ -256,7 +258,7 @@ def train_sb3(args: argparse.Namespace, classifier: Any) -> Path:
     from vlpr_bridge.sb3 import VlprSB3VecEnv
 
     out: Path = args.out
-    vec = make_vector_env(args.env, args.num_envs, context=args.context, classifier=classifier, **_reward_kwargs(args))
+    vec = make_vector_env(args.env, args.num_envs, obs=args.obs, context=args.context, classifier=classifier, **_reward_kwargs(args))
     venv = VecMonitor(VlprSB3VecEnv(vec), info_keywords=("is_success",))
     venv.seed(args.seed)
     ckpt = out / "checkpoint_sb3.zip"
@@ -298,14 +300,16 @@ def train_sb3(args: argparse.Namespace, classifier: Any) -> Path:
     else:
         kw: dict[str, Any] = {"seed": args.seed, "verbose": 0, "tensorboard_log": str(out / "tb"), "device": "cpu"}
         if args.algo in ("td3", "ddpg"):
-            kw |= {"learning_starts": min(args.learning_starts, args.steps), "batch_size": args.batch_size, "buffer_size": args.buffer_size,
+            kw |= {"learning_starts": args.learning_starts, "batch_size": args.batch_size, "buffer_size": args.buffer_size,
                    "gamma": 0.99, "learning_rate": 3e-4, "tau": 0.005,
                    "action_noise": NormalActionNoise(np.zeros(2), 0.1 * np.ones(2)), "policy_kwargs": {"net_arch": [256, 256]}}
         else:
             kw |= {"n_steps": max(16, min(2048, args.steps // args.num_envs)), "batch_size": 64, "gamma": 0.99, "learning_rate": 3e-4}
         model = cls("MlpPolicy", venv, **kw)
     t0 = time.time()
-    model.learn(total_timesteps=args.steps, callback=Progress(), reset_num_timesteps=not args.resume)
+    # SB3 adds num_timesteps to total_timesteps when it does not reset them: ask for what remains.
+    remaining = max(0, args.steps - model.num_timesteps) if args.resume else args.steps
+    model.learn(total_timesteps=remaining, callback=Progress(), reset_num_timesteps=not args.resume)
     with atomic_path(ckpt, suffix=".zip") as tmp:
         model.save(tmp)
     if args.algo != "ppo":
@@ -323,7 +327,8 @@ def train_sb3(args: argparse.Namespace, classifier: Any) -> Path:
         linears = policy_io.linears_of(model.policy.actor.mu)  # type: ignore[union-attr]
         activation, output = "relu", "tanh"
     return policy_io.export_policy(out / "policy.safetensors", linears, activation=activation, output=output, algo=args.algo,
-                                   env_id=args.env, context=args.context, steps=int(model.num_timesteps), extra={"seed": str(args.seed)})
+                                   env_id=args.env, context=args.context, steps=int(model.num_timesteps), obs=args.obs,
+                                   extra={"seed": str(args.seed)})
 
 
 # Arguments that may differ between a run and its --resume: those that do not change what is trained,
@@ -349,7 +354,7 @@ def run_config(args: argparse.Namespace) -> dict[str, Any]:
         commit, dirty = None, None
     reward_toml = Path(args.reward_config).read_text() if args.reward_config else _native.DEFAULT_REWARD_TOML
     return {"args": a, "argv": sys.argv, "git_commit": commit, "git_dirty": dirty, "package_version": vlpr_bridge.__version__,
-            "layout_version": vlpr_bridge.LAYOUT_VERSION, "reward_toml": reward_toml,
+            "layout_version": layout_version(args.obs), "reward_toml": reward_toml,
             # the training env is built with the default SimConfig; its full JSON (the values of sim.toml)
             "sim_config": json.loads(_native.SimConfig().to_json())}
 

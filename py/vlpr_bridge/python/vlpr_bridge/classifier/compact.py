@@ -55,11 +55,17 @@ class CompactConfig:
     # bifurcation /10 mm, since the last /5 mm, remaining /15 mm): 1.0 is where the default oracle's
     # label changes, and this puts a unit step at ±0.75 mm around it (a 0.2 mm change is 0.27).
     edges: bool = False
+    # False: the image-and-pose-only variant (Table II without s_geo, issue 15): the s_geo entries of
+    # the MLP input, their differences and the edge features are zeroed after standardisation, so the
+    # model sees only I_t and (s_pose, g_goal) and what the image carries shows in the accuracy.
+    geo: bool = True
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
         d["channels"] = list(self.channels)
+        if self.geo:
+            del d["geo"]  # the full model: configs written before the variant existed read the same
         return d
 
     @staticmethod
@@ -69,7 +75,7 @@ class CompactConfig:
         return CompactConfig(**{k: d[k] for k in ("crop_px", "channels", "vec_hidden", "z_dim", "n_classes")},
                              history=int(d.get("history", 0)), diff_scale=float(d.get("diff_scale", 1.0)),
                              standardize=bool(d.get("standardize", False)), edges=bool(d.get("edges", False)),
-                             extra=d.get("extra", {}))
+                             geo=bool(d.get("geo", True)), extra=d.get("extra", {}))
 
 
 class CompactNet(nn.Module):
@@ -89,6 +95,8 @@ class CompactNet(nn.Module):
         if self.cfg.standardize:
             self.register_buffer("vec_mean", torch.zeros(vin))
             self.register_buffer("vec_std", torch.ones(vin))
+        if not self.cfg.geo:
+            self.register_buffer("vec_mask", torch.as_tensor(geo_mask(self.cfg.history, self.cfg.edges)))
         self.mlp = nn.Sequential(nn.Linear(vin, self.cfg.vec_hidden), nn.ReLU(),
                                  nn.Linear(self.cfg.vec_hidden, self.cfg.vec_hidden), nn.ReLU())
         self.fuse = nn.Sequential(nn.Linear(c3 * 16 + self.cfg.vec_hidden, self.cfg.z_dim), nn.ReLU())
@@ -99,6 +107,8 @@ class CompactNet(nn.Module):
         v = vec.float()
         if self.cfg.standardize:
             v = ((v - self.vec_mean) / self.vec_std).clamp(-10.0, 10.0)
+        if not self.cfg.geo:
+            v = v * self.vec_mask
         return self.fuse(torch.cat([self.cnn(x), self.mlp(v)], dim=-1))
 
     def set_standardization(self, vec: torch.Tensor) -> None:
@@ -112,6 +122,20 @@ class CompactNet(nn.Module):
     def forward(self, image: torch.Tensor, vec: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z = self.encode(image, vec)
         return self.head(z), z
+
+
+GEO_INDEX = [i for i, n in enumerate(_layout.names(_layout.CLASSIFIER)) if n in set(_layout.names(_layout.CLASSIFIER, "s_geo"))]
+
+
+def geo_mask(history: int, edges: bool) -> np.ndarray:
+    """float32 mask over the MLP input of :func:`history_features`: 0 at every s_geo entry (of v_t and
+    of each difference) and at the edge features, 1 elsewhere."""
+    one = np.ones(VEC_DIM, np.float32)
+    one[GEO_INDEX] = 0.0
+    parts = [one] * (1 + history)
+    if edges:
+        parts.append(np.zeros(len(EDGE_INDEX), np.float32))
+    return np.concatenate(parts)
 
 
 def vec_of(o: Mapping[str, Any]) -> np.ndarray:

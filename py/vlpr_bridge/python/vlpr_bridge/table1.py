@@ -1,0 +1,403 @@
+"""Table I as a Ray Tune experiment: ``python -m vlpr_bridge.table1 --budget N --seeds K --out docs/table1``.
+
+Each Tune trial is one (method, seed): it trains on the difficulty tier's Mixed env (``--difficulty``,
+default ``hard``; ``--obs`` default ``local``, the paper's state) for ``--budget`` env steps, in
+chunks of ``--eval-every`` env steps; after each chunk the exported policy is evaluated on
+``--eval-trials`` held-out Mixed episodes (the periodic evaluation behind "env steps to 90%"), and at
+the end on ``--trials`` held-out episodes per anatomy (coronary, carotid, renal) of the tier. Method
+keys (the paper's rows):
+
+- ``proposed``: SAC, success replay 0.3, the shipped classifier in the loop (``context=model``)
+- ``wo_mllm``: the same with the rule classifier (``context=rule``)
+- ``sac_standard``: SAC, static reward, no success replay
+- ``td3``, ``ppo``, ``ddpg``: Stable-Baselines3, static reward
+- ``manual``: the scripted expert (no training; one run, its ``seed`` is 0)
+- ``oracle``: SAC, success replay 0.3, the oracle's context (an upper reference)
+
+Resumable at every level: a finished trial leaves ``runs/METHOD-sSEED/result.json`` and is not run
+again; an unfinished one continues from its last finished chunk (training checkpoints are written
+only at chunk ends, so the continuation equals an uninterrupted run of the same chunks). A trial
+run alone (``--trial METHOD:SEED``, no Ray) gives the same result as in the sweep. Ray runs
+locally by default (``--max-concurrent`` trials at a time, one CPU each); ``--address`` sends the
+trials to a running Ray cluster (``ray start --head`` there; the output folder must be shared).
+
+Held-out seeds: the periodic evaluation uses episode seeds ``6_100_000 + k``, the final one
+``7_300_000 + 10_000 * anatomy_index + k``; training episodes use 64-bit hashes of the training seed
+(``vlpr_sim::batch::episode_seed``), and no development run looked at these ranges.
+
+Outputs under ``--out``: ``table1.json`` (``cells``: one per method, anatomy and seed, with
+``method, anatomy, tier, difficulty, env, seed, successes, trials, steps_mean, steps_std,
+contact_fraction, peak_force_n, steps_to_90, policy``; ``summary`` per method and anatomy; the run
+settings), ``table1.md``, ``learning_curves.png`` (periodic success against env steps, mean over
+seeds with the min–max band), ``success_by_anatomy.png``, and ``policies/METHOD-sSEED.safetensors``
+(the policy of each cell, small enough to commit). ``evaluate --policy P --env ENV --trials T
+--seed 7300000+10000*i`` re-runs a cell. ``--smoke`` shrinks everything for a test run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+METHODS: dict[str, dict[str, Any]] = {
+    "proposed": {"algo": "sac", "context": "model", "success_replay": 0.3},
+    "wo_mllm": {"algo": "sac", "context": "rule", "success_replay": 0.3},
+    "sac_standard": {"algo": "sac", "context": "static", "success_replay": 0.0},
+    "td3": {"algo": "td3", "context": "static"},
+    "ppo": {"algo": "ppo", "context": "static"},
+    "ddpg": {"algo": "ddpg", "context": "static"},
+    "manual": {"algo": "expert"},
+    "oracle": {"algo": "sac", "context": "oracle", "success_replay": 0.3},
+}
+ANATOMIES = ("coronary", "carotid", "renal")
+CLASSIFIER = "vlpr_bridge.classifier:default_classifier"
+PERIODIC_SEED = 6_100_000
+FINAL_SEED = 7_300_000
+
+
+def final_seed(anatomy: str) -> int:
+    """Base episode seed of the final evaluation on one anatomy."""
+    return FINAL_SEED + 10_000 * ANATOMIES.index(anatomy)
+
+
+def trial_name(method: str, seed: int) -> str:
+    return f"{method}-s{seed}"
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def _train_chunk(cfg: dict[str, Any], spec: dict[str, Any], run: Path, steps: int) -> None:
+    from vlpr_bridge import train
+
+    argv = ["--algo", spec["algo"], "--context", spec["context"], "--env", cfg["train_env"], "--obs", cfg["obs"],
+            "--steps", str(steps), "--seed", str(cfg["seed"]), "--out", str(run), "--num-envs", str(cfg["num_envs"]),
+            "--learning-starts", str(cfg["learning_starts"]), "--updates-per-step", str(cfg["updates_per_step"]),
+            "--batch-size", str(cfg["batch_size"]), "--buffer-size", str(cfg["buffer_size"]),
+            "--checkpoint-every", str(10**12), "--torch-threads", "1", "--no-progress"]
+    if (run / "config.json").is_file():
+        argv.append("--resume")  # train refuses --resume without the run's config (the first chunk has none)
+    if spec["algo"] == "sac":
+        argv += ["--success-replay", str(spec["success_replay"])]
+    if spec["context"] == "model":
+        argv += ["--classifier", CLASSIFIER]
+    if train.main(argv) != 0:
+        raise RuntimeError(f"training {run.name} to {steps} steps failed")
+
+
+def _evaluate(policy: str, env_id: str, trials: int, seed: int, obs: str) -> dict[str, Any]:
+    from vlpr_bridge.evaluate import run
+
+    return run(policy, env_id, trials, seed, obs=None if policy not in ("expert", "push") else obs)
+
+
+def steps_to_threshold(curve: list[dict[str, Any]], threshold: float = 0.9) -> int | None:
+    """The first periodic-evaluation point whose success rate reaches ``threshold`` (None if none)."""
+    for p in curve:
+        if p["success_rate"] >= threshold:
+            return int(p["env_steps"])
+    return None
+
+
+def run_trial(cfg: dict[str, Any]) -> dict[str, Any]:
+    """One (method, seed): train in chunks with periodic evaluation, then the final evaluation.
+    Idempotent and resumable (see the module docs). Returns the trial's result."""
+    import torch
+
+    from vlpr_bridge.envs import tier_env_id
+
+    torch.set_num_threads(1)
+    out = Path(cfg["out"])
+    method, seed = cfg["method"], int(cfg["seed"])
+    spec = METHODS[method]
+    name = trial_name(method, seed)
+    run = out / "runs" / name
+    done = run / "result.json"
+    if done.exists():
+        return json.loads(done.read_text())
+    run.mkdir(parents=True, exist_ok=True)
+    t0 = time.time()
+    cfg = dict(cfg) | {"train_env": tier_env_id("mixed", cfg["difficulty"])}
+    curve_path = run / "curve.json"
+    curve: list[dict[str, Any]] = json.loads(curve_path.read_text()) if curve_path.exists() else []
+    if not any((run / f).exists() for f in ("checkpoint.pt", "checkpoint_sb3.zip")):
+        curve = []  # evaluation points without the training state they came from: start the trial over
+    if spec["algo"] == "expert":
+        policy = "expert"
+    else:
+        budget, every = int(cfg["budget"]), int(cfg["eval_every"])
+        points = list(range(every, budget, every)) + [budget]
+        for target in points:
+            if any(p["env_steps"] == target for p in curve):
+                continue
+            _train_chunk(cfg, spec, run, target)
+            r = _evaluate(str(run / "policy.safetensors"), cfg["train_env"], int(cfg["eval_trials"]), PERIODIC_SEED, cfg["obs"])
+            curve.append({"env_steps": target, "success_rate": r["success_rate"], "successes": r["successes"], "trials": r["trials"]})
+            _atomic_write(curve_path, json.dumps(curve, indent=1))
+        policy = str(run / "policy.safetensors")
+    cells = []
+    for anatomy in ANATOMIES:
+        env_id = tier_env_id(anatomy, cfg["difficulty"])
+        r = _evaluate(policy, env_id, int(cfg["trials"]), final_seed(anatomy), cfg["obs"])
+        cells.append({"anatomy": anatomy, "env": env_id, "eval_seed": final_seed(anatomy)} |
+                     {k: r[k] for k in ("successes", "trials", "steps_mean", "steps_std", "contact_fraction", "peak_force_n", "obs")})
+    result = {"method": method, "seed": seed, "difficulty": cfg["difficulty"], "budget": int(cfg["budget"]), "obs": cfg["obs"],
+              "curve": curve, "steps_to_90": steps_to_threshold(curve), "cells": cells, "policy": policy,
+              "wall_s": round(time.time() - t0, 1)}
+    _atomic_write(done, json.dumps(result, indent=1))
+    return result
+
+
+def _tune_summary(r: dict[str, Any]) -> dict[str, Any]:
+    """The scalars Tune records for a trial (the full result is the trial's result.json)."""
+    d: dict[str, Any] = {"wall_s": r["wall_s"], "steps_to_90": -1 if r["steps_to_90"] is None else r["steps_to_90"]}
+    for c in r["cells"]:
+        d[f"success_{c['anatomy']}"] = c["successes"] / max(1, c["trials"])
+    return d
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """Wilson score interval of k successes in n trials."""
+    if n == 0:
+        return (0.0, 1.0)
+    p = k / n
+    den = 1 + z * z / n
+    c = (p + z * z / (2 * n)) / den
+    h = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return (max(0.0, c - h), min(1.0, c + h))
+
+
+def aggregate(out: Path, results: list[dict[str, Any]], settings: dict[str, Any]) -> dict[str, Any]:
+    """table1.json's object from the finished trials; copies each trained policy under out/policies."""
+    cells = []
+    pol_dir = out / "policies"
+    for r in sorted(results, key=lambda r: (list(METHODS).index(r["method"]), r["seed"])):
+        name = trial_name(r["method"], r["seed"])
+        if r["policy"] == "expert":
+            rel = "expert"
+        else:
+            pol_dir.mkdir(parents=True, exist_ok=True)
+            dst = pol_dir / f"{name}.safetensors"
+            shutil.copyfile(r["policy"], dst)
+            # Relative to the working directory (the repository root for the documented command).
+            rel = os.path.relpath(dst, Path.cwd()) if Path.cwd() in dst.parents else str(dst)
+        for c in r["cells"]:
+            cells.append({"method": r["method"], "anatomy": c["anatomy"], "tier": "sim", "difficulty": r["difficulty"], "env": c["env"],
+                          "seed": r["seed"], "successes": c["successes"], "trials": c["trials"], "steps_mean": c["steps_mean"],
+                          "steps_std": c["steps_std"], "contact_fraction": c["contact_fraction"], "peak_force_n": c["peak_force_n"],
+                          "eval_seed": c["eval_seed"], "obs": c["obs"], "budget": r["budget"], "steps_to_90": r["steps_to_90"], "policy": rel})
+    summary = []
+    for m in METHODS:
+        for a in ANATOMIES:
+            cs = [c for c in cells if c["method"] == m and c["anatomy"] == a]
+            if not cs:
+                continue
+            rates = [c["successes"] / c["trials"] for c in cs]
+            k, n = sum(c["successes"] for c in cs), sum(c["trials"] for c in cs)
+            steps = [c["steps_mean"] for c in cs if c["steps_mean"] is not None]
+            s90 = [c["steps_to_90"] for c in cs]
+            summary.append({"method": m, "anatomy": a, "seeds": len(cs), "success_mean": float(np.mean(rates)),
+                            "success_std": float(np.std(rates)), "successes": k, "trials": n, "wilson95": list(wilson(k, n)),
+                            "steps_mean": float(np.mean(steps)) if steps else None,
+                            "contact_fraction": float(np.mean([c["contact_fraction"] for c in cs])),
+                            "peak_force_n": float(np.mean([c["peak_force_n"] for c in cs])),
+                            "steps_to_90": s90})
+    return {"settings": settings, "cells": cells, "summary": summary,
+            "curves": {trial_name(r["method"], r["seed"]): r["curve"] for r in results if r["curve"]}}
+
+
+def markdown(t: dict[str, Any]) -> str:
+    s = t["settings"]
+    lines = [f"# Table I in simulation (tier `sim`, difficulty `{s['difficulty']}`, obs `{s['obs']}`)", "",
+             f"Budget {s['budget']} env steps per training run, seeds {s['seeds']}, {s['trials']} held-out trials per anatomy and seed "
+             f"(final evaluation seeds {FINAL_SEED} + 10000·anatomy + k). Success: mean ± std over seeds, pooled k/n with its 95% Wilson "
+             "interval; steps over successful episodes (mean over seeds); env steps to 90% success in the periodic evaluation "
+             f"({s['eval_trials']} Mixed episodes every {s['eval_every']} env steps; '–' where never reached).", "",
+             "| method | anatomy | seeds | success (mean ± std) | pooled (95% CI) | steps | contact fraction | peak force (N) | env steps to 90% |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in t["summary"]:
+        lo, hi = r["wilson95"]
+        steps = "–" if r["steps_mean"] is None else f"{r['steps_mean']:.1f}"
+        s90 = ", ".join("–" if v is None else str(v) for v in r["steps_to_90"]) if r["method"] != "manual" else "n/a"
+        lines.append(f"| {r['method']} | {r['anatomy']} | {r['seeds']} | {100 * r['success_mean']:.1f} ± {100 * r['success_std']:.1f}% | "
+                     f"{r['successes']}/{r['trials']} ({100 * lo:.0f}–{100 * hi:.0f}%) | {steps} | {r['contact_fraction']:.2f} | "
+                     f"{r['peak_force_n']:.3f} | {s90} |")
+    missing = s.get("missing", [])
+    if missing:
+        lines += ["", f"Not yet run ({len(missing)} trials): " + ", ".join(missing) + "."]
+    return "\n".join(lines) + "\n"
+
+
+def figures(t: dict[str, Any], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vlpr_bridge.plots import _save
+
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    for m in METHODS:
+        cs = [v for k, v in t["curves"].items() if k.startswith(m + "-s")]
+        if not cs:
+            continue
+        xs = sorted({p["env_steps"] for c in cs for p in c})
+        ys = np.array([[next((p["success_rate"] for p in c if p["env_steps"] == x), np.nan) for x in xs] for c in cs])
+        mean = np.nanmean(ys, axis=0)
+        (line,) = ax.plot(xs, mean, label=f"{m} ({len(cs)} seeds)")
+        if len(cs) > 1:
+            ax.fill_between(xs, np.nanmin(ys, axis=0), np.nanmax(ys, axis=0), color=line.get_color(), alpha=0.2)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("success (periodic held-out evaluation)")
+    ax.set_ylim(-0.02, 1.02)
+    ax.axhline(0.9, color="grey", lw=0.5, ls="--")
+    if t["curves"]:
+        ax.legend(fontsize=7)
+    _save(fig, out / "learning_curves.png")
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    methods = [m for m in METHODS if any(r["method"] == m for r in t["summary"])]
+    w = 0.8 / max(1, len(ANATOMIES))
+    for j, a in enumerate(ANATOMIES):
+        vals, errs = [], []
+        for m in methods:
+            r = next((r for r in t["summary"] if r["method"] == m and r["anatomy"] == a), None)
+            vals.append(r["success_mean"] if r else np.nan)
+            errs.append(r["success_std"] if r else 0.0)
+        ax.bar(np.arange(len(methods)) + (j - 1) * w, vals, w, yerr=errs, label=a, capsize=2)
+    ax.set_xticks(np.arange(len(methods)), methods, rotation=20, fontsize=8)
+    ax.set_ylabel("success (held-out, mean ± std over seeds)")
+    ax.set_ylim(0, 1.05)
+    ax.legend(fontsize=7)
+    _save(fig, out / "success_by_anatomy.png")
+
+
+def _sweep_command(argv: list[str]) -> str:
+    """The sweep's command line: ``argv`` without ``--aggregate-only`` and ``--trial X``."""
+    out, skip = [], False
+    for x in argv:
+        if skip:
+            skip = False
+        elif x == "--trial":
+            skip = True
+        elif x != "--aggregate-only" and not x.startswith("--trial="):
+            out.append(x)
+    return " ".join(["python -m vlpr_bridge.table1", *out])
+
+
+def trials_of(methods: list[str], seeds: list[int]) -> list[tuple[str, int]]:
+    """Trials in run order: every method's first seed before any second seed (so a partial sweep
+    has a row per method); ``manual`` once, with seed 0."""
+    order: list[tuple[str, int]] = []
+    if "manual" in methods:
+        order.append(("manual", 0))
+    for s in seeds:
+        order += [(m, s) for m in methods if m != "manual"]
+    return order
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m vlpr_bridge.table1", description=__doc__.split("\n\n")[0])
+    p.add_argument("--budget", type=int, default=100_000, help="env steps per training run")
+    p.add_argument("--seeds", type=int, default=3, help="training seeds 1..K")
+    p.add_argument("--out", type=Path, default=Path("docs/table1"))
+    p.add_argument("--methods", default=",".join(METHODS), help="comma-separated method keys")
+    p.add_argument("--difficulty", choices=["easy", "hard"], default="hard")
+    p.add_argument("--obs", choices=["local", "route"], default="local")
+    p.add_argument("--trials", type=int, default=30, help="final held-out trials per anatomy and seed")
+    p.add_argument("--eval-every", type=int, default=None, help="env steps between periodic evaluations (default budget/10)")
+    p.add_argument("--eval-trials", type=int, default=20, help="held-out Mixed episodes per periodic evaluation")
+    p.add_argument("--num-envs", type=int, default=8)
+    p.add_argument("--learning-starts", type=int, default=5000)
+    p.add_argument("--updates-per-step", type=float, default=0.5)
+    p.add_argument("--batch-size", type=int, default=256)
+    p.add_argument("--buffer-size", type=int, default=1_000_000)
+    p.add_argument("--max-concurrent", type=int, default=1, help="trials at a time (local Ray)")
+    p.add_argument("--address", default=None, help="a Ray cluster address (default: a local Ray)")
+    p.add_argument("--trial", default=None, help="METHOD:SEED: run one trial alone, without Ray, then aggregate")
+    p.add_argument("--aggregate-only", action="store_true", help="only rebuild table1.* from the finished trials")
+    p.add_argument("--smoke", action="store_true", help="tiny budgets (a test run)")
+    a = p.parse_args(argv)
+    if a.smoke:
+        a.budget, a.seeds, a.trials, a.eval_trials, a.eval_every = 64, min(a.seeds, 2), 1, 1, 32
+        a.num_envs, a.learning_starts, a.batch_size, a.buffer_size = 4, 48, 16, 2000
+    if a.eval_every is None:
+        a.eval_every = a.budget // 10
+    # Chunks end on whole vector-env steps, so that each evaluation point is the steps trained.
+    a.eval_every = max(a.num_envs, -(-a.eval_every // a.num_envs) * a.num_envs)
+    a.budget = -(-a.budget // a.num_envs) * a.num_envs
+    bad = [m for m in a.methods.split(",") if m not in METHODS]
+    if bad:
+        p.error(f"unknown methods {bad} (expected {list(METHODS)})")
+    return a
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = parse_args(argv)
+    out = a.out.resolve()
+    methods = a.methods.split(",")
+    seeds = list(range(1, a.seeds + 1))
+    base = {"out": str(out), "budget": a.budget, "difficulty": a.difficulty, "obs": a.obs, "trials": a.trials,
+            "eval_every": a.eval_every, "eval_trials": a.eval_trials, "num_envs": a.num_envs, "learning_starts": a.learning_starts,
+            "updates_per_step": a.updates_per_step, "batch_size": a.batch_size, "buffer_size": a.buffer_size}
+    order = trials_of(methods, seeds)
+    if a.trial is not None:
+        m, _, s = a.trial.partition(":")
+        if m not in METHODS or not s.isdigit():
+            print(f"--trial wants METHOD:SEED, got {a.trial!r}", file=sys.stderr)
+            return 2
+        print(json.dumps(run_trial(base | {"method": m, "seed": int(s)})))
+    elif not a.aggregate_only:
+        import ray
+        from ray import tune
+
+        todo = [(m, s) for m, s in order if not (out / "runs" / trial_name(m, s) / "result.json").exists()]
+        if todo:
+            if a.address:
+                ray.init(address=a.address)
+            else:
+                # address="local": always a new local instance, never another sweep's running one
+                ray.init(address="local", num_cpus=a.max_concurrent, include_dashboard=False, log_to_driver=False,
+                         configure_logging=False)
+            trainable = tune.with_resources(lambda c: _tune_summary(run_trial(base | {"method": c["trial"][0], "seed": c["trial"][1]})),
+                                            {"cpu": 1})
+            tuner = tune.Tuner(
+                trainable,
+                param_space={"trial": tune.grid_search([list(t) for t in todo])},
+                tune_config=tune.TuneConfig(max_concurrent_trials=a.max_concurrent),
+                run_config=tune.RunConfig(name="table1", storage_path=str(out / "ray"), verbose=0),
+            )
+            grid = tuner.fit()
+            errors = [str(r.error) for r in grid if r.error is not None]
+            ray.shutdown()
+            if errors:
+                print(f"{len(errors)} trials failed: {errors}", file=sys.stderr)
+    results = [json.loads(p.read_text()) for m, s in order if (p := out / "runs" / trial_name(m, s) / "result.json").exists()]
+    missing = [trial_name(m, s) for m, s in order if not (out / "runs" / trial_name(m, s) / "result.json").exists()]
+    settings = {k: v for k, v in base.items() if k != "out"} | {"seeds": seeds, "methods": methods, "missing": missing,
+                                                                 "command": _sweep_command(argv or sys.argv[1:])}
+    t = aggregate(out, results, settings)
+    _atomic_write(out / "table1.json", json.dumps(t, indent=1))
+    _atomic_write(out / "table1.md", markdown(t))
+    if results:
+        figures(t, out)
+    print(json.dumps({"out": str(out), "finished": len(results), "missing": missing}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,63 @@
+"""Table I sweep: the smoke run through Ray Tune, resumption, a trial alone, the aggregation."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from vlpr_bridge import table1
+
+
+def test_wilson_and_threshold() -> None:
+    lo, hi = table1.wilson(30, 30)
+    assert 0.88 < lo < 0.89 and hi == 1.0
+    lo, hi = table1.wilson(0, 30)
+    assert lo == 0.0 and 0.11 < hi < 0.12
+    curve = [{"env_steps": 10, "success_rate": 0.5}, {"env_steps": 20, "success_rate": 0.9}, {"env_steps": 30, "success_rate": 1.0}]
+    assert table1.steps_to_threshold(curve) == 20
+    assert table1.steps_to_threshold(curve[:1]) is None
+    assert table1.trials_of(["proposed", "manual", "td3"], [1, 2]) == [("manual", 0), ("proposed", 1), ("td3", 1), ("proposed", 2), ("td3", 2)]
+
+
+@pytest.mark.slow
+def test_smoke_sweep_writes_the_table_resumes_and_matches_a_trial_alone(tmp_path: Path) -> None:
+    out = tmp_path / "t1"
+    assert table1.main(["--smoke", "--out", str(out), "--methods", "manual,sac_standard,ppo", "--seeds", "1", "--difficulty", "hard"]) == 0
+    t = json.loads((out / "table1.json").read_text())
+    keys = {"method", "anatomy", "tier", "difficulty", "env", "seed", "successes", "trials", "steps_mean", "policy"}
+    assert len(t["cells"]) == 3 * 3 and all(keys <= set(c) for c in t["cells"])
+    assert {c["method"] for c in t["cells"]} == {"manual", "sac_standard", "ppo"}
+    assert {c["anatomy"] for c in t["cells"]} == {"coronary", "carotid", "renal"}
+    for c in t["cells"]:
+        assert c["tier"] == "sim" and c["difficulty"] == "hard" and c["env"] == f"vlpr/{c['anatomy'].capitalize()}-hard-v0"
+        assert c["policy"] == "expert" if c["method"] == "manual" else Path(c["policy"]).name == f"{c['method']}-s1.safetensors"
+    assert (out / "table1.md").read_text().startswith("# Table I")
+    assert (out / "learning_curves.png").stat().st_size > 0 and (out / "success_by_anatomy.png").stat().st_size > 0
+    sac = json.loads((out / "runs" / "sac_standard-s1" / "result.json").read_text())
+    assert [p["env_steps"] for p in sac["curve"]] == [32, 64]
+    # Resumption: finished trials are not run again (their result files stay untouched).
+    stamp = (out / "runs" / "sac_standard-s1" / "result.json").stat().st_mtime_ns
+    assert table1.main(["--smoke", "--out", str(out), "--methods", "manual,sac_standard,ppo", "--seeds", "1", "--difficulty", "hard"]) == 0
+    assert (out / "runs" / "sac_standard-s1" / "result.json").stat().st_mtime_ns == stamp
+    # The same trial run alone, without Ray, in another folder gives the same result.
+    alone = tmp_path / "alone"
+    assert table1.main(["--smoke", "--out", str(alone), "--difficulty", "hard", "--trial", "sac_standard:1"]) == 0
+    a = json.loads((alone / "runs" / "sac_standard-s1" / "result.json").read_text())
+    assert a["curve"] == sac["curve"] and a["cells"] == sac["cells"]
+
+
+def test_tiers_table_lists_expert_push_and_trained_rows(tmp_path: Path) -> None:
+    from vlpr_bridge import tiers
+
+    t1 = {"settings": {"difficulty": "hard", "budget": 30000},
+          "summary": [{"method": "sac_standard", "anatomy": "renal", "seeds": 2, "success_mean": 0.25, "successes": 15, "trials": 60},
+                      {"method": "manual", "anatomy": "renal", "seeds": 1, "success_mean": 0.9, "successes": 27, "trials": 30}]}
+    (tmp_path / "t.json").write_text(json.dumps(t1))
+    trained = tiers.trained_rows(tmp_path / "t.json")
+    assert [r["policy"] for r in trained] == ["sac_standard"]
+    cells = [{"difficulty": "hard", "anatomy": "renal", "policy": p, "successes": k, "trials": 30} for p, k in (("expert", 27), ("push", 3))]
+    md = tiers.markdown(cells, trained)
+    assert "| hard | renal | 27/30 | 3/30 | sac_standard 25% (2 seeds, 30000 steps) |" in md
+    assert "| hard | coronary | – | – | – |" in md
