@@ -478,3 +478,52 @@ fn png_round_trip_and_atomic_write() -> Result<()> {
     std::fs::remove_dir_all(&dir)?;
     Ok(())
 }
+
+#[test]
+fn crop_cut_from_the_frame_shows_the_wire_where_the_rendered_crop_does() -> Result<()> {
+    let r = renderer()?;
+    let w = wire();
+    let (mut c, mut f) = (Crop::new(), Frame::new());
+    r.crop(&w, 0.18, 3, &mut c)?;
+    r.frame(&w, 0.18, 3, &mut f)?;
+    let mut cut = Vec::new();
+    r.crop_from_frame(&f.pixels, r.world_to_pixel(&w[0]), &mut cut)?;
+    let s = c.size_px;
+    assert_eq!(cut.len(), s * s);
+    // The rendered crop's wire mask marks darker pixels in the cut one too.
+    let mean = |sel: bool| {
+        let v: Vec<f64> = (0..s * s)
+            .filter(|&i| (c.mask[i] == 1) == sel)
+            .map(|i| f64::from(cut[i]))
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    assert!(
+        mean(true) + 10.0 < mean(false),
+        "{} vs {}",
+        mean(true),
+        mean(false)
+    );
+    // Cut elsewhere (far from the wire), those pixels are not darker.
+    let mut away = Vec::new();
+    r.crop_from_frame(&f.pixels, [5.0, 5.0], &mut away)?;
+    assert_eq!(away.len(), s * s);
+    let mean_away = |sel: bool| {
+        let v: Vec<f64> = (0..s * s)
+            .filter(|&i| (c.mask[i] == 1) == sel)
+            .map(|i| f64::from(away[i]))
+            .collect();
+        v.iter().sum::<f64>() / v.len() as f64
+    };
+    assert!(mean_away(true) + 10.0 >= mean_away(false));
+    // Bad input is a typed error.
+    assert!(matches!(
+        r.crop_from_frame(&f.pixels[1..], [10.0, 10.0], &mut cut),
+        Err(RenderError::BufferSize { .. })
+    ));
+    assert!(matches!(
+        r.crop_from_frame(&f.pixels, [f64::NAN, 10.0], &mut cut),
+        Err(RenderError::InvalidConfig { .. })
+    ));
+    Ok(())
+}

@@ -31,6 +31,8 @@ pub struct PyPerception {
     pipeline: Pipeline,
     registration: Registration,
     size_px: usize,
+    /// The camera's renderer: its projection and crop spacing cut the classifier's crop from a frame.
+    renderer: Renderer,
 }
 
 #[pymethods]
@@ -61,6 +63,7 @@ impl PyPerception {
             pipeline,
             registration,
             size_px: renderer.image_size_px(),
+            renderer,
         })
     }
 
@@ -80,8 +83,12 @@ impl PyPerception {
     /// ('full_frame' | 'tracked'), detected, tip_px (x, y) or None, dir_px, centreline_px float64 [K, 2],
     /// mask uint8 [H, W], tip_mm [3], tip_dir [3], bend_dir [3], progress_mm, deviation_mm, measured,
     /// obs float32 [obs_dim] of observation mode `obs`, `"route"` or `"local"`). `last_action`
-    /// defaults to (0, 0).
-    #[pyo3(signature = (pixels, *, inserted_mm, rotation_deg=0.0, last_action=None, obs="route"))]
+    /// defaults to (0, 0). With `classifier=True` also `classifier`: the procedural classifier's
+    /// inputs from the perceived state, dict(image uint8 [crop, crop] cut from this frame around the
+    /// detected tip (the lifted tip's projection when none is detected), s_pose, g_goal, s_geo
+    /// float32).
+    #[pyo3(signature = (pixels, *, inserted_mm, rotation_deg=0.0, last_action=None, obs="route", classifier=false))]
+    #[allow(clippy::too_many_arguments)]
     fn process<'py>(
         &mut self,
         py: Python<'py>,
@@ -90,6 +97,7 @@ impl PyPerception {
         rotation_deg: f64,
         last_action: Option<(f64, f64)>,
         obs: &str,
+        classifier: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
         let mode: vlpr_sim::features::ObsMode = obs
             .parse()
@@ -103,15 +111,30 @@ impl PyPerception {
             rotation_deg,
             last_action: [last_action.0, last_action.1],
         };
-        let (pipeline, registration) = (&mut self.pipeline, &mut self.registration);
+        let (pipeline, registration, renderer) =
+            (&mut self.pipeline, &mut self.registration, &self.renderer);
         let out = detached(py, move || {
             let frame = GrayFrame::new(w, h, &buf).map_err(err)?;
             let det = pipeline.process(&frame).map_err(err)?;
             let lifted = registration.lift(det, &robot).map_err(err)?;
-            let obs = registration.observation(&lifted, mode).to_flat();
-            Ok((det.clone(), lifted, obs))
+            let o = registration.observation(&lifted, mode);
+            let cls = if classifier {
+                let centre = det
+                    .tip
+                    .map(|t| t.tip_px)
+                    .unwrap_or_else(|| renderer.world_to_pixel(&lifted.tip.tip_mm));
+                let mut crop = Vec::new();
+                renderer
+                    .crop_from_frame(&buf, centre, &mut crop)
+                    .map_err(BridgeError::from)?;
+                Some((crop, o.s_pose, o.g_goal, o.s_geo))
+            } else {
+                None
+            };
+            let obs = o.to_flat();
+            Ok((det.clone(), lifted, obs, cls))
         })?;
-        let (det, lifted, obs) = out;
+        let (det, lifted, obs, cls) = out;
         let d = PyDict::new(py);
         d.set_item("confidence", det.confidence)?;
         d.set_item(
@@ -147,6 +170,20 @@ impl PyPerception {
         d.set_item("measured", lifted.measured)?;
         d.set_item("lift_confidence", lifted.confidence)?;
         d.set_item("obs", PyArray1::from_vec(py, obs))?;
+        if let Some((crop, pose, goal, geo)) = cls {
+            let c = self.renderer.config().crop_size_px;
+            let ci = PyDict::new(py);
+            ci.set_item(
+                "image",
+                numpy::ndarray::Array2::from_shape_vec((c, c), crop)
+                    .map_err(|e| BridgeError::Panic(e.to_string()))?
+                    .into_pyarray(py),
+            )?;
+            ci.set_item("s_pose", PyArray1::from_slice(py, &pose))?;
+            ci.set_item("g_goal", PyArray1::from_slice(py, &goal))?;
+            ci.set_item("s_geo", PyArray1::from_slice(py, &geo))?;
+            d.set_item("classifier", ci)?;
+        }
         Ok(d)
     }
 }

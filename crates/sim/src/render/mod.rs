@@ -194,6 +194,55 @@ impl Renderer {
         self.crop_mm_per_px
     }
 
+    /// The tip crop cut from a full frame (`image_size_px`² gray pixels, as a camera gives it) around
+    /// the frame point `center_px`, at the crop's spacing (bilinear, edges clamped): what a deployed
+    /// classifier sees, centred on the perceived tip. [`Renderer::crop`] renders the same view from
+    /// the simulator's wire instead. `out` gets `crop_size_px`² pixels.
+    pub fn crop_from_frame(
+        &self,
+        frame: &[u8],
+        center_px: [f64; 2],
+        out: &mut Vec<u8>,
+    ) -> Result<(), RenderError> {
+        let n = self.cfg.image_size_px;
+        if frame.len() != n * n {
+            return Err(RenderError::BufferSize {
+                width: n,
+                height: n,
+                expected: n * n,
+                got: frame.len(),
+            });
+        }
+        if !(center_px[0].is_finite() && center_px[1].is_finite()) {
+            return Err(RenderError::InvalidConfig {
+                field: "center_px",
+                reason: format!("must be finite, got {center_px:?}"),
+            });
+        }
+        let c = self.cfg.crop_size_px;
+        let k = self.crop_mm_per_px / self.proj.mm_per_px;
+        let half = c as f64 * 0.5;
+        let nmax = (n - 1) as f64;
+        let tab = |t: f64, i: usize| {
+            let f = (t + (i as f64 + 0.5 - half) * k - 0.5).clamp(0.0, nmax);
+            let i0 = f.floor() as usize;
+            (i0, (i0 + 1).min(n - 1), f - f.floor())
+        };
+        let xs: Vec<(usize, usize, f64)> = (0..c).map(|i| tab(center_px[0], i)).collect();
+        out.clear();
+        out.reserve(c * c);
+        let px = |y: usize, x: usize| f64::from(frame.get(y * n + x).copied().unwrap_or(0));
+        for j in 0..c {
+            let (y0, y1, wy) = tab(center_px[1], j);
+            for &(x0, x1, wx) in &xs {
+                let top = px(y0, x0) + wx * (px(y0, x1) - px(y0, x0));
+                let bot = px(y1, x0) + wx * (px(y1, x1) - px(y1, x0));
+                out.push((top + wy * (bot - top)).round().clamp(0.0, 255.0) as u8);
+            }
+        }
+        Ok(())
+    }
+
     /// Side of the full frame, px.
     pub fn image_size_px(&self) -> usize {
         self.cfg.image_size_px

@@ -203,6 +203,7 @@ class Perception:
         rotation_deg: float = 0.0,
         last_action: tuple[float, float] | None = None,
         obs: str = "route",
+        classifier: bool = False,
     ) -> dict[str, Any]: ...
 
 def preprocess_rgb(rgb: npt.NDArray[np.uint8], *, invert: bool = True) -> npt.NDArray[np.uint8]: ...

@@ -133,9 +133,23 @@ def record_episodes(
     max_steps: int = 200,
     policy: str | Path | None = None,
     mix: dict[str, float] | None = None,
+    state: str = "sim",
+    render_config: Any = None,
 ) -> Iterator[dict[str, np.ndarray]]:
-    """Yields one dict of field arrays per episode (steps 0..T, the reset state included)."""
-    env = _native.Env(kinds=list(kinds or KINDS))
+    """Yields one dict of field arrays per episode (steps 0..T, the reset state included).
+
+    ``state="sim"`` records the classifier inputs from the simulator's tip (the training data).
+    ``state="perception"`` records them as a deployed loop has them: the frame is rendered (with the
+    renderer's noise, drift and distractors; ``render_config`` a ``RenderConfig``), perception
+    detects and lifts the tip (:class:`vlpr_bridge.perception.Perception`, fed only the frame, the
+    inserted length and the commanded rotation), s_pose/g_goal/s_geo come from that estimate and the
+    image is the crop cut from the frame around the detected tip. The oracle label stays the
+    simulator's (it is what the classifier is scored against); the rule label is then -1, since the
+    rule reads the simulator's state."""
+    if state not in ("sim", "perception"):
+        raise _native.InvalidConfig(f"unknown state {state!r} (expected 'sim' or 'perception')")
+    env = _native.Env(kinds=list(kinds or KINDS), **({"render_config": render_config} if render_config is not None else {}))
+    perceive = state == "perception"
     pol = _Policy(policy) if policy is not None else None
     weights = dict(mix or {"expert": 0.35, "detour": 0.45, "random": 0.2, "policy": 0.0})
     if pol is not None and weights.get("policy", 0.0) == 0.0:
@@ -158,13 +172,23 @@ def record_episodes(
         mode = int(rng.integers(0, 4))  # 0 flip rotation, 1 push, 2 random, 3 push + rotate
         fwd = float(rng.uniform(0.0, 0.6))
         rows: dict[str, list[Any]] = {k: [] for k in FIELDS}
+        perc = _native.Perception(env.anatomy, env.target, **({"render_config": render_config} if render_config is not None else {})) if perceive else None
+        rotation_deg, last = 0.0, (0.0, 0.0)
+
+        def inputs(info: dict[str, Any]) -> dict[str, Any]:
+            if perc is None:
+                return env.classifier_inputs()
+            frame = env.render_frame()["pixels"]
+            return perc.process(frame, inserted_mm=float(info["inserted_mm"]), rotation_deg=rotation_deg,
+                                last_action=last, classifier=True)["classifier"]
+
         t = 0
         while True:
-            ci = env.classifier_inputs()
+            ci = inputs(info)
             for k in INPUTS:
                 rows[k].append(ci[k])
             rows["oracle"].append(int(info["oracle"]))
-            rows["rule"].append(int(info["rule"]))
+            rows["rule"].append(-1 if perceive else int(info["rule"]))
             rows["step"].append(t)
             if t >= max_steps:
                 break
@@ -185,14 +209,17 @@ def record_episodes(
                         a = rng.uniform(-1.0, 1.0, 2)
                     else:
                         a = np.array([1.0, rng.choice([-1.0, 1.0])])
-            obs, _r, term, trunc, info = env.step(np.clip(a, -1.0, 1.0))
+            a = np.clip(a, -1.0, 1.0)
+            obs, _r, term, trunc, info = env.step(a)
+            rotation_deg += float(np.degrees(info["rotate_delta_rad"]))
+            last = (float(a[0]), float(a[1]))
             t += 1
             if term or trunc:
-                ci = env.classifier_inputs()
+                ci = inputs(info)
                 for k in INPUTS:
                     rows[k].append(ci[k])
                 rows["oracle"].append(int(info["oracle"]))
-                rows["rule"].append(int(info["rule"]))
+                rows["rule"].append(-1 if perceive else int(info["rule"]))
                 rows["step"].append(t)
                 break
         n = len(rows["step"])

@@ -103,7 +103,13 @@ def cmd_bench(a: argparse.Namespace) -> int:
 def cmd_table2(a: argparse.Namespace) -> int:
     from vlpr_bridge.classifier import table2
 
-    res = table2.run(seed=a.seed, model=a.model or default_model_path(), max_episodes=a.max_episodes, progress=not a.no_progress)
+    rc = None
+    if a.render_config:
+        from vlpr_bridge import _native
+
+        rc = _native.RenderConfig.from_file(str(a.render_config))
+    res = table2.run(seed=a.seed, model=a.model or default_model_path(), max_episodes=a.max_episodes, progress=not a.no_progress,
+                     state=a.state, render_config=rc)
     print(table2.format_table(res))
     if a.json:
         print(json.dumps(table2.json_of(res)))
@@ -190,6 +196,9 @@ def main(argv: list[str] | None = None) -> int:
     tb.add_argument("--max-episodes", type=int, default=3000)
     tb.add_argument("--json", action="store_true")
     tb.add_argument("--no-progress", action="store_true")
+    tb.add_argument("--state", choices=["sim", "perception"], default="sim",
+                    help="classifier inputs from the simulator's tip, or from perception on the rendered frames (deployment conditions)")
+    tb.add_argument("--render-config", type=Path, default=None, help="render TOML (the frames perception sees)")
     tb.set_defaults(fn=cmd_table2)
     ex = sub.add_parser("example", help="write the model's regression example (two samples per phase)")
     ex.add_argument("--data", type=Path, required=True)

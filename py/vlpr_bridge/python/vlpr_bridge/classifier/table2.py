@@ -38,7 +38,7 @@ def held_out(seed: int, *, exclude_seeds: set[int] | None = None, quota: dict[st
 
 def held_out_episodes(seed: int, *, exclude_seeds: set[int] | None = None, quota: dict[str, int] | None = None,
                       oversample: float = 2.0, max_episodes: int = 3000, progress: bool = False,
-                      history: int = 0) -> tuple[dataset.Dataset, np.ndarray]:
+                      history: int = 0, state: str = "sim", render_config: Any = None) -> tuple[dataset.Dataset, np.ndarray]:
     """Every sample of the held-out episodes, and the indices of the subsampled set (exactly ``quota``
     per class) in it."""
     quota = dict(quota or QUOTA)
@@ -55,7 +55,7 @@ def held_out_episodes(seed: int, *, exclude_seeds: set[int] | None = None, quota
         if dataset.episode_seed(seed, ep) in exclude:
             ep += 1
             continue
-        part = next(dataset.record_episodes([ep], seed=seed))
+        part = next(dataset.record_episodes([ep], seed=seed, state=state, render_config=render_config))
         parts.append(part)
         have += np.bincount(part["oracle"].astype(np.int64), minlength=4)
         ep += 1
@@ -82,14 +82,18 @@ def training_seeds(model: str | Path) -> set[int]:
 
 
 def run(seed: int, model: str | Path, *, max_episodes: int = 3000, progress: bool = False, classifier: Any = None,
-        quota: dict[str, int] | None = None) -> dict[str, Any]:
+        quota: dict[str, int] | None = None, state: str = "sim", render_config: Any = None) -> dict[str, Any]:
+    """Table II on held-out episodes of ``seed``. ``state="perception"``: the classifier's inputs come
+    from the perception estimate on the rendered frames (:func:`vlpr_bridge.dataset.record_episodes`),
+    and the rule column is absent (``rule_correct`` None: the rule reads the simulator's state)."""
     from vlpr_bridge.classifier import load_classifier
     from vlpr_bridge.classifier.training import predict
 
     train_seeds = training_seeds(model)
     clf = classifier if classifier is not None else load_classifier(model)
     full, sel = held_out_episodes(seed, exclude_seeds=train_seeds, max_episodes=max_episodes, progress=progress,
-                                  history=int(getattr(clf, "history", 0)), quota=quota)
+                                  history=int(getattr(clf, "history", 0)), quota=quota, state=state,
+                                  render_config=render_config)
     probs_all = predict(clf, full, np.arange(len(full)))
     ds = full.subset(sel)
     probs = probs_all[sel]
@@ -101,18 +105,24 @@ def run(seed: int, model: str | Path, *, max_episodes: int = 3000, progress: boo
     every = {}
     for i, p in enumerate(PHASES):
         m = lab == i
-        per[p] = {"n": int(m.sum()), "rule_correct": int((rule[m] == i).sum()), "model_correct": int((pred[m] == i).sum())}
+        sim = state == "sim"
+        per[p] = {"n": int(m.sum()), "rule_correct": int((rule[m] == i).sum()) if sim else None,
+                  "model_correct": int((pred[m] == i).sum())}
         m = lab_all == i
-        every[p] = {"n": int(m.sum()), "rule_correct": int((rule_all[m] == i).sum()),
+        every[p] = {"n": int(m.sum()), "rule_correct": int((rule_all[m] == i).sum()) if sim else None,
                     "model_correct": int((pred_all[m] == i).sum())}
     overlap = train_seeds & {int(s) for s in np.unique(ds["episode_seed"])}
     return {"per_class": per, "all_samples": every, "ece": ece(probs, lab), "seed": seed, "episodes": ds.meta["episodes"], "model": str(model),
             "anatomies": {k: int((ds["anatomy"] == j).sum()) for j, k in enumerate(dataset.KINDS)},
-            "seen_seed_overlap": len(overlap)}
+            "seen_seed_overlap": len(overlap), "state": state}
 
 
-def _cell(k: int, n: int) -> str:
-    return f"{k}/{n} ({100.0 * k / max(n, 1):.1f}%)"
+def _cell(k: int | None, n: int) -> str:
+    return "n/a" if k is None else f"{k}/{n} ({100.0 * k / max(n, 1):.1f}%)"
+
+
+def _rate(k: int | None, n: int) -> float | None:
+    return None if k is None else k / max(n, 1)
 
 
 def format_table(res: dict[str, Any]) -> str:
@@ -136,10 +146,10 @@ def format_table(res: dict[str, Any]) -> str:
 
 def json_of(res: dict[str, Any]) -> dict[str, Any]:
     per = res["per_class"]
-    return {"per_class": {p: {"rule": v["rule_correct"] / max(v["n"], 1), "model": v["model_correct"] / max(v["n"], 1), "n": v["n"]}
+    return {"per_class": {p: {"rule": _rate(v["rule_correct"], v["n"]), "model": v["model_correct"] / max(v["n"], 1), "n": v["n"]}
                           for p, v in per.items()},
             "n": {p: v["n"] for p, v in per.items()},
-            "all_samples": {p: {"rule": v["rule_correct"] / max(v["n"], 1), "model": v["model_correct"] / max(v["n"], 1),
+            "all_samples": {p: {"rule": _rate(v["rule_correct"], v["n"]), "model": v["model_correct"] / max(v["n"], 1),
                                 "n": v["n"]} for p, v in res["all_samples"].items()},
             "ece": res["ece"], "seed": res["seed"], "episodes": res["episodes"],
-            "model": res["model"]}
+            "model": res["model"], "state": res.get("state", "sim")}
