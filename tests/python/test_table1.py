@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import REPO
 from vlpr_bridge import table1
 
 
@@ -46,6 +47,22 @@ def test_smoke_sweep_writes_the_table_resumes_and_matches_a_trial_alone(tmp_path
     assert table1.main(["--smoke", "--out", str(alone), "--difficulty", "hard", "--trial", "sac_standard:1"]) == 0
     a = json.loads((alone / "runs" / "sac_standard-s1" / "result.json").read_text())
     assert a["curve"] == sac["curve"] and a["cells"] == sac["cells"]
+    # The deployed tier: the same held-out episodes through the daemon and the twin (lockstep camera here).
+    twin = tmp_path / "twin.toml"
+    twin.write_text("[camera]\nrate_hz = 0.0\n[gap]\nfriction_scale = 1.5\nvessel_radius_scale = 0.9\n")
+    dep_args = ["--smoke", "--out", str(out), "--methods", "manual,sac_standard", "--seeds", "1", "--difficulty", "hard",
+                "--tier", "deployed", "--deploy-bin", str(REPO / "target" / "release" / "examples" / "deploy"), "--twin-config", str(twin)]
+    assert table1.main(dep_args) == 0
+    t = json.loads((out / "table1.json").read_text())
+    dep = [c for c in t["cells"] if c["tier"] == "deployed"]
+    # manual (the expert reads privileged state) has no deployed row; ppo was not asked for.
+    assert sorted((c["method"], c["anatomy"]) for c in dep) == sorted(("sac_standard", a) for a in table1.ANATOMIES)
+    sim = {(c["method"], c["anatomy"]): c for c in t["cells"] if c["tier"] == "sim"}
+    for c in dep:
+        assert c["trials"] == 1 and 0 <= c["successes"] <= 1 and c["env"] == sim[(c["method"], c["anatomy"])]["env"]
+        assert c["policy"] == sim[(c["method"], c["anatomy"])]["policy"]
+    assert (out / "runs" / "sac_standard-s1" / "deployed.json").is_file()
+    assert "| deployed | sac_standard |" in (out / "table1.md").read_text()
 
 
 def test_tiers_table_lists_expert_push_and_trained_rows(tmp_path: Path) -> None:

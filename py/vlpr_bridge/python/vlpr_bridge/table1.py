@@ -60,6 +60,7 @@ METHODS: dict[str, dict[str, Any]] = {
     "oracle": {"algo": "sac", "context": "oracle", "success_replay": 0.3},
 }
 ANATOMIES = ("coronary", "carotid", "renal")
+TIERS = ("sim", "deployed")
 CLASSIFIER = "vlpr_bridge.classifier:default_classifier"
 PERIODIC_SEED = 6_100_000
 FINAL_SEED = 7_300_000
@@ -163,6 +164,84 @@ def run_trial(cfg: dict[str, Any]) -> dict[str, Any]:
     return result
 
 
+DEPLOY_BIN = Path("target/release/examples/deploy")
+TWIN_CONFIG = Path("crates/robot/twin-gap.toml")
+
+
+def _deploy_episode(policy: str, anatomy_json: Path, target: str, seed: int, twin_config: Path, deploy_bin: Path,
+                    timeout_s: float) -> dict[str, Any]:
+    """One held-out episode through the deployed loop: the twin (with the reality gap of
+    ``twin_config``) and the daemon (perception state) as separate processes over iceoryx2."""
+    import subprocess
+
+    cmd = [str(deploy_bin), "--policy", policy, "--anatomy", str(anatomy_json), "--target", target, "--trials", "1",
+           "--seed", str(seed), "--state", "perception", "--twin-config", str(twin_config), "--mcap-dir",
+           str(anatomy_json.parent / "mcap"), "--log-frames-every", "1000000", "--json"]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+    lines = [json.loads(x) for x in p.stdout.splitlines() if x.startswith("{")]
+    if p.returncode != 0 or not lines:
+        raise RuntimeError(f"deploy failed ({p.returncode}): {' '.join(cmd)}\n{p.stderr[-2000:]}")
+    summary, episodes = lines[-1], lines[:-1]
+    ep = episodes[0] if episodes else {}
+    return {"success": bool(summary["successes"] == 1), "steps": summary["steps_mean"] if summary["successes"] else None,
+            "peak_force_n": float(ep.get("peak_force_n", float("nan"))), "end": ep.get("end"),
+            "contact_fraction": (float(ep["contact_steps"]) / max(1.0, float(ep["steps"]))) if ep.get("steps") and "contact_steps" in ep else None,
+            "latency_ms_p99": summary.get("latency_ms_p99")}
+
+
+def run_deployed(cfg: dict[str, Any], result: dict[str, Any]) -> list[dict[str, Any]]:
+    """The ``deployed`` tier of one finished trial: the same held-out episodes as its ``sim`` cells
+    (the tier's env draws the anatomy and the target from each episode seed), each run through the
+    daemon and the twin (``--deploy-bin``, ``--twin-config``: perception state, the twin's reality gap,
+    the camera's rate and latency). Resumable: ``runs/NAME/deployed.json`` holds the episodes done."""
+    import concurrent.futures as cf
+
+    from vlpr_bridge.envs import make_env, tier_env_id
+
+    out = Path(cfg["out"])
+    name = trial_name(result["method"], result["seed"])
+    run = out / "runs" / name
+    done_path = run / "deployed.json"
+    done: dict[str, Any] = json.loads(done_path.read_text()) if done_path.exists() else {}
+    policy = result["policy"]
+    work = Path(tempfile.mkdtemp(prefix=f"vlpr-deployed-{name}-"))
+    cells = []
+    try:
+        for anatomy in ANATOMIES:
+            env_id = tier_env_id(anatomy, result["difficulty"])
+            env = make_env(env_id)
+            jobs = []
+            for k in range(int(cfg["trials"])):
+                seed = final_seed(anatomy) + k
+                if f"{anatomy}:{seed}" in done:
+                    continue
+                env.reset(seed=seed)
+                a, t = env.unwrapped.native.anatomy, env.unwrapped.native.target
+                if a is None or t is None:
+                    raise RuntimeError(f"{env_id} has no world after reset({seed})")
+                f = work / f"{anatomy}-{seed}" / "anatomy.json"
+                f.parent.mkdir(parents=True, exist_ok=True)
+                f.write_text(a.to_json())
+                jobs.append((f"{anatomy}:{seed}", f, a.target_names[t], seed))
+            with cf.ThreadPoolExecutor(max_workers=int(cfg["deploy_jobs"])) as pool:
+                futs = {pool.submit(_deploy_episode, policy, f, tname, seed, Path(cfg["twin_config"]), Path(cfg["deploy_bin"]),
+                                    float(cfg["deploy_timeout_s"])): key for key, f, tname, seed in jobs}
+                for fut in cf.as_completed(futs):
+                    done[futs[fut]] = fut.result()
+                    _atomic_write(done_path, json.dumps(done, indent=1))
+            eps = [done[f"{anatomy}:{final_seed(anatomy) + k}"] for k in range(int(cfg["trials"]))]
+            steps = [e["steps"] for e in eps if e["success"] and e["steps"] is not None]
+            peaks = [e["peak_force_n"] for e in eps if math.isfinite(e["peak_force_n"])]
+            cells.append({"anatomy": anatomy, "env": env_id, "eval_seed": final_seed(anatomy), "successes": sum(e["success"] for e in eps),
+                          "trials": len(eps), "steps_mean": float(np.mean(steps)) if steps else None,
+                          "steps_std": float(np.std(steps)) if steps else None,
+                          "contact_fraction": _mean_or_none([e.get("contact_fraction") for e in eps]),
+                          "peak_force_n": float(np.mean(peaks)) if peaks else float("nan"), "obs": result["obs"]})
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    return cells
+
+
 def _tune_summary(r: dict[str, Any]) -> dict[str, Any]:
     """The scalars Tune records for a trial (the full result is the trial's result.json)."""
     d: dict[str, Any] = {"wall_s": r["wall_s"], "steps_to_90": -1 if r["steps_to_90"] is None else r["steps_to_90"]}
@@ -182,6 +261,11 @@ def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
     return (max(0.0, c - h), min(1.0, c + h))
 
 
+def _mean_or_none(v: list[Any]) -> float | None:
+    x = [float(a) for a in v if a is not None and math.isfinite(float(a))]
+    return float(np.mean(x)) if x else None
+
+
 def aggregate(out: Path, results: list[dict[str, Any]], settings: dict[str, Any]) -> dict[str, Any]:
     """table1.json's object from the finished trials; copies each trained policy under out/policies."""
     cells = []
@@ -196,26 +280,25 @@ def aggregate(out: Path, results: list[dict[str, Any]], settings: dict[str, Any]
             shutil.copyfile(r["policy"], dst)
             # Relative to the working directory (the repository root for the documented command).
             rel = os.path.relpath(dst, Path.cwd()) if Path.cwd() in dst.parents else str(dst)
-        for c in r["cells"]:
-            cells.append({"method": r["method"], "anatomy": c["anatomy"], "tier": "sim", "difficulty": r["difficulty"], "env": c["env"],
+        for tier, c in [("sim", c) for c in r["cells"]] + [("deployed", c) for c in r.get("deployed_cells", [])]:
+            cells.append({"method": r["method"], "anatomy": c["anatomy"], "tier": tier, "difficulty": r["difficulty"], "env": c["env"],
                           "seed": r["seed"], "successes": c["successes"], "trials": c["trials"], "steps_mean": c["steps_mean"],
                           "steps_std": c["steps_std"], "contact_fraction": c["contact_fraction"], "peak_force_n": c["peak_force_n"],
                           "eval_seed": c["eval_seed"], "obs": c["obs"], "budget": r["budget"], "steps_to_90": r["steps_to_90"], "policy": rel})
     summary = []
-    for m in METHODS:
-        for a in ANATOMIES:
-            cs = [c for c in cells if c["method"] == m and c["anatomy"] == a]
+    for tier, m, a in [(t, m, a) for t in TIERS for m in METHODS for a in ANATOMIES]:
+            cs = [c for c in cells if c["method"] == m and c["anatomy"] == a and c["tier"] == tier]
             if not cs:
                 continue
             rates = [c["successes"] / c["trials"] for c in cs]
             k, n = sum(c["successes"] for c in cs), sum(c["trials"] for c in cs)
             steps = [c["steps_mean"] for c in cs if c["steps_mean"] is not None]
             s90 = [c["steps_to_90"] for c in cs]
-            summary.append({"method": m, "anatomy": a, "seeds": len(cs), "success_mean": float(np.mean(rates)),
+            summary.append({"tier": tier, "method": m, "anatomy": a, "seeds": len(cs), "success_mean": float(np.mean(rates)),
                             "success_std": float(np.std(rates)), "successes": k, "trials": n, "wilson95": list(wilson(k, n)),
                             "steps_mean": float(np.mean(steps)) if steps else None,
-                            "contact_fraction": float(np.mean([c["contact_fraction"] for c in cs])),
-                            "peak_force_n": float(np.mean([c["peak_force_n"] for c in cs])),
+                            "contact_fraction": _mean_or_none([c["contact_fraction"] for c in cs]),
+                            "peak_force_n": _mean_or_none([c["peak_force_n"] for c in cs]),
                             "steps_to_90": s90})
     return {"settings": settings, "cells": cells, "summary": summary,
             "curves": {trial_name(r["method"], r["seed"]): r["curve"] for r in results if r["curve"]}}
@@ -223,20 +306,25 @@ def aggregate(out: Path, results: list[dict[str, Any]], settings: dict[str, Any]
 
 def markdown(t: dict[str, Any]) -> str:
     s = t["settings"]
-    lines = [f"# Table I in simulation (tier `sim`, difficulty `{s['difficulty']}`, obs `{s['obs']}`)", "",
+    lines = [f"# Table I (difficulty `{s['difficulty']}`, obs `{s['obs']}`)", "",
              f"Budget {s['budget']} env steps per training run, seeds {s['seeds']}, {s['trials']} held-out trials per anatomy and seed "
              f"(final evaluation seeds {FINAL_SEED} + 10000·anatomy + k). Success: mean ± std over seeds, pooled k/n with its 95% Wilson "
              "interval; steps over successful episodes (mean over seeds); env steps to 90% success in the periodic evaluation "
              f"({s['eval_trials']} Mixed episodes every {s['eval_every']} env steps; '–' where never reached).", "",
-             "| method | anatomy | seeds | success (mean ± std) | pooled (95% CI) | steps | contact fraction | peak force (N) | env steps to 90% |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "Tier `sim`: ground-truth state. Tier `deployed`: the same held-out episodes through the daemon and the twin "
+             "(perception state, the twin's reality gap and camera timing; `--tier deployed`); the scripted expert reads "
+             "privileged state, so `manual` has no deployed row.", "",
+             "| tier | method | anatomy | seeds | success (mean ± std) | pooled (95% CI) | steps | contact fraction | peak force (N) | env steps to 90% |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for r in t["summary"]:
         lo, hi = r["wilson95"]
         steps = "–" if r["steps_mean"] is None else f"{r['steps_mean']:.1f}"
         s90 = ", ".join("–" if v is None else str(v) for v in r["steps_to_90"]) if r["method"] != "manual" else "n/a"
-        lines.append(f"| {r['method']} | {r['anatomy']} | {r['seeds']} | {100 * r['success_mean']:.1f} ± {100 * r['success_std']:.1f}% | "
-                     f"{r['successes']}/{r['trials']} ({100 * lo:.0f}–{100 * hi:.0f}%) | {steps} | {r['contact_fraction']:.2f} | "
-                     f"{r['peak_force_n']:.3f} | {s90} |")
+        cf = "–" if r["contact_fraction"] is None else f"{r['contact_fraction']:.2f}"
+        pk = "–" if r["peak_force_n"] is None else f"{r['peak_force_n']:.3f}"
+        lines.append(f"| {r.get('tier', 'sim')} | {r['method']} | {r['anatomy']} | {r['seeds']} | {100 * r['success_mean']:.1f} ± "
+                     f"{100 * r['success_std']:.1f}% | {r['successes']}/{r['trials']} ({100 * lo:.0f}–{100 * hi:.0f}%) | {steps} | {cf} | "
+                     f"{pk} | {s90} |")
     missing = s.get("missing", [])
     if missing:
         lines += ["", f"Not yet run ({len(missing)} trials): " + ", ".join(missing) + "."]
@@ -269,21 +357,30 @@ def figures(t: dict[str, Any], out: Path) -> None:
     if t["curves"]:
         ax.legend(fontsize=7)
     _save(fig, out / "learning_curves.png")
+    for tier, fname in (("sim", "success_by_anatomy.png"), ("deployed", "success_deployed.png")):
+        rows = [r for r in t["summary"] if r.get("tier", "sim") == tier]
+        if rows:
+            _bars(plt, rows, out / fname, tier)
+
+
+def _bars(plt: Any, summary: list[dict[str, Any]], path: Path, tier: str) -> None:
+    from vlpr_bridge.plots import _save
+
     fig, ax = plt.subplots(figsize=(7.5, 3.6))
-    methods = [m for m in METHODS if any(r["method"] == m for r in t["summary"])]
+    methods = [m for m in METHODS if any(r["method"] == m for r in summary)]
     w = 0.8 / max(1, len(ANATOMIES))
     for j, a in enumerate(ANATOMIES):
         vals, errs = [], []
         for m in methods:
-            r = next((r for r in t["summary"] if r["method"] == m and r["anatomy"] == a), None)
+            r = next((r for r in summary if r["method"] == m and r["anatomy"] == a), None)
             vals.append(r["success_mean"] if r else np.nan)
             errs.append(r["success_std"] if r else 0.0)
         ax.bar(np.arange(len(methods)) + (j - 1) * w, vals, w, yerr=errs, label=a, capsize=2)
     ax.set_xticks(np.arange(len(methods)), methods, rotation=20, fontsize=8)
-    ax.set_ylabel("success (held-out, mean ± std over seeds)")
+    ax.set_ylabel(f"success, tier {tier} (held-out, mean ± std)")
     ax.set_ylim(0, 1.05)
     ax.legend(fontsize=7)
-    _save(fig, out / "success_by_anatomy.png")
+    _save(fig, path)
 
 
 def _sweep_command(argv: list[str]) -> str:
@@ -331,6 +428,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--trial", default=None, help="METHOD:SEED: run one trial alone, without Ray, then aggregate")
     p.add_argument("--aggregate-only", action="store_true", help="only rebuild table1.* from the finished trials")
     p.add_argument("--smoke", action="store_true", help="tiny budgets (a test run)")
+    p.add_argument("--tier", choices=list(TIERS), default="sim",
+                   help="sim: train and evaluate on ground-truth state; deployed: evaluate the finished trials' policies "
+                        "through the daemon and the twin (no training)")
+    p.add_argument("--deploy-bin", type=Path, default=DEPLOY_BIN, help="the deploy example (cargo build --release --example deploy)")
+    p.add_argument("--twin-config", type=Path, default=TWIN_CONFIG, help="the twin's TOML: reality gap, camera, robot")
+    p.add_argument("--deploy-jobs", type=int, default=2, help="deployed episodes at a time")
+    p.add_argument("--deploy-timeout-s", type=float, default=600.0)
     a = p.parse_args(argv)
     if a.smoke:
         a.budget, a.seeds, a.trials, a.eval_trials, a.eval_every = 64, min(a.seeds, 2), 1, 1, 32
@@ -354,6 +458,8 @@ def main(argv: list[str] | None = None) -> int:
     base = {"out": str(out), "budget": a.budget, "difficulty": a.difficulty, "obs": a.obs, "trials": a.trials,
             "eval_every": a.eval_every, "eval_trials": a.eval_trials, "num_envs": a.num_envs, "learning_starts": a.learning_starts,
             "updates_per_step": a.updates_per_step, "batch_size": a.batch_size, "buffer_size": a.buffer_size}
+    dep = {"deploy_bin": str(a.deploy_bin.resolve()), "twin_config": str(a.twin_config.resolve()), "deploy_jobs": a.deploy_jobs,
+           "deploy_timeout_s": a.deploy_timeout_s}
     order = trials_of(methods, seeds)
     if a.trial is not None:
         m, _, s = a.trial.partition(":")
@@ -361,6 +467,18 @@ def main(argv: list[str] | None = None) -> int:
             print(f"--trial wants METHOD:SEED, got {a.trial!r}", file=sys.stderr)
             return 2
         print(json.dumps(run_trial(base | {"method": m, "seed": int(s)})))
+    elif a.tier == "deployed" and not a.aggregate_only:
+        if not a.deploy_bin.is_file():
+            print(f"--tier deployed needs {a.deploy_bin} (cargo build --release -p vlpr-robot --example deploy)", file=sys.stderr)
+            return 2
+        for m, s in order:
+            p = out / "runs" / trial_name(m, s) / "result.json"
+            if m == "manual" or not p.exists():
+                continue
+            r = json.loads(p.read_text())
+            if "deployed_cells" not in r:
+                r["deployed_cells"] = run_deployed(base | dep, r)
+                _atomic_write(p, json.dumps(r, indent=1))
     elif not a.aggregate_only:
         import ray
         from ray import tune
