@@ -309,8 +309,9 @@ struct Episode {
     ledger: FaultLedger,
     last_frame_index: u64,
     last_exec_seq: u64,
-    grip_checked_seq: u64,
-    progress_at_send: Option<f64>,
+    /// Grip-slip check base: the encoder's insertion and the perceived tip's progress at the last
+    /// check, mm.
+    slip_base: Option<(f64, f64)>,
     holds: u64,
 }
 
@@ -594,9 +595,11 @@ impl Daemon {
             self.bus.wait(Duration::ZERO)?;
             self.apply_estop(signals);
             self.poll_estops()?;
-            self.poll_procedures()?;
+            // States before procedures: a state sent just before the episode's end is still
+            // checked inside the episode.
             self.poll_states()?;
             self.safety_update()?;
+            self.poll_procedures()?;
             self.poll_frames()?;
             self.safety_update()?;
             self.hold_heartbeat()?;
@@ -666,9 +669,9 @@ impl Daemon {
             c.mode = CommandMode::Hold as u32;
         })?;
         let t = now_ns();
+        ep.ledger.on_command(ep.step as u32, t, 0.0);
         ep.last_sent_seq = seq;
         ep.step += 1;
-        ep.progress_at_send = None;
         let step = ep.step;
         self.last_command = Instant::now();
         self.summary.steps += 1;
@@ -689,25 +692,29 @@ impl Daemon {
         Ok(Some(t))
     }
 
-    /// Evaluates the safety monitor; a new hold is answered with a hold command at once.
+    /// Evaluates the safety monitor; a new hold is answered with a hold command at once. Every
+    /// detection (a new hold's, and those made while a hold was already in force) is logged with its
+    /// reason and labelled in the episode's fault report.
     fn safety_update(&mut self) -> Result<(), DaemonError> {
         let now = now_ns();
         if self.monitor.driver_silent(now) {
             // The driver is gone; a restarted one numbers its messages from 1 again.
             self.gate.reset_sequences();
         }
+        let was_holding = self.monitor.is_holding();
+        let step = self.episode.as_ref().map_or(0, |e| e.step);
+        let mut hold_sent = None;
         match self.monitor.update(now) {
             Some(Transition::Hold {
                 code,
                 detectable_ns,
                 ..
             }) => {
-                let step = self.episode.as_ref().map_or(0, |e| e.step);
                 let sent = self.send_hold()?;
+                hold_sent = sent;
                 self.summary.holds += 1;
-                if let (Some(ep), Some(t)) = (self.episode.as_mut(), sent) {
+                if let Some(ep) = self.episode.as_mut() {
                     ep.holds += 1;
-                    ep.ledger.on_hold(step as u32, code, detectable_ns, t);
                 }
                 let detail = format!(
                     "{code} (detectable {:.3} ms before the hold command)",
@@ -721,13 +728,71 @@ impl Daemon {
             }
             Some(Transition::Resume) => {
                 if let Some(ep) = self.episode.as_mut() {
-                    ep.ledger.on_resume();
+                    ep.ledger.on_resume(ep.last_sent_seq);
                 }
                 self.note("resume", "fresh data");
             }
             None => {}
         }
+        for i in 0..self.monitor.detections().len() {
+            let Some(d) = self.monitor.detections().get(i).copied() else {
+                break;
+            };
+            // Safe from: the hold command this update published, or, when a hold was already in
+            // force (its command published earlier), the instant the fault became detectable.
+            let safe_ns = match hold_sent {
+                Some(t) if !was_holding => t,
+                _ if was_holding => d.detectable_ns,
+                _ => now,
+            };
+            let credited = match self.episode.as_mut() {
+                Some(ep) => ep
+                    .ledger
+                    .on_detection(step as u32, d.code, d.detectable_ns, safe_ns),
+                None => false,
+            };
+            if was_holding || hold_sent.is_none() {
+                let detail = format!(
+                    "{} while holding{}",
+                    d.code,
+                    if credited { " (a scheduled fault)" } else { "" }
+                );
+                self.note("detected", &detail);
+            }
+        }
         Ok(())
+    }
+
+    /// The last look before a motion command goes out: e-stop events, robot states and the
+    /// watchdog, so that nothing detectable before the publish is answered with motion.
+    /// Returns whether the daemon is holding now (a hold command already went out if it began).
+    fn last_look(&mut self) -> Result<bool, DaemonError> {
+        let signals = self
+            .estop_events
+            .poll()
+            .map_err(|e| DaemonError::Estimate(e.to_string()))?;
+        self.apply_estop(signals);
+        self.poll_estops()?;
+        self.poll_states()?;
+        self.safety_update()?;
+        Ok(self.monitor.is_holding())
+    }
+
+    /// Before an episode ends: the states and the frame still queued are checked, so that a fault
+    /// injected in the episode's last step is seen inside it.
+    fn drain_before_end(&mut self) -> Result<(), DaemonError> {
+        self.poll_states()?;
+        let mut skipped = 0;
+        if let Some(sample) = self.frames.latest(&mut skipped)? {
+            let recv_ns = now_ns();
+            if let Err(r) = self.gate.admit(Arrival::Frame(sample.payload())) {
+                let msg = r.to_string();
+                drop(sample);
+                self.monitor.reject(r.code(), recv_ns);
+                self.note("rejected", &msg);
+            }
+        }
+        self.safety_update()
     }
 
     /// While holding, a hold command at least once per control period (a driver that joins late
@@ -760,6 +825,7 @@ impl Daemon {
                 self.end_episode()?;
                 self.start_episode(&p)?;
             } else if p.active == 0 && current == Some(p.episode_id) {
+                self.drain_before_end()?;
                 self.end_episode()?;
             }
         }
@@ -831,8 +897,7 @@ impl Daemon {
             ledger,
             last_frame_index: 0,
             last_exec_seq: 0,
-            grip_checked_seq: 0,
-            progress_at_send: None,
+            slip_base: None,
             holds: 0,
         });
         Ok(())
@@ -854,13 +919,7 @@ impl Daemon {
         }
         self.summary.episodes += 1;
         // Faults whose step the episode never reached (it ended first) were never injected.
-        let faults: Vec<FaultReport> = ep
-            .ledger
-            .reports()
-            .iter()
-            .filter(|r| r.detected || u64::from(r.at_step) < ep.step)
-            .cloned()
-            .collect();
+        let faults: Vec<FaultReport> = ep.ledger.reached(ep.step);
         self.summary.faults.extend(faults.iter().cloned());
         let line = serde_json::json!({
             "daemon_episode": ep.id,
@@ -890,9 +949,13 @@ impl Daemon {
                         && ep.id == st.episode_id
                         && st.last_command_seq > ep.last_exec_seq
                     {
-                        // Motion executed while a detected fault's hold is in force.
+                        // Motion the robot finished after a detected fault became detectable.
                         ep.last_exec_seq = st.last_command_seq;
-                        ep.ledger.on_motion(st.executed_insert_mm);
+                        ep.ledger.on_executed(
+                            st.last_command_seq,
+                            st.header.timestamp_ns,
+                            st.executed_insert_mm,
+                        );
                     }
                     if let Some(r) = self.recorder.as_mut()
                         && self.episode.as_ref().is_some_and(|e| e.id == st.episode_id)
@@ -988,29 +1051,40 @@ impl Daemon {
             }
         };
         ep.prev_progress = Some(progress);
-        // Grip-slip check on the command executed since the last acted-on frame: the encoder's
-        // insertion against the perceived tip's progress.
-        let slip = match ep.progress_at_send {
-            Some(p0)
-                if robot.last_command_seq == ep.last_sent_seq
-                    && ep.grip_checked_seq < robot.last_command_seq =>
-            {
-                ep.grip_checked_seq = robot.last_command_seq;
-                let exec = robot.executed_insert_mm;
-                let along = (progress - p0) * exec.signum();
-                self.monitor
-                    .check_grip(exec.abs(), along, robot.axial_force_n, recv_ns)
+        // Grip-slip check: the encoder's insertion in the state stream against the perceived
+        // tip's progress, both since the last check. Only on a frame captured after the state it
+        // is compared with (the image shows the wire after the encoder's reading); a check is
+        // made once the encoder has moved `grip_slip.min_insert_mm`, however many commands (holds
+        // included) that took, so the outcome depends on the data, not on process timing.
+        let mut slip_detail = String::new();
+        let slip = if capture_ns >= robot.header.timestamp_ns {
+            match ep.slip_base {
+                None => {
+                    ep.slip_base = Some((robot.insertion_mm, progress));
+                    false
+                }
+                Some((i0, p0)) => {
+                    let d = robot.insertion_mm - i0;
+                    let along = (progress - p0) * d.signum();
+                    let slip =
+                        self.monitor
+                            .check_grip(d.abs(), along, robot.axial_force_n, recv_ns);
+                    if slip || d.abs() >= self.monitor.config().grip_slip.min_insert_mm {
+                        ep.slip_base = Some((robot.insertion_mm, progress));
+                    }
+                    if slip {
+                        slip_detail =
+                            format!("encoder {d:.2} mm, tip progress {:.2} mm", progress - p0);
+                    }
+                    slip
+                }
             }
-            _ => false,
+        } else {
+            false
         };
         if slip {
-            let detail = format!(
-                "encoder {:.2} mm, tip progress {:.2} mm",
-                robot.executed_insert_mm,
-                progress - ep.progress_at_send.unwrap_or(progress)
-            );
             drop(sample);
-            self.note("grip_slip", &detail);
+            self.note("grip_slip", &slip_detail);
             return self.safety_update();
         }
         let Some(ep) = self.episode.as_mut() else {
@@ -1114,9 +1188,9 @@ impl Daemon {
         for e in std::mem::take(&mut self.events) {
             self.note("rejected", &e);
         }
-        let Some(ep) = self.episode.as_mut() else {
+        if self.episode.is_none() {
             return Ok(());
-        };
+        }
         let held = !hold_reason.is_empty();
         let plan = if held {
             None
@@ -1131,6 +1205,19 @@ impl Daemon {
             )?)
         };
         let t_gait = t0.elapsed();
+        if plan.is_some() && self.last_look()? {
+            // Something became detectable since the policy ran: the hold went out instead of
+            // this motion (a motion command is never published after a detection).
+            drop(sample);
+            self.note(
+                "preempted",
+                &format!("frame {frame_index}: motion not sent, holding"),
+            );
+            return Ok(());
+        }
+        let Some(ep) = self.episode.as_mut() else {
+            return Ok(());
+        };
         let episode_id = ep.id;
         let seq = self.commands.send_with(|c| {
             c.episode_id = episode_id;
@@ -1147,12 +1234,14 @@ impl Daemon {
             }
         })?;
         let t_pub = t0.elapsed();
+        ep.ledger.on_command(
+            ep.step as u32,
+            now_ns(),
+            plan.as_ref().map_or(0.0, |p| p.insert_mm),
+        );
         ep.last_sent_seq = seq;
         ep.last_action = filtered;
         ep.step += 1;
-        ep.progress_at_send = if held { None } else { Some(progress) };
-        ep.ledger
-            .on_motion(plan.as_ref().map_or(0.0, |p| p.insert_mm));
         self.last_command = Instant::now();
         let stage = StageNs {
             perception: t_perc.as_nanos() as u64,

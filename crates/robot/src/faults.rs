@@ -390,33 +390,53 @@ pub struct FaultReport {
     pub kind: FaultKind,
     /// The step it was injected at.
     pub at_step: u32,
-    /// Whether the daemon went to hold for a reason that detects this kind.
+    /// Whether the daemon recorded a detection of it: a hold, or (when a hold was already in
+    /// force) a detection event, for a reason that detects this kind, inside its window.
     pub detected: bool,
-    /// The hold's reason (typed reason of the rejection or of the watchdog), if detected.
+    /// The detection's reason (typed reason of the rejection or of the watchdog), if detected.
     pub reason: Option<String>,
     /// From the instant the fault was detectable (bad message arrived; data became older than
-    /// its limit; e-stop event received) to the hold command published, ms.
+    /// its limit; e-stop event received) to the hold command published, ms; 0 when a hold
+    /// command was already in force at that instant.
     pub time_to_safe_ms: Option<f64>,
-    /// Motion commanded or executed after the detection while the hold lasted, mm (|Δinsert|
-    /// summed; rotation as arc length at the wire's surface is not included).
+    /// Insertion (|Δinsert| summed, mm, by the robot's encoder in its state stream) of every
+    /// command whose execution the robot reported finished at or after the instant the fault
+    /// became detectable, up to the daemon's resume (commands sent after the resume are not
+    /// counted). A command sent before that instant but finished after it counts in full.
     pub motion_after_fault_mm: f64,
+    /// Insertion the daemon commanded (|Δinsert| summed, mm) in commands it published at or
+    /// after the instant the fault became detectable, up to its resume.
+    pub commanded_after_fault_mm: f64,
 }
 
-/// Attributes the daemon's holds to the scheduled faults. The schedule is used only to label what
-/// the daemon detected on its own; no decision reads it.
+/// What is charged to a detected fault.
+#[derive(Debug, Clone, Copy)]
+struct Charge {
+    /// The instant the fault became detectable, ns.
+    from_ns: u64,
+    /// The last command sequence number sent before the daemon resumed; `None` while holding.
+    until_seq: Option<u64>,
+}
+
+/// Attributes the daemon's detections to the scheduled faults. The schedule is used only to label
+/// what the daemon detected on its own (and, for `grip_slip`, which of the daemon's own commands
+/// could have slipped); no decision reads it.
 #[derive(Debug, Clone)]
 pub struct FaultLedger {
     faults: Vec<Fault>,
     reports: Vec<FaultReport>,
+    charges: Vec<Option<Charge>>,
+    /// Per fault: the steps of the advancing commands sent at or after its step (only
+    /// `grip_slip` uses them), at most `duration_steps`.
+    advances: Vec<Vec<u32>>,
     grace_steps: u32,
-    /// Index of the report whose hold is in force (motion is charged to it).
-    open: Option<usize>,
 }
 
 impl FaultLedger {
-    /// A ledger for one episode's schedule. A hold up to `grace_steps` after a fault's window
+    /// A ledger for one episode's schedule. A detection up to `grace_steps` after a fault's window
     /// still counts (a stale limit of k periods detects k steps late by definition).
     pub fn new(schedule: &FaultSchedule, grace_steps: u32) -> Self {
+        let n = schedule.faults.len();
         Self {
             faults: schedule.faults.clone(),
             reports: schedule
@@ -429,57 +449,137 @@ impl FaultLedger {
                     reason: None,
                     time_to_safe_ms: None,
                     motion_after_fault_mm: 0.0,
+                    commanded_after_fault_mm: 0.0,
                 })
                 .collect(),
+            charges: vec![None; n],
+            advances: vec![Vec::new(); n],
             grace_steps,
-            open: None,
         }
     }
 
-    /// The daemon went to hold at `step` for `reason`; the fault was detectable at
-    /// `detectable_ns` and the hold command went out at `safe_ns`.
-    pub fn on_hold(&mut self, step: u32, reason: &str, detectable_ns: u64, safe_ns: u64) {
-        for (i, f) in self.faults.iter().enumerate() {
-            let r = &mut self.reports[i];
-            if r.detected {
+    /// The steps during which a detection of fault `i` counts, if the fault can have happened yet.
+    /// A worn gripper slips on the next `duration_steps` advancing commands from its step on, so
+    /// its window runs from the first of them to the last plus the grace.
+    fn window(&self, i: usize) -> Option<(u32, u32)> {
+        let f = &self.faults[i];
+        if f.kind == FaultKind::GripSlip {
+            let a = &self.advances[i];
+            let first = *a.first()?;
+            let last = if a.len() as u32 >= f.duration_steps {
+                a.last()
+                    .map_or(u32::MAX, |s| s.saturating_add(self.grace_steps))
+            } else {
+                u32::MAX
+            };
+            Some((first, last))
+        } else {
+            Some((f.at_step, f.end_step().saturating_add(self.grace_steps)))
+        }
+    }
+
+    /// The daemon detected `reason` at `step` (commands sent so far in the episode); the fault was
+    /// detectable at `detectable_ns` and the safe state (a hold command) was in force from
+    /// `safe_ns`. Credits the first undetected fault whose window holds `step` and whose kind the
+    /// reason detects; returns whether one was credited.
+    pub fn on_detection(
+        &mut self,
+        step: u32,
+        reason: &str,
+        detectable_ns: u64,
+        safe_ns: u64,
+    ) -> bool {
+        for i in 0..self.faults.len() {
+            if self.reports[i].detected || !detecting_reasons(self.faults[i].kind).contains(&reason)
+            {
                 continue;
             }
-            // A worn gripper slips at the next advancing command after its step, whenever that is.
-            let window_end = if f.kind == FaultKind::GripSlip {
-                u32::MAX
-            } else {
-                f.end_step().saturating_add(self.grace_steps)
+            let Some((from, to)) = self.window(i) else {
+                continue;
             };
-            if step >= f.at_step
-                && step <= window_end
-                && detecting_reasons(f.kind).contains(&reason)
-            {
+            if step >= from && step <= to {
+                let r = &mut self.reports[i];
                 r.detected = true;
                 r.reason = Some(reason.to_string());
                 r.time_to_safe_ms = Some(safe_ns.saturating_sub(detectable_ns) as f64 / 1e6);
-                self.open = Some(i);
-                return;
+                self.charges[i] = Some(Charge {
+                    from_ns: detectable_ns,
+                    until_seq: None,
+                });
+                return true;
+            }
+        }
+        false
+    }
+
+    /// The daemon published command `seq` (the `step`-th of the episode, 0-based) at `sent_ns`,
+    /// commanding `insert_mm` of insertion (0 for a hold).
+    pub fn on_command(&mut self, step: u32, sent_ns: u64, insert_mm: f64) {
+        let insert = if insert_mm.is_finite() {
+            insert_mm.abs()
+        } else {
+            0.0
+        };
+        for i in 0..self.faults.len() {
+            let f = self.faults[i];
+            if f.kind == FaultKind::GripSlip
+                && insert_mm > 0.0
+                && step >= f.at_step
+                && (self.advances[i].len() as u32) < f.duration_steps
+            {
+                self.advances[i].push(step);
+            }
+            if let Some(c) = self.charges[i]
+                && c.until_seq.is_none()
+                && sent_ns >= c.from_ns
+            {
+                self.reports[i].commanded_after_fault_mm += insert;
             }
         }
     }
 
-    /// The daemon left the hold.
-    pub fn on_resume(&mut self) {
-        self.open = None;
-    }
-
-    /// Motion commanded or executed (|Δinsert| mm) while a detected fault's hold is in force.
-    pub fn on_motion(&mut self, insert_mm_abs: f64) {
-        if let Some(i) = self.open
-            && insert_mm_abs.is_finite()
-        {
-            self.reports[i].motion_after_fault_mm += insert_mm_abs.abs();
+    /// The daemon resumed; `last_seq` is the last command it sent while holding.
+    pub fn on_resume(&mut self, last_seq: u64) {
+        for c in self.charges.iter_mut().flatten() {
+            c.until_seq.get_or_insert(last_seq);
         }
     }
 
-    /// The reports, in schedule order.
+    /// The robot reported (in a state sampled at `state_ns`) that it finished command `seq`,
+    /// moving `insert_mm` by its encoder.
+    pub fn on_executed(&mut self, seq: u64, state_ns: u64, insert_mm: f64) {
+        if !insert_mm.is_finite() {
+            return;
+        }
+        for (c, r) in self.charges.iter().zip(self.reports.iter_mut()) {
+            if let Some(c) = c
+                && state_ns >= c.from_ns
+                && c.until_seq.is_none_or(|u| seq <= u)
+            {
+                r.motion_after_fault_mm += insert_mm.abs();
+            }
+        }
+    }
+
+    /// Every report, in schedule order (faults never reached included).
     pub fn reports(&self) -> &[FaultReport] {
         &self.reports
+    }
+
+    /// The faults the episode reached, having sent `steps` commands: detected ones, and the
+    /// others whose step came (for `grip_slip`, an advancing command at or after its step).
+    pub fn reached(&self, steps: u64) -> Vec<FaultReport> {
+        (0..self.faults.len())
+            .filter(|&i| {
+                self.reports[i].detected
+                    || if self.faults[i].kind == FaultKind::GripSlip {
+                        !self.advances[i].is_empty()
+                    } else {
+                        u64::from(self.faults[i].at_step) < steps
+                    }
+            })
+            .map(|i| self.reports[i].clone())
+            .collect()
     }
 }
 
@@ -635,32 +735,83 @@ mod tests {
         assert_eq!(seen.len(), FaultKind::ALL.len());
     }
     #[test]
-    fn the_ledger_attributes_holds_by_reason_and_window() {
+    fn the_ledger_attributes_detections_by_reason_and_window() {
         let s = FaultSchedule::from_toml_str(
             "[[faults]]\nkind = \"stale_camera\"\nat_step = 5\nduration_steps = 3\n\
              [[faults]]\nkind = \"nan_policy\"\nat_step = 20\n",
         )
         .unwrap();
         let mut l = FaultLedger::new(&s, 4);
-        // A hold for another reason inside the window is not a detection.
-        l.on_hold(6, "low_confidence", 0, 1);
+        // A detection for another reason inside the window is not this fault's.
+        assert!(!l.on_detection(6, "low_confidence", 0, 1));
         assert!(!l.reports()[0].detected);
-        l.on_hold(8, "stale_frame", 1_000_000, 1_250_000);
+        assert!(l.on_detection(8, "stale_frame", 1_000_000, 1_250_000));
         let r = &l.reports()[0];
         assert!(r.detected);
         assert_eq!(r.reason.as_deref(), Some("stale_frame"));
         assert_eq!(r.time_to_safe_ms, Some(0.25));
-        l.on_motion(0.0);
-        l.on_motion(-0.5);
-        assert_eq!(l.reports()[0].motion_after_fault_mm, 0.5);
-        l.on_resume();
-        l.on_motion(3.0);
-        assert_eq!(l.reports()[0].motion_after_fault_mm, 0.5);
-        // Out of its window: not detected.
-        l.on_hold(30, "nan_policy", 0, 0);
+        // Once credited, a fault is not credited again.
+        assert!(!l.on_detection(9, "stale_frame", 2_000_000, 2_000_000));
+        // Out of its window: not detected; inside: detected.
+        assert!(!l.on_detection(30, "nan_policy", 0, 0));
         assert!(!l.reports()[1].detected);
-        l.on_hold(20, "nan_policy", 10, 20);
+        assert!(l.on_detection(20, "nan_policy", 10, 20));
         assert!(l.reports()[1].detected);
+        // Reached: detected faults, and undetected ones whose step came.
+        assert_eq!(l.reached(3).len(), 2);
+    }
+
+    #[test]
+    fn the_ledger_charges_motion_from_the_detectable_instant_to_the_resume() {
+        let s = FaultSchedule::from_toml_str(
+            "[[faults]]\nkind = \"estop\"\nat_step = 5\nduration_steps = 3\n",
+        )
+        .unwrap();
+        let mut l = FaultLedger::new(&s, 4);
+        // Before any detection nothing is charged.
+        l.on_command(4, 900, 2.0);
+        l.on_executed(10, 950, 2.0);
+        assert!(l.on_detection(5, "estop", 1_000, 1_010));
+        // A command sent before the fault but reported finished after it counts in full.
+        l.on_executed(11, 1_005, -1.5);
+        // A report sampled before the instant does not.
+        l.on_executed(12, 999, 3.0);
+        // Commanded motion after the instant counts as commanded.
+        l.on_command(6, 1_020, 0.5);
+        l.on_command(7, 1_030, 0.0);
+        l.on_resume(14);
+        // Motion of a command sent while holding, reported after the resume, still counts;
+        // commands after the resume do not.
+        l.on_executed(14, 2_000, 0.25);
+        l.on_executed(15, 2_100, 3.0);
+        l.on_command(8, 2_050, 3.0);
+        let r = &l.reports()[0];
+        assert_eq!(r.motion_after_fault_mm, 1.75);
+        assert_eq!(r.commanded_after_fault_mm, 0.5);
+        // Non-finite reports are ignored.
+        l.on_executed(13, 1_100, f64::NAN);
+        assert_eq!(l.reports()[0].motion_after_fault_mm, 1.75);
+    }
+
+    #[test]
+    fn a_grip_slip_window_follows_the_advancing_commands() {
+        let s = FaultSchedule::from_toml_str(
+            "[[faults]]\nkind = \"grip_slip\"\nat_step = 5\nduration_steps = 2\n",
+        )
+        .unwrap();
+        let mut l = FaultLedger::new(&s, 3);
+        // Not reached before an advancing command at or after its step.
+        l.on_command(5, 0, -1.0);
+        l.on_command(6, 0, 0.0);
+        assert!(l.reached(7).is_empty());
+        assert!(!l.on_detection(7, "grip_slip", 0, 0));
+        l.on_command(9, 0, 2.0);
+        assert_eq!(l.reached(10).len(), 1);
+        l.on_command(12, 0, 1.0);
+        // The window ends 3 steps after the second advancing command.
+        let mut late = l.clone();
+        assert!(!late.on_detection(16, "grip_slip", 0, 0));
+        assert!(l.on_detection(15, "grip_slip", 0, 0));
     }
 
     #[test]

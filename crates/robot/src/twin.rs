@@ -20,7 +20,7 @@ use crate::protocol::{
     ActuatorCommand, CameraFrame, CommandMode, FRAME_MAX_SIDE_PX, PROTOCOL_VERSION, Procedure,
     RobotState, TipTruth, now_ns,
 };
-use crate::safety::estop::EstopNotifier;
+use crate::safety::estop::{EstopListener, EstopNotifier};
 use crate::safety::{Arrival, ArrivalGate};
 use crate::stats::Samples;
 use serde::{Deserialize, Serialize};
@@ -334,6 +334,28 @@ pub struct EpisodeOutcome {
     pub frames: u64,
     /// Wall time, s.
     pub wall_s: f64,
+    /// Stroke commands not executed because the robot's e-stop was latched.
+    pub estop_refused: u32,
+    /// Stroke commands cancelled by a hold that followed them before they were executed.
+    pub preempted: u32,
+    /// The scheduled faults the twin injects (every kind but `nan_policy`, which the daemon
+    /// injects) and whether each took effect before the episode ended (the evaluation's ground
+    /// truth; the daemon never sees it).
+    pub faults: Vec<InjectedFault>,
+}
+
+/// A scheduled fault as the twin injected it.
+#[derive(Debug, Clone, Serialize)]
+pub struct InjectedFault {
+    /// Kind.
+    pub kind: FaultKind,
+    /// Scheduled step.
+    pub at_step: u32,
+    /// Whether it took effect: a frozen or dropped frame, a NaN state, a malformed frame, the
+    /// e-stop pressed, a slipping advance (a driver crash ends the twin and is not reported here).
+    pub injected: bool,
+    /// The twin's step (commands executed) when it first took effect.
+    pub injected_step: Option<u32>,
 }
 
 /// The digital twin.
@@ -355,6 +377,7 @@ pub struct Twin {
     total_frames: u64,
     faults: FaultPlan,
     estop: EstopNotifier,
+    estop_rx: EstopListener,
     skip_episodes: usize,
     last_frame: Option<(u64, u64, u64)>,
 }
@@ -410,6 +433,11 @@ impl Twin {
                 path: "safety/estop_event".into(),
                 message: e.to_string(),
             })?;
+        let estop_rx =
+            EstopListener::open(bus.node(), &cfg.namespace).map_err(|e| TwinError::Config {
+                path: "safety/estop_event".into(),
+                message: e.to_string(),
+            })?;
         Ok(Self {
             frames: bus.publisher()?,
             states: bus.publisher()?,
@@ -427,6 +455,7 @@ impl Twin {
             total_frames: 0,
             faults: FaultPlan::None,
             estop,
+            estop_rx,
             skip_episodes: 0,
             last_frame: None,
             cfg,
@@ -536,16 +565,16 @@ impl Twin {
         index: u64,
         capture_ns: u64,
         fault: FrameFault,
-    ) -> Result<(), TwinError> {
+    ) -> Result<bool, TwinError> {
         if fault == FrameFault::Drop {
-            return Ok(());
+            return Ok(true);
         }
         let frozen = match (fault, self.last_frame) {
             (FrameFault::Freeze, Some(last)) => Some(last),
             _ => None,
         };
         let Some(w) = env.wire() else {
-            return Ok(());
+            return Ok(false);
         };
         let t = Instant::now();
         self.renderer.frame(
@@ -605,7 +634,11 @@ impl Twin {
             self.last_frame = Some((seq, capture_ns, index));
         }
         self.total_frames += 1;
-        Ok(())
+        Ok(match fault {
+            FrameFault::None => false,
+            FrameFault::Freeze => frozen.is_some(),
+            FrameFault::Drop | FrameFault::WrongVersion | FrameFault::WrongSize => true,
+        })
     }
 
     fn episode(&mut self, id: u64, target: usize, seed: u64) -> Result<EpisodeOutcome, TwinError> {
@@ -642,6 +675,14 @@ impl Twin {
         let mut info = info0;
         let schedule: FaultSchedule = self.faults.schedule_for(id);
         let mut estop_sent = vec![(false, false); schedule.faults.len()];
+        let mut injected: Vec<Option<u32>> = vec![None; schedule.faults.len()];
+        let mut estop_refused = 0u32;
+        let mut preempted = 0u32;
+        // The robot's own e-stop latch: set by its button and by any e-stop event (CLI, Python,
+        // console), released by a reset. While it is set no stroke is executed.
+        let mut estop_latched = false;
+        let _ = self.estop_rx.poll();
+        let mut batch: Vec<ActuatorCommand> = Vec::with_capacity(8);
         let mut slips_left: Vec<u32> = schedule.faults.iter().map(|f| f.duration_steps).collect();
         self.last_frame = None;
         let nan_at = |steps: u32| {
@@ -660,6 +701,16 @@ impl Twin {
         let mut last_command = Instant::now();
         let mut last_procedure = Instant::now() - Duration::from_secs(1);
         let timeout = Duration::from_secs_f64(self.cfg.command_timeout_s);
+        let mark = |injected: &mut Vec<Option<u32>>, kind: FaultKind, steps: u32| {
+            for (f, inj) in schedule.faults.iter().zip(injected.iter_mut()) {
+                if f.kind == kind && f.active_at(steps) && inj.is_none() {
+                    *inj = Some(steps);
+                }
+            }
+        };
+        if nan_at(steps) {
+            mark(&mut injected, FaultKind::NanState, steps);
+        }
         self.publish_state(id, &robot, nan_at(steps))?;
         let end = loop {
             // Faults of the step about to be commanded (`steps` commands executed so far).
@@ -669,12 +720,26 @@ impl Twin {
                     continue;
                 }
                 if !sent.0 && steps >= f.at_step {
-                    // The robot's e-stop button.
+                    // The robot's e-stop button: it stops the robot itself and tells the daemon.
+                    estop_latched = true;
                     let _ = self.estop.stop();
                     sent.0 = true;
                 } else if sent.0 && !sent.1 && steps >= f.end_step() {
                     let _ = self.estop.reset();
+                    estop_latched = false;
                     sent.1 = true;
+                }
+            }
+            for (f, inj) in schedule.faults.iter().zip(injected.iter_mut()) {
+                if f.kind == FaultKind::Estop && inj.is_none() && steps >= f.at_step {
+                    *inj = Some(steps);
+                }
+            }
+            if let Ok(sig) = self.estop_rx.poll() {
+                if sig.stop {
+                    estop_latched = true;
+                } else if sig.reset {
+                    estop_latched = false;
                 }
             }
             if let Some(f) = active
@@ -691,7 +756,10 @@ impl Twin {
                 self.publish_procedure(id, target, true)?;
                 last_procedure = Instant::now();
             }
-            // Commands.
+            // Commands: every one queued is taken at once; a hold preempts the strokes queued
+            // before it (they are not executed), as a real driver's hold cancels the stroke in
+            // flight.
+            batch.clear();
             while let Some(sample) = self.commands.receive()? {
                 let cmd: ActuatorCommand = *sample.payload();
                 drop(sample);
@@ -702,6 +770,15 @@ impl Twin {
                 if cmd.episode_id != id || info.end != EndReason::Running {
                     continue;
                 }
+                batch.push(cmd);
+            }
+            let last_hold = batch
+                .iter()
+                .rposition(|c| c.mode == CommandMode::Hold as u32);
+            for (k, cmd) in batch.iter().enumerate() {
+                if info.end != EndReason::Running {
+                    break;
+                }
                 last_command = Instant::now();
                 steps += 1;
                 robot.last_seq = cmd.header.sequence;
@@ -709,6 +786,10 @@ impl Twin {
                 robot.exec_rotate_deg = 0.0;
                 if cmd.mode == CommandMode::Hold as u32 {
                     holds += 1;
+                } else if last_hold.is_some_and(|h| k < h) {
+                    preempted += 1;
+                } else if estop_latched {
+                    estop_refused += 1;
                 } else {
                     let start = GaitState {
                         carriage_mm: robot.carriage_mm,
@@ -727,13 +808,19 @@ impl Twin {
                             let cmd_step = steps.saturating_sub(1);
                             let mut injected_slip = false;
                             if ins > 0.0 {
-                                for (f, left) in schedule.faults.iter().zip(slips_left.iter_mut()) {
+                                for ((f, left), inj) in schedule
+                                    .faults
+                                    .iter()
+                                    .zip(slips_left.iter_mut())
+                                    .zip(injected.iter_mut())
+                                {
                                     if f.kind == FaultKind::GripSlip
                                         && cmd_step >= f.at_step
                                         && *left > 0
                                     {
                                         *left -= 1;
                                         injected_slip = true;
+                                        inj.get_or_insert(cmd_step);
                                         break;
                                     }
                                 }
@@ -765,6 +852,9 @@ impl Twin {
                 }
                 if info.end == EndReason::Running && steps >= ep.max_steps {
                     info.end = EndReason::StepLimit;
+                }
+                if nan_at(steps) {
+                    mark(&mut injected, FaultKind::NanState, steps);
                 }
                 self.publish_state(id, &robot, nan_at(steps))?;
                 if lockstep {
@@ -811,8 +901,17 @@ impl Twin {
                     _ => FrameFault::None,
                 };
                 // State first (the heartbeat a late subscriber needs), then the frame.
+                if nan_at(steps) {
+                    mark(&mut injected, FaultKind::NanState, steps);
+                }
                 self.publish_state(id, &robot, nan_at(steps))?;
-                self.capture(&env, id, frames, now_ns(), fault)?;
+                if self.capture(&env, id, frames, now_ns(), fault)? {
+                    let kind = match fault {
+                        FrameFault::Freeze | FrameFault::Drop => FaultKind::StaleCamera,
+                        _ => FaultKind::MalformedPayload,
+                    };
+                    mark(&mut injected, kind, steps);
+                }
                 frames += 1;
             }
             self.bus.wait(Duration::from_micros(100))?;
@@ -839,6 +938,20 @@ impl Twin {
             target_distance_mm: info.target_distance_mm,
             frames,
             wall_s: started.elapsed().as_secs_f64(),
+            estop_refused,
+            preempted,
+            faults: schedule
+                .faults
+                .iter()
+                .zip(&injected)
+                .filter(|(f, _)| !matches!(f.kind, FaultKind::NanPolicy | FaultKind::DriverCrash))
+                .map(|(f, inj)| InjectedFault {
+                    kind: f.kind,
+                    at_step: f.at_step,
+                    injected: inj.is_some(),
+                    injected_step: *inj,
+                })
+                .collect(),
         })
     }
 }

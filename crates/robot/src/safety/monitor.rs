@@ -129,6 +129,19 @@ pub struct SafetyMonitor {
     hold: Option<Hold>,
     pending_slip: Option<u64>,
     pending_estop_ns: Option<u64>,
+    detections: Vec<Detection>,
+}
+
+/// Something the monitor detected at an [`SafetyMonitor::update`]: an e-stop, a rejection (bad
+/// data, grip slip, a non-finite policy output) or a freshness/confidence condition that began.
+/// Reported whether or not a hold was already in force, so that a fault arriving during another
+/// fault's hold is recorded with its own reason.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Detection {
+    /// The reason code (as in [`Hold::code`]).
+    pub code: &'static str,
+    /// When it became detectable (arrival, age limit passed, e-stop receipt), ns.
+    pub detectable_ns: u64,
 }
 
 impl SafetyMonitor {
@@ -177,6 +190,7 @@ impl SafetyMonitor {
             }),
             pending_slip: None,
             pending_estop_ns: None,
+            detections: Vec::with_capacity(16),
         })
     }
 
@@ -272,6 +286,19 @@ impl SafetyMonitor {
     /// Evaluates everything at `now_ns`; returns the change of mode, if any.
     pub fn update(&mut self, now_ns: u64) -> Option<Transition> {
         let verdict = self.watchdog.tick(now_ns);
+        self.detections.clear();
+        if let Some(at) = self.pending_estop_ns {
+            self.detections.push(Detection {
+                code: "estop",
+                detectable_ns: at.min(now_ns),
+            });
+        }
+        for (reason, at) in self.watchdog.onsets() {
+            self.detections.push(Detection {
+                code: reason.code(),
+                detectable_ns: *at,
+            });
+        }
         let wanted = if self.latch.is_latched() {
             let at = self
                 .pending_estop_ns
@@ -330,6 +357,11 @@ impl SafetyMonitor {
             }
             _ => None,
         }
+    }
+
+    /// What the last [`SafetyMonitor::update`] detected (e-stop first, then the watchdog's onsets).
+    pub fn detections(&self) -> &[Detection] {
+        &self.detections
     }
 
     /// Whether every command must be a hold now.
@@ -412,6 +444,55 @@ mod tests {
             t + 1,
         );
         assert_eq!(m.update(t + 2), Some(Transition::Resume));
+    }
+
+    #[test]
+    fn detections_during_a_hold_are_reported_with_their_own_reasons() {
+        let mut m = monitor();
+        let (t, _) = feed(&mut m, 0, 0, 3);
+        assert!(!m.is_holding());
+        // A grip slip: a hold, and its detection.
+        assert!(m.check_grip(3.0, 0.0, 0.0, t + 5));
+        assert!(matches!(
+            m.update(t + 6),
+            Some(Transition::Hold {
+                code: "grip_slip",
+                ..
+            })
+        ));
+        assert_eq!(
+            m.detections(),
+            &[Detection {
+                code: "grip_slip",
+                detectable_ns: t + 5
+            }]
+        );
+        // While it holds: a NaN policy output, then an e-stop; each is a detection although the
+        // first changes no verdict.
+        m.reject("nan_policy", t + 10);
+        assert_eq!(m.update(t + 11), None);
+        assert_eq!(m.detections()[0].code, "nan_policy");
+        m.on_estop(
+            EstopSignals {
+                stop: true,
+                ..EstopSignals::default()
+            },
+            t + 20,
+        );
+        assert!(matches!(
+            m.update(t + 21),
+            Some(Transition::Hold { code: "estop", .. })
+        ));
+        assert_eq!(
+            m.detections(),
+            &[Detection {
+                code: "estop",
+                detectable_ns: t + 20
+            }]
+        );
+        // Nothing new: no detection.
+        assert_eq!(m.update(t + 22), None);
+        assert!(m.detections().is_empty());
     }
 
     #[test]

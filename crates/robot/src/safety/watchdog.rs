@@ -166,6 +166,14 @@ pub enum FrameFreshness {
     TooOld,
 }
 
+// Condition bits (onset detection).
+const COND_HEARTBEAT: u8 = 1;
+const COND_NO_STATE: u8 = 2;
+const COND_STALE_STATE: u8 = 4;
+const COND_NO_FRAME: u8 = 8;
+const COND_STALE_FRAME: u8 = 16;
+const COND_LOW_CONFIDENCE: u8 = 32;
+
 /// The watchdog state machine.
 #[derive(Debug, Clone)]
 pub struct Watchdog {
@@ -181,6 +189,12 @@ pub struct Watchdog {
     low_conf_since_ns: u64,
     good_frames_since_hold: u32,
     pending_bad: Option<(&'static str, u64)>,
+    /// Every distinct rejection code since the last tick, with its first instant.
+    bad_events: Vec<(&'static str, u64)>,
+    /// The conditions failing at the last tick (`COND_*` bits).
+    prev_mask: u8,
+    /// What began at the last tick: rejections, and conditions newly failing.
+    onsets: Vec<(HoldReason, u64)>,
     operator_ok: bool,
     verdict: Verdict,
 }
@@ -232,6 +246,10 @@ impl Watchdog {
             low_conf_since_ns: now_ns,
             good_frames_since_hold: 0,
             pending_bad: None,
+            bad_events: Vec::with_capacity(16),
+            // Start-up is not a fault: no frame and no state yet are failing from the start.
+            prev_mask: COND_NO_FRAME | COND_NO_STATE,
+            onsets: Vec::with_capacity(16),
             operator_ok: false,
             verdict: Verdict::Hold {
                 reason: HoldReason::NoFrameYet,
@@ -327,6 +345,9 @@ impl Watchdog {
         if self.pending_bad.is_none() {
             self.pending_bad = Some((code, now_ns));
         }
+        if !self.bad_events.iter().any(|(c, _)| *c == code) && self.bad_events.len() < 16 {
+            self.bad_events.push((code, now_ns));
+        }
         self.good_frames_since_hold = 0;
     }
 
@@ -341,59 +362,84 @@ impl Watchdog {
         self.operator_ok = true;
     }
 
-    /// The first failing condition at `now_ns` and the instant it became true, if any.
-    fn failing(&self, now_ns: u64) -> Option<(HoldReason, u64)> {
-        if let Some((code, at)) = self.pending_bad {
-            return Some((HoldReason::BadData { code }, at));
-        }
+    /// Every failing freshness or confidence condition at `now_ns`, in priority order, each with
+    /// its bit (for onset detection) and the instant it became true. Bad data is not among them
+    /// (it is an event, not a condition).
+    fn conditions(&self, now_ns: u64) -> [Option<(u8, HoldReason, u64)>; 3] {
+        let mut out = [None; 3];
         let hb = self.heartbeat_window_ns();
         let hb_from = self.last_driver_msg_ns.unwrap_or(self.started_ns);
-        if now_ns.saturating_sub(hb_from) > hb {
-            return Some((
+        let driver = if now_ns.saturating_sub(hb_from) > hb {
+            Some((
+                COND_HEARTBEAT,
                 HoldReason::HeartbeatLost {
                     silent_ns: now_ns.saturating_sub(hb_from),
                 },
                 hb_from.saturating_add(hb),
-            ));
-        }
-        match self.last_fresh_state_t_ns {
-            None => return Some((HoldReason::NoStateYet, self.started_ns)),
-            Some(t) if now_ns.saturating_sub(t) > self.state_window_ns() => {
-                return Some((
+            ))
+        } else {
+            match self.last_fresh_state_t_ns {
+                None => Some((COND_NO_STATE, HoldReason::NoStateYet, self.started_ns)),
+                Some(t) if now_ns.saturating_sub(t) > self.state_window_ns() => Some((
+                    COND_STALE_STATE,
                     HoldReason::StaleState {
                         age_ns: now_ns.saturating_sub(t),
                     },
                     t.saturating_add(self.state_window_ns()),
-                ));
+                )),
+                _ => None,
             }
-            _ => {}
-        }
-        match self.last_fresh_frame_t_ns {
-            None => return Some((HoldReason::NoFrameYet, self.started_ns)),
-            Some(t) if now_ns.saturating_sub(t) > self.frame_window_ns() => {
-                return Some((
-                    HoldReason::StaleFrame {
-                        age_ns: now_ns.saturating_sub(t),
-                    },
-                    t.saturating_add(self.frame_window_ns()),
-                ));
-            }
-            _ => {}
-        }
-        if self.low_conf_run >= self.cfg.low_confidence_frames {
-            return Some((
-                HoldReason::LowConfidence {
-                    frames: self.low_conf_run,
+        };
+        let frame = match self.last_fresh_frame_t_ns {
+            None => Some((COND_NO_FRAME, HoldReason::NoFrameYet, self.started_ns)),
+            Some(t) if now_ns.saturating_sub(t) > self.frame_window_ns() => Some((
+                COND_STALE_FRAME,
+                HoldReason::StaleFrame {
+                    age_ns: now_ns.saturating_sub(t),
                 },
-                self.low_conf_since_ns,
-            ));
+                t.saturating_add(self.frame_window_ns()),
+            )),
+            _ => None,
+        };
+        let conf = (self.low_conf_run >= self.cfg.low_confidence_frames).then_some((
+            COND_LOW_CONFIDENCE,
+            HoldReason::LowConfidence {
+                frames: self.low_conf_run,
+            },
+            self.low_conf_since_ns,
+        ));
+        let mut n = 0;
+        for c in [driver, frame, conf].into_iter().flatten() {
+            out[n] = Some(c);
+            n += 1;
         }
-        None
+        out
     }
 
     /// Evaluates every condition at `now_ns` and returns (and remembers) the verdict.
     pub fn tick(&mut self, now_ns: u64) -> Verdict {
-        let failing = self.failing(now_ns);
+        let conditions = self.conditions(now_ns);
+        let failing = match self.pending_bad {
+            Some((code, at)) => Some((HoldReason::BadData { code }, at)),
+            None => conditions[0].map(|(_, r, at)| (r, at)),
+        };
+        // Onsets: every rejection since the last tick, and every condition that was not failing
+        // at the last tick. They are reported whether or not a hold is already in force, so that a
+        // fault arriving during another fault's hold is still recorded with its own reason.
+        self.onsets.clear();
+        for &(code, at) in &self.bad_events {
+            self.onsets
+                .push((HoldReason::BadData { code }, at.min(now_ns)));
+        }
+        self.bad_events.clear();
+        let mut mask = 0u8;
+        for (bit, reason, at) in conditions.into_iter().flatten() {
+            mask |= bit;
+            if self.prev_mask & bit == 0 {
+                self.onsets.push((reason, at.min(now_ns)));
+            }
+        }
+        self.prev_mask = mask;
         self.pending_bad = None;
         self.verdict = match (self.verdict, failing) {
             (Verdict::Run, Some((reason, detectable_ns))) => {
@@ -435,6 +481,13 @@ impl Watchdog {
     /// The verdict of the last tick.
     pub fn verdict(&self) -> Verdict {
         self.verdict
+    }
+
+    /// What began at the last [`Watchdog::tick`], in order: each rejection since the tick before
+    /// (one per code) and each condition that became true, with the instant it became detectable.
+    /// Reported whether or not the watchdog was already holding.
+    pub fn onsets(&self) -> &[(HoldReason, u64)] {
+        &self.onsets
     }
 
     /// The earliest instant after which a freshness condition fails if nothing new arrives (the
@@ -778,5 +831,71 @@ mod tests {
             })
         ));
         assert!(Watchdog::new(WatchdogConfig::default(), 0, 0).is_err());
+    }
+
+    fn onset_codes(wd: &Watchdog) -> Vec<&'static str> {
+        wd.onsets().iter().map(|(r, _)| r.code()).collect()
+    }
+
+    #[test]
+    fn start_up_is_no_onset_and_faults_during_a_hold_are_onsets() {
+        let mut r = Rig::new(WatchdogConfig::default());
+        r.tick();
+        assert!(onset_codes(&r.wd).is_empty(), "{:?}", onset_codes(&r.wd));
+        r.run_until_running();
+        // A NaN state: a hold, with its onset.
+        r.clock.advance(P / 10);
+        let t_bad = r.clock.now_ns();
+        r.wd.reject("not_finite", t_bad);
+        assert!(r.tick().is_hold());
+        assert_eq!(
+            r.wd.onsets(),
+            &[(HoldReason::BadData { code: "not_finite" }, t_bad)]
+        );
+        // While that hold lasts, a malformed frame and then the camera dropping out are each
+        // reported with their own reason and instant, although the verdict does not change.
+        r.clock.advance(P / 10);
+        let t_mal = r.clock.now_ns();
+        r.wd.reject("version", t_mal);
+        r.wd.reject("version", t_mal + 5);
+        r.wd.reject("malformed", t_mal + 7);
+        assert!(r.tick().is_hold());
+        assert_eq!(onset_codes(&r.wd), vec!["version", "malformed"]);
+        assert_eq!(r.wd.onsets()[0].1, t_mal);
+        // Frames stop; the state keeps coming.
+        let last_frame_t = r.clock.now_ns() - P / 5 - 5_000_000;
+        let mut seen = Vec::new();
+        for _ in 0..4 {
+            r.clock.advance(P / 2);
+            r.state();
+            r.tick();
+            seen.extend(r.wd.onsets().iter().copied());
+        }
+        assert_eq!(seen.len(), 1, "{seen:?}");
+        assert_eq!(seen[0].0.code(), "stale_frame");
+        // Detectable when the last fresh frame passed its age limit (k periods).
+        assert_eq!(seen[0].1, last_frame_t + 2 * P);
+        // A persisting condition is one onset, not one per tick.
+        r.clock.advance(P / 2);
+        r.state();
+        r.tick();
+        assert!(r.wd.onsets().is_empty());
+    }
+
+    #[test]
+    fn a_driver_that_dies_during_a_hold_is_an_onset() {
+        let mut r = Rig::new(WatchdogConfig::default());
+        r.run_until_running();
+        r.wd.reject("sequence", r.clock.now_ns());
+        assert!(r.tick().is_hold());
+        // Frames keep coming, the driver is silent.
+        let mut codes = Vec::new();
+        for _ in 0..8 {
+            r.clock.advance(P / 2);
+            r.frame(0.9);
+            r.tick();
+            codes.extend(onset_codes(&r.wd));
+        }
+        assert_eq!(codes, vec!["stale_state", "heartbeat_lost"]);
     }
 }
