@@ -9,10 +9,19 @@
 //! node's iceoryx2 resources and starts a new twin that skips the episodes already run. Every MCAP
 //! log is read back completely (then deleted, to bound disk use). The daemon's and the twins'
 //! resident memory is sampled from `/proc`. Prints a progress line every 50 episodes and a summary
-//! JSON line last.
+//! JSON line last (also written to `DIR/summary.json`; every daemon and twin episode line goes to
+//! `DIR/episodes.jsonl`).
+//!
+//! Faults are counted against what the twin reports it injected (its episode line, the evaluation's
+//! ground truth): a scheduled fault whose episode ended before it took effect is not counted, and
+//! one the twin injected but the daemon never reported counts as undetected. `nan_policy` (the
+//! daemon injects it) and `driver_crash` (the twin dies) are taken from the daemon's report. A
+//! fault counts as detected only when the daemon recorded a detection of it (`detected` in its
+//! report). The summary has the figures per kind.
 
 use anyhow::{Context, Result, bail};
-use std::io::{BufRead, BufReader};
+use std::collections::BTreeMap;
+use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::mpsc;
@@ -147,6 +156,9 @@ fn main() -> Result<()> {
     let mut daemon_rss: Vec<(usize, u64)> = Vec::new();
     let mut twin_rss_max = 0u64;
     let mut twin_restarts = 0usize;
+    let mut daemon_lines: BTreeMap<u64, serde_json::Value> = BTreeMap::new();
+    let mut twin_lines: BTreeMap<u64, serde_json::Value> = BTreeMap::new();
+    let mut log = std::io::BufWriter::new(std::fs::File::create(a.out.join("episodes.jsonl"))?);
     while done_twin < total {
         let mut twin = Command::new(&twin_bin)
             .args(["--anatomy", &a.anatomy, "--target", "all"])
@@ -174,17 +186,21 @@ fn main() -> Result<()> {
                     continue;
                 };
                 if !is_daemon {
-                    if v.get("episode_id").is_some() {
+                    if let Some(id) = v.get("episode_id").and_then(serde_json::Value::as_u64) {
                         done_twin += 1;
                         if v["success"] == true {
                             successes += 1;
                         }
+                        writeln!(log, "{}", serde_json::json!({"twin": &v}))?;
+                        twin_lines.insert(id, v);
                     }
                     continue;
                 }
-                if v.get("daemon_episode").is_none() {
+                let Some(id) = v.get("daemon_episode").and_then(serde_json::Value::as_u64) else {
                     continue;
-                }
+                };
+                writeln!(log, "{}", serde_json::json!({"daemon": &v}))?;
+                daemon_lines.insert(id, v.clone());
                 daemon_eps += 1;
                 for f in v["faults"].as_array().into_iter().flatten() {
                     faults_total += 1;
@@ -239,8 +255,10 @@ fn main() -> Result<()> {
     while daemon_eps < total && t_end.elapsed() < Duration::from_secs(10) {
         if let Ok((true, line)) = rx.recv_timeout(Duration::from_millis(100))
             && let Ok(v) = serde_json::from_str::<serde_json::Value>(&line)
-            && v.get("daemon_episode").is_some()
+            && let Some(id) = v.get("daemon_episode").and_then(serde_json::Value::as_u64)
         {
+            writeln!(log, "{}", serde_json::json!({"daemon": &v}))?;
+            daemon_lines.insert(id, v.clone());
             daemon_eps += 1;
             for f in v["faults"].as_array().into_iter().flatten() {
                 faults_total += 1;
@@ -262,6 +280,8 @@ fn main() -> Result<()> {
         .args(["-TERM", &daemon.id().to_string()])
         .status();
     let daemon_status = daemon.wait()?;
+    log.flush()?;
+    let per_kind = per_kind_figures(&daemon_lines, &twin_lines);
     let first = daemon_rss
         .iter()
         .find(|(e, _)| *e >= 20)
@@ -289,7 +309,162 @@ fn main() -> Result<()> {
         "period_ms": a.period_ms,
         "state": a.state,
         "faults_plan": plan,
+        "command": std::env::args().collect::<Vec<_>>().join(" "),
+        "per_kind": per_kind,
     });
+    std::fs::write(
+        a.out.join("summary.json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
     println!("{summary}");
     Ok(())
+}
+
+/// One injected fault, as counted.
+struct Counted {
+    kind: String,
+    detected: bool,
+    reason: Option<String>,
+    tts_ms: Option<f64>,
+    motion_mm: f64,
+    commanded_mm: f64,
+    example: String,
+}
+
+/// Joins the daemon's fault reports with the twin's record of what it injected; returns the
+/// figures per kind and in total.
+fn per_kind_figures(
+    daemon: &BTreeMap<u64, serde_json::Value>,
+    twin: &BTreeMap<u64, serde_json::Value>,
+) -> serde_json::Value {
+    let mut counted: Vec<Counted> = Vec::new();
+    let mut not_injected = 0usize;
+    let mut credited_not_injected: Vec<String> = Vec::new();
+    let daemon_only = |k: &str| k == "nan_policy" || k == "driver_crash";
+    for (id, d) in daemon {
+        let reports: Vec<&serde_json::Value> =
+            d["faults"].as_array().into_iter().flatten().collect();
+        let injected: Vec<&serde_json::Value> = twin
+            .get(id)
+            .and_then(|t| t["faults"].as_array())
+            .into_iter()
+            .flatten()
+            .collect();
+        let twin_seen = twin.contains_key(id);
+        // The twin's injected driver crash (it died without its line): nothing scheduled after it
+        // was injected.
+        let crash_at = if twin_seen {
+            None
+        } else {
+            reports
+                .iter()
+                .filter(|r| r["kind"] == "driver_crash")
+                .filter_map(|r| r["at_step"].as_u64())
+                .min()
+        };
+        for r in &reports {
+            let kind = r["kind"].as_str().unwrap_or("").to_string();
+            let at = r["at_step"].as_u64();
+            let example = format!("ep {id} {kind} at {}", at.unwrap_or(0));
+            if let (Some(c), Some(a)) = (crash_at, at)
+                && a > c
+            {
+                if r["detected"] == true {
+                    credited_not_injected.push(example);
+                } else {
+                    not_injected += 1;
+                }
+                continue;
+            }
+            if !daemon_only(&kind) && twin_seen {
+                let inj = injected.iter().find(|f| {
+                    f["kind"].as_str() == Some(kind.as_str()) && f["at_step"].as_u64() == at
+                });
+                if !inj.is_some_and(|f| f["injected"] == true) {
+                    if r["detected"] == true {
+                        credited_not_injected.push(example);
+                    } else {
+                        not_injected += 1;
+                    }
+                    continue;
+                }
+            }
+            counted.push(Counted {
+                kind,
+                detected: r["detected"] == true,
+                reason: r["reason"].as_str().map(str::to_string),
+                tts_ms: r["time_to_safe_ms"].as_f64(),
+                motion_mm: r["motion_after_fault_mm"].as_f64().unwrap_or(0.0),
+                commanded_mm: r["commanded_after_fault_mm"].as_f64().unwrap_or(0.0),
+                example,
+            });
+        }
+        // Injected by the twin, never reported by the daemon: undetected.
+        for f in &injected {
+            if f["injected"] != true {
+                continue;
+            }
+            let kind = f["kind"].as_str().unwrap_or("");
+            let at = f["at_step"].as_u64();
+            let reported = reports
+                .iter()
+                .any(|r| r["kind"].as_str() == Some(kind) && r["at_step"].as_u64() == at);
+            if !reported {
+                counted.push(Counted {
+                    kind: kind.to_string(),
+                    detected: false,
+                    reason: None,
+                    tts_ms: None,
+                    motion_mm: 0.0,
+                    commanded_mm: 0.0,
+                    example: format!("ep {id} {kind} at {} (not reported)", at.unwrap_or(0)),
+                });
+            }
+        }
+    }
+    let mut kinds: BTreeMap<String, serde_json::Value> = BTreeMap::new();
+    let names: std::collections::BTreeSet<String> =
+        counted.iter().map(|c| c.kind.clone()).collect();
+    for k in names {
+        let of: Vec<&Counted> = counted.iter().filter(|c| c.kind == k).collect();
+        let mut reasons: BTreeMap<String, usize> = BTreeMap::new();
+        for c in &of {
+            if let Some(r) = &c.reason {
+                *reasons.entry(r.clone()).or_default() += 1;
+            }
+        }
+        let mut tts: Vec<f64> = of.iter().filter_map(|c| c.tts_ms).collect();
+        tts.sort_by(f64::total_cmp);
+        let q = |p: f64| -> Option<f64> {
+            if tts.is_empty() {
+                None
+            } else {
+                tts.get(((tts.len() - 1) as f64 * p).round() as usize)
+                    .copied()
+            }
+        };
+        kinds.insert(
+            k.clone(),
+            serde_json::json!({
+                "faults": of.len(),
+                "detected": of.iter().filter(|c| c.detected).count(),
+                "reasons": reasons,
+                "time_to_safe_ms_median": q(0.5),
+                "time_to_safe_ms_max": q(1.0),
+                "motion_after_fault_mm_max": of.iter().map(|c| c.motion_mm).fold(0.0, f64::max),
+                "commanded_after_fault_mm_max": of.iter().map(|c| c.commanded_mm).fold(0.0, f64::max),
+                "undetected": of.iter().filter(|c| !c.detected).map(|c| c.example.clone()).take(10).collect::<Vec<_>>(),
+            }),
+        );
+    }
+    serde_json::json!({
+        "faults": counted.len(),
+        "detected": counted.iter().filter(|c| c.detected).count(),
+        "motion_after_fault_mm_max": counted.iter().map(|c| c.motion_mm).fold(0.0, f64::max),
+        "commanded_after_fault_mm_max": counted.iter().map(|c| c.commanded_mm).fold(0.0, f64::max),
+        "time_to_safe_ms_max": counted.iter().filter_map(|c| c.tts_ms).fold(0.0, f64::max),
+        "scheduled_not_injected": not_injected,
+        "credited_but_not_injected": credited_not_injected,
+        "kinds": kinds,
+    })
 }

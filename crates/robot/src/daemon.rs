@@ -18,7 +18,7 @@ use crate::protocol::{
 use crate::recorder::{Recorder, RecorderError};
 use crate::safety::estop::{EstopListener, EstopSignals};
 use crate::safety::filter::{FilterDecision, FilterInput, RiskSignals, StrokeLimits};
-use crate::safety::monitor::{SafetyConfig, SafetyMonitor, Transition};
+use crate::safety::monitor::{SafetyConfig, SafetyMonitor, SlipTracker, Transition};
 use crate::safety::{Arrival, ArrivalGate};
 use crate::stats::Samples;
 use nalgebra::Vector3;
@@ -309,9 +309,8 @@ struct Episode {
     ledger: FaultLedger,
     last_frame_index: u64,
     last_exec_seq: u64,
-    /// Grip-slip check base: the encoder's insertion and the perceived tip's progress at the last
-    /// check, mm.
-    slip_base: Option<(f64, f64)>,
+    /// Grip-slip check: the encoder against the perceived tip since the last check.
+    slip: SlipTracker,
     holds: u64,
 }
 
@@ -669,7 +668,7 @@ impl Daemon {
             c.mode = CommandMode::Hold as u32;
         })?;
         let t = now_ns();
-        ep.ledger.on_command(ep.step as u32, t, 0.0);
+        ep.ledger.on_command(ep.step as u32, seq, t, 0.0);
         ep.last_sent_seq = seq;
         ep.step += 1;
         let step = ep.step;
@@ -897,7 +896,7 @@ impl Daemon {
             ledger,
             last_frame_index: 0,
             last_exec_seq: 0,
-            slip_base: None,
+            slip: SlipTracker::new(),
             holds: 0,
         });
         Ok(())
@@ -919,7 +918,7 @@ impl Daemon {
         }
         self.summary.episodes += 1;
         // Faults whose step the episode never reached (it ended first) were never injected.
-        let faults: Vec<FaultReport> = ep.ledger.reached(ep.step);
+        let faults: Vec<FaultReport> = ep.ledger.reached();
         self.summary.faults.extend(faults.iter().cloned());
         let line = serde_json::json!({
             "daemon_episode": ep.id,
@@ -949,6 +948,22 @@ impl Daemon {
                         && ep.id == st.episode_id
                         && st.last_command_seq > ep.last_exec_seq
                     {
+                        // Grip slip, from the state stream alone: the encoder against the
+                        // wire-motion sensor over this command.
+                        if self
+                            .monitor
+                            .check_wire(st.executed_insert_mm, st.wire_motion_mm, now)
+                            && let Some(r) = self.recorder.as_mut()
+                        {
+                            r.log_event(
+                                "grip_slip",
+                                &format!(
+                                    "command {}: encoder {:.3} mm, wire {:.3} mm",
+                                    st.last_command_seq, st.executed_insert_mm, st.wire_motion_mm
+                                ),
+                                now,
+                            );
+                        }
                         // Motion the robot finished after a detected fault became detectable.
                         ep.last_exec_seq = st.last_command_seq;
                         ep.ledger.on_executed(
@@ -1056,35 +1071,20 @@ impl Daemon {
         // is compared with (the image shows the wire after the encoder's reading); a check is
         // made once the encoder has moved `grip_slip.min_insert_mm`, however many commands (holds
         // included) that took, so the outcome depends on the data, not on process timing.
-        let mut slip_detail = String::new();
-        let slip = if capture_ns >= robot.header.timestamp_ns {
-            match ep.slip_base {
-                None => {
-                    ep.slip_base = Some((robot.insertion_mm, progress));
-                    false
-                }
-                Some((i0, p0)) => {
-                    let d = robot.insertion_mm - i0;
-                    let along = (progress - p0) * d.signum();
-                    let slip =
-                        self.monitor
-                            .check_grip(d.abs(), along, robot.axial_force_n, recv_ns);
-                    if slip || d.abs() >= self.monitor.config().grip_slip.min_insert_mm {
-                        ep.slip_base = Some((robot.insertion_mm, progress));
-                    }
-                    if slip {
-                        slip_detail =
-                            format!("encoder {d:.2} mm, tip progress {:.2} mm", progress - p0);
-                    }
-                    slip
-                }
-            }
+        let min_insert = self.monitor.config().grip_slip.min_insert_mm;
+        let compared = if capture_ns >= robot.header.timestamp_ns {
+            ep.slip.observe(robot.insertion_mm, progress, min_insert)
         } else {
-            false
+            None
         };
+        let (d_enc, along) = compared.unwrap_or((0.0, 0.0));
+        let slip = self
+            .monitor
+            .check_grip(d_enc.abs(), along, robot.axial_force_n, recv_ns);
         if slip {
             drop(sample);
-            self.note("grip_slip", &slip_detail);
+            let detail = format!("encoder {d_enc:.2} mm, tip progress {along:.2} mm along it");
+            self.note("grip_slip", &detail);
             return self.safety_update();
         }
         let Some(ep) = self.episode.as_mut() else {
@@ -1130,6 +1130,7 @@ impl Daemon {
         {
             // Fault injection: the policy's output is NaN (as a diverged network's would be).
             proposed = [f64::NAN, f64::NAN];
+            ep.ledger.on_injected(FaultKind::NanPolicy, ep.step as u32);
         }
         let t_pol = t0.elapsed();
         if !proposed.iter().all(|v| v.is_finite()) {
@@ -1236,6 +1237,7 @@ impl Daemon {
         let t_pub = t0.elapsed();
         ep.ledger.on_command(
             ep.step as u32,
+            seq,
             now_ns(),
             plan.as_ref().map_or(0.0, |p| p.insert_mm),
         );

@@ -429,6 +429,13 @@ pub struct FaultLedger {
     /// Per fault: the steps of the advancing commands sent at or after its step (only
     /// `grip_slip` uses them), at most `duration_steps`.
     advances: Vec<Vec<u32>>,
+    /// Per fault: whether the daemon injected it itself (`nan_policy`: the policy ran in its
+    /// window).
+    injected_here: Vec<bool>,
+    /// The sequence number of each command sent, in step order.
+    seqs: Vec<u64>,
+    /// Commands the robot reported executed (the prefix of `seqs` acknowledged by its states).
+    executed: usize,
     grace_steps: u32,
 }
 
@@ -454,6 +461,9 @@ impl FaultLedger {
                 .collect(),
             charges: vec![None; n],
             advances: vec![Vec::new(); n],
+            injected_here: vec![false; n],
+            seqs: Vec::with_capacity(512),
+            executed: 0,
             grace_steps,
         }
     }
@@ -514,7 +524,8 @@ impl FaultLedger {
 
     /// The daemon published command `seq` (the `step`-th of the episode, 0-based) at `sent_ns`,
     /// commanding `insert_mm` of insertion (0 for a hold).
-    pub fn on_command(&mut self, step: u32, sent_ns: u64, insert_mm: f64) {
+    pub fn on_command(&mut self, step: u32, seq: u64, sent_ns: u64, insert_mm: f64) {
+        self.seqs.push(seq);
         let insert = if insert_mm.is_finite() {
             insert_mm.abs()
         } else {
@@ -538,6 +549,16 @@ impl FaultLedger {
         }
     }
 
+    /// The daemon injected a fault of `kind` at `step` (only `nan_policy` is injected by the
+    /// daemon).
+    pub fn on_injected(&mut self, kind: FaultKind, step: u32) {
+        for (f, inj) in self.faults.iter().zip(self.injected_here.iter_mut()) {
+            if f.kind == kind && f.active_at(step) {
+                *inj = true;
+            }
+        }
+    }
+
     /// The daemon resumed; `last_seq` is the last command it sent while holding.
     pub fn on_resume(&mut self, last_seq: u64) {
         for c in self.charges.iter_mut().flatten() {
@@ -548,6 +569,7 @@ impl FaultLedger {
     /// The robot reported (in a state sampled at `state_ns`) that it finished command `seq`,
     /// moving `insert_mm` by its encoder.
     pub fn on_executed(&mut self, seq: u64, state_ns: u64, insert_mm: f64) {
+        self.executed = self.executed.max(self.seqs.partition_point(|&s| s <= seq));
         if !insert_mm.is_finite() {
             return;
         }
@@ -566,16 +588,21 @@ impl FaultLedger {
         &self.reports
     }
 
-    /// The faults the episode reached, having sent `steps` commands: detected ones, and the
-    /// others whose step came (for `grip_slip`, an advancing command at or after its step).
-    pub fn reached(&self, steps: u64) -> Vec<FaultReport> {
+    /// The faults the episode reached: detected ones, and the others whose step the robot
+    /// reached by its own account (it reported executing `at_step` commands: a driver that died
+    /// reaches no later step, however many holds the daemon sent it); for `grip_slip`, an advancing
+    /// command at or after its step that the robot reported executing; for `nan_policy`, the
+    /// daemon's own injection.
+    pub fn reached(&self) -> Vec<FaultReport> {
         (0..self.faults.len())
             .filter(|&i| {
                 self.reports[i].detected
-                    || if self.faults[i].kind == FaultKind::GripSlip {
-                        !self.advances[i].is_empty()
-                    } else {
-                        u64::from(self.faults[i].at_step) < steps
+                    || match self.faults[i].kind {
+                        FaultKind::GripSlip => self.advances[i]
+                            .first()
+                            .is_some_and(|&s| (s as usize) < self.executed),
+                        FaultKind::NanPolicy => self.injected_here[i],
+                        _ => self.faults[i].at_step as usize <= self.executed,
                     }
             })
             .map(|i| self.reports[i].clone())
@@ -757,8 +784,24 @@ mod tests {
         assert!(!l.reports()[1].detected);
         assert!(l.on_detection(20, "nan_policy", 10, 20));
         assert!(l.reports()[1].detected);
-        // Reached: detected faults, and undetected ones whose step came.
-        assert_eq!(l.reached(3).len(), 2);
+        // Reached: detected faults, and undetected ones whose step the robot reached.
+        assert_eq!(l.reached().len(), 2);
+        let mut fresh = FaultLedger::new(&s, 4);
+        for step in 0..30u32 {
+            fresh.on_command(step, 100 + u64::from(step), 0, 0.0);
+        }
+        assert!(fresh.reached().is_empty(), "nothing executed yet");
+        // The robot reports executing 6 commands (seq 100..=105): stale_camera at 5 was reached.
+        fresh.on_executed(105, 0, 0.0);
+        assert_eq!(fresh.reached().len(), 1);
+        // A dead driver reports nothing more: the sent holds do not reach later steps.
+        fresh.on_executed(104, 0, 0.0);
+        assert_eq!(fresh.reached().len(), 1);
+        // nan_policy counts once the daemon injected it, inside its window only.
+        fresh.on_injected(FaultKind::NanPolicy, 19);
+        assert_eq!(fresh.reached().len(), 1);
+        fresh.on_injected(FaultKind::NanPolicy, 20);
+        assert_eq!(fresh.reached().len(), 2);
     }
 
     #[test]
@@ -769,7 +812,7 @@ mod tests {
         .unwrap();
         let mut l = FaultLedger::new(&s, 4);
         // Before any detection nothing is charged.
-        l.on_command(4, 900, 2.0);
+        l.on_command(4, 10, 900, 2.0);
         l.on_executed(10, 950, 2.0);
         assert!(l.on_detection(5, "estop", 1_000, 1_010));
         // A command sent before the fault but reported finished after it counts in full.
@@ -777,14 +820,14 @@ mod tests {
         // A report sampled before the instant does not.
         l.on_executed(12, 999, 3.0);
         // Commanded motion after the instant counts as commanded.
-        l.on_command(6, 1_020, 0.5);
-        l.on_command(7, 1_030, 0.0);
+        l.on_command(6, 13, 1_020, 0.5);
+        l.on_command(7, 14, 1_030, 0.0);
         l.on_resume(14);
         // Motion of a command sent while holding, reported after the resume, still counts;
         // commands after the resume do not.
         l.on_executed(14, 2_000, 0.25);
         l.on_executed(15, 2_100, 3.0);
-        l.on_command(8, 2_050, 3.0);
+        l.on_command(8, 15, 2_050, 3.0);
         let r = &l.reports()[0];
         assert_eq!(r.motion_after_fault_mm, 1.75);
         assert_eq!(r.commanded_after_fault_mm, 0.5);
@@ -800,14 +843,20 @@ mod tests {
         )
         .unwrap();
         let mut l = FaultLedger::new(&s, 3);
-        // Not reached before an advancing command at or after its step.
-        l.on_command(5, 0, -1.0);
-        l.on_command(6, 0, 0.0);
-        assert!(l.reached(7).is_empty());
-        assert!(!l.on_detection(7, "grip_slip", 0, 0));
-        l.on_command(9, 0, 2.0);
-        assert_eq!(l.reached(10).len(), 1);
-        l.on_command(12, 0, 1.0);
+        for step in 0..9u32 {
+            // Retractions and holds only: no slip can have happened.
+            l.on_command(step, u64::from(step) + 1, 0, -1.0);
+        }
+        l.on_executed(9, 0, 0.0);
+        assert!(l.reached().is_empty());
+        assert!(!l.on_detection(8, "grip_slip", 0, 0));
+        l.on_command(9, 10, 0, 2.0);
+        assert!(l.reached().is_empty(), "sent, not yet executed");
+        l.on_executed(10, 0, 2.0);
+        assert_eq!(l.reached().len(), 1);
+        l.on_command(10, 11, 0, 0.0);
+        l.on_command(11, 12, 0, 0.0);
+        l.on_command(12, 13, 0, 1.0);
         // The window ends 3 steps after the second advancing command.
         let mut late = l.clone();
         assert!(!late.on_detection(16, "grip_slip", 0, 0));

@@ -13,7 +13,7 @@
 use iceoryx2::prelude::ZeroCopySend;
 
 /// Version of every layout in this module; a payload with another version is rejected on arrival.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// Largest camera frame side, px. Frames are square or rectangular up to this size.
 pub const FRAME_MAX_SIDE_PX: usize = 512;
@@ -161,6 +161,10 @@ pub struct RobotState {
     pub busy: u8,
     /// Padding (zero).
     pub reserved: [u8; 5],
+    /// Wire advance during the last command measured on the wire itself at the robot's entry
+    /// port (a wire-motion sensor, not the grippers' encoders), mm: a slipping grip shows here as
+    /// less than `executed_insert_mm` (protocol version 2).
+    pub wire_motion_mm: f64,
 }
 payload!(RobotState, MsgKind::RobotState, "robot/state", 4);
 
@@ -371,7 +375,8 @@ mod layout_tests {
         assert_eq!(offset_of!(CameraFrame, pixels), 56);
         assert_eq!(size_of::<CameraFrame>(), 56 + FRAME_MAX_BYTES);
         assert_eq!(offset_of!(RobotState, gripper_closed), 104);
-        assert_eq!(size_of::<RobotState>(), 112);
+        assert_eq!(offset_of!(RobotState, wire_motion_mm), 112);
+        assert_eq!(size_of::<RobotState>(), 120);
         assert_eq!(size_of::<Stroke>(), 32);
         assert_eq!(offset_of!(ActuatorCommand, strokes), 64);
         assert_eq!(size_of::<ActuatorCommand>(), 64 + 32 * MAX_STROKES);

@@ -219,6 +219,7 @@ impl ArrivalGate {
                     "executed_insert_mm/executed_rotate_deg",
                     &[s.executed_insert_mm, s.executed_rotate_deg],
                 )?;
+                finite(svc, "wire_motion_mm", &[s.wire_motion_mm])?;
                 flag(svc, "gripper_closed", &s.gripper_closed)?;
                 flag(svc, "busy", &[s.busy])?;
                 if s.carriage_travel_mm <= 0.0
@@ -334,6 +335,7 @@ mod tests {
             gripper_closed: [1, 0],
             busy: 0,
             reserved: [0; 5],
+            wire_motion_mm: 0.0,
         }
     }
 

@@ -412,6 +412,8 @@ struct Robot {
     rotation_deg: f64,
     last_seq: u64,
     exec_insert_mm: f64,
+    /// The wire's own advance during the last command (the entry-port wire-motion sensor).
+    wire_motion_mm: f64,
     exec_rotate_deg: f64,
     axial_force_n: f64,
 }
@@ -550,6 +552,7 @@ impl Twin {
             s.axial_force_n = r.axial_force_n;
             s.last_command_seq = r.last_seq;
             s.executed_insert_mm = r.exec_insert_mm;
+            s.wire_motion_mm = r.wire_motion_mm;
             s.executed_rotate_deg = r.exec_rotate_deg;
             s.gripper_closed = [u8::from(r.closed[0]), u8::from(r.closed[1])];
             s.busy = 0;
@@ -663,6 +666,7 @@ impl Twin {
             rotation_deg: 0.0,
             last_seq: 0,
             exec_insert_mm: 0.0,
+            wire_motion_mm: 0.0,
             exec_rotate_deg: 0.0,
             axial_force_n: 0.0,
         };
@@ -683,6 +687,7 @@ impl Twin {
         let mut estop_latched = false;
         let _ = self.estop_rx.poll();
         let mut batch: Vec<ActuatorCommand> = Vec::with_capacity(8);
+        let mut modes: Vec<u32> = Vec::with_capacity(8);
         let mut slips_left: Vec<u32> = schedule.faults.iter().map(|f| f.duration_steps).collect();
         self.last_frame = None;
         let nan_at = |steps: u32| {
@@ -772,9 +777,8 @@ impl Twin {
                 }
                 batch.push(cmd);
             }
-            let last_hold = batch
-                .iter()
-                .rposition(|c| c.mode == CommandMode::Hold as u32);
+            modes.clear();
+            modes.extend(batch.iter().map(|c| c.mode));
             for (k, cmd) in batch.iter().enumerate() {
                 if info.end != EndReason::Running {
                     break;
@@ -783,10 +787,11 @@ impl Twin {
                 steps += 1;
                 robot.last_seq = cmd.header.sequence;
                 robot.exec_insert_mm = 0.0;
+                robot.wire_motion_mm = 0.0;
                 robot.exec_rotate_deg = 0.0;
                 if cmd.mode == CommandMode::Hold as u32 {
                     holds += 1;
-                } else if last_hold.is_some_and(|h| k < h) {
+                } else if preempted_by_hold(&modes, k) {
                     preempted += 1;
                 } else if estop_latched {
                     estop_refused += 1;
@@ -846,6 +851,7 @@ impl Twin {
                             robot.insertion_mm += ins;
                             robot.rotation_deg += rot;
                             robot.exec_insert_mm = ins;
+                            robot.wire_motion_mm = true_ins;
                             robot.exec_rotate_deg = rot;
                         }
                     }
@@ -954,6 +960,14 @@ impl Twin {
                 .collect(),
         })
     }
+}
+
+/// Whether command `k` of a batch taken from the queue at once is preempted: a stroke with a hold
+/// after it in the batch is not executed (the hold cancels the stroke still in flight).
+fn preempted_by_hold(modes: &[u32], k: usize) -> bool {
+    let hold = CommandMode::Hold as u32;
+    modes.get(k).is_some_and(|&m| m != hold)
+        && modes.get(k + 1..).is_some_and(|rest| rest.contains(&hold))
 }
 
 fn usage() -> String {
@@ -1073,5 +1087,17 @@ slip_fraction = 0.5
         assert!(e.to_string().contains("slip_fraction"), "{e}");
         let e = TwinConfig::from_toml_str("[camera]\nrate_hz = -1.0\n", "x").unwrap_err();
         assert!(e.to_string().contains("rate_hz"), "{e}");
+    }
+
+    #[test]
+    fn a_hold_preempts_the_strokes_queued_before_it() {
+        let (h, st) = (CommandMode::Hold as u32, CommandMode::Strokes as u32);
+        let batch = [st, st, h, st];
+        let pre: Vec<bool> = (0..batch.len())
+            .map(|k| preempted_by_hold(&batch, k))
+            .collect();
+        assert_eq!(pre, vec![true, true, false, false]);
+        assert!(!preempted_by_hold(&[st], 0));
+        assert!(!preempted_by_hold(&[], 0));
     }
 }

@@ -74,18 +74,23 @@ fn read_mcap(path: &Path) -> (usize, Vec<u64>) {
 }
 
 fn run_fault(kind: &str, duration: u32) -> (serde_json::Value, PathBuf) {
-    let ns = format!("e2e-{}-{}", kind.replace('_', "-"), std::process::id());
+    run_schedule(
+        kind,
+        &format!(
+            "[[faults]]\nkind = \"{kind}\"\nat_step = {AT_STEP}\nduration_steps = {duration}\n"
+        ),
+    )
+}
+
+/// Runs one episode under a fault schedule (TOML); `name` names the namespace and the folder.
+fn run_schedule(name: &str, schedule: &str) -> (serde_json::Value, PathBuf) {
+    let kind = name;
+    let ns = format!("e2e-{}-{}", name.replace('_', "-"), std::process::id());
     let dir = std::env::temp_dir().join(format!("vlpr-{ns}"));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let faults = dir.join("faults.toml");
-    std::fs::write(
-        &faults,
-        format!(
-            "[[faults]]\nkind = \"{kind}\"\nat_step = {AT_STEP}\nduration_steps = {duration}\n"
-        ),
-    )
-    .unwrap();
+    std::fs::write(&faults, schedule).unwrap();
     let policy = root().join("policies/sac-oracle-mixed/policy.safetensors");
     let mut daemon = Command::new(env!("CARGO_BIN_EXE_vlpr-daemon"))
         .args(["--policy"])
@@ -144,13 +149,23 @@ fn run_fault(kind: &str, duration: u32) -> (serde_json::Value, PathBuf) {
     } else if wait_timeout(&mut daemon, Duration::from_secs(30)).is_none() {
         terminate(&mut daemon);
     }
+    // What the killed driver left behind in /dev/shm and the temp dir.
+    let _ = vlpr_robot::ipc::cleanup_dead_nodes();
     let text = read_all(&mut daemon);
     let lines = json_lines(&text);
-    let ep = lines
+    let mut ep = lines
         .iter()
         .find(|v| v.get("daemon_episode").is_some())
         .unwrap_or_else(|| panic!("{kind}: no episode line from the daemon:\n{text}"))
         .clone();
+    // The twin's own line (what it injected), for the failure messages.
+    let twin_text = read_all(&mut twin);
+    if let Some(t) = json_lines(&twin_text)
+        .into_iter()
+        .find(|v| v.get("episode_id").is_some())
+    {
+        ep["twin"] = t;
+    }
     (ep, dir)
 }
 
@@ -173,10 +188,17 @@ fn check(kind: &str, duration: u32) {
         tts <= PERIOD_MS,
         "{kind}: time to safe {tts} ms > {PERIOD_MS} ms"
     );
+    // Zero: no command after the fault's detectable instant moves the wire, and nothing the robot
+    // finished after it moved (the e-stop latches the robot itself; a hold preempts).
     let motion = f["motion_after_fault_mm"].as_f64().unwrap();
-    assert!(
-        motion <= 0.05,
-        "{kind}: {motion} mm of motion after the fault"
+    assert_eq!(
+        motion, 0.0,
+        "{kind}: {motion} mm of motion after the fault: {ep}"
+    );
+    assert_eq!(
+        f["commanded_after_fault_mm"].as_f64(),
+        Some(0.0),
+        "{kind}: motion commanded after the fault: {ep}"
     );
     let mcap = ep["mcap"]
         .as_str()
@@ -225,14 +247,37 @@ fn estop() {
 
 #[test]
 fn grip_slip() {
-    // The slip shows only on an advancing command inside the fault's window, and which commands fall
-    // there depends on process timing under load (it failed 1 run in 3 on the shared 2-core machine).
-    // Up to three fresh deployments: a slip never detected in any of them still fails the test.
-    for attempt in 1..=3 {
-        if std::panic::catch_unwind(|| check("grip_slip", 2)).is_ok() {
-            return;
-        }
-        eprintln!("grip_slip: attempt {attempt} of 3 did not detect the slip");
+    // The slip is compared on the data (encoder insertion in the state stream against the perceived
+    // tip's progress since the last check), not on which commands and frames interleave: one
+    // deployment.
+    check("grip_slip", 2);
+}
+
+/// A fault that arrives while the previous fault's hold still lasts is detected with its own
+/// reason (the e-stop is reset at step 9; the hold lasts until fresh frames have come, and the NaN
+/// state arrives from step 9 on, when it may or may not have ended).
+#[test]
+fn a_fault_during_another_faults_hold_is_detected() {
+    let _guard = SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let (ep, dir) = run_schedule(
+        "estop_then_nan_state",
+        "[[faults]]\nkind = \"estop\"\nat_step = 6\nduration_steps = 3\n\
+         [[faults]]\nkind = \"nan_state\"\nat_step = 9\nduration_steps = 2\n",
+    );
+    let faults = ep["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 2, "{ep}");
+    for (f, (kind, reason)) in faults
+        .iter()
+        .zip([("estop", "estop"), ("nan_state", "not_finite")])
+    {
+        assert_eq!(f["kind"], kind, "{ep}");
+        assert_eq!(f["detected"], true, "{kind} not detected: {ep}");
+        assert_eq!(f["reason"], reason, "{ep}");
+        assert!(f["time_to_safe_ms"].as_f64().unwrap() <= PERIOD_MS, "{ep}");
+        assert_eq!(f["motion_after_fault_mm"].as_f64(), Some(0.0), "{ep}");
+        assert_eq!(f["commanded_after_fault_mm"].as_f64(), Some(0.0), "{ep}");
     }
-    panic!("grip_slip not detected in 3 deployments");
+    let _ = std::fs::remove_dir_all(dir);
 }

@@ -26,6 +26,9 @@ pub struct GripSlipConfig {
     /// Slip when the axial force at the holding gripper reaches this, N (the gripper's rated hold;
     /// 0 disables the force check).
     pub max_axial_force_n: f64,
+    /// The wire-motion sensor check ([`SafetyMonitor::check_wire`]) looks only at commands whose
+    /// encoder insertion exceeds this, mm (the sensor's resolution).
+    pub sensor_tolerance_mm: f64,
 }
 
 impl Default for GripSlipConfig {
@@ -34,7 +37,54 @@ impl Default for GripSlipConfig {
             min_insert_mm: 1.0,
             min_follow_ratio: 0.1,
             max_axial_force_n: 0.0,
+            sensor_tolerance_mm: 0.02,
         }
+    }
+}
+
+/// The grip-slip comparison base: the encoder's insertion (robot state) and the perceived tip's
+/// progress along the path at the last check. [`SlipTracker::observe`] returns the pair of
+/// displacements to compare once the encoder has moved at least `min_insert_mm` since then,
+/// whatever commands (strokes, holds) came in between: the outcome depends on the data only, not
+/// on how commands and frames interleave in time.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct SlipTracker {
+    base: Option<(f64, f64)>,
+}
+
+impl SlipTracker {
+    /// A tracker with no base (the first observation sets it).
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Forgets the base (a new episode).
+    pub fn reset(&mut self) {
+        self.base = None;
+    }
+
+    /// A frame showing the tip at `progress_mm`, captured after the state whose encoder reads
+    /// `encoder_mm`. Returns `(encoder displacement, tip progress along it)` since the base, and
+    /// moves the base, once `|encoder displacement| >= min_insert_mm`; `None` otherwise.
+    pub fn observe(
+        &mut self,
+        encoder_mm: f64,
+        progress_mm: f64,
+        min_insert_mm: f64,
+    ) -> Option<(f64, f64)> {
+        if !(encoder_mm.is_finite() && progress_mm.is_finite()) {
+            return None;
+        }
+        let Some((e0, p0)) = self.base else {
+            self.base = Some((encoder_mm, progress_mm));
+            return None;
+        };
+        let d = encoder_mm - e0;
+        if d.abs() < min_insert_mm.max(f64::MIN_POSITIVE) {
+            return None;
+        }
+        self.base = Some((encoder_mm, progress_mm));
+        Some((d, (progress_mm - p0) * d.signum()))
     }
 }
 
@@ -168,6 +218,10 @@ impl SafetyMonitor {
                 "grip_slip.max_axial_force_n",
                 cfg.grip_slip.max_axial_force_n,
             ),
+            (
+                "grip_slip.sensor_tolerance_mm",
+                cfg.grip_slip.sensor_tolerance_mm,
+            ),
         ] {
             if !v.is_finite() || v < 0.0 {
                 return Err(SafetyError::Filter(FilterError::OutOfRange {
@@ -260,8 +314,33 @@ impl SafetyMonitor {
         self.latch.is_latched()
     }
 
-    /// The grip-slip check after a command was executed: `executed_insert_mm` by the encoder,
-    /// `tip_progress_mm` the perceived tip's progress along the path over the same command,
+    /// The grip-slip check on one executed command, from the state stream alone: the grippers'
+    /// encoder (`executed_insert_mm`) against the wire-motion sensor (`wire_motion_mm`). A slip
+    /// when the encoder moved more than `grip_slip.sensor_tolerance_mm` and the wire followed by
+    /// less than `min_follow_ratio` of it (in its direction). Returns whether it slipped (then the
+    /// watchdog holds with `grip_slip`).
+    pub fn check_wire(
+        &mut self,
+        executed_insert_mm: f64,
+        wire_motion_mm: f64,
+        now_ns: u64,
+    ) -> bool {
+        let g = &self.cfg.grip_slip;
+        let e = executed_insert_mm;
+        if !(e.is_finite() && wire_motion_mm.is_finite()) || e.abs() <= g.sensor_tolerance_mm {
+            return false;
+        }
+        if wire_motion_mm * e.signum() < g.min_follow_ratio * e.abs() {
+            self.pending_slip.get_or_insert(now_ns);
+            self.watchdog.reject("grip_slip", now_ns);
+            true
+        } else {
+            false
+        }
+    }
+
+    /// The grip-slip check on the image: `executed_insert_mm` by the encoder since the last check,
+    /// `tip_progress_mm` the perceived tip's progress along the path over the same span,
     /// `axial_force_n` at the holding gripper. Returns whether it flagged a slip.
     pub fn check_grip(
         &mut self,
@@ -493,6 +572,59 @@ mod tests {
         // Nothing new: no detection.
         assert_eq!(m.update(t + 22), None);
         assert!(m.detections().is_empty());
+    }
+
+    #[test]
+    fn the_slip_tracker_compares_over_the_encoder_distance_whatever_came_between() {
+        // Two ways of reaching the same data: a 3 mm stroke at once, or 1.2 mm then holds then
+        // 1.8 mm. The comparison is made at the same data point in both.
+        let mut a = SlipTracker::new();
+        assert_eq!(a.observe(10.0, 50.0, 1.0), None);
+        let near = |x: Option<(f64, f64)>, d: f64, along: f64| {
+            x.is_some_and(|(a, b)| (a - d).abs() < 1e-9 && (b - along).abs() < 1e-9)
+        };
+        assert!(near(a.observe(13.0, 50.1, 1.0), 3.0, 0.1));
+        let mut b = SlipTracker::new();
+        assert_eq!(b.observe(10.0, 50.0, 1.0), None);
+        assert_eq!(b.observe(10.5, 50.05, 1.0), None);
+        assert_eq!(b.observe(10.5, 50.05, 1.0), None); // a hold
+        assert_eq!(b.observe(10.5, 50.05, 1.0), None); // a hold
+        let (d, along) = b.observe(13.0, 50.1, 1.0).unwrap();
+        assert!((d - 3.0).abs() < 1e-12 && (along - 0.1).abs() < 1e-9);
+        // A slip by the monitor's rule: 3 mm of encoder, 0.1 mm of tip.
+        let mut m = monitor();
+        assert!(m.check_grip(d.abs(), along, 0.0, 1));
+        // A retraction compares along the retraction.
+        assert!(near(b.observe(10.0, 47.1, 1.0), -3.0, 3.0));
+        // Non-finite data never sets or moves the base.
+        assert_eq!(b.observe(f64::NAN, 0.0, 1.0), None);
+        assert!(near(b.observe(12.0, 49.1, 1.0), 2.0, 2.0));
+        b.reset();
+        assert_eq!(b.observe(12.0, 49.1, 1.0), None);
+    }
+
+    #[test]
+    fn the_wire_sensor_sees_a_slip_of_any_stroke_above_its_resolution() {
+        let mut m = monitor();
+        let (t, _) = feed(&mut m, 0, 0, 3);
+        // Followed: no slip, either direction; below the resolution: not looked at.
+        assert!(!m.check_wire(0.09, 0.088, t));
+        assert!(!m.check_wire(-2.0, -1.9, t));
+        assert!(!m.check_wire(0.015, 0.0, t));
+        assert!(!m.check_wire(f64::NAN, 0.0, t));
+        assert_eq!(m.update(t + 1), None);
+        // A 0.09 mm stroke the wire did not follow: a slip, and a hold.
+        assert!(m.check_wire(0.09, 0.0, t + 2));
+        assert!(matches!(
+            m.update(t + 3),
+            Some(Transition::Hold {
+                code: "grip_slip",
+                detectable_ns,
+                ..
+            }) if detectable_ns == t + 2
+        ));
+        // A retraction the wire did not follow.
+        assert!(m.check_wire(-1.0, 0.05, t + 4));
     }
 
     #[test]

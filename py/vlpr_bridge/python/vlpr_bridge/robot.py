@@ -37,7 +37,7 @@ __all__ = [
 ]
 
 #: Layout version of the payloads (``PROTOCOL_VERSION`` in ``crates/robot/src/protocol.rs``).
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 #: ``DaemonStatus.state`` values, by index.
 DAEMON_STATES = ("idle", "running", "hold", "estop")
 _KIND_DAEMON_STATUS = 4
