@@ -311,6 +311,8 @@ struct Episode {
     last_exec_seq: u64,
     /// Grip-slip check: the encoder against the perceived tip since the last check.
     slip: SlipTracker,
+    /// The robot ended the procedure (not a dead driver, not a shutdown).
+    ended_by_robot: bool,
     holds: u64,
 }
 
@@ -825,6 +827,9 @@ impl Daemon {
                 self.start_episode(&p)?;
             } else if p.active == 0 && current == Some(p.episode_id) {
                 self.drain_before_end()?;
+                if let Some(ep) = self.episode.as_mut() {
+                    ep.ended_by_robot = true;
+                }
                 self.end_episode()?;
             }
         }
@@ -897,6 +902,7 @@ impl Daemon {
             last_frame_index: 0,
             last_exec_seq: 0,
             slip: SlipTracker::new(),
+            ended_by_robot: false,
             holds: 0,
         });
         Ok(())
@@ -918,7 +924,7 @@ impl Daemon {
         }
         self.summary.episodes += 1;
         // Faults whose step the episode never reached (it ended first) were never injected.
-        let faults: Vec<FaultReport> = ep.ledger.reached();
+        let faults: Vec<FaultReport> = ep.ledger.reached(ep.ended_by_robot);
         self.summary.faults.extend(faults.iter().cloned());
         let line = serde_json::json!({
             "daemon_episode": ep.id,

@@ -589,11 +589,13 @@ impl FaultLedger {
     }
 
     /// The faults the episode reached: detected ones, and the others whose step the robot
-    /// reached by its own account (it reported executing `at_step` commands: a driver that died
-    /// reaches no later step, however many holds the daemon sent it); for `grip_slip`, an advancing
-    /// command at or after its step that the robot reported executing; for `nan_policy`, the
-    /// daemon's own injection.
-    pub fn reached(&self) -> Vec<FaultReport> {
+    /// reached by its own account (it reported executing `at_step` commands and went on, or
+    /// exactly `at_step` when the episode did not end there by the robot's own procedure end: a
+    /// driver that died reaches no later step, however many holds the daemon sent it); for
+    /// `grip_slip`, an advancing command at or after its step that the robot reported executing;
+    /// for `nan_policy`, the daemon's own injection. `ended_by_robot`: the robot ended the
+    /// procedure itself (success, step limit), so a fault due at its last step never came.
+    pub fn reached(&self, ended_by_robot: bool) -> Vec<FaultReport> {
         (0..self.faults.len())
             .filter(|&i| {
                 self.reports[i].detected
@@ -602,7 +604,10 @@ impl FaultLedger {
                             .first()
                             .is_some_and(|&s| (s as usize) < self.executed),
                         FaultKind::NanPolicy => self.injected_here[i],
-                        _ => self.faults[i].at_step as usize <= self.executed,
+                        _ => {
+                            let at = self.faults[i].at_step as usize;
+                            at < self.executed || (at == self.executed && !ended_by_robot)
+                        }
                     }
             })
             .map(|i| self.reports[i].clone())
@@ -785,23 +790,27 @@ mod tests {
         assert!(l.on_detection(20, "nan_policy", 10, 20));
         assert!(l.reports()[1].detected);
         // Reached: detected faults, and undetected ones whose step the robot reached.
-        assert_eq!(l.reached().len(), 2);
+        assert_eq!(l.reached(false).len(), 2);
         let mut fresh = FaultLedger::new(&s, 4);
         for step in 0..30u32 {
             fresh.on_command(step, 100 + u64::from(step), 0, 0.0);
         }
-        assert!(fresh.reached().is_empty(), "nothing executed yet");
-        // The robot reports executing 6 commands (seq 100..=105): stale_camera at 5 was reached.
+        assert!(fresh.reached(false).is_empty(), "nothing executed yet");
+        // The robot reports executing 5 commands (seq 100..=104): stale_camera at 5 is reached
+        // unless the robot ended the episode right there (then the fault's step never came).
+        fresh.on_executed(104, 0, 0.0);
+        assert_eq!(fresh.reached(false).len(), 1);
+        assert!(fresh.reached(true).is_empty());
         fresh.on_executed(105, 0, 0.0);
-        assert_eq!(fresh.reached().len(), 1);
+        assert_eq!(fresh.reached(true).len(), 1);
         // A dead driver reports nothing more: the sent holds do not reach later steps.
         fresh.on_executed(104, 0, 0.0);
-        assert_eq!(fresh.reached().len(), 1);
+        assert_eq!(fresh.reached(false).len(), 1);
         // nan_policy counts once the daemon injected it, inside its window only.
         fresh.on_injected(FaultKind::NanPolicy, 19);
-        assert_eq!(fresh.reached().len(), 1);
+        assert_eq!(fresh.reached(false).len(), 1);
         fresh.on_injected(FaultKind::NanPolicy, 20);
-        assert_eq!(fresh.reached().len(), 2);
+        assert_eq!(fresh.reached(false).len(), 2);
     }
 
     #[test]
@@ -848,12 +857,12 @@ mod tests {
             l.on_command(step, u64::from(step) + 1, 0, -1.0);
         }
         l.on_executed(9, 0, 0.0);
-        assert!(l.reached().is_empty());
+        assert!(l.reached(false).is_empty());
         assert!(!l.on_detection(8, "grip_slip", 0, 0));
         l.on_command(9, 10, 0, 2.0);
-        assert!(l.reached().is_empty(), "sent, not yet executed");
+        assert!(l.reached(false).is_empty(), "sent, not yet executed");
         l.on_executed(10, 0, 2.0);
-        assert_eq!(l.reached().len(), 1);
+        assert_eq!(l.reached(false).len(), 1);
         l.on_command(10, 11, 0, 0.0);
         l.on_command(11, 12, 0, 0.0);
         l.on_command(12, 13, 0, 1.0);
