@@ -408,10 +408,11 @@ impl Watchdog {
             },
             self.low_conf_since_ns,
         ));
-        let mut n = 0;
-        for c in [driver, frame, conf].into_iter().flatten() {
-            out[n] = Some(c);
-            n += 1;
+        for (slot, c) in out
+            .iter_mut()
+            .zip([driver, frame, conf].into_iter().flatten())
+        {
+            *slot = Some(c);
         }
         out
     }
