@@ -6,8 +6,9 @@
 //!
 //! With `--faults`, the twin and the daemon inject the scheduled faults in every episode (see
 //! `vlpr_robot::faults`); a `driver_crash` kills the twin, which is restarted for the remaining
-//! episodes. The summary then also has `control_period_ms`, `faults` (one entry per injected fault:
-//! `kind`, `at_step`, `detected`, `reason`, `time_to_safe_ms`, `motion_after_fault_mm`) and
+//! episodes. The summary then also has `control_period_ms`, `faults` (one entry per fault the
+//! episode reached: `kind`, `at_step`, `detected`, `reason`, `time_to_safe_ms`,
+//! `motion_after_fault_mm`, `commanded_after_fault_mm`; definitions in `docs/safety.md`) and
 //! `mcap_readable` (logs read back completely after the run, out of `mcap_logs`).
 //!
 //! Prints one JSON line per episode (the twin's outcome joined with the daemon's latency for it)
