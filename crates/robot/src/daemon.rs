@@ -589,10 +589,15 @@ impl Daemon {
                 .cfg
                 .poll
                 .min(Duration::from_nanos(wake.saturating_sub(now)));
-            let signals = self
-                .estop_events
-                .wait(timeout)
-                .map_err(|e| DaemonError::Estimate(e.to_string()))?;
+            let signals = match self.estop_events.wait(timeout) {
+                Ok(s) => s,
+                Err(e) => {
+                    // A SIGTERM/SIGINT interrupts the wait: that is a requested shutdown, not a
+                    // failure (the bus reports it as `Terminated`).
+                    self.bus.wait(Duration::ZERO)?;
+                    return Err(DaemonError::Estimate(e.to_string()));
+                }
+            };
             self.bus.wait(Duration::ZERO)?;
             self.apply_estop(signals);
             self.poll_estops()?;

@@ -491,7 +491,11 @@ impl FaultLedger {
     /// The daemon detected `reason` at `step` (commands sent so far in the episode); the fault was
     /// detectable at `detectable_ns` and the safe state (a hold command) was in force from
     /// `safe_ns`. Credits the first undetected fault whose window holds `step` and whose kind the
-    /// reason detects; returns whether one was credited.
+    /// reason detects; returns whether one was credited. A fault the robot injects is credited
+    /// only once the robot has reached its step by its own account (it reported executing at
+    /// least `at_step - 1` commands; its next message may be the fault): holds sent to a driver
+    /// that died do not advance its steps, so a later fault it never lived to inject is not
+    /// credited with the dead driver's detections.
     pub fn on_detection(
         &mut self,
         step: u32,
@@ -507,7 +511,11 @@ impl FaultLedger {
             let Some((from, to)) = self.window(i) else {
                 continue;
             };
-            if step >= from && step <= to {
+            let robot_reached = match self.faults[i].kind {
+                FaultKind::NanPolicy | FaultKind::GripSlip => true,
+                _ => self.faults[i].at_step as usize <= self.executed + 1,
+            };
+            if robot_reached && step >= from && step <= to {
                 let r = &mut self.reports[i];
                 r.detected = true;
                 r.reason = Some(reason.to_string());
@@ -774,6 +782,11 @@ mod tests {
         )
         .unwrap();
         let mut l = FaultLedger::new(&s, 4);
+        // The robot executed 25 commands.
+        for step in 0..25u32 {
+            l.on_command(step, u64::from(step) + 1, 0, 0.0);
+        }
+        l.on_executed(25, 0, 0.0);
         // A detection for another reason inside the window is not this fault's.
         assert!(!l.on_detection(6, "low_confidence", 0, 1));
         assert!(!l.reports()[0].detected);
@@ -789,6 +802,21 @@ mod tests {
         assert!(!l.reports()[1].detected);
         assert!(l.on_detection(20, "nan_policy", 10, 20));
         assert!(l.reports()[1].detected);
+        // A fault the robot injects is credited only once the robot reached its step.
+        let mut dead = FaultLedger::new(&s, 4);
+        for step in 0..10u32 {
+            dead.on_command(step, u64::from(step) + 1, 0, 0.0);
+        }
+        dead.on_executed(3, 0, 0.0);
+        assert!(
+            !dead.on_detection(6, "stale_frame", 0, 0),
+            "the robot executed 3 of 5"
+        );
+        dead.on_executed(4, 0, 0.0);
+        assert!(
+            dead.on_detection(6, "stale_frame", 0, 0),
+            "its next message may be the fault"
+        );
         // Reached: detected faults, and undetected ones whose step the robot reached.
         assert_eq!(l.reached(false).len(), 2);
         let mut fresh = FaultLedger::new(&s, 4);
@@ -820,6 +848,9 @@ mod tests {
         )
         .unwrap();
         let mut l = FaultLedger::new(&s, 4);
+        for step in 0..4u32 {
+            l.on_command(step, u64::from(step) + 6, 0, 0.0);
+        }
         // Before any detection nothing is charged.
         l.on_command(4, 10, 900, 2.0);
         l.on_executed(10, 950, 2.0);
