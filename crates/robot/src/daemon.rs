@@ -675,7 +675,7 @@ impl Daemon {
             c.mode = CommandMode::Hold as u32;
         })?;
         let t = now_ns();
-        ep.ledger.on_command(ep.step as u32, seq, t, 0.0);
+        ep.ledger.on_command(t, 0.0);
         ep.last_sent_seq = seq;
         ep.step += 1;
         let step = ep.step;
@@ -981,6 +981,7 @@ impl Daemon {
                             st.last_command_seq,
                             st.header.timestamp_ns,
                             st.executed_insert_mm,
+                            st.commands_executed,
                         );
                     }
                     if let Some(r) = self.recorder.as_mut()
@@ -1246,12 +1247,8 @@ impl Daemon {
             }
         })?;
         let t_pub = t0.elapsed();
-        ep.ledger.on_command(
-            ep.step as u32,
-            seq,
-            now_ns(),
-            plan.as_ref().map_or(0.0, |p| p.insert_mm),
-        );
+        ep.ledger
+            .on_command(now_ns(), plan.as_ref().map_or(0.0, |p| p.insert_mm));
         ep.last_sent_seq = seq;
         ep.last_action = filtered;
         ep.step += 1;

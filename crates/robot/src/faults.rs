@@ -426,16 +426,16 @@ pub struct FaultLedger {
     faults: Vec<Fault>,
     reports: Vec<FaultReport>,
     charges: Vec<Option<Charge>>,
-    /// Per fault: the steps of the advancing commands sent at or after its step (only
-    /// `grip_slip` uses them), at most `duration_steps`.
+    /// Per fault: the robot steps of the advancing commands the robot executed at or after its
+    /// step (only `grip_slip` uses them), at most `duration_steps`.
     advances: Vec<Vec<u32>>,
     /// Per fault: whether the daemon injected it itself (`nan_policy`: the policy ran in its
     /// window).
     injected_here: Vec<bool>,
-    /// The sequence number of each command sent, in step order.
-    seqs: Vec<u64>,
-    /// Commands the robot reported executed (the prefix of `seqs` acknowledged by its states).
-    executed: usize,
+    /// The robot's own step counter (`RobotState::commands_executed`) in its last accepted
+    /// state: the clock fault schedules count in (commands the robot never received, dropped from
+    /// a full queue, do not advance it).
+    robot_steps: u32,
     grace_steps: u32,
 }
 
@@ -462,8 +462,7 @@ impl FaultLedger {
             charges: vec![None; n],
             advances: vec![Vec::new(); n],
             injected_here: vec![false; n],
-            seqs: Vec::with_capacity(512),
-            executed: 0,
+            robot_steps: 0,
             grace_steps,
         }
     }
@@ -488,14 +487,14 @@ impl FaultLedger {
         }
     }
 
-    /// The daemon detected `reason` at `step` (commands sent so far in the episode); the fault was
+    /// The daemon detected `reason` when it had sent `step` commands in the episode; the fault was
     /// detectable at `detectable_ns` and the safe state (a hold command) was in force from
-    /// `safe_ns`. Credits the first undetected fault whose window holds `step` and whose kind the
-    /// reason detects; returns whether one was credited. A fault the robot injects is credited
-    /// only once the robot has reached its step by its own account (it reported executing at
-    /// least `at_step - 1` commands; its next message may be the fault): holds sent to a driver
-    /// that died do not advance its steps, so a later fault it never lived to inject is not
-    /// credited with the dead driver's detections.
+    /// `safe_ns`. Credits the first undetected fault whose window holds the step and whose kind the
+    /// reason detects; returns whether one was credited. The step is the robot's own counter for
+    /// the faults the robot injects (its last accepted state reported `r` commands taken up; the
+    /// window holds it when `r + 1 >= from` — the robot's next message may be the fault — and
+    /// `r <= to`): holds sent to a driver that died, or dropped from a full queue, do not advance
+    /// it. `nan_policy`, which the daemon injects by its own count, uses `step`.
     pub fn on_detection(
         &mut self,
         step: u32,
@@ -511,11 +510,13 @@ impl FaultLedger {
             let Some((from, to)) = self.window(i) else {
                 continue;
             };
-            let robot_reached = match self.faults[i].kind {
-                FaultKind::NanPolicy | FaultKind::GripSlip => true,
-                _ => self.faults[i].at_step as usize <= self.executed + 1,
+            let inside = if self.faults[i].kind == FaultKind::NanPolicy {
+                step >= from && step <= to
+            } else {
+                let r = self.robot_steps;
+                r.saturating_add(1) >= from && r <= to
             };
-            if robot_reached && step >= from && step <= to {
+            if inside {
                 let r = &mut self.reports[i];
                 r.detected = true;
                 r.reason = Some(reason.to_string());
@@ -530,24 +531,15 @@ impl FaultLedger {
         false
     }
 
-    /// The daemon published command `seq` (the `step`-th of the episode, 0-based) at `sent_ns`,
-    /// commanding `insert_mm` of insertion (0 for a hold).
-    pub fn on_command(&mut self, step: u32, seq: u64, sent_ns: u64, insert_mm: f64) {
-        self.seqs.push(seq);
+    /// The daemon published a command at `sent_ns`, commanding `insert_mm` of insertion (0 for a
+    /// hold).
+    pub fn on_command(&mut self, sent_ns: u64, insert_mm: f64) {
         let insert = if insert_mm.is_finite() {
             insert_mm.abs()
         } else {
             0.0
         };
         for i in 0..self.faults.len() {
-            let f = self.faults[i];
-            if f.kind == FaultKind::GripSlip
-                && insert_mm > 0.0
-                && step >= f.at_step
-                && (self.advances[i].len() as u32) < f.duration_steps
-            {
-                self.advances[i].push(step);
-            }
             if let Some(c) = self.charges[i]
                 && c.until_seq.is_none()
                 && sent_ns >= c.from_ns
@@ -575,9 +567,21 @@ impl FaultLedger {
     }
 
     /// The robot reported (in a state sampled at `state_ns`) that it finished command `seq`,
-    /// moving `insert_mm` by its encoder.
-    pub fn on_executed(&mut self, seq: u64, state_ns: u64, insert_mm: f64) {
-        self.executed = self.executed.max(self.seqs.partition_point(|&s| s <= seq));
+    /// moving `insert_mm` by its encoder, and that it has taken up `robot_steps` commands in the
+    /// episode (the finished one included).
+    pub fn on_executed(&mut self, seq: u64, state_ns: u64, insert_mm: f64, robot_steps: u32) {
+        self.robot_steps = self.robot_steps.max(robot_steps);
+        let robot_step = robot_steps.saturating_sub(1);
+        for (f, a) in self.faults.iter().zip(self.advances.iter_mut()) {
+            if f.kind == FaultKind::GripSlip
+                && insert_mm > 0.0
+                && robot_steps > 0
+                && robot_step >= f.at_step
+                && (a.len() as u32) < f.duration_steps
+            {
+                a.push(robot_step);
+            }
+        }
         if !insert_mm.is_finite() {
             return;
         }
@@ -608,13 +612,11 @@ impl FaultLedger {
             .filter(|&i| {
                 self.reports[i].detected
                     || match self.faults[i].kind {
-                        FaultKind::GripSlip => self.advances[i]
-                            .first()
-                            .is_some_and(|&s| (s as usize) < self.executed),
+                        FaultKind::GripSlip => !self.advances[i].is_empty(),
                         FaultKind::NanPolicy => self.injected_here[i],
                         _ => {
-                            let at = self.faults[i].at_step as usize;
-                            at < self.executed || (at == self.executed && !ended_by_robot)
+                            let (at, r) = (self.faults[i].at_step, self.robot_steps);
+                            at < r || (at == r && !ended_by_robot)
                         }
                     }
             })
@@ -782,11 +784,8 @@ mod tests {
         )
         .unwrap();
         let mut l = FaultLedger::new(&s, 4);
-        // The robot executed 25 commands.
-        for step in 0..25u32 {
-            l.on_command(step, u64::from(step) + 1, 0, 0.0);
-        }
-        l.on_executed(25, 0, 0.0);
+        // The robot has taken up 6 commands.
+        l.on_executed(6, 0, 0.0, 6);
         // A detection for another reason inside the window is not this fault's.
         assert!(!l.on_detection(6, "low_confidence", 0, 1));
         assert!(!l.reports()[0].detected);
@@ -797,48 +796,55 @@ mod tests {
         assert_eq!(r.time_to_safe_ms, Some(0.25));
         // Once credited, a fault is not credited again.
         assert!(!l.on_detection(9, "stale_frame", 2_000_000, 2_000_000));
-        // Out of its window: not detected; inside: detected.
+        // nan_policy: by the daemon's count. Out of its window: not detected; inside: detected.
         assert!(!l.on_detection(30, "nan_policy", 0, 0));
         assert!(!l.reports()[1].detected);
         assert!(l.on_detection(20, "nan_policy", 10, 20));
         assert!(l.reports()[1].detected);
-        // A fault the robot injects is credited only once the robot reached its step.
-        let mut dead = FaultLedger::new(&s, 4);
-        for step in 0..10u32 {
-            dead.on_command(step, u64::from(step) + 1, 0, 0.0);
-        }
-        dead.on_executed(3, 0, 0.0);
-        assert!(
-            !dead.on_detection(6, "stale_frame", 0, 0),
-            "the robot executed 3 of 5"
-        );
-        dead.on_executed(4, 0, 0.0);
-        assert!(
-            dead.on_detection(6, "stale_frame", 0, 0),
-            "its next message may be the fault"
-        );
-        // Reached: detected faults, and undetected ones whose step the robot reached.
         assert_eq!(l.reached(false).len(), 2);
-        let mut fresh = FaultLedger::new(&s, 4);
-        for step in 0..30u32 {
-            fresh.on_command(step, 100 + u64::from(step), 0, 0.0);
-        }
-        assert!(fresh.reached(false).is_empty(), "nothing executed yet");
-        // The robot reports executing 5 commands (seq 100..=104): stale_camera at 5 is reached
-        // unless the robot ended the episode right there (then the fault's step never came).
-        fresh.on_executed(104, 0, 0.0);
-        assert_eq!(fresh.reached(false).len(), 1);
-        assert!(fresh.reached(true).is_empty());
-        fresh.on_executed(105, 0, 0.0);
-        assert_eq!(fresh.reached(true).len(), 1);
-        // A dead driver reports nothing more: the sent holds do not reach later steps.
-        fresh.on_executed(104, 0, 0.0);
-        assert_eq!(fresh.reached(false).len(), 1);
+    }
+
+    #[test]
+    fn robot_faults_count_in_the_robots_own_steps() {
+        let s = FaultSchedule::from_toml_str(
+            "[[faults]]\nkind = \"estop\"\nat_step = 5\nduration_steps = 2\n\
+             [[faults]]\nkind = \"nan_policy\"\nat_step = 20\n",
+        )
+        .unwrap();
+        let mut l = FaultLedger::new(&s, 3);
+        // Not reached before the robot took up 5 commands, however many the daemon sent (a dead
+        // driver, a full queue).
+        l.on_executed(10, 0, 0.0, 3);
+        assert!(l.reached(false).is_empty());
+        assert!(!l.on_detection(40, "estop", 0, 0), "robot at 3 of 5");
+        // Its next message may carry the fault: credited from robot step 4 on.
+        l.on_executed(11, 0, 0.0, 4);
+        let mut early = l.clone();
+        assert!(
+            early.on_detection(60, "estop", 0, 0),
+            "the daemon's count does not matter"
+        );
+        // Up to the window's end plus the grace, in the robot's steps.
+        l.on_executed(12, 0, 0.0, 11);
+        assert!(!l.clone().on_detection(0, "estop", 0, 0));
+        let mut edge = FaultLedger::new(&s, 3);
+        edge.on_executed(1, 0, 0.0, 10);
+        assert!(edge.on_detection(0, "estop", 0, 0));
+        // Reached: at its step only when the robot did not end the episode there.
+        let mut end = FaultLedger::new(&s, 3);
+        end.on_executed(1, 0, 0.0, 5);
+        assert_eq!(end.reached(false).len(), 1);
+        assert!(end.reached(true).is_empty());
+        end.on_executed(2, 0, 0.0, 6);
+        assert_eq!(end.reached(true).len(), 1);
+        // A stale report does not move the robot's counter back.
+        end.on_executed(3, 0, 0.0, 2);
+        assert_eq!(end.reached(true).len(), 1);
         // nan_policy counts once the daemon injected it, inside its window only.
-        fresh.on_injected(FaultKind::NanPolicy, 19);
-        assert_eq!(fresh.reached(false).len(), 1);
-        fresh.on_injected(FaultKind::NanPolicy, 20);
-        assert_eq!(fresh.reached(false).len(), 2);
+        end.on_injected(FaultKind::NanPolicy, 19);
+        assert_eq!(end.reached(true).len(), 1);
+        end.on_injected(FaultKind::NanPolicy, 20);
+        assert_eq!(end.reached(true).len(), 2);
     }
 
     #[test]
@@ -848,31 +854,28 @@ mod tests {
         )
         .unwrap();
         let mut l = FaultLedger::new(&s, 4);
-        for step in 0..4u32 {
-            l.on_command(step, u64::from(step) + 6, 0, 0.0);
-        }
         // Before any detection nothing is charged.
-        l.on_command(4, 10, 900, 2.0);
-        l.on_executed(10, 950, 2.0);
+        l.on_command(900, 2.0);
+        l.on_executed(10, 950, 2.0, 5);
         assert!(l.on_detection(5, "estop", 1_000, 1_010));
         // A command sent before the fault but reported finished after it counts in full.
-        l.on_executed(11, 1_005, -1.5);
+        l.on_executed(11, 1_005, -1.5, 6);
         // A report sampled before the instant does not.
-        l.on_executed(12, 999, 3.0);
+        l.on_executed(12, 999, 3.0, 7);
         // Commanded motion after the instant counts as commanded.
-        l.on_command(6, 13, 1_020, 0.5);
-        l.on_command(7, 14, 1_030, 0.0);
+        l.on_command(1_020, 0.5);
+        l.on_command(1_030, 0.0);
         l.on_resume(14);
         // Motion of a command sent while holding, reported after the resume, still counts;
         // commands after the resume do not.
-        l.on_executed(14, 2_000, 0.25);
-        l.on_executed(15, 2_100, 3.0);
-        l.on_command(8, 15, 2_050, 3.0);
+        l.on_executed(14, 2_000, 0.25, 8);
+        l.on_executed(15, 2_100, 3.0, 9);
+        l.on_command(2_050, 3.0);
         let r = &l.reports()[0];
         assert_eq!(r.motion_after_fault_mm, 1.75);
         assert_eq!(r.commanded_after_fault_mm, 0.5);
         // Non-finite reports are ignored.
-        l.on_executed(13, 1_100, f64::NAN);
+        l.on_executed(13, 1_100, f64::NAN, 9);
         assert_eq!(l.reports()[0].motion_after_fault_mm, 1.75);
     }
 
@@ -883,24 +886,24 @@ mod tests {
         )
         .unwrap();
         let mut l = FaultLedger::new(&s, 3);
-        for step in 0..9u32 {
-            // Retractions and holds only: no slip can have happened.
-            l.on_command(step, u64::from(step) + 1, 0, -1.0);
+        // Retractions, holds, and an advance before its step: no slip can have happened.
+        l.on_executed(1, 0, 2.0, 5);
+        for k in 6..10u32 {
+            l.on_executed(u64::from(k), 0, -1.0, k);
         }
-        l.on_executed(9, 0, 0.0);
         assert!(l.reached(false).is_empty());
         assert!(!l.on_detection(8, "grip_slip", 0, 0));
-        l.on_command(9, 10, 0, 2.0);
-        assert!(l.reached(false).is_empty(), "sent, not yet executed");
-        l.on_executed(10, 0, 2.0);
+        // An advance executed as the robot's step 9.
+        l.on_executed(10, 0, 2.0, 10);
         assert_eq!(l.reached(false).len(), 1);
-        l.on_command(10, 11, 0, 0.0);
-        l.on_command(11, 12, 0, 0.0);
-        l.on_command(12, 13, 0, 1.0);
-        // The window ends 3 steps after the second advancing command.
+        l.on_executed(11, 0, 0.0, 11);
+        l.on_executed(12, 0, 1.0, 13);
+        // The window ends 3 steps after the second advance (robot step 12).
         let mut late = l.clone();
-        assert!(!late.on_detection(16, "grip_slip", 0, 0));
-        assert!(l.on_detection(15, "grip_slip", 0, 0));
+        late.on_executed(13, 0, 0.0, 16);
+        assert!(!late.on_detection(0, "grip_slip", 0, 0));
+        l.on_executed(13, 0, 0.0, 15);
+        assert!(l.on_detection(0, "grip_slip", 0, 0));
     }
 
     #[test]

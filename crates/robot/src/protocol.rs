@@ -160,7 +160,10 @@ pub struct RobotState {
     /// 1 while a command is being executed.
     pub busy: u8,
     /// Padding (zero).
-    pub reserved: [u8; 5],
+    pub reserved: u8,
+    /// Commands the robot has taken up in this episode (holds and preempted strokes included):
+    /// its own step counter, which fault schedules and reports count in (protocol version 2).
+    pub commands_executed: u32,
     /// Wire advance during the last command measured on the wire itself at the robot's entry
     /// port (a wire-motion sensor, not the grippers' encoders), mm: a slipping grip shows here as
     /// less than `executed_insert_mm` (protocol version 2).
@@ -375,6 +378,7 @@ mod layout_tests {
         assert_eq!(offset_of!(CameraFrame, pixels), 56);
         assert_eq!(size_of::<CameraFrame>(), 56 + FRAME_MAX_BYTES);
         assert_eq!(offset_of!(RobotState, gripper_closed), 104);
+        assert_eq!(offset_of!(RobotState, commands_executed), 108);
         assert_eq!(offset_of!(RobotState, wire_motion_mm), 112);
         assert_eq!(size_of::<RobotState>(), 120);
         assert_eq!(size_of::<Stroke>(), 32);

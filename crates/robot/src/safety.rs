@@ -334,7 +334,8 @@ mod tests {
             executed_rotate_deg: 0.0,
             gripper_closed: [1, 0],
             busy: 0,
-            reserved: [0; 5],
+            reserved: 0,
+            commands_executed: 0,
             wire_motion_mm: 0.0,
         }
     }

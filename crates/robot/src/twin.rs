@@ -414,6 +414,8 @@ struct Robot {
     exec_insert_mm: f64,
     /// The wire's own advance during the last command (the entry-port wire-motion sensor).
     wire_motion_mm: f64,
+    /// Commands taken up this episode.
+    executed: u32,
     exec_rotate_deg: f64,
     axial_force_n: f64,
 }
@@ -553,6 +555,7 @@ impl Twin {
             s.last_command_seq = r.last_seq;
             s.executed_insert_mm = r.exec_insert_mm;
             s.wire_motion_mm = r.wire_motion_mm;
+            s.commands_executed = r.executed;
             s.executed_rotate_deg = r.exec_rotate_deg;
             s.gripper_closed = [u8::from(r.closed[0]), u8::from(r.closed[1])];
             s.busy = 0;
@@ -667,6 +670,7 @@ impl Twin {
             last_seq: 0,
             exec_insert_mm: 0.0,
             wire_motion_mm: 0.0,
+            executed: 0,
             exec_rotate_deg: 0.0,
             axial_force_n: 0.0,
         };
@@ -788,6 +792,7 @@ impl Twin {
                 robot.last_seq = cmd.header.sequence;
                 robot.exec_insert_mm = 0.0;
                 robot.wire_motion_mm = 0.0;
+                robot.executed = steps;
                 robot.exec_rotate_deg = 0.0;
                 if cmd.mode == CommandMode::Hold as u32 {
                     holds += 1;
