@@ -18,7 +18,7 @@ use crate::protocol::{
 use crate::recorder::{Recorder, RecorderError};
 use crate::safety::estop::{EstopListener, EstopSignals};
 use crate::safety::filter::{FilterDecision, FilterInput, RiskSignals, StrokeLimits};
-use crate::safety::monitor::{SafetyConfig, SafetyMonitor, Transition};
+use crate::safety::monitor::{SafetyConfig, SafetyMonitor, SlipTracker, Transition};
 use crate::safety::{Arrival, ArrivalGate};
 use crate::stats::Samples;
 use nalgebra::Vector3;
@@ -309,8 +309,10 @@ struct Episode {
     ledger: FaultLedger,
     last_frame_index: u64,
     last_exec_seq: u64,
-    grip_checked_seq: u64,
-    progress_at_send: Option<f64>,
+    /// Grip-slip check: the encoder against the perceived tip since the last check.
+    slip: SlipTracker,
+    /// The robot ended the procedure (not a dead driver, not a shutdown).
+    ended_by_robot: bool,
     holds: u64,
 }
 
@@ -589,16 +591,23 @@ impl Daemon {
                 .cfg
                 .poll
                 .min(Duration::from_nanos(wake.saturating_sub(now)));
-            let signals = self
-                .estop_events
-                .wait(timeout)
-                .map_err(|e| DaemonError::Estimate(e.to_string()))?;
+            let signals = match self.estop_events.wait(timeout) {
+                Ok(s) => s,
+                Err(e) => {
+                    // A SIGTERM/SIGINT interrupts the wait: that is a requested shutdown, not a
+                    // failure (the bus reports it as `Terminated`).
+                    self.bus.wait(Duration::ZERO)?;
+                    return Err(DaemonError::Estimate(e.to_string()));
+                }
+            };
             self.bus.wait(Duration::ZERO)?;
             self.apply_estop(signals);
             self.poll_estops()?;
-            self.poll_procedures()?;
+            // States before procedures: a state sent just before the episode's end is still
+            // checked inside the episode.
             self.poll_states()?;
             self.safety_update()?;
+            self.poll_procedures()?;
             self.poll_frames()?;
             self.safety_update()?;
             self.hold_heartbeat()?;
@@ -668,9 +677,9 @@ impl Daemon {
             c.mode = CommandMode::Hold as u32;
         })?;
         let t = now_ns();
+        ep.ledger.on_command(t, 0.0);
         ep.last_sent_seq = seq;
         ep.step += 1;
-        ep.progress_at_send = None;
         let step = ep.step;
         self.last_command = Instant::now();
         self.summary.steps += 1;
@@ -691,25 +700,29 @@ impl Daemon {
         Ok(Some(t))
     }
 
-    /// Evaluates the safety monitor; a new hold is answered with a hold command at once.
+    /// Evaluates the safety monitor; a new hold is answered with a hold command at once. Every
+    /// detection (a new hold's, and those made while a hold was already in force) is logged with its
+    /// reason and labelled in the episode's fault report.
     fn safety_update(&mut self) -> Result<(), DaemonError> {
         let now = now_ns();
         if self.monitor.driver_silent(now) {
             // The driver is gone; a restarted one numbers its messages from 1 again.
             self.gate.reset_sequences();
         }
+        let was_holding = self.monitor.is_holding();
+        let step = self.episode.as_ref().map_or(0, |e| e.step);
+        let mut hold_sent = None;
         match self.monitor.update(now) {
             Some(Transition::Hold {
                 code,
                 detectable_ns,
                 ..
             }) => {
-                let step = self.episode.as_ref().map_or(0, |e| e.step);
                 let sent = self.send_hold()?;
+                hold_sent = sent;
                 self.summary.holds += 1;
-                if let (Some(ep), Some(t)) = (self.episode.as_mut(), sent) {
+                if let Some(ep) = self.episode.as_mut() {
                     ep.holds += 1;
-                    ep.ledger.on_hold(step as u32, code, detectable_ns, t);
                 }
                 let detail = format!(
                     "{code} (detectable {:.3} ms before the hold command)",
@@ -723,13 +736,71 @@ impl Daemon {
             }
             Some(Transition::Resume) => {
                 if let Some(ep) = self.episode.as_mut() {
-                    ep.ledger.on_resume();
+                    ep.ledger.on_resume(ep.last_sent_seq);
                 }
                 self.note("resume", "fresh data");
             }
             None => {}
         }
+        for i in 0..self.monitor.detections().len() {
+            let Some(d) = self.monitor.detections().get(i).copied() else {
+                break;
+            };
+            // Safe from: the hold command this update published, or, when a hold was already in
+            // force (its command published earlier), the instant the fault became detectable.
+            let safe_ns = match hold_sent {
+                Some(t) if !was_holding => t,
+                _ if was_holding => d.detectable_ns,
+                _ => now,
+            };
+            let credited = match self.episode.as_mut() {
+                Some(ep) => ep
+                    .ledger
+                    .on_detection(step as u32, d.code, d.detectable_ns, safe_ns),
+                None => false,
+            };
+            if was_holding || hold_sent.is_none() {
+                let detail = format!(
+                    "{} while holding{}",
+                    d.code,
+                    if credited { " (a scheduled fault)" } else { "" }
+                );
+                self.note("detected", &detail);
+            }
+        }
         Ok(())
+    }
+
+    /// The last look before a motion command goes out: e-stop events, robot states and the
+    /// watchdog, so that nothing detectable before the publish is answered with motion.
+    /// Returns whether the daemon is holding now (a hold command already went out if it began).
+    fn last_look(&mut self) -> Result<bool, DaemonError> {
+        let signals = self
+            .estop_events
+            .poll()
+            .map_err(|e| DaemonError::Estimate(e.to_string()))?;
+        self.apply_estop(signals);
+        self.poll_estops()?;
+        self.poll_states()?;
+        self.safety_update()?;
+        Ok(self.monitor.is_holding())
+    }
+
+    /// Before an episode ends: the states and the frame still queued are checked, so that a fault
+    /// injected in the episode's last step is seen inside it.
+    fn drain_before_end(&mut self) -> Result<(), DaemonError> {
+        self.poll_states()?;
+        let mut skipped = 0;
+        if let Some(sample) = self.frames.latest(&mut skipped)? {
+            let recv_ns = now_ns();
+            if let Err(r) = self.gate.admit(Arrival::Frame(sample.payload())) {
+                let msg = r.to_string();
+                drop(sample);
+                self.monitor.reject(r.code(), recv_ns);
+                self.note("rejected", &msg);
+            }
+        }
+        self.safety_update()
     }
 
     /// While holding, a hold command at least once per control period (a driver that joins late
@@ -762,6 +833,10 @@ impl Daemon {
                 self.end_episode()?;
                 self.start_episode(&p)?;
             } else if p.active == 0 && current == Some(p.episode_id) {
+                self.drain_before_end()?;
+                if let Some(ep) = self.episode.as_mut() {
+                    ep.ended_by_robot = true;
+                }
                 self.end_episode()?;
             }
         }
@@ -833,8 +908,8 @@ impl Daemon {
             ledger,
             last_frame_index: 0,
             last_exec_seq: 0,
-            grip_checked_seq: 0,
-            progress_at_send: None,
+            slip: SlipTracker::new(),
+            ended_by_robot: false,
             holds: 0,
         });
         Ok(())
@@ -856,13 +931,7 @@ impl Daemon {
         }
         self.summary.episodes += 1;
         // Faults whose step the episode never reached (it ended first) were never injected.
-        let faults: Vec<FaultReport> = ep
-            .ledger
-            .reports()
-            .iter()
-            .filter(|r| r.detected || u64::from(r.at_step) < ep.step)
-            .cloned()
-            .collect();
+        let faults: Vec<FaultReport> = ep.ledger.reached(ep.ended_by_robot);
         self.summary.faults.extend(faults.iter().cloned());
         let line = serde_json::json!({
             "daemon_episode": ep.id,
@@ -892,9 +961,30 @@ impl Daemon {
                         && ep.id == st.episode_id
                         && st.last_command_seq > ep.last_exec_seq
                     {
-                        // Motion executed while a detected fault's hold is in force.
+                        // Grip slip, from the state stream alone: the encoder against the
+                        // wire-motion sensor over this command.
+                        if self
+                            .monitor
+                            .check_wire(st.executed_insert_mm, st.wire_motion_mm, now)
+                            && let Some(r) = self.recorder.as_mut()
+                        {
+                            r.log_event(
+                                "grip_slip",
+                                &format!(
+                                    "command {}: encoder {:.3} mm, wire {:.3} mm",
+                                    st.last_command_seq, st.executed_insert_mm, st.wire_motion_mm
+                                ),
+                                now,
+                            );
+                        }
+                        // Motion the robot finished after a detected fault became detectable.
                         ep.last_exec_seq = st.last_command_seq;
-                        ep.ledger.on_motion(st.executed_insert_mm);
+                        ep.ledger.on_executed(
+                            st.last_command_seq,
+                            st.header.timestamp_ns,
+                            st.executed_insert_mm,
+                            st.commands_executed,
+                        );
                     }
                     if let Some(r) = self.recorder.as_mut()
                         && self.episode.as_ref().is_some_and(|e| e.id == st.episode_id)
@@ -990,28 +1080,24 @@ impl Daemon {
             }
         };
         ep.prev_progress = Some(progress);
-        // Grip-slip check on the command executed since the last acted-on frame: the encoder's
-        // insertion against the perceived tip's progress.
-        let slip = match ep.progress_at_send {
-            Some(p0)
-                if robot.last_command_seq == ep.last_sent_seq
-                    && ep.grip_checked_seq < robot.last_command_seq =>
-            {
-                ep.grip_checked_seq = robot.last_command_seq;
-                let exec = robot.executed_insert_mm;
-                let along = (progress - p0) * exec.signum();
-                self.monitor
-                    .check_grip(exec.abs(), along, robot.axial_force_n, recv_ns)
-            }
-            _ => false,
+        // Grip-slip check: the encoder's insertion in the state stream against the perceived
+        // tip's progress, both since the last check. Only on a frame captured after the state it
+        // is compared with (the image shows the wire after the encoder's reading); a check is
+        // made once the encoder has moved `grip_slip.min_insert_mm`, however many commands (holds
+        // included) that took, so the outcome depends on the data, not on process timing.
+        let min_insert = self.monitor.config().grip_slip.min_insert_mm;
+        let compared = if capture_ns >= robot.header.timestamp_ns {
+            ep.slip.observe(robot.insertion_mm, progress, min_insert)
+        } else {
+            None
         };
+        let (d_enc, along) = compared.unwrap_or((0.0, 0.0));
+        let slip = self
+            .monitor
+            .check_grip(d_enc.abs(), along, robot.axial_force_n, recv_ns);
         if slip {
-            let detail = format!(
-                "encoder {:.2} mm, tip progress {:.2} mm",
-                robot.executed_insert_mm,
-                progress - ep.progress_at_send.unwrap_or(progress)
-            );
             drop(sample);
+            let detail = format!("encoder {d_enc:.2} mm, tip progress {along:.2} mm along it");
             self.note("grip_slip", &detail);
             return self.safety_update();
         }
@@ -1066,6 +1152,7 @@ impl Daemon {
         {
             // Fault injection: the policy's output is NaN (as a diverged network's would be).
             proposed = [f64::NAN, f64::NAN];
+            ep.ledger.on_injected(FaultKind::NanPolicy, ep.step as u32);
         }
         let t_pol = t0.elapsed();
         if !proposed.iter().all(|v| v.is_finite()) {
@@ -1124,9 +1211,9 @@ impl Daemon {
         for e in std::mem::take(&mut self.events) {
             self.note("rejected", &e);
         }
-        let Some(ep) = self.episode.as_mut() else {
+        if self.episode.is_none() {
             return Ok(());
-        };
+        }
         let held = !hold_reason.is_empty();
         let plan = if held {
             None
@@ -1141,6 +1228,19 @@ impl Daemon {
             )?)
         };
         let t_gait = t0.elapsed();
+        if plan.is_some() && self.last_look()? {
+            // Something became detectable since the policy ran: the hold went out instead of
+            // this motion (a motion command is never published after a detection).
+            drop(sample);
+            self.note(
+                "preempted",
+                &format!("frame {frame_index}: motion not sent, holding"),
+            );
+            return Ok(());
+        }
+        let Some(ep) = self.episode.as_mut() else {
+            return Ok(());
+        };
         let episode_id = ep.id;
         let seq = self.commands.send_with(|c| {
             c.episode_id = episode_id;
@@ -1157,12 +1257,11 @@ impl Daemon {
             }
         })?;
         let t_pub = t0.elapsed();
+        ep.ledger
+            .on_command(now_ns(), plan.as_ref().map_or(0.0, |p| p.insert_mm));
         ep.last_sent_seq = seq;
         ep.last_action = filtered;
         ep.step += 1;
-        ep.progress_at_send = if held { None } else { Some(progress) };
-        ep.ledger
-            .on_motion(plan.as_ref().map_or(0.0, |p| p.insert_mm));
         self.last_command = Instant::now();
         let stage = StageNs {
             perception: t_perc.as_nanos() as u64,
