@@ -5,15 +5,19 @@
 //! Prints one JSON line per episode (with `--episodes`), then as its last line one JSON object with
 //! `anatomy`, `trials`, `successes`, `steps_mean`, `steps_std` and a `per_target` breakdown.
 //! `--frames DIR` also writes a PNG frame of the first trial of each target every few steps.
+//!
+//! `--random KIND [--difficulty easy|hard]` runs it instead on a difficulty tier's randomised
+//! anatomies, as the tier envs `vlpr/{Kind}-{tier}-v0` do: episode `k` has seed `S + k`, which
+//! draws the anatomy instance and the target; the breakdown is per target name.
 
 use std::collections::BTreeMap;
-use vlpr_sim::anatomy::{AnatomyKind, generate};
+use vlpr_sim::anatomy::{AnatomyKind, Difficulty, generate};
 use vlpr_sim::expert::Expert;
 use vlpr_sim::{EndReason, Env, Scenario, SimConfig, TargetChoice};
 
 fn usage() -> ! {
     eprintln!(
-        "usage: expert --anatomy coronary|carotid|renal|PATH.json [--target all|NAME] [--trials N] [--seed S] [--config sim.toml] [--episodes] [--frames DIR]"
+        "usage: expert --anatomy coronary|carotid|renal|PATH.json [--target all|NAME] [--trials N] [--seed S] [--config sim.toml] [--episodes] [--frames DIR]\n       expert --random coronary|carotid|renal [--difficulty easy|hard] [--trials N] [--seed S] [--config sim.toml] [--episodes]"
     );
     std::process::exit(2)
 }
@@ -35,6 +39,8 @@ fn main() -> anyhow::Result<()> {
     let mut config: Option<String> = None;
     let mut episodes = false;
     let mut frames: Option<String> = None;
+    let mut random: Option<AnatomyKind> = None;
+    let mut difficulty = Difficulty::Easy;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
@@ -55,6 +61,19 @@ fn main() -> anyhow::Result<()> {
             "--config" => config = Some(args.next().unwrap_or_else(|| usage())),
             "--episodes" => episodes = true,
             "--frames" => frames = Some(args.next().unwrap_or_else(|| usage())),
+            "--random" => {
+                random = Some(
+                    args.next()
+                        .and_then(|v| v.parse().ok())
+                        .unwrap_or_else(|| usage()),
+                )
+            }
+            "--difficulty" => {
+                difficulty = args
+                    .next()
+                    .and_then(|v| v.parse().ok())
+                    .unwrap_or_else(|| usage())
+            }
             "-h" | "--help" => usage(),
             other => {
                 eprintln!("unknown argument {other:?}");
@@ -66,6 +85,9 @@ fn main() -> anyhow::Result<()> {
         Some(p) => SimConfig::from_file(p)?,
         None => SimConfig::default(),
     };
+    if let Some(kind) = random {
+        return run_random(cfg, kind, difficulty, trials, seed, episodes);
+    }
     let anatomy = match anatomy_arg.parse::<AnatomyKind>() {
         Ok(kind) => generate(kind, None),
         Err(_) => vlpr_sim::anatomy::load_anatomy(&anatomy_arg)?,
@@ -151,6 +173,86 @@ fn main() -> anyhow::Result<()> {
     let out = serde_json::json!({
         "anatomy": anatomy.name,
         "trials": total_trials,
+        "successes": total_success,
+        "steps_mean": m,
+        "steps_std": s,
+        "per_target": per_target,
+    });
+    println!("{}", serde_json::to_string(&out)?);
+    Ok(())
+}
+
+/// The expert on a difficulty tier's randomised anatomies (a random instance and target per episode).
+fn run_random(
+    cfg: SimConfig,
+    kind: AnatomyKind,
+    difficulty: Difficulty,
+    trials: usize,
+    seed: u64,
+    episodes: bool,
+) -> anyhow::Result<()> {
+    let kinds = vec![kind];
+    let mut env = Env::new(
+        cfg,
+        Scenario::Randomized {
+            kinds: kinds.clone(),
+            target: TargetChoice::Random,
+            difficulty,
+        },
+    )?;
+    let mut per_target: BTreeMap<String, (usize, Vec<f64>, BTreeMap<String, usize>)> =
+        BTreeMap::new();
+    let mut all_steps = Vec::new();
+    let mut total_success = 0usize;
+    for k in 0..trials {
+        let ep_seed = seed.wrapping_add(k as u64);
+        env.reset(ep_seed)?;
+        let tname = env
+            .world()
+            .and_then(|w| w.anatomy.targets.get(w.path.target))
+            .map_or_else(|| "?".to_string(), |t| t.name.clone());
+        let mut expert = Expert::default();
+        let info = loop {
+            let a = expert.act(&env);
+            let info = env.step(a)?.clone();
+            if info.end != EndReason::Running {
+                break info;
+            }
+        };
+        let e = per_target.entry(tname.clone()).or_default();
+        e.0 += 1;
+        *e.2.entry(format!("{:?}", info.end)).or_default() += 1;
+        if info.end == EndReason::Success {
+            total_success += 1;
+            e.1.push(info.step as f64);
+            all_steps.push(info.step as f64);
+        }
+        if episodes {
+            let (_, instance) = vlpr_sim::randomized_anatomy_of(&kinds, ep_seed)?;
+            println!(
+                "{}",
+                serde_json::json!({"kind": kind.to_string(), "difficulty": difficulty.as_str(), "seed": ep_seed,
+                    "instance_seed": instance, "target": tname, "end": format!("{:?}", info.end), "steps": info.step,
+                    "progress_mm": info.progress_mm, "target_distance_mm": info.target_distance_mm})
+            );
+        }
+    }
+    let per_target: BTreeMap<String, serde_json::Value> = per_target
+        .into_iter()
+        .map(|(name, (n, steps, ends))| {
+            let (m, s) = mean_std(&steps);
+            (
+                name,
+                serde_json::json!({"trials": n, "successes": steps.len(), "steps_mean": m, "steps_std": s, "ends": ends}),
+            )
+        })
+        .collect();
+    let (m, s) = mean_std(&all_steps);
+    let out = serde_json::json!({
+        "random": kind.to_string(),
+        "difficulty": difficulty.as_str(),
+        "seed": seed,
+        "trials": trials,
         "successes": total_success,
         "steps_mean": m,
         "steps_std": s,

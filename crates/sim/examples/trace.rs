@@ -1,5 +1,6 @@
 //! Prints the expert's per-step trace of one episode (debugging aid).
-//! `cargo run --release -p vlpr-sim --example trace -- coronary 0 1000`
+//! `cargo run --release -p vlpr-sim --example trace -- coronary 0 1000`, or one episode of a tier
+//! env: `... trace -- random carotid easy 7300000`
 use vlpr_sim::anatomy::{AnatomyKind, generate};
 use vlpr_sim::expert::Expert;
 use vlpr_sim::{EndReason, Env, Scenario, SimConfig, TargetChoice};
@@ -9,30 +10,66 @@ fn main() -> anyhow::Result<()> {
     let arg = args.get(1).map_or("coronary", |s| s.as_str());
     let t: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(0);
     let seed: u64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1000);
-    let anatomy = match arg.parse::<AnatomyKind>() {
-        Ok(kind) => generate(kind, None),
-        Err(_) => vlpr_sim::anatomy::load_anatomy(arg)?,
-    };
     let cfg = match std::env::var("VLPR_CONFIG") {
         Ok(p) => SimConfig::from_file(p)?,
         Err(_) => SimConfig::default(),
     };
-    let mut env = Env::new(
-        cfg,
-        Scenario::fixed(anatomy.clone(), TargetChoice::Index(t)),
-    )?;
-    env.reset(seed)?;
-    println!(
-        "target {} path {:.1} mm bifs {:?}",
-        anatomy.targets[t].name,
-        env.world().map_or(0.0, |w| w.path.length_mm()),
-        env.world().map(|w| w
-            .path
-            .bifurcations
-            .iter()
-            .map(|b| (b.arc_mm, b.path_branch, b.other_branches.clone()))
-            .collect::<Vec<_>>())
-    );
+    // `trace -- random KIND DIFFICULTY SEED`: one episode of a tier env (random instance and target).
+    let mut env = if arg == "random" {
+        let kind: AnatomyKind = args.get(2).map_or("carotid", |s| s.as_str()).parse()?;
+        let difficulty: vlpr_sim::anatomy::Difficulty =
+            args.get(3).map_or("easy", |s| s.as_str()).parse()?;
+        let seed: u64 = args.get(4).and_then(|s| s.parse().ok()).unwrap_or(0);
+        let mut env = Env::new(
+            cfg,
+            Scenario::Randomized {
+                kinds: vec![kind],
+                target: TargetChoice::Random,
+                difficulty,
+            },
+        )?;
+        env.reset(seed)?;
+        env
+    } else {
+        let anatomy = match arg.parse::<AnatomyKind>() {
+            Ok(kind) => generate(kind, None),
+            Err(_) => vlpr_sim::anatomy::load_anatomy(arg)?,
+        };
+        let mut env = Env::new(cfg, Scenario::fixed(anatomy, TargetChoice::Index(t)))?;
+        env.reset(seed)?;
+        env
+    };
+    if let Some(w) = env.world() {
+        let a = &w.anatomy;
+        println!(
+            "anatomy {} target {} path {:.1} mm bifs {:?}",
+            a.name,
+            a.targets[w.path.target].name,
+            w.path.length_mm(),
+            w.path
+                .bifurcations
+                .iter()
+                .map(|b| (b.arc_mm, b.path_branch, b.other_branches.clone()))
+                .collect::<Vec<_>>()
+        );
+        for (i, b) in a.branches.iter().enumerate() {
+            let t0 = b.tangent_at_arc(2.0);
+            let t1 = b.tangent_at_arc(b.length_mm() - 1.0);
+            println!(
+                "  branch {i} {} len {:.1} r0 {:.1} attach {:?} start_dir ({:.2},{:.2},{:.2}) end_dir ({:.2},{:.2},{:.2})",
+                b.name,
+                b.length_mm(),
+                b.at_arc(0.0).1,
+                b.attach.as_ref().map(|x| (x.parent, (x.arc_mm * 10.0).round() / 10.0)),
+                t0[0],
+                t0[1],
+                t0[2],
+                t1[0],
+                t1[1],
+                t1[2]
+            );
+        }
+    }
     let mut ex = Expert::default();
     loop {
         let a = ex.act(&env);
