@@ -60,7 +60,9 @@ fn main() -> anyhow::Result<()> {
                 b.name,
                 b.length_mm(),
                 b.at_arc(0.0).1,
-                b.attach.as_ref().map(|x| (x.parent, (x.arc_mm * 10.0).round() / 10.0)),
+                b.attach
+                    .as_ref()
+                    .map(|x| (x.parent, (x.arc_mm * 10.0).round() / 10.0)),
                 t0[0],
                 t0[1],
                 t0[2],

@@ -80,10 +80,60 @@ pub struct Expert {
     last_deviation_mm: f64,
     /// Sign of the last rotation command (for the hysteresis at ±180°).
     last_turn: f64,
+    /// Consecutive steps a wrong-branch flag was overridden (see [`heading_down_path`]).
+    grace: u32,
+    /// Stalls in a row at about the same path arc (a tip caught on the wall while the shaft takes
+    /// up the push): each one backs off farther and turns the bend to another roll.
+    jams: u32,
+    /// Path arc of the first of those stalls, mm.
+    jam_arc_mm: f64,
 }
 
+/// Stalls within this path arc of each other count as one jam, mm.
+const JAM_RADIUS_MM: f64 = 5.0;
+
+/// Most consecutive steps a wrong-branch flag is overridden for a tip heading down the path.
+const GRACE_STEPS: u32 = 4;
+
+/// Whether the tip, just past a bifurcation the path turns at, points down the path branch rather
+/// than down any of the wrong ones.
+fn heading_down_path(env: &Env, info: &StepInfo, s: f64) -> bool {
+    let Some(world) = env.world() else {
+        return false;
+    };
+    let Some(b) = world.path.prev_bifurcation(s + 2.0) else {
+        return false;
+    };
+    if s - b.arc_mm > 8.0 || b.other_branches.is_empty() {
+        return false;
+    }
+    let t = Vector3::from(info.tip_dir);
+    let best_wrong = b
+        .other_branches
+        .iter()
+        .map(|&c| t.dot(&world.anatomy.branches[c].tangent_at_arc(2.0)))
+        .fold(f64::NEG_INFINITY, f64::max);
+    t.dot(&b.path_dir) > best_wrong + 0.2
+}
+
+/// At a take-off the path turns into, the bend aims at the path this far past the parent's wall, mm.
+const AIM_INTO_CHILD_MM: f64 = 4.0;
+
 /// Steering offsets tried on successive attempts at a bifurcation, rad.
-const RETRY_OFFSETS_RAD: [f64; 7] = [0.0, 0.5, -0.5, 1.0, -1.0, 1.5, -1.5];
+/// The last ones turn the bend to the far side: at a terminal split whose lateral sibling takes the
+/// tip's knee (a brachiocephalic trunk's RSA), a bend turned away only presses the knee into it.
+const RETRY_OFFSETS_RAD: [f64; 10] = [
+    0.0,
+    0.5,
+    -0.5,
+    1.0,
+    -1.0,
+    1.5,
+    -1.5,
+    std::f64::consts::PI,
+    2.2,
+    -2.2,
+];
 
 impl Default for Expert {
     fn default() -> Self {
@@ -146,6 +196,38 @@ fn overshoot(env: &Env) -> Option<(usize, f64)> {
     (tip_branch_arc(env) > att.arc_mm && !inside_next).then_some((next, att.arc_mm))
 }
 
+/// The direction to turn the bend at a take-off the path turns into: toward the path a little past
+/// the parent's wall (and past where a sibling sharing the origin still overlaps the path branch, a
+/// common origin's first centimetre), and away from the wrong ways leaving at the same point, both
+/// measured across the shaft. Where the path's child runs nearly straight on (a brachiocephalic
+/// trunk's RCCA beside its lateral RSA) or shares its origin with a sibling (a common origin of the
+/// BCT and the LCCA), the path branch's own direction across the shaft is small or close to the
+/// sibling's, and only aiming past the overlap and away from the sibling separates them.
+fn take_off_dir(
+    world: &crate::env::World,
+    b: &crate::anatomy::Bifurcation,
+    tip: &Vector3<f64>,
+    shaft: &Vector3<f64>,
+) -> Vector3<f64> {
+    let path = &world.path;
+    let across = |v: Vector3<f64>| v - shaft * shaft.dot(&v);
+    let (_, r_parent, _) = path.at_arc(b.arc_mm - 1.0);
+    let start = b.arc_mm + r_parent + AIM_INTO_CHILD_MM;
+    let aim = (0..16)
+        .map(|i| path.at_arc(start + 2.0 * i as f64).0)
+        .find(|p| {
+            b.other_branches
+                .iter()
+                .all(|&c| !world.lumen.inside_branch(c, p, 0.0))
+        })
+        .unwrap_or_else(|| path.at_arc(start).0);
+    let mut d = across((aim - tip).try_normalize(1e-9).unwrap_or(b.path_dir));
+    for &c in &b.other_branches {
+        d -= 0.5 * across(world.anatomy.branches[c].tangent_at_arc(2.0));
+    }
+    d.try_normalize(1e-6).unwrap_or(b.path_dir)
+}
+
 /// Whether the path leaves its current branch for a child at this bifurcation.
 fn turns_into_child(path: &crate::anatomy::TargetPath, b: &crate::anatomy::Bifurcation) -> bool {
     let idx = ((b.arc_mm - 1.0).max(0.0) / crate::anatomy::path::PATH_SPACING_MM) as usize;
@@ -165,6 +247,9 @@ impl Expert {
             retries: 0,
             last_deviation_mm: f64::INFINITY,
             last_turn: 0.0,
+            grace: 0,
+            jams: 0,
+            jam_arc_mm: f64::NEG_INFINITY,
         }
     }
 
@@ -176,6 +261,9 @@ impl Expert {
         self.retries = 0;
         self.last_deviation_mm = f64::INFINITY;
         self.last_turn = 0.0;
+        self.grace = 0;
+        self.jams = 0;
+        self.jam_arc_mm = f64::NEG_INFINITY;
     }
 
     /// The action for the env's current state; [0, 0] if the env has not been reset.
@@ -187,18 +275,29 @@ impl Expert {
         let ep = &env.config().episode;
         let max_rot = ep.max_rotate_deg.to_radians();
         let s = info.progress_mm;
+        // A tip that is flagged in a sibling's tube just past a bifurcation but heads down the
+        // path branch (its ostium's mouth overlaps the sibling's at a terminal split) is given a few
+        // more pushes before it counts as wrong.
+        let wrong =
+            info.wrong_branch && !(self.grace < GRACE_STEPS && heading_down_path(env, info, s));
+        if info.wrong_branch && !wrong {
+            self.grace += 1;
+        } else if !info.wrong_branch {
+            self.grace = 0;
+        }
         // Wrong branch: withdraw behind the bifurcation we passed.
+        if s > self.jam_arc_mm + 2.0 * JAM_RADIUS_MM {
+            self.jams = 0;
+        }
         if let Mode::Advance = self.mode {
-            if info.wrong_branch
-                && let Some((child, attach)) = overshoot(env)
-            {
+            if wrong && let Some((child, attach)) = overshoot(env) {
                 // Past the take-off but still in the parent: hook the ostium on withdrawal.
                 self.mode = Mode::Hook {
                     child,
                     attach_arc_mm: attach,
                     steps_left: 30,
                 };
-            } else if info.wrong_branch {
+            } else if wrong {
                 self.retries += 1;
                 let bif = path.prev_bifurcation(s + 2.0).map_or(s, |b| b.arc_mm);
                 self.mode = Mode::Backoff {
@@ -218,9 +317,18 @@ impl Expert {
                 if at_turn {
                     self.retries += 1;
                 }
+                // A repeated stall at the same place: the tip did not come free; withdraw farther
+                // (the shaft's slack must be taken up before the tip moves) and change the roll.
+                if (s - self.jam_arc_mm).abs() < JAM_RADIUS_MM {
+                    self.jams += 1;
+                } else {
+                    self.jams = 1;
+                    self.jam_arc_mm = s;
+                }
+                let extra = self.jams.saturating_sub(1).min(3);
                 self.mode = Mode::Backoff {
-                    until_arc_mm: s - 3.0,
-                    steps_left: 3,
+                    until_arc_mm: s - 3.0 - 2.0 * extra as f64,
+                    steps_left: 3 + 3 * extra,
                 };
             }
         }
@@ -259,7 +367,15 @@ impl Expert {
                 let shaft = (nodes[k] - nodes[k + 1])
                     .try_normalize(1e-12)
                     .unwrap_or(Vector3::from(info.tip_dir));
-                let want = world.anatomy.branches[child].tangent_at_arc(2.0);
+                let want = world
+                    .path
+                    .bifurcations
+                    .iter()
+                    .find(|b| b.path_branch == child)
+                    .map_or_else(
+                        || world.anatomy.branches[child].tangent_at_arc(2.0),
+                        |b| take_off_dir(world, b, &tip, &shaft),
+                    );
                 let a1 = signed_angle(&Vector3::from(info.bend_dir), &want, &shaft)
                     .map_or(0.0, |a| (a / max_rot).clamp(-1.0, 1.0));
                 return [-self.cfg.hook_translate, a1];
@@ -309,7 +425,7 @@ impl Expert {
         // A bifurcation where the path turns into a child: point the bend into it. One where the path
         // stays in the parent: point the bend away from the side branch(es).
         let (desired, turning) = match near_bif {
-            Some(b) if turns_into_child(path, b) => (b.path_dir, true),
+            Some(b) if turns_into_child(path, b) => (take_off_dir(world, b, &tip, &shaft), true),
             Some(b) => {
                 let mut away = Vector3::zeros();
                 for &c in &b.other_branches {
@@ -334,10 +450,15 @@ impl Expert {
         // the approach instead of repeating it) and approach more slowly.
         // That includes a bifurcation the path passes by: a pre-bent tip that keeps dropping into the
         // side branch with its bend turned away needs another roll angle, not the same one again.
-        let offset = RETRY_OFFSETS_RAD[(self.retries as usize) % RETRY_OFFSETS_RAD.len()];
+        // Away from a bifurcation a tip that keeps jamming at one place gets the same treatment.
         let vary = turning || near_bif.is_some();
-        let angle =
-            signed_angle(&bend, &desired, &shaft).map(|a| a + if vary { offset } else { 0.0 });
+        let tries = if vary {
+            self.retries
+        } else {
+            self.jams.saturating_sub(1)
+        };
+        let offset = RETRY_OFFSETS_RAD[(tries as usize) % RETRY_OFFSETS_RAD.len()];
+        let angle = signed_angle(&bend, &desired, &shaft).map(|a| a + offset);
         let slow = self.cfg.slow_translate / (1.0 + 0.5 * self.retries.min(4) as f64);
         // Near ±180° the sign of the error flips from one step to the next; keep turning the way we
         // were turning, or the tip only rocks in place.

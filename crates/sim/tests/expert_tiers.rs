@@ -35,3 +35,34 @@ fn expert_passes_side_branches_of_randomised_carotids() {
     let n = successes(AnatomyKind::Carotid, Difficulty::Easy, 8_000_000..8_000_010);
     assert!(n >= 8, "expert {n}/10 on randomised easy carotids");
 }
+
+/// One episode of a randomised easy carotid; whether the expert reached the target.
+fn reaches(seed: u64) -> bool {
+    let sc = Scenario::Randomized {
+        kinds: vec![AnatomyKind::Carotid],
+        target: TargetChoice::Random,
+        difficulty: Difficulty::Easy,
+    };
+    let mut env = Env::new(SimConfig::default(), sc).unwrap();
+    env.reset(seed).unwrap();
+    let mut expert = Expert::default();
+    loop {
+        let a = expert.act(&env);
+        let info = env.step(a).unwrap();
+        if info.end != EndReason::Running {
+            return info.end == EndReason::Success;
+        }
+    }
+}
+
+/// Randomised easy carotids (arch types and aortas of the widened generators) whose target is the
+/// RCCA, through the brachiocephalic trunk's terminal split beside the RSA: the old expert turned
+/// its bend toward the RCCA's own direction across the shaft, which is small where the RCCA runs
+/// nearly straight on, and ran out of steps on all three (0/3); it now aims at the path past the
+/// parent's wall and away from the sibling. (Episodes of the tuning range 500,000+k.)
+#[test]
+fn expert_takes_the_rcca_beside_the_rsa_at_a_brachiocephalic_split() {
+    let seeds = [500_008, 500_014, 500_055];
+    let n = seeds.iter().filter(|&&s| reaches(s)).count();
+    assert!(n >= 2, "expert {n}/3 on these randomised RCCA episodes");
+}
