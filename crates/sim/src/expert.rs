@@ -3,7 +3,11 @@
 //! Before each bifurcation on the target path it turns the pre-bent tip toward the path's branch,
 //! in small rotation steps while it is close to the carina, then advances; elsewhere it keeps the tip
 //! bent along the path's curve. It backs off when the tip enters a wrong branch (withdrawing to
-//! before the bifurcation) or when tip contact persists while progress stalls.
+//! before the bifurcation) or when tip contact persists while progress stalls; a stall repeated at
+//! one place backs off farther and varies the roll. At a take-off it aims at the path inside the
+//! child past the parent's wall and away from siblings leaving at the same point (see
+//! `take_off_dir`), which tells a straight-on child from a lateral sibling and a common origin's two
+//! branches apart.
 
 use crate::StepInfo;
 use crate::env::Env;
