@@ -124,8 +124,7 @@ fn heading_down_path(env: &Env, info: &StepInfo, s: f64) -> bool {
 const AIM_INTO_CHILD_MM: f64 = 4.0;
 
 /// Steering offsets tried on successive attempts at a bifurcation, rad.
-/// The last ones turn the bend to the far side: at a terminal split whose lateral sibling takes the
-/// tip's knee (a brachiocephalic trunk's RSA), a bend turned away only presses the knee into it.
+/// The last ones, tried after seven failed passes, turn the bend to the far side of the aim.
 const RETRY_OFFSETS_RAD: [f64; 10] = [
     0.0,
     0.5,
@@ -289,10 +288,11 @@ impl Expert {
         } else if !info.wrong_branch {
             self.grace = 0;
         }
-        // Wrong branch: withdraw behind the bifurcation we passed.
+        // Well past the place of the last jam: it is cleared.
         if s > self.jam_arc_mm + 2.0 * JAM_RADIUS_MM {
             self.jams = 0;
         }
+        // Wrong branch: withdraw behind the bifurcation we passed.
         if let Mode::Advance = self.mode {
             if wrong && let Some((child, attach)) = overshoot(env) {
                 // Past the take-off but still in the parent: hook the ostium on withdrawal.
