@@ -182,6 +182,9 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// One target's episodes: trials, steps of the successes, end reasons.
+type TargetTally = (usize, Vec<f64>, BTreeMap<String, usize>);
+
 /// The expert on a difficulty tier's randomised anatomies (a random instance and target per episode).
 fn run_random(
     cfg: SimConfig,
@@ -200,8 +203,7 @@ fn run_random(
             difficulty,
         },
     )?;
-    let mut per_target: BTreeMap<String, (usize, Vec<f64>, BTreeMap<String, usize>)> =
-        BTreeMap::new();
+    let mut per_target: BTreeMap<String, TargetTally> = BTreeMap::new();
     let mut all_steps = Vec::new();
     let mut total_success = 0usize;
     for k in 0..trials {
