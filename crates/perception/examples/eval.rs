@@ -35,7 +35,7 @@ use vlpr_sim::{EndReason, Env, Scenario, SimConfig, TargetChoice};
 
 fn usage() -> ! {
     eprintln!(
-        "usage: eval --anatomy coronary|carotid|renal|PATH [--episodes N] [--seed S] [--render-config FILE.toml] [--perception-config FILE.toml] [--look default|hard] [--json]"
+        "usage: eval --anatomy coronary|carotid|renal|PATH [--episodes N] [--seed S] [--render-config FILE.toml] [--perception-config FILE.toml] [--registration-config FILE.toml] [--frames-csv FILE] [--look default|hard] [--json]"
     );
     std::process::exit(2)
 }
@@ -77,6 +77,12 @@ fn f1_counts(pred: &[u8], truth: &[u8], n: usize) -> [u64; 4] {
     [tp_p, np, tp_t, nt]
 }
 
+fn cl_arc_of(cl: &[(usize, f64, nalgebra::Vector3<f64>, f64)], p: &nalgebra::Vector3<f64>) -> f64 {
+    cl.iter()
+        .min_by(|a, b| (a.2 - p).norm_squared().total_cmp(&(b.2 - p).norm_squared()))
+        .map_or(0.0, |c| c.1)
+}
+
 fn harder(mut c: RenderConfig) -> RenderConfig {
     c.noise_sigma *= 3.0;
     c.vessel_contrast *= 0.5;
@@ -92,11 +98,13 @@ fn main() -> anyhow::Result<()> {
     let mut seed = 1u64;
     let mut render_path: Option<String> = None;
     let mut perc_path: Option<String> = None;
+    let mut reg_path: Option<String> = None;
     let mut look = String::from("default");
     let mut json = false;
     let mut verbose = false;
     let mut dump: Option<String> = None;
     let mut dumped = 0usize;
+    let mut csv_path: Option<String> = None;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
@@ -115,10 +123,12 @@ fn main() -> anyhow::Result<()> {
             }
             "--render-config" => render_path = Some(args.next().unwrap_or_else(|| usage())),
             "--perception-config" => perc_path = Some(args.next().unwrap_or_else(|| usage())),
+            "--registration-config" => reg_path = Some(args.next().unwrap_or_else(|| usage())),
             "--look" => look = args.next().unwrap_or_else(|| usage()),
             "--json" => json = true,
             "--verbose" => verbose = true,
             "--dump-wrong" => dump = Some(args.next().unwrap_or_else(|| usage())),
+            "--frames-csv" => csv_path = Some(args.next().unwrap_or_else(|| usage())),
             "-h" | "--help" => usage(),
             other => {
                 eprintln!("unknown argument {other:?}");
@@ -146,6 +156,13 @@ fn main() -> anyhow::Result<()> {
             line_offset_px: (rcfg.blur_radius_px + 2).max(3),
             ..PerceptionConfig::default()
         },
+    };
+    let reg_cfg: RegistrationConfig = match &reg_path {
+        Some(p) => {
+            toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {p}"))?)
+                .with_context(|| format!("parsing {p}"))?
+        }
+        None => RegistrationConfig::default(),
     };
     let anatomy = match anatomy_arg.parse::<AnatomyKind>() {
         Ok(kind) => generate(kind, None),
@@ -178,6 +195,33 @@ fn main() -> anyhow::Result<()> {
     let mut err3: Vec<f64> = Vec::new();
     let mut dir_err: Vec<f64> = Vec::new();
     let mut bend_err: Vec<f64> = Vec::new();
+    let mut bend_err_all: Vec<f64> = Vec::new();
+    let mut err3_depth: Vec<f64> = Vec::new();
+    let mut err3_plane: Vec<f64> = Vec::new();
+    let mut dir_err_plane: Vec<f64> = Vec::new();
+    let mut dir_err_depth: Vec<f64> = Vec::new();
+    let view = camera.view_dir();
+    // Dense centreline samples (truth-side diagnostics only: where in the lumen the wire lies).
+    let mut cl: Vec<(usize, f64, nalgebra::Vector3<f64>, f64)> = Vec::new();
+    for (bi, b) in anatomy.branches.iter().enumerate() {
+        let len = b.length_mm();
+        let k = ((len / 0.25).ceil() as usize).max(1);
+        for j in 0..=k {
+            let (p, r) = b.at_arc(len * j as f64 / k as f64);
+            cl.push((bi, len * j as f64 / k as f64, p, r));
+        }
+    }
+    let mut csv = csv_path
+        .as_ref()
+        .map(|p| std::fs::File::create(p).map(std::io::BufWriter::new))
+        .transpose()?;
+    if let Some(f) = csv.as_mut() {
+        use std::io::Write;
+        writeln!(
+            f,
+            "episode,scripted,step,conf,sys_conf,mode,err2,err3,err3_depth,err3_plane,true_branch,lift_branch,true_off_plane,true_off_depth,true_radius,lift_resid,dir_err,dir_plane,dir_elev_true,dir_elev_est,bend_err,bend_obs,inserted,turn_deg,true_bend_depth,est_bend_depth,beta_true,bend_off_cos,off_norm_r"
+        )?;
+    }
     let mut t_full: Vec<f64> = Vec::new();
     let mut t_track: Vec<f64> = Vec::new();
     let mut f1c = [0u64; 4];
@@ -191,7 +235,7 @@ fn main() -> anyhow::Result<()> {
             &anatomy,
             camera.clone(),
             target,
-            RegistrationConfig::default(),
+            reg_cfg.clone(),
         )?;
         let prior = reg.vessel_prior();
         tracker.set_prior(prior.clone())?;
@@ -311,7 +355,88 @@ fn main() -> anyhow::Result<()> {
                             )?;
                         }
                     }
-                    err3.push((lifted.tip.tip_mm - truth.tip_mm).norm());
+                    let d3 = lifted.tip.tip_mm - truth.tip_mm;
+                    err3.push(d3.norm());
+                    err3_depth.push(d3.dot(&view).abs());
+                    err3_plane.push((d3 - view * d3.dot(&view)).norm());
+                    // Direction: the in-plane angle (both projected) and the error of the elevation
+                    // out of the image plane.
+                    let (te, tt) = (lifted.tip.tip_dir, truth.tip_dir);
+                    let (pe, pt) = (te - view * te.dot(&view), tt - view * tt.dot(&view));
+                    if pe.norm() > 1e-6 && pt.norm() > 1e-6 {
+                        dir_err_plane.push(
+                            (pe.normalize().dot(&pt.normalize()))
+                                .clamp(-1.0, 1.0)
+                                .acos()
+                                .to_degrees(),
+                        );
+                    }
+                    dir_err_depth.push(
+                        (te.dot(&view).clamp(-1.0, 1.0).asin() - tt.dot(&view).clamp(-1.0, 1.0).asin())
+                            .abs()
+                            .to_degrees(),
+                    );
+                    if let Some(f) = csv.as_mut() {
+                        use std::io::Write;
+                        let (bi, _, cp, cr) = cl
+                            .iter()
+                            .copied()
+                            .min_by(|a, b| {
+                                (a.2 - truth.tip_mm)
+                                    .norm_squared()
+                                    .total_cmp(&(b.2 - truth.tip_mm).norm_squared())
+                            })
+                            .unwrap_or((0, 0.0, truth.tip_mm, 1.0));
+                        let off = truth.tip_mm - cp;
+                        let b = &anatomy.branches[bi];
+                        let (pa, _) = b.at_arc((cl_arc_of(&cl, &truth.tip_mm) - 0.5).max(0.0));
+                        let (pb, _) = b.at_arc((cl_arc_of(&cl, &truth.tip_mm) + 0.5).min(b.length_mm()));
+                        let tan = (pb - pa).try_normalize(1e-9).unwrap_or(truth.tip_dir);
+                        let beta_true = truth.tip_dir.dot(&tan).abs().clamp(-1.0, 1.0).acos().to_degrees();
+                        let offp_v = off - tan * off.dot(&tan);
+                        let bp = truth.bend_dir - tan * truth.bend_dir.dot(&tan);
+                        let bend_off_cos = if offp_v.norm() > 1e-6 && bp.norm() > 1e-6 {
+                            offp_v.normalize().dot(&bp.normalize())
+                        } else {
+                            0.0
+                        };
+                        let offd = off.dot(&view);
+                        let offp = (off - view * offd).norm();
+                        writeln!(
+                            f,
+                            "{e},{},{frames},{conf:.3},{:.3},{},{e2:.3},{:.3},{:.3},{:.3},{},{},{offp:.3},{offd:.3},{cr:.3},{:.3},{:.2},{:.2},{:.2},{:.2},{:.2},{},{:.2},{:.2},{:.3},{:.3},{beta_true:.2},{bend_off_cos:.3},{:.3}",
+                            scripted as u8,
+                            lifted.confidence,
+                            (det.mode == DetectionMode::Tracked) as u8,
+                            d3.norm(),
+                            d3.dot(&view),
+                            (d3 - view * d3.dot(&view)).norm(),
+                            env.info().map_or(99, |i| i.tip_branch),
+                            lifted.branch,
+                            lifted.residual_mm,
+                            te.dot(&tt).clamp(-1.0, 1.0).acos().to_degrees(),
+                            dir_err_plane.last().copied().unwrap_or(f64::NAN),
+                            tt.dot(&view).clamp(-1.0, 1.0).asin().to_degrees(),
+                            te.dot(&view).clamp(-1.0, 1.0).asin().to_degrees(),
+                            lifted.tip.bend_dir.dot(&truth.bend_dir).clamp(-1.0, 1.0).acos().to_degrees(),
+                            lifted.bend_observed as u8,
+                            inserted,
+                            t.turn_rad.to_degrees(),
+                            truth.bend_dir.dot(&view),
+                            lifted.tip.bend_dir.dot(&view),
+                            offp_v.norm() / cr.max(1e-6),
+                        )?;
+                        let _ = bi;
+                    }
+                    bend_err_all.push(
+                        lifted
+                            .tip
+                            .bend_dir
+                            .dot(&truth.bend_dir)
+                            .clamp(-1.0, 1.0)
+                            .acos()
+                            .to_degrees(),
+                    );
                     dir_err.push(
                         lifted
                             .tip
@@ -383,6 +508,11 @@ fn main() -> anyhow::Result<()> {
         "tip_error_3d_mm_p95": quantile(&mut err3.clone(), 0.95),
         "tip_dir_error_deg_median": quantile(&mut dir_err.clone(), 0.5),
         "bend_dir_error_deg_median": quantile(&mut bend_err.clone(), 0.5),
+        "bend_dir_error_deg_median_all": quantile(&mut bend_err_all.clone(), 0.5),
+        "tip_error_3d_depth_mm_median": quantile(&mut err3_depth.clone(), 0.5),
+        "tip_error_3d_inplane_mm_median": quantile(&mut err3_plane.clone(), 0.5),
+        "tip_dir_inplane_error_deg_median": quantile(&mut dir_err_plane.clone(), 0.5),
+        "tip_dir_elevation_error_deg_median": quantile(&mut dir_err_depth.clone(), 0.5),
         "bend_observed_fraction": bend_err.len() as f64 / detected.max(1) as f64,
         "wire_f1": f1,
         "wire_precision": precision,

@@ -191,6 +191,27 @@ pub struct RegistrationConfig {
     /// as ordinary slack, mm; beyond it the lift's confidence is lowered (a fold may hide the tip).
     /// Default 15.
     pub max_slack_mm: f64,
+    /// Where the tip lies across the lumen: its distance from the centreline as a fraction of the
+    /// lumen radius (a pre-shaped tip rests on the wall on the side it bends toward). Default 0.9.
+    pub wall_offset_fraction: f64,
+    /// Angle between the tip's direction and the vessel axis, toward its bend, in a wide lumen,
+    /// degrees (the pre-shaped tip nearly at its rest shape). Default 55.
+    pub tip_angle_deg: f64,
+    /// The same angle in a narrow lumen (the tip straightened by the wall), degrees. Default 27.
+    pub tip_angle_narrow_deg: f64,
+    /// Lumen radii over which the tip angle goes from `tip_angle_narrow_deg` (at or below the first)
+    /// to `tip_angle_deg` (at or above the second), mm. Default [2, 6].
+    pub tip_angle_radii_mm: [f64; 2],
+    /// Roll filter: spread of the tip's roll added per frame, degrees, plus `roll_noise_per_rotation`
+    /// times the robot's rotation since the last frame. Default 4.
+    pub roll_noise_deg: f64,
+    /// Roll filter: spread added per degree of robot rotation (the tip lags and whips). Default 0.25.
+    pub roll_noise_per_rotation: f64,
+    /// Roll filter: spread of the imaged in-plane offset about the model's, as a fraction of the
+    /// lumen radius (plus 1.5 px). Default 0.35.
+    pub roll_offset_sigma: f64,
+    /// Roll filter: spread of the imaged tip direction about the model's, degrees. Default 25.
+    pub roll_direction_sigma_deg: f64,
 }
 
 impl Default for RegistrationConfig {
@@ -201,6 +222,14 @@ impl Default for RegistrationConfig {
             prior_margin_mm: 1.0,
             prior_margin_px: 3.0,
             max_slack_mm: 15.0,
+            wall_offset_fraction: 0.9,
+            tip_angle_deg: 55.0,
+            tip_angle_narrow_deg: 27.0,
+            tip_angle_radii_mm: [2.0, 6.0],
+            roll_noise_deg: 4.0,
+            roll_noise_per_rotation: 0.25,
+            roll_offset_sigma: 0.35,
+            roll_direction_sigma_deg: 25.0,
         }
     }
 }
@@ -213,6 +242,10 @@ impl RegistrationConfig {
             ("prior_margin_mm", self.prior_margin_mm, 0.0),
             ("prior_margin_px", self.prior_margin_px, 0.0),
             ("max_slack_mm", self.max_slack_mm, 0.0),
+            ("roll_noise_deg", self.roll_noise_deg, 0.0),
+            ("roll_noise_per_rotation", self.roll_noise_per_rotation, 0.0),
+            ("roll_offset_sigma", self.roll_offset_sigma, 1e-3),
+            ("roll_direction_sigma_deg", self.roll_direction_sigma_deg, 1e-3),
         ] {
             if !(v.is_finite() && v >= lo) {
                 return Err(PerceptionError::InvalidConfig {
@@ -221,7 +254,39 @@ impl RegistrationConfig {
                 });
             }
         }
+        for (field, v, lo, hi) in [
+            ("wall_offset_fraction", self.wall_offset_fraction, 0.0, 1.0),
+            ("tip_angle_deg", self.tip_angle_deg, 0.0, 90.0),
+            ("tip_angle_narrow_deg", self.tip_angle_narrow_deg, 0.0, 90.0),
+        ] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return Err(PerceptionError::InvalidConfig {
+                    field,
+                    reason: format!("must be in [{lo}, {hi}], got {v}"),
+                });
+            }
+        }
+        let [a, b] = self.tip_angle_radii_mm;
+        if !(a.is_finite() && b.is_finite() && a >= 0.0 && b >= a) {
+            return Err(PerceptionError::InvalidConfig {
+                field: "tip_angle_radii_mm",
+                reason: format!("must be finite with 0 <= first <= second, got [{a}, {b}]"),
+            });
+        }
         Ok(())
+    }
+
+    /// The tip angle in a lumen of radius `r_mm`, radians.
+    fn tip_angle_rad(&self, r_mm: f64) -> f64 {
+        let [a, b] = self.tip_angle_radii_mm;
+        let f = if b > a {
+            ((r_mm - a) / (b - a)).clamp(0.0, 1.0)
+        } else if r_mm >= b {
+            1.0
+        } else {
+            0.0
+        };
+        (self.tip_angle_narrow_deg + f * (self.tip_angle_deg - self.tip_angle_narrow_deg)).to_radians()
     }
 }
 
@@ -279,6 +344,7 @@ pub struct Registration {
     samples: Vec<Sample>,
     adj: Vec<Vec<(u32, f64)>>,
     state: Option<LiftState>,
+    roll: RollFilter,
     // Dijkstra scratch.
     dist: Vec<f64>,
     touched: Vec<u32>,
@@ -383,6 +449,7 @@ impl Registration {
             samples,
             adj,
             state: None,
+            roll: RollFilter::new(),
             touched: Vec::new(),
         };
         // Distance along the tree from the insertion (nearest sample of the root).
@@ -421,6 +488,7 @@ impl Registration {
     /// Forgets the topology track.
     pub fn reset(&mut self) {
         self.state = None;
+        self.roll.reset();
     }
 
     /// The projected lumen (dilated by the config's margins) and the projected insertion point,
@@ -542,6 +610,11 @@ impl Registration {
         robot.check()?;
         let prev = self.state;
         let d_rot_rad = prev.map_or(0.0, |s| (robot.rotation_deg - s.rotation_deg).to_radians());
+        // The roll filter moves with the robot's rotation, and spreads (the tip lags and whips).
+        let spread = (self.cfg.roll_noise_deg
+            + self.cfg.roll_noise_per_rotation * d_rot_rad.to_degrees().abs())
+        .to_radians();
+        self.roll.predict(d_rot_rad, spread);
         let tip2 = match det.tip {
             Some(t) if det.confidence > 0.0 => t,
             _ => {
@@ -684,7 +757,7 @@ impl Registration {
                 tangent = along;
             }
         }
-        let cam = &self.camera;
+        let cam = self.camera.clone();
         let view = cam.view_dir();
         let resid_px = [q[0] - foot[0], q[1] - foot[1]];
         let mut resid = cam.image_vec_to_world(resid_px);
@@ -692,38 +765,29 @@ impl Registration {
         if residual_mm > r_mm && residual_mm > 0.0 {
             resid *= r_mm / residual_mm;
         }
-        let tip_mm = p3 + resid;
-        // Direction: in-plane from the image, depth from the centreline tangent.
+        // The tip across the lumen and its direction: a roll filter over the tip's position round
+        // the vessel axis (see `lift_model`).
         let dir_img = cam.image_vec_to_world(tip2.dir_px) / cam.mm_per_px;
-        let mut t3 = tangent
-            .try_normalize(1e-12)
-            .unwrap_or_else(|| dir_img.try_normalize(1e-12).unwrap_or(view));
-        let t_in = t3 - view * t3.dot(&view);
-        if t_in.dot(&dir_img) < 0.0 {
-            t3 = -t3;
-        }
-        let t_in_norm = t_in.norm();
-        let tip_dir = (dir_img * t_in_norm + view * t3.dot(&view))
-            .try_normalize(1e-9)
-            .unwrap_or(t3);
-        // Bend direction.
-        let (bend_dir, bend_observed) = match tip2.bend_px {
-            Some(b) => {
-                let bw = cam.image_vec_to_world(b) / cam.mm_per_px;
-                match (bw - tip_dir * bw.dot(&tip_dir)).try_normalize(1e-6) {
-                    Some(v) => (v, true),
-                    None => (any_perpendicular(&tip_dir, &view), false),
-                }
+        let measured_resid = cam.image_vec_to_world(resid_px);
+        let bend_img = tip2
+            .bend_px
+            .map(|b| cam.image_vec_to_world(b) / cam.mm_per_px)
+            .and_then(|b| b.try_normalize(1e-9));
+        let (tip_mm, tip_dir, bend_dir, bend_observed) = match (
+            tangent.try_normalize(1e-12),
+            dir_img.try_normalize(1e-12),
+        ) {
+            (Some(s_dist), Some(u_w)) => {
+                let m = self.lift_model(&s_dist, &u_w, &p3, r_mm, &measured_resid, bend_img);
+                // In the image plane the tip is where it was imaged; across it, the model's depth.
+                let depth = (m.0 - cam.origin_mm_world).dot(&view);
+                let tip = cam.pixel_to_world_plane(q) + view * depth;
+                (tip, m.1, m.2, bend_img.is_some())
             }
-            None => {
-                let carried = match prev {
-                    Some(s) => rotate_about(&s.lifted.tip.bend_dir, &tip_dir, d_rot_rad),
-                    None => any_perpendicular(&tip_dir, &view),
-                };
-                let v = (carried - tip_dir * carried.dot(&tip_dir))
-                    .try_normalize(1e-6)
-                    .unwrap_or_else(|| any_perpendicular(&tip_dir, &view));
-                (v, false)
+            _ => {
+                let tip_dir = dir_img.try_normalize(1e-12).unwrap_or(view);
+                let bend = any_perpendicular(&tip_dir, &view);
+                (p3 + resid, tip_dir, bend, false)
             }
         };
         let hint = prev.map(|s| (s.lifted.progress_mm, 12.0));
@@ -770,6 +834,79 @@ impl Registration {
         Ok(lifted)
     }
 
+    /// The tip's place across the lumen, its direction and its bend, from the roll filter.
+    ///
+    /// A pre-shaped tip rests on the wall on the side it bends toward, its direction turned from the
+    /// vessel axis toward that side. With `s` the distal axis at the foot of the tip, `n1 = s x view`
+    /// (in the image plane) and `n2 = s x n1` (mostly along the view), a roll `a` puts the tip at
+    /// `c + f R (cos a n1 + sin a n2)` with direction `cos b s + sin b (cos a n1 + sin a n2)`
+    /// (`f` = `wall_offset_fraction`, `b` = `tip_angle_deg`). The image measures the in-plane
+    /// offset from the projected centreline, the in-plane tip direction and, when the distal wire
+    /// visibly turns, the side of its bend: these fix `cos a` (the side in the image) and leave the
+    /// sign of the depth; the robot's rotation (the filter's motion) tells the two apart, as the
+    /// in-plane offset grows or shrinks under a known turn. Returns the model's 3D tip (its depth is
+    /// used), the tip direction (in-plane direction from the image, elevation from the model) and
+    /// the bend direction (perpendicular to the tip direction).
+    fn lift_model(
+        &mut self,
+        s_dist: &Vector3<f64>,
+        u_w: &Vector3<f64>,
+        centre: &Vector3<f64>,
+        r_mm: f64,
+        resid: &Vector3<f64>,
+        bend_img: Option<Vector3<f64>>,
+    ) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+        let view = self.camera.view_dir();
+        let s = *s_dist;
+        let n1 = s
+            .cross(&view)
+            .try_normalize(1e-9)
+            .unwrap_or_else(|| any_perpendicular(&s, &view));
+        let n2 = s.cross(&n1);
+        let rho = r_mm * self.cfg.wall_offset_fraction;
+        let (sb, cb) = self.cfg.tip_angle_rad(r_mm).sin_cos();
+        // The tip points along the axis or back along it (a folded wire): the side the image shows.
+        let s_in = s - view * s.dot(&view);
+        let sgn = if s_in.dot(u_w) >= 0.0 { 1.0 } else { -1.0 };
+        let sig_o = self.cfg.roll_offset_sigma * r_mm + 1.5 * self.camera.mm_per_px;
+        let sig_d = self.cfg.roll_direction_sigma_deg.to_radians();
+        let like = |a: f64| {
+            let (sa, ca) = a.sin_cos();
+            let b = n1 * ca + n2 * sa;
+            let o = b * rho;
+            let po = o - view * o.dot(&view);
+            let eo = (po - resid).norm() / sig_o;
+            let t = s * (sgn * cb) + b * sb;
+            let pt = t - view * t.dot(&view);
+            let ed = match pt.try_normalize(1e-9) {
+                Some(p) if pt.norm() > 0.2 => p.dot(u_w).clamp(-1.0, 1.0).acos() / sig_d,
+                _ => 0.0,
+            };
+            let eb = match bend_img {
+                Some(bi) if b.dot(&bi) < 0.0 => 1.0,
+                _ => 0.0,
+            };
+            (-0.5 * (eo * eo + ed * ed) - eb).exp()
+        };
+        self.roll.update(like);
+        let a = self.roll.estimate();
+        let (sa, ca) = a.sin_cos();
+        let b = n1 * ca + n2 * sa;
+        let tip = centre + b * rho;
+        let t_model = s * (sgn * cb) + b * sb;
+        let z = t_model.dot(&view).clamp(-1.0, 1.0);
+        let u_in = (u_w - view * u_w.dot(&view))
+            .try_normalize(1e-9)
+            .unwrap_or(*u_w);
+        let tip_dir = (u_in * (1.0 - z * z).max(0.0).sqrt() + view * z)
+            .try_normalize(1e-9)
+            .unwrap_or(t_model);
+        let bend = (b - tip_dir * tip_dir.dot(&b))
+            .try_normalize(1e-9)
+            .unwrap_or_else(|| any_perpendicular(&tip_dir, &view));
+        (tip, tip_dir, bend)
+    }
+
     /// The policy observation of a lifted state (`features_at` with its path projection).
     pub fn observation(&self, lifted: &Lifted) -> Observation {
         features_at(
@@ -807,4 +944,100 @@ fn rotate_about(v: &Vector3<f64>, k: &Vector3<f64>, angle: f64) -> Vector3<f64> 
     };
     let (s, c) = angle.sin_cos();
     v * c + k.cross(v) * s + k * (k.dot(v) * (1.0 - c))
+}
+
+/// Bins of the roll filter (5 degrees each).
+const ROLL_BINS: usize = 72;
+/// Share of the roll filter's mass spread uniformly each frame (recovers from a lost roll: whip).
+const ROLL_MIX: f64 = 0.01;
+
+/// A histogram filter over the tip's roll round the vessel axis, in [0, 2 pi).
+#[derive(Debug, Clone)]
+struct RollFilter {
+    p: Vec<f64>,
+    scratch: Vec<f64>,
+}
+
+fn wrap_pi(a: f64) -> f64 {
+    let t = std::f64::consts::TAU;
+    let r = a.rem_euclid(t);
+    if r >= std::f64::consts::PI { r - t } else { r }
+}
+
+impl RollFilter {
+    fn new() -> Self {
+        Self {
+            p: vec![1.0 / ROLL_BINS as f64; ROLL_BINS],
+            scratch: vec![0.0; ROLL_BINS],
+        }
+    }
+
+    fn angle(k: usize) -> f64 {
+        std::f64::consts::TAU * k as f64 / ROLL_BINS as f64
+    }
+
+    fn reset(&mut self) {
+        self.p.fill(1.0 / ROLL_BINS as f64);
+    }
+
+    /// Turns the distribution by `shift` rad and spreads it by a wrapped Gaussian of `sigma` rad.
+    fn predict(&mut self, shift: f64, sigma: f64) {
+        let h = std::f64::consts::TAU / ROLL_BINS as f64;
+        let sigma = sigma.max(0.5 * h);
+        let kernel: Vec<f64> = (0..ROLL_BINS)
+            .map(|j| {
+                let d = wrap_pi(j as f64 * h - shift) / sigma;
+                (-0.5 * d * d).exp()
+            })
+            .collect();
+        for k in 0..ROLL_BINS {
+            let mut acc = 0.0;
+            for (j, w) in kernel.iter().enumerate() {
+                acc += self.p[(k + ROLL_BINS - j) % ROLL_BINS] * w;
+            }
+            self.scratch[k] = acc;
+        }
+        std::mem::swap(&mut self.p, &mut self.scratch);
+        self.normalise();
+    }
+
+    fn normalise(&mut self) {
+        let sum: f64 = self.p.iter().sum();
+        if !(sum.is_finite() && sum > 1e-300) {
+            self.reset();
+            return;
+        }
+        let u = ROLL_MIX / ROLL_BINS as f64;
+        for v in &mut self.p {
+            *v = *v / sum * (1.0 - ROLL_MIX) + u;
+        }
+    }
+
+    fn update(&mut self, like: impl Fn(f64) -> f64) {
+        for k in 0..ROLL_BINS {
+            self.p[k] *= like(Self::angle(k)).max(1e-12);
+        }
+        self.normalise();
+    }
+
+    /// The circular mean of the mode's half of the circle.
+    fn estimate(&self) -> f64 {
+        let kmax = (0..ROLL_BINS)
+            .max_by(|&a, &b| self.p[a].total_cmp(&self.p[b]))
+            .unwrap_or(0);
+        let am = Self::angle(kmax);
+        let (mut sx, mut sy) = (0.0, 0.0);
+        for k in 0..ROLL_BINS {
+            let a = Self::angle(k);
+            if wrap_pi(a - am).abs() <= std::f64::consts::FRAC_PI_2 {
+                sx += self.p[k] * a.cos();
+                sy += self.p[k] * a.sin();
+            }
+        }
+        if sx * sx + sy * sy > 1e-24 {
+            sy.atan2(sx)
+        } else {
+            am
+        }
+    }
 }
