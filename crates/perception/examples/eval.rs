@@ -79,7 +79,11 @@ fn f1_counts(pred: &[u8], truth: &[u8], n: usize) -> [u64; 4] {
 
 fn cl_arc_of(cl: &[(usize, f64, nalgebra::Vector3<f64>, f64)], p: &nalgebra::Vector3<f64>) -> f64 {
     cl.iter()
-        .min_by(|a, b| (a.2 - p).norm_squared().total_cmp(&(b.2 - p).norm_squared()))
+        .min_by(|a, b| {
+            (a.2 - p)
+                .norm_squared()
+                .total_cmp(&(b.2 - p).norm_squared())
+        })
         .map_or(0.0, |c| c.1)
 }
 
@@ -231,12 +235,7 @@ fn main() -> anyhow::Result<()> {
         let ep_seed = seed.wrapping_mul(1000).wrapping_add(e as u64);
         env.reset(ep_seed)?;
         let target = env.world().map_or(0, |w| w.target());
-        let mut reg = Registration::new(
-            &anatomy,
-            camera.clone(),
-            target,
-            reg_cfg.clone(),
-        )?;
+        let mut reg = Registration::new(&anatomy, camera.clone(), target, reg_cfg.clone())?;
         let prior = reg.vessel_prior();
         tracker.set_prior(prior.clone())?;
         full.set_prior(prior)?;
@@ -372,9 +371,10 @@ fn main() -> anyhow::Result<()> {
                         );
                     }
                     dir_err_depth.push(
-                        (te.dot(&view).clamp(-1.0, 1.0).asin() - tt.dot(&view).clamp(-1.0, 1.0).asin())
-                            .abs()
-                            .to_degrees(),
+                        (te.dot(&view).clamp(-1.0, 1.0).asin()
+                            - tt.dot(&view).clamp(-1.0, 1.0).asin())
+                        .abs()
+                        .to_degrees(),
                     );
                     if let Some(f) = csv.as_mut() {
                         use std::io::Write;
@@ -390,9 +390,16 @@ fn main() -> anyhow::Result<()> {
                         let off = truth.tip_mm - cp;
                         let b = &anatomy.branches[bi];
                         let (pa, _) = b.at_arc((cl_arc_of(&cl, &truth.tip_mm) - 0.5).max(0.0));
-                        let (pb, _) = b.at_arc((cl_arc_of(&cl, &truth.tip_mm) + 0.5).min(b.length_mm()));
+                        let (pb, _) =
+                            b.at_arc((cl_arc_of(&cl, &truth.tip_mm) + 0.5).min(b.length_mm()));
                         let tan = (pb - pa).try_normalize(1e-9).unwrap_or(truth.tip_dir);
-                        let beta_true = truth.tip_dir.dot(&tan).abs().clamp(-1.0, 1.0).acos().to_degrees();
+                        let beta_true = truth
+                            .tip_dir
+                            .dot(&tan)
+                            .abs()
+                            .clamp(-1.0, 1.0)
+                            .acos()
+                            .to_degrees();
                         let offp_v = off - tan * off.dot(&tan);
                         let bp = truth.bend_dir - tan * truth.bend_dir.dot(&tan);
                         let bend_off_cos = if offp_v.norm() > 1e-6 && bp.norm() > 1e-6 {
@@ -418,7 +425,13 @@ fn main() -> anyhow::Result<()> {
                             dir_err_plane.last().copied().unwrap_or(f64::NAN),
                             tt.dot(&view).clamp(-1.0, 1.0).asin().to_degrees(),
                             te.dot(&view).clamp(-1.0, 1.0).asin().to_degrees(),
-                            lifted.tip.bend_dir.dot(&truth.bend_dir).clamp(-1.0, 1.0).acos().to_degrees(),
+                            lifted
+                                .tip
+                                .bend_dir
+                                .dot(&truth.bend_dir)
+                                .clamp(-1.0, 1.0)
+                                .acos()
+                                .to_degrees(),
                             lifted.bend_observed as u8,
                             inserted,
                             t.turn_rad.to_degrees(),

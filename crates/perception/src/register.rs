@@ -245,7 +245,11 @@ impl RegistrationConfig {
             ("roll_noise_deg", self.roll_noise_deg, 0.0),
             ("roll_noise_per_rotation", self.roll_noise_per_rotation, 0.0),
             ("roll_offset_sigma", self.roll_offset_sigma, 1e-3),
-            ("roll_direction_sigma_deg", self.roll_direction_sigma_deg, 1e-3),
+            (
+                "roll_direction_sigma_deg",
+                self.roll_direction_sigma_deg,
+                1e-3,
+            ),
         ] {
             if !(v.is_finite() && v >= lo) {
                 return Err(PerceptionError::InvalidConfig {
@@ -286,7 +290,8 @@ impl RegistrationConfig {
         } else {
             0.0
         };
-        (self.tip_angle_narrow_deg + f * (self.tip_angle_deg - self.tip_angle_narrow_deg)).to_radians()
+        (self.tip_angle_narrow_deg + f * (self.tip_angle_deg - self.tip_angle_narrow_deg))
+            .to_radians()
     }
 }
 
@@ -773,23 +778,21 @@ impl Registration {
             .bend_px
             .map(|b| cam.image_vec_to_world(b) / cam.mm_per_px)
             .and_then(|b| b.try_normalize(1e-9));
-        let (tip_mm, tip_dir, bend_dir, bend_observed) = match (
-            tangent.try_normalize(1e-12),
-            dir_img.try_normalize(1e-12),
-        ) {
-            (Some(s_dist), Some(u_w)) => {
-                let m = self.lift_model(&s_dist, &u_w, &p3, r_mm, &measured_resid, bend_img);
-                // In the image plane the tip is where it was imaged; across it, the model's depth.
-                let depth = (m.0 - cam.origin_mm_world).dot(&view);
-                let tip = cam.pixel_to_world_plane(q) + view * depth;
-                (tip, m.1, m.2, bend_img.is_some())
-            }
-            _ => {
-                let tip_dir = dir_img.try_normalize(1e-12).unwrap_or(view);
-                let bend = any_perpendicular(&tip_dir, &view);
-                (p3 + resid, tip_dir, bend, false)
-            }
-        };
+        let (tip_mm, tip_dir, bend_dir, bend_observed) =
+            match (tangent.try_normalize(1e-12), dir_img.try_normalize(1e-12)) {
+                (Some(s_dist), Some(u_w)) => {
+                    let m = self.lift_model(&s_dist, &u_w, &p3, r_mm, &measured_resid, bend_img);
+                    // In the image plane the tip is where it was imaged; across it, the model's depth.
+                    let depth = (m.0 - cam.origin_mm_world).dot(&view);
+                    let tip = cam.pixel_to_world_plane(q) + view * depth;
+                    (tip, m.1, m.2, bend_img.is_some())
+                }
+                _ => {
+                    let tip_dir = dir_img.try_normalize(1e-12).unwrap_or(view);
+                    let bend = any_perpendicular(&tip_dir, &view);
+                    (p3 + resid, tip_dir, bend, false)
+                }
+            };
         let hint = prev.map(|s| (s.lifted.progress_mm, 12.0));
         let (progress_mm, deviation_mm) = self.path.project(&tip_mm, hint);
         // Outside the projected lumen: the lift is doubtful.

@@ -356,13 +356,16 @@ fn topology_tracking_never_swaps_overlapping_vessels() {
             let l = reg.lift(&det_at(x), &robot).unwrap();
             if x > 14.0 {
                 assert_eq!(l.branch, branch, "target {target} at x = {x}");
+                // Across the lumen the roll filter places the tip (on the wall, within the
+                // 2 mm radius of the centreline); the vessels are 15 mm apart in depth.
                 assert!(
-                    (l.tip.tip_mm.z - depth).abs() < 0.5,
+                    (l.tip.tip_mm.z - depth).abs() <= 2.0,
                     "x = {x}: {:?}",
                     l.tip.tip_mm
                 );
             }
-            assert!(l.tip.tip_dir.x > 0.99);
+            // Along the imaged direction, its elevation at most the narrow-lumen tip angle (27°).
+            assert!(l.tip.tip_dir.x > 0.88, "{:?}", l.tip.tip_dir);
             x += 2.5;
         }
     }

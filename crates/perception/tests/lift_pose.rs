@@ -1,0 +1,189 @@
+//! The lift's pose: depth across the lumen, tip direction and bend from the roll filter.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use nalgebra::Vector3;
+use vlpr_perception::{
+    CameraModel, Detection, GrayFrame, PerceptionConfig, Pipeline, Registration,
+    RegistrationConfig, RobotState, TipPx,
+};
+use vlpr_sim::anatomy::{Anatomy, AnatomyKind, Branch, Target, generate};
+use vlpr_sim::expert::Expert;
+use vlpr_sim::render::{Frame, RenderConfig, Renderer};
+use vlpr_sim::rng::SplitMix64;
+use vlpr_sim::{EndReason, Env, Scenario, SimConfig, TargetChoice};
+
+fn median(mut v: Vec<f64>) -> f64 {
+    assert!(!v.is_empty());
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    a.dot(b).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// A straight 10 mm-radius tube along world x, seen along -z.
+fn tube() -> (Anatomy, CameraModel) {
+    let pts: Vec<_> = (0..=100)
+        .map(|i| Vector3::new(i as f64, 0.0, 0.0))
+        .collect();
+    let n = pts.len();
+    let anatomy = Anatomy {
+        name: "tube".into(),
+        branches: vec![Branch::new("root", pts, vec![10.0; n], None)],
+        insertion_mm: Vector3::zeros(),
+        insertion_dir: Vector3::x(),
+        targets: vec![Target {
+            name: "end".into(),
+            branch: 0,
+            arc_mm: 95.0,
+        }],
+        wire: "0.035".into(),
+    };
+    let cam = CameraModel::new(
+        Vector3::new(-10.0, 60.0, 0.0),
+        Vector3::x(),
+        -Vector3::y(),
+        0.25,
+        512,
+        512,
+    )
+    .unwrap();
+    (anatomy, cam)
+}
+
+/// A tip on the wall of the tube that the robot turns round its axis: the image shows only the
+/// in-plane offset (`cos` of the roll), the same for a tip in front of and behind the axis; the
+/// known rotation tells them apart, and the depth, the tip's elevation and the bend follow.
+#[test]
+fn the_robots_rotation_resolves_the_depth_of_a_tip_on_the_wall() {
+    let (anatomy, cam) = tube();
+    let cfg = RegistrationConfig::default();
+    let rho = 10.0 * cfg.wall_offset_fraction;
+    let step_deg = 12.0;
+    for sense in [1.0, -1.0] {
+        let mut reg = Registration::new(&anatomy, cam.clone(), 0, cfg.clone()).unwrap();
+        let mut last = None;
+        for k in 0..12 {
+            // Roll about +x (the distal axis), right-handed, by the robot's rotation; it starts
+            // on the in-plane side of the wall (+y), where front and back look the same.
+            let a = (sense * step_deg * k as f64).to_radians();
+            let offset = Vector3::new(0.0, a.cos(), a.sin()) * rho;
+            let truth = Vector3::new(30.0 + k as f64, 0.0, 0.0) + offset;
+            let bend = offset.normalize();
+            let beta = cfg.tip_angle_deg.to_radians();
+            let dir = Vector3::x() * beta.cos() + bend * beta.sin();
+            let dir_px = cam.world_to_pixel(&(truth + dir)).map(|v| v);
+            let tip_px = cam.world_to_pixel(&truth);
+            let d = [dir_px[0] - tip_px[0], dir_px[1] - tip_px[1]];
+            let dn = (d[0] * d[0] + d[1] * d[1]).sqrt();
+            let det = Detection {
+                width: 512,
+                height: 512,
+                tip: Some(TipPx {
+                    tip_px,
+                    dir_px: [d[0] / dn, d[1] / dn],
+                    bend_px: None,
+                    turn_rad: 0.0,
+                }),
+                confidence: 0.9,
+                ..Detection::default()
+            };
+            let robot = RobotState {
+                inserted_mm: 30.0 + k as f64,
+                rotation_deg: sense * step_deg * k as f64,
+                last_action: [0.3, sense * 0.4],
+            };
+            let l = reg.lift(&det, &robot).unwrap();
+            last = Some((l, truth, dir, bend));
+        }
+        let (l, truth, dir, bend) = last.unwrap();
+        // 132° round: the tip is well out of the image plane (|z| = 0.67 rho) on the side the
+        // rotation took it.
+        assert!(
+            (l.tip.tip_mm - truth).norm() < 1.5,
+            "sense {sense}: {:?} vs {truth:?}",
+            l.tip.tip_mm
+        );
+        assert!(l.tip.tip_mm.z * truth.z > 0.0);
+        assert!(
+            angle_deg(&l.tip.tip_dir, &dir) < 10.0,
+            "{:?}",
+            l.tip.tip_dir
+        );
+        let bend_perp = (bend - l.tip.tip_dir * l.tip.tip_dir.dot(&bend)).normalize();
+        assert!(angle_deg(&l.tip.bend_dir, &bend_perp) < 15.0);
+    }
+}
+
+/// Rendered renal episodes (one scripted, one of random actions), with the default look: the
+/// lift's depth, tip direction and bend follow the simulated tip. The lift used to put the tip on
+/// the centreline's depth with the centreline's elevation (on the same episodes: 3D median
+/// 5.6 mm, direction 33°, bend 141°).
+#[test]
+fn rendered_renal_episodes_give_depth_direction_and_bend() {
+    let anatomy = generate(AnatomyKind::Renal, None);
+    let rcfg = RenderConfig::default();
+    let renderer = Renderer::new(&anatomy, &rcfg).unwrap();
+    let cam = CameraModel::from_renderer(&renderer).unwrap();
+    let sim = SimConfig::default();
+    let max_rot = sim.episode.max_rotate_deg;
+    let mut env = Env::new(sim, Scenario::fixed(anatomy.clone(), TargetChoice::Random)).unwrap();
+    let n = renderer.image_size_px();
+    let mut frame = Frame::new();
+    let mut rng = SplitMix64::new(77);
+    let (mut e3, mut edir, mut ebend) = (vec![], vec![], vec![]);
+    let mut frame_seed = 0;
+    for (ep, scripted) in [(1001u64, true), (1002, false)] {
+        env.reset(ep).unwrap();
+        let target = env.world().unwrap().target();
+        let mut reg = Registration::new(&anatomy, cam.clone(), target, Default::default()).unwrap();
+        let mut pipe = Pipeline::new(PerceptionConfig {
+            line_offset_px: (rcfg.blur_radius_px + 2).max(3),
+            ..PerceptionConfig::default()
+        })
+        .unwrap();
+        pipe.set_prior(reg.vessel_prior()).unwrap();
+        let mut expert = Expert::new(Default::default());
+        let (mut rot, mut last) = (0.0, [0.0, 0.0]);
+        for _ in 0..140 {
+            let truth = env.tip_state().unwrap();
+            let w = env.wire().unwrap();
+            renderer
+                .frame(w.nodes_mm(), w.radius_mm(), frame_seed, &mut frame)
+                .unwrap();
+            frame_seed += 1;
+            let robot = RobotState {
+                inserted_mm: w.inserted_mm(),
+                rotation_deg: rot,
+                last_action: last,
+            };
+            let det = pipe
+                .process(&GrayFrame::new(n, n, &frame.pixels).unwrap())
+                .unwrap();
+            let l = reg.lift(det, &robot).unwrap();
+            if det.confidence >= 0.5 {
+                e3.push((l.tip.tip_mm - truth.tip_mm).norm());
+                edir.push(angle_deg(&l.tip.tip_dir, &truth.tip_dir));
+                ebend.push(angle_deg(&l.tip.bend_dir, &truth.bend_dir));
+            }
+            if env.info().unwrap().end != EndReason::Running {
+                break;
+            }
+            let a = if scripted {
+                expert.act(&env)
+            } else {
+                [rng.range(-0.5, 1.0), rng.range(-1.0, 1.0)]
+            };
+            env.step(a).unwrap();
+            last = [a[0].clamp(-1.0, 1.0), a[1].clamp(-1.0, 1.0)];
+            rot += last[1] * max_rot;
+        }
+    }
+    assert!(e3.len() > 60, "{} confident frames", e3.len());
+    let (m3, md, mb) = (median(e3), median(edir), median(ebend));
+    eprintln!("renal: 3D {m3:.2} mm, direction {md:.1} deg, bend {mb:.1} deg");
+    assert!(m3 < 3.0, "3D median {m3:.2} mm");
+    assert!(md < 22.0, "direction median {md:.1} deg");
+    assert!(mb < 60.0, "bend median {mb:.1} deg");
+}
