@@ -439,7 +439,6 @@ fn main() -> anyhow::Result<()> {
                             lifted.tip.bend_dir.dot(&view),
                             offp_v.norm() / cr.max(1e-6),
                         )?;
-                        let _ = bi;
                     }
                     bend_err_all.push(
                         lifted

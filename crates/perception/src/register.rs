@@ -866,6 +866,21 @@ impl Registration {
             .try_normalize(1e-9)
             .unwrap_or_else(|| any_perpendicular(&s, &view));
         let n2 = s.cross(&n1);
+        // The roll is measured from `n1`; where the axis turns (along the tree, or into another
+        // branch), the last frame's `n1` carried over by the smallest rotation that takes the last
+        // axis onto this one, as the wire carries its own frame, gives the roll's offset.
+        if let Some(sp) = self.roll.axis {
+            let n1p = sp
+                .cross(&view)
+                .try_normalize(1e-9)
+                .unwrap_or_else(|| any_perpendicular(&sp, &view));
+            let carried = transport(&n1p, &sp, &s);
+            let delta = carried.dot(&n2).atan2(carried.dot(&n1));
+            if delta.is_finite() {
+                self.roll.turn(delta);
+            }
+        }
+        self.roll.axis = Some(s);
         let rho = r_mm * self.cfg.wall_offset_fraction;
         let (sb, cb) = self.cfg.tip_angle_rad(r_mm).sin_cos();
         // The tip points along the axis or back along it (a folded wire): the side the image shows.
@@ -959,6 +974,8 @@ const ROLL_MIX: f64 = 0.01;
 struct RollFilter {
     p: Vec<f64>,
     scratch: Vec<f64>,
+    /// The vessel axis of the last update (the roll's reference).
+    axis: Option<Vector3<f64>>,
 }
 
 fn wrap_pi(a: f64) -> f64 {
@@ -972,6 +989,7 @@ impl RollFilter {
         Self {
             p: vec![1.0 / ROLL_BINS as f64; ROLL_BINS],
             scratch: vec![0.0; ROLL_BINS],
+            axis: None,
         }
     }
 
@@ -981,6 +999,22 @@ impl RollFilter {
 
     fn reset(&mut self) {
         self.p.fill(1.0 / ROLL_BINS as f64);
+        self.axis = None;
+    }
+
+    /// Turns the distribution by `delta` rad (linear interpolation between bins, no spread).
+    fn turn(&mut self, delta: f64) {
+        let h = std::f64::consts::TAU / ROLL_BINS as f64;
+        let x = delta.rem_euclid(std::f64::consts::TAU) / h;
+        let whole = x.floor();
+        let frac = x - whole;
+        let j = whole as usize % ROLL_BINS;
+        for k in 0..ROLL_BINS {
+            let a = self.p[(k + 2 * ROLL_BINS - j) % ROLL_BINS];
+            let b = self.p[(k + 2 * ROLL_BINS - j - 1) % ROLL_BINS];
+            self.scratch[k] = a * (1.0 - frac) + b * frac;
+        }
+        std::mem::swap(&mut self.p, &mut self.scratch);
     }
 
     /// Turns the distribution by `shift` rad and spreads it by a wrapped Gaussian of `sigma` rad.
@@ -1007,7 +1041,7 @@ impl RollFilter {
     fn normalise(&mut self) {
         let sum: f64 = self.p.iter().sum();
         if !(sum.is_finite() && sum > 1e-300) {
-            self.reset();
+            self.p.fill(1.0 / ROLL_BINS as f64);
             return;
         }
         let u = ROLL_MIX / ROLL_BINS as f64;
@@ -1043,4 +1077,16 @@ impl RollFilter {
             am
         }
     }
+}
+
+/// `v` carried from the unit direction `a` to the unit direction `b` by the smallest rotation
+/// (parallel transport along one step).
+fn transport(v: &Vector3<f64>, a: &Vector3<f64>, b: &Vector3<f64>) -> Vector3<f64> {
+    let axis = a.cross(b);
+    let s = axis.norm();
+    let c = a.dot(b);
+    if s < 1e-12 {
+        return if c >= 0.0 { *v } else { -v };
+    }
+    rotate_about(v, &(axis / s), s.atan2(c))
 }

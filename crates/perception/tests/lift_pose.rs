@@ -73,7 +73,7 @@ fn the_robots_rotation_resolves_the_depth_of_a_tip_on_the_wall() {
             let bend = offset.normalize();
             let beta = cfg.tip_angle_deg.to_radians();
             let dir = Vector3::x() * beta.cos() + bend * beta.sin();
-            let dir_px = cam.world_to_pixel(&(truth + dir)).map(|v| v);
+            let dir_px = cam.world_to_pixel(&(truth + dir));
             let tip_px = cam.world_to_pixel(&truth);
             let d = [dir_px[0] - tip_px[0], dir_px[1] - tip_px[1]];
             let dn = (d[0] * d[0] + d[1] * d[1]).sqrt();
