@@ -13,13 +13,23 @@
 //!   3D error is measured against the simulated tip; `system_detection_rate` and
 //!   `system_confident_wrong_rate` are the same rates on the lifted confidence (the detection's,
 //!   lowered where the lift leaves the lumen or the robot has inserted more wire than the tip's
-//!   distance along the tree accounts for), the one the deployed daemon acts on;
+//!   distance along the tree accounts for), the one the deployed daemon acts on; over detected
+//!   frames, the lift's pose against the simulated tip: `tip_error_3d_depth_mm_median` and
+//!   `tip_error_3d_inplane_mm_median` (the 3D error along the view and across it),
+//!   `tip_dir_error_deg_median` (3D angle), `tip_dir_inplane_error_deg_median` (the projected
+//!   directions) and `tip_dir_elevation_error_deg_median` (out of the image plane),
+//!   `bend_dir_error_deg_median_all` (3D angle of the bend direction, every detected frame) and
+//!   `bend_dir_error_deg_median` (the frames where the distal wire visibly turned); `lift_ms_*` is
+//!   the registration's time per frame;
 //! - a second pipeline searches every frame in full: its time is `full_frame_ms_median` and its mask
 //!   gives `wire_f1` (1 px tolerance) against the ground-truth mask.
 //!
 //! Times are wall-clock per frame on the calling thread (one core). `--look hard` applies the harder
 //! look (noise x3, vessel and wire contrast halved, blur 2, 8 distractors) over the render config.
-//! Prints a human summary on stderr and, as its last line, one JSON object.
+//! Prints a human summary on stderr and, as its last line, one JSON object. `--frames-csv FILE`
+//! writes one row per detected frame (errors, and truth-side diagnostics: where in the lumen the
+//! simulated tip lies; ground truth is only ever used for metrics); `--registration-config FILE.toml`
+//! sets the `RegistrationConfig`.
 
 use anyhow::{Context, bail};
 use std::time::Instant;
@@ -228,6 +238,7 @@ fn main() -> anyhow::Result<()> {
     }
     let mut t_full: Vec<f64> = Vec::new();
     let mut t_track: Vec<f64> = Vec::new();
+    let mut t_lift: Vec<f64> = Vec::new();
     let mut f1c = [0u64; 4];
     let mut tracked_frames = 0usize;
     let mut frame_seed = seed.wrapping_mul(100_000);
@@ -269,7 +280,9 @@ fn main() -> anyhow::Result<()> {
                 rotation_deg,
                 last_action,
             };
+            let t1 = Instant::now();
             let lifted = reg.lift(det, &robot)?;
+            t_lift.push(t1.elapsed().as_secs_f64() * 1e3);
             if visible {
                 in_view += 1;
                 let conf = det.confidence;
@@ -536,6 +549,8 @@ fn main() -> anyhow::Result<()> {
         "full_frame_ms_p95": quantile(&mut t_full.clone(), 0.95),
         "tracked_ms_median": quantile(&mut t_track.clone(), 0.5),
         "tracked_ms_p95": quantile(&mut t_track.clone(), 0.95),
+        "lift_ms_median": quantile(&mut t_lift.clone(), 0.5),
+        "lift_ms_p95": quantile(&mut t_lift.clone(), 0.95),
     });
     eprintln!(
         "{}: {} frames, detection {:.1}%, tip error median {:.2} mm p95 {:.2} mm, 3D median {:.2} mm, F1 {:.3}, confident-wrong {:.2}%, full {:.2} ms, tracked {:.3} ms",
