@@ -882,36 +882,69 @@ impl Registration {
         }
         self.roll.axis = Some(s);
         let rho = r_mm * self.cfg.wall_offset_fraction;
-        let (sb, cb) = self.cfg.tip_angle_rad(r_mm).sin_cos();
+        let b_tip = self.cfg.tip_angle_rad(r_mm);
         // The tip points along the axis or back along it (a folded wire): the side the image shows.
         let s_in = s - view * s.dot(&view);
         let sgn = if s_in.dot(u_w) >= 0.0 { 1.0 } else { -1.0 };
         let sig_o = self.cfg.roll_offset_sigma * r_mm + 1.5 * self.camera.mm_per_px;
         let sig_d = self.cfg.roll_direction_sigma_deg.to_radians();
+        // The imaged direction: mostly the model's tip angle, but the wall can straighten the tip
+        // (after a sharp turn it lies along the axis), so a share of the likelihood lets any angle
+        // from none up to the model's fit.
+        let tip_at = |b: &Vector3<f64>, beta: f64| s * (sgn * beta.cos()) + b * beta.sin();
+        let misfit = |b: &Vector3<f64>, beta: f64| -> f64 {
+            let t = tip_at(b, beta);
+            let pt = t - view * t.dot(&view);
+            match pt.try_normalize(1e-9) {
+                Some(p) if pt.norm() > 0.2 => p.dot(u_w).clamp(-1.0, 1.0).acos(),
+                _ => f64::NAN,
+            }
+        };
+        let best_beta = |b: &Vector3<f64>| -> (f64, f64) {
+            let mut best = (f64::INFINITY, b_tip);
+            for k in 0..=DIR_STEPS {
+                let beta = b_tip * k as f64 / DIR_STEPS as f64;
+                let e = misfit(b, beta);
+                if e < best.0 {
+                    best = (e, beta);
+                }
+            }
+            best
+        };
         let like = |a: f64| {
             let (sa, ca) = a.sin_cos();
             let b = n1 * ca + n2 * sa;
             let o = b * rho;
             let po = o - view * o.dot(&view);
             let eo = (po - resid).norm() / sig_o;
-            let t = s * (sgn * cb) + b * sb;
-            let pt = t - view * t.dot(&view);
-            let ed = match pt.try_normalize(1e-9) {
-                Some(p) if pt.norm() > 0.2 => p.dot(u_w).clamp(-1.0, 1.0).acos() / sig_d,
-                _ => 0.0,
+            let em = misfit(&b, b_tip);
+            let dir_like = if em.is_finite() {
+                let ei = best_beta(&b).0;
+                (1.0 - STRAIGHT_SHARE) * (-0.5 * (em / sig_d).powi(2)).exp()
+                    + STRAIGHT_SHARE * (-0.5 * (ei / sig_d).powi(2)).exp()
+            } else {
+                1.0
             };
             let eb = match bend_img {
                 Some(bi) if b.dot(&bi) < 0.0 => 1.0,
                 _ => 0.0,
             };
-            (-0.5 * (eo * eo + ed * ed) - eb).exp()
+            (-0.5 * eo * eo - eb).exp() * dir_like
         };
         self.roll.update(like);
         let a = self.roll.estimate();
         let (sa, ca) = a.sin_cos();
         let b = n1 * ca + n2 * sa;
         let tip = centre + b * rho;
-        let t_model = s * (sgn * cb) + b * sb;
+        // The tip angle: the model's, unless the image fits a straightened tip far better.
+        let em = misfit(&b, b_tip);
+        let (ei, bi) = best_beta(&b);
+        let beta = if em.is_finite() && ei.is_finite() && em > 2.0 * sig_d && ei < 0.5 * em {
+            bi
+        } else {
+            b_tip
+        };
+        let t_model = tip_at(&b, beta);
         let z = t_model.dot(&view).clamp(-1.0, 1.0);
         let u_in = (u_w - view * u_w.dot(&view))
             .try_normalize(1e-9)
@@ -963,6 +996,11 @@ fn rotate_about(v: &Vector3<f64>, k: &Vector3<f64>, angle: f64) -> Vector3<f64> 
     let (s, c) = angle.sin_cos();
     v * c + k.cross(v) * s + k * (k.dot(v) * (1.0 - c))
 }
+
+/// Tip angles tried between none and the model's when fitting a straightened tip.
+const DIR_STEPS: usize = 8;
+/// Share of the direction likelihood that lets the tip be straightened by the wall.
+const STRAIGHT_SHARE: f64 = 0.3;
 
 /// Bins of the roll filter (5 degrees each).
 const ROLL_BINS: usize = 72;
