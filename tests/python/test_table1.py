@@ -33,7 +33,10 @@ def test_smoke_sweep_writes_the_table_resumes_and_matches_a_trial_alone(tmp_path
     assert {c["anatomy"] for c in t["cells"]} == {"coronary", "carotid", "renal"}
     for c in t["cells"]:
         assert c["tier"] == "sim" and c["difficulty"] == "hard" and c["env"] == f"vlpr/{c['anatomy'].capitalize()}-hard-v0"
-        assert c["policy"] == "expert" if c["method"] == "manual" else Path(c["policy"]).name == f"{c['method']}-s1.safetensors"
+        if c["method"] != "manual":
+            assert Path(c["policy"]).parent.name == f"{c['method']}-s1" and (Path(c["policy"]).parent / "config.json").is_file()
+        else:
+            assert c["policy"] == "expert"
     assert (out / "table1.md").read_text().startswith("# Table I")
     assert (out / "learning_curves.png").stat().st_size > 0 and (out / "success_by_anatomy.png").stat().st_size > 0
     sac = json.loads((out / "runs" / "sac_standard-s1" / "result.json").read_text())

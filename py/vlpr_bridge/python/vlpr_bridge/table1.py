@@ -29,8 +29,8 @@ Outputs under ``--out``: ``table1.json`` (``cells``: one per method, anatomy and
 ``method, anatomy, tier, difficulty, env, seed, successes, trials, steps_mean, steps_std,
 contact_fraction, peak_force_n, steps_to_90, policy``; ``summary`` per method and anatomy; the run
 settings), ``table1.md``, ``learning_curves.png`` (periodic success against env steps, mean over
-seeds with the min–max band), ``success_by_anatomy.png``, and ``policies/METHOD-sSEED.safetensors``
-(the policy of each cell, small enough to commit). ``evaluate --policy P --env ENV --trials T
+seeds with the min–max band), ``success_by_anatomy.png``, and ``policies/METHOD-sSEED/policy.safetensors``
+with its run's ``config.json`` (the policy of each cell, small enough to commit). ``evaluate --policy P --env ENV --trials T
 --seed 7300000+10000*i`` re-runs a cell. ``--smoke`` shrinks everything for a test run.
 """
 
@@ -275,9 +275,14 @@ def aggregate(out: Path, results: list[dict[str, Any]], settings: dict[str, Any]
         if r["policy"] == "expert":
             rel = "expert"
         else:
-            pol_dir.mkdir(parents=True, exist_ok=True)
-            dst = pol_dir / f"{name}.safetensors"
-            shutil.copyfile(r["policy"], dst)
+            # policies/NAME/policy.safetensors with the run's config.json beside it: evaluate reads it to
+            # check that its held-out draws were never trained on, so the cell re-runs from the copy.
+            (pol_dir / name).mkdir(parents=True, exist_ok=True)
+            dst = pol_dir / name / "policy.safetensors"
+            src = Path(r["policy"])
+            shutil.copyfile(src, dst)
+            if (src.parent / "config.json").is_file():
+                shutil.copyfile(src.parent / "config.json", pol_dir / name / "config.json")
             # Relative to the working directory (the repository root for the documented command).
             rel = os.path.relpath(dst, Path.cwd()) if Path.cwd() in dst.parents else str(dst)
         for tier, c in [("sim", c) for c in r["cells"]] + [("deployed", c) for c in r.get("deployed_cells", [])]:
