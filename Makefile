@@ -13,7 +13,9 @@ DEPS_STAMP := $(VENV)/.deps-stamp
 # torch comes from PyPI as its CUDA build with the nvidia-* wheels: `pip install torch` alone took
 # 73 s and 5.3 GB from an empty pip cache here; the whole requirements-dev.txt 2 min 6 s. A
 # `--no-deps` torch without the nvidia wheels does not import (libcudart/libcublasLt missing), so
-# there is no smaller install. pip's cache (~/.cache/pip) makes a rebuilt venv much faster.
+# there is no smaller install. Disk: the install runs with `--no-cache-dir`, so pip does not keep a
+# second copy of the ~3 GB of wheels in ~/.cache/pip (CI ran out of disk there once, after the Rust
+# build); a rebuilt venv downloads them again (about 2 minutes here).
 
 .PHONY: test demo demo-expert rust-build rust-test rust-lint toolchain bench clean venv py-develop py-stubtest py-test py-bench
 
@@ -31,7 +33,7 @@ rust-test: rust-build
 
 $(DEPS_STAMP): requirements-dev.txt
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install -r requirements-dev.txt
+	$(PY) -m pip install --no-cache-dir -r requirements-dev.txt
 	touch $@
 
 venv: $(DEPS_STAMP)
@@ -48,8 +50,9 @@ py-test: py-develop
 py-bench: py-develop
 	$(PY) -m vlpr_bridge.bench --envs 16 --steps 5000
 
-# Rust tests first, then the Python suite (which includes the stub check).
-test: rust-lint rust-test py-test
+# The venv first (its install needs the most scratch disk, so it runs before target/ fills), then
+# the Rust tests, then the Python suite (which includes the stub check).
+test: venv rust-lint rust-test py-test
 	@echo "all tests passed"
 
 # `demo`, `demo-expert` and `bench` build exactly what `rust-test` builds (`--workspace --release

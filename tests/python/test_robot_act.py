@@ -8,7 +8,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from conftest import REPO
+from conftest import REPO, example_bin
 from vlpr_bridge.envs import make_env
 from vlpr_bridge.policy_io import load_policy
 
@@ -39,7 +39,7 @@ def test_rust_runtime_matches_torch(tmp_path, path):
     obs = _observations(policy, meta["obs_mode"])
     np.save(tmp_path / "obs.npy", obs)
     out = tmp_path / "act.npy"
-    cmd = ["cargo", "run", "-q", "--release", "-p", "vlpr-robot", "--example", "act", "--",
+    cmd = [example_bin("act"),
            "--policy", str(path), "--obs", str(tmp_path / "obs.npy"), "--out", str(out)]
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, check=True)
     info = json.loads(res.stdout.strip().splitlines()[-1])
@@ -53,7 +53,7 @@ def test_rust_runtime_matches_torch(tmp_path, path):
 
 def test_rust_runtime_refuses_a_wrong_width(tmp_path):
     np.save(tmp_path / "obs.npy", np.zeros((3, 7), np.float32))
-    cmd = ["cargo", "run", "-q", "--release", "-p", "vlpr-robot", "--example", "act", "--",
+    cmd = [example_bin("act"),
            "--policy", str(POLICIES[0]), "--obs", str(tmp_path / "obs.npy"), "--out", str(tmp_path / "o.npy")]
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True)
     assert res.returncode != 0

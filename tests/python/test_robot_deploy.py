@@ -7,7 +7,7 @@ import subprocess
 
 import pytest
 
-from conftest import REPO
+from conftest import REPO, example_bin
 from vlpr_bridge import plots
 
 POLICY = REPO / "policies" / "sac-oracle-mixed" / "policy.safetensors"
@@ -15,7 +15,7 @@ POLICY = REPO / "policies" / "sac-oracle-mixed" / "policy.safetensors"
 
 @pytest.mark.slow
 def test_deploy_prints_episodes_and_a_summary_and_plots_run_draws_the_log(tmp_path):
-    cmd = ["cargo", "run", "-q", "--release", "-p", "vlpr-robot", "--example", "deploy", "--",
+    cmd = [example_bin("deploy"),
            "--policy", str(POLICY), "--anatomy", "coronary", "--target", "LCx_distal", "--trials", "2",
            "--seed", "1", "--state", "ground-truth", "--rate-hz", "0", "--latency-ms", "0",
            "--mcap-dir", str(tmp_path), "--json"]

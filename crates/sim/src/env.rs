@@ -422,32 +422,27 @@ fn menger_curvature(a: &Vector3<f64>, b: &Vector3<f64>, c: &Vector3<f64>) -> f64
     2.0 * area2 / (ab * bc * ca)
 }
 
-/// Progress s and deviation e of the tip on the target path. The projection is searched within
-/// 12 mm of the previous one (so a tip in a branch beside the path does not jump along it); where
-/// that local answer lies farther from the path than its lumen radius and the tip is outside every
-/// path branch's lumen (`in_path_lumen`: a tip that left the path), the whole reachable path is
-/// searched too and the nearer answer kept. A tip inside a path vessel keeps the local answer: in a
-/// wide aorta at a side branch's ostium the local and the global projections differ by millimetres,
-/// and jumping between them scrambles the route the policy sees. Either way s never exceeds the inserted length plus the lumen radius there
-/// (the wire cannot be further along the centreline than it is long, measured from the insertion
-/// where the path starts, except that a wire riding the wall reaches a side branch's centreline,
-/// which leaves from the parent's axis, up to one parent radius early; with the bare inserted length
-/// as the bound, a tip at a renal ostium of a 10 mm aorta read as still in the aorta), and e is the
-/// distance from the tip to the path point at s.
 /// How far a wire `inserted_mm` long can reach along the path beyond its own length: the widest
 /// lumen it has passed through (a wire riding the wall of a vessel meets the centreline of a branch
 /// leaving it up to one radius early).
 fn corner_slack_mm(path: &TargetPath, inserted_mm: f64) -> f64 {
-    let passed = path
-        .arc_mm
-        .iter()
-        .zip(&path.radii_mm)
-        .take_while(|(a, _)| **a <= inserted_mm)
-        .map(|(_, r)| *r)
-        .fold(0.0, f64::max);
-    passed.max(path.at_arc(inserted_mm).1)
+    path.widest_radius_upto(inserted_mm)
+        .max(path.at_arc(inserted_mm).1)
 }
 
+/// Progress s and deviation e of the tip on the target path. The projection is searched within 12
+/// mm of the previous one (so a tip in a branch beside the path does not jump along it); where that
+/// local answer lies farther from the path than its lumen radius and the tip is outside every path
+/// branch's lumen (`in_path_lumen`: a tip that left the path), the whole reachable path is searched
+/// too and the nearer answer kept. A tip inside a path vessel keeps the local answer: in a wide
+/// aorta at a side branch's ostium the local and the global projections differ by millimetres, and
+/// jumping between them scrambles the route the policy sees. Either way s never exceeds the
+/// inserted length plus the widest lumen radius passed (`corner_slack_mm`) (the wire cannot be
+/// further along the centreline than it is long, measured from the insertion where the path starts,
+/// except that a wire riding the wall reaches a side branch's centreline, which leaves from the
+/// parent's axis, up to one parent radius early; with the bare inserted length as the bound, a tip
+/// at a renal ostium of a 10 mm aorta read as still in the aorta), and e is the distance from the
+/// tip to the path point at s.
 fn bounded_progress(
     path: &TargetPath,
     tip: &Vector3<f64>,

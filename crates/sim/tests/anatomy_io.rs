@@ -1058,3 +1058,41 @@ fn corrupted_json_never_panics() {
     };
     assert!(p.build().validate().is_err());
 }
+
+/// `TargetPath::widest_radius_upto` (the running maximum behind the progress bound's corner slack)
+/// equals the brute-force maximum over the samples up to the arc, on every target of the reference
+/// and randomised anatomies, at arcs between samples, before the start and past the end.
+#[test]
+fn widest_radius_upto_matches_brute_force() {
+    use vlpr_sim::anatomy::{AnatomyKind, generate};
+    for kind in [
+        AnatomyKind::Coronary,
+        AnatomyKind::Carotid,
+        AnatomyKind::Renal,
+    ] {
+        for seed in [None, Some(5), Some(11)] {
+            let a = generate(kind, seed);
+            for t in 0..a.targets.len() {
+                let p = a.target_path(t).unwrap();
+                let len = p.length_mm();
+                let mut arc = -1.0;
+                while arc < len + 5.0 {
+                    let brute = p
+                        .arc_mm
+                        .iter()
+                        .zip(&p.radii_mm)
+                        .take_while(|(s, _)| **s <= arc)
+                        .map(|(_, r)| *r)
+                        .fold(0.0, f64::max);
+                    assert_eq!(
+                        p.widest_radius_upto(arc),
+                        brute,
+                        "{kind:?} {seed:?} t{t} arc {arc}"
+                    );
+                    arc += 0.37;
+                }
+                assert_eq!(p.widest_radius_upto(f64::NAN), 0.0);
+            }
+        }
+    }
+}

@@ -490,32 +490,22 @@ fn crop_cut_from_the_frame_shows_the_wire_where_the_rendered_crop_does() -> Resu
     r.crop_from_frame(&f.pixels, r.world_to_pixel(&w[0]), &mut cut)?;
     let s = c.size_px;
     assert_eq!(cut.len(), s * s);
-    // The rendered crop's wire mask marks darker pixels in the cut one too.
-    let mean = |sel: bool| {
+    // Mean of `img` over the rendered crop's wire mask (`on`) or off it.
+    let mean = |img: &[u8], on: bool| {
         let v: Vec<f64> = (0..s * s)
-            .filter(|&i| (c.mask[i] == 1) == sel)
-            .map(|i| f64::from(cut[i]))
+            .filter(|&i| (c.mask[i] == 1) == on)
+            .map(|i| f64::from(img[i]))
             .collect();
         v.iter().sum::<f64>() / v.len() as f64
     };
-    assert!(
-        mean(true) + 10.0 < mean(false),
-        "{} vs {}",
-        mean(true),
-        mean(false)
-    );
+    // The rendered crop's wire mask marks darker pixels in the cut one too.
+    let (on, off) = (mean(&cut, true), mean(&cut, false));
+    assert!(on + 10.0 < off, "{on} vs {off}");
     // Cut elsewhere (far from the wire), those pixels are not darker.
     let mut away = Vec::new();
     r.crop_from_frame(&f.pixels, [5.0, 5.0], &mut away)?;
     assert_eq!(away.len(), s * s);
-    let mean_away = |sel: bool| {
-        let v: Vec<f64> = (0..s * s)
-            .filter(|&i| (c.mask[i] == 1) == sel)
-            .map(|i| f64::from(away[i]))
-            .collect();
-        v.iter().sum::<f64>() / v.len() as f64
-    };
-    assert!(mean_away(true) + 10.0 >= mean_away(false));
+    assert!(mean(&away, true) + 10.0 >= mean(&away, false));
     // Bad input is a typed error.
     assert!(matches!(
         r.crop_from_frame(&f.pixels[1..], [10.0, 10.0], &mut cut),

@@ -35,6 +35,8 @@ pub struct TargetPath {
     pub arc_mm: Vec<f64>,
     /// Bifurcations along the path, by increasing arc.
     pub bifurcations: Vec<Bifurcation>,
+    /// Running maximum of `radii_mm` (the widest lumen up to each sample), mm.
+    widest_mm: Vec<f64>,
 }
 
 impl TargetPath {
@@ -111,6 +113,13 @@ impl TargetPath {
         let arc_mm = (0..points.len())
             .map(|i| i as f64 * PATH_SPACING_MM)
             .collect();
+        let widest_mm = radii
+            .iter()
+            .scan(0.0_f64, |m, &r| {
+                *m = m.max(r);
+                Some(*m)
+            })
+            .collect();
         Some(Self {
             target,
             points_mm: points,
@@ -118,7 +127,18 @@ impl TargetPath {
             branch_of,
             arc_mm,
             bifurcations,
+            widest_mm,
         })
+    }
+
+    /// The widest lumen radius among the samples at arc lengths up to `arc_mm` (0 before the
+    /// first), mm. Constant time: a running maximum computed with the path.
+    pub fn widest_radius_upto(&self, arc_mm: f64) -> f64 {
+        if arc_mm.is_nan() || arc_mm < 0.0 || self.widest_mm.is_empty() {
+            return 0.0;
+        }
+        let i = ((arc_mm / PATH_SPACING_MM).floor() as usize).min(self.widest_mm.len() - 1);
+        self.widest_mm.get(i).copied().unwrap_or(0.0)
     }
 
     /// Total path length, mm.

@@ -220,14 +220,7 @@ impl Renderer {
             });
         }
         let c = self.cfg.crop_size_px;
-        let k = self.crop_mm_per_px / self.proj.mm_per_px;
-        let half = c as f64 * 0.5;
-        let nmax = (n - 1) as f64;
-        let tab = |t: f64, i: usize| {
-            let f = (t + (i as f64 + 0.5 - half) * k - 0.5).clamp(0.0, nmax);
-            let i0 = f.floor() as usize;
-            (i0, (i0 + 1).min(n - 1), f - f.floor())
-        };
+        let tab = |t: f64, i: usize| self.crop_tap(t, i);
         let xs: Vec<(usize, usize, f64)> = (0..c).map(|i| tab(center_px[0], i)).collect();
         out.clear();
         out.reserve(c * c);
@@ -241,6 +234,20 @@ impl Renderer {
             }
         }
         Ok(())
+    }
+
+    /// The bilinear tap of crop pixel `i` along one frame axis, for a crop centred on frame
+    /// coordinate `centre_px`: the two frame pixels either side (clamped to the frame) and the
+    /// weight of the second. Shared by [`Renderer::crop`] and [`Renderer::crop_from_frame`], so the
+    /// rendered and the cut crop sample the frame at the same points.
+    fn crop_tap(&self, centre_px: f64, i: usize) -> (usize, usize, f64) {
+        let n = self.cfg.image_size_px;
+        let k = self.crop_mm_per_px / self.proj.mm_per_px;
+        let half = self.cfg.crop_size_px as f64 * 0.5;
+        let f = (centre_px + (i as f64 + 0.5 - half) * k - 0.5).clamp(0.0, (n - 1) as f64);
+        let i0 = f.floor();
+        let i0u = i0 as usize;
+        (i0u, (i0u + 1).min(n - 1), f - i0)
     }
 
     /// Side of the full frame, px.
@@ -352,12 +359,9 @@ impl Renderer {
         let k = self.crop_mm_per_px / self.proj.mm_per_px;
         let tip = self.proj.world_to_pixel(&wire_mm[0]);
         let half = c as f64 * 0.5;
-        let nmax = (n - 1) as f64;
         let tab = |t: f64, i: usize| {
-            let f = (t + (i as f64 + 0.5 - half) * k - 0.5).clamp(0.0, nmax);
-            let i0 = f.floor();
-            let i0u = i0 as usize;
-            (i0u as u32, (i0u + 1).min(n - 1) as u32, (f - i0) as f32)
+            let (i0, i1, w) = self.crop_tap(t, i);
+            (i0 as u32, i1 as u32, w as f32)
         };
         sc.xtab.clear();
         sc.xtab.extend((0..c).map(|i| tab(tip[0], i)));
