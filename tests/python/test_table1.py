@@ -81,3 +81,11 @@ def test_tiers_table_lists_expert_push_and_trained_rows(tmp_path: Path) -> None:
     md = tiers.markdown(cells, trained)
     assert "| hard | renal | 27/30 | 3/30 | sac_standard 25% (2 seeds, 30000 steps) |" in md
     assert "| hard | coronary | – | – | – |" in md
+
+
+def test_classifier_provenance_names_the_shipped_weights() -> None:
+    import hashlib
+
+    p = table1.classifier_provenance()
+    w = Path(p["path"]) / "model.safetensors"
+    assert w.is_file() and p["sha256"] == hashlib.sha256(w.read_bytes()).hexdigest()

@@ -82,10 +82,17 @@ pub struct RealityGap {
     pub wire_stiffness_scale: f64,
     /// Multiplies the wall friction coefficient.
     pub friction_scale: f64,
-    /// Overrides the pre-shaped tip angle, degrees.
+    /// Overrides the pre-shaped tip angle of every wire preset, degrees.
     pub tip_angle_deg: Option<f64>,
-    /// Overrides the length of the pre-shaped bend, mm.
+    /// Overrides the length of the pre-shaped bend of every wire preset, mm.
     pub tip_length_mm: Option<f64>,
+    /// Multiplies each wire preset's pre-shaped tip angle (after `tip_angle_deg`): a relative
+    /// mis-shaping that keeps the presets' own shapes (0.014" 50°, 0.035" 60°) apart. An absolute
+    /// angle for both presets is a different wire on one anatomy or the other: 40° for every wire
+    /// turned the renal wire from 60° to 40° and no renal episode reached its target.
+    pub tip_angle_scale: f64,
+    /// Multiplies each wire preset's bend length (after `tip_length_mm`).
+    pub tip_length_scale: f64,
     /// Multiplies every vessel radius of the twin's anatomy (the daemon's map keeps the nominal).
     pub vessel_radius_scale: f64,
 }
@@ -97,6 +104,8 @@ impl Default for RealityGap {
             friction_scale: 1.0,
             tip_angle_deg: None,
             tip_length_mm: None,
+            tip_angle_scale: 1.0,
+            tip_length_scale: 1.0,
             vessel_radius_scale: 1.0,
         }
     }
@@ -205,6 +214,8 @@ impl TwinConfig {
             ("gap.wire_stiffness_scale", self.gap.wire_stiffness_scale),
             ("gap.friction_scale", self.gap.friction_scale),
             ("gap.vessel_radius_scale", self.gap.vessel_radius_scale),
+            ("gap.tip_angle_scale", self.gap.tip_angle_scale),
+            ("gap.tip_length_scale", self.gap.tip_length_scale),
             ("robot.travel_mm", self.robot.travel_mm),
             ("robot.grip_force_limit_n", self.robot.grip_force_limit_n),
             ("command_timeout_s", self.command_timeout_s),
@@ -279,6 +290,8 @@ impl TwinConfig {
             if let Some(l) = self.gap.tip_length_mm {
                 w.preshape_length_mm = l;
             }
+            w.preshape_angle_deg *= self.gap.tip_angle_scale;
+            w.preshape_length_mm *= self.gap.tip_length_scale;
         }
         sim.validate()?;
         Ok(sim)
@@ -1092,6 +1105,36 @@ slip_fraction = 0.5
         assert!(e.to_string().contains("slip_fraction"), "{e}");
         let e = TwinConfig::from_toml_str("[camera]\nrate_hz = -1.0\n", "x").unwrap_err();
         assert!(e.to_string().contains("rate_hz"), "{e}");
+        let e = TwinConfig::from_toml_str("[gap]\ntip_angle_scale = 0.0\n", "x").unwrap_err();
+        assert!(e.to_string().contains("tip_angle_scale"), "{e}");
+        let e = TwinConfig::from_toml_str("[gap]\ntip_length_scale = nan\n", "x").unwrap_err();
+        assert!(e.to_string().contains("tip_length_scale"), "{e}");
+    }
+
+    #[test]
+    fn tip_scales_keep_each_presets_own_shape() {
+        let cfg = TwinConfig::from_toml_str(
+            "[gap]\ntip_angle_scale = 0.8\ntip_length_scale = 1.5\n",
+            "x",
+        )
+        .unwrap();
+        let (sim, nominal) = (cfg.sim_config().unwrap(), SimConfig::default());
+        for (w, n) in [
+            (&sim.wire_014, &nominal.wire_014),
+            (&sim.wire_035, &nominal.wire_035),
+        ] {
+            assert!((w.preshape_angle_deg - 0.8 * n.preshape_angle_deg).abs() < 1e-12);
+            assert!((w.preshape_length_mm - 1.5 * n.preshape_length_mm).abs() < 1e-12);
+        }
+        assert_ne!(
+            sim.wire_014.preshape_angle_deg,
+            sim.wire_035.preshape_angle_deg
+        );
+        // The shipped Table I twin uses the relative form.
+        let shipped =
+            TwinConfig::from_file(concat!(env!("CARGO_MANIFEST_DIR"), "/twin-gap.toml")).unwrap();
+        assert_eq!(shipped.gap.tip_angle_deg, None);
+        assert!(shipped.gap.tip_angle_scale < 1.0);
     }
 
     #[test]

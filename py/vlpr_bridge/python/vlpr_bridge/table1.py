@@ -107,6 +107,18 @@ def _evaluate(policy: str, env_id: str, trials: int, seed: int, obs: str) -> dic
     return run(policy, env_id, trials, seed, obs=None if policy not in ("expert", "push") else obs)
 
 
+def classifier_provenance() -> dict[str, Any]:
+    """Which classifier the ``proposed`` row has in its loop: the shipped default's folder and the
+    SHA-256 of its weights (so a row trained before the classifier was retrained is recognisable)."""
+    import hashlib
+
+    from vlpr_bridge.classifier import default_model_path
+
+    p = default_model_path()
+    w = p / "model.safetensors"
+    return {"path": str(p), "sha256": hashlib.sha256(w.read_bytes()).hexdigest() if w.is_file() else None}
+
+
 def steps_to_threshold(curve: list[dict[str, Any]], threshold: float = 0.9) -> int | None:
     """The first periodic-evaluation point whose success rate reaches ``threshold`` (None if none)."""
     for p in curve:
@@ -160,6 +172,8 @@ def run_trial(cfg: dict[str, Any]) -> dict[str, Any]:
     result = {"method": method, "seed": seed, "difficulty": cfg["difficulty"], "budget": int(cfg["budget"]), "obs": cfg["obs"],
               "curve": curve, "steps_to_90": steps_to_threshold(curve), "cells": cells, "policy": policy,
               "wall_s": round(time.time() - t0, 1)}
+    if spec.get("context") == "model":
+        result["classifier"] = classifier_provenance()
     _atomic_write(done, json.dumps(result, indent=1))
     return result
 
@@ -513,6 +527,8 @@ def main(argv: list[str] | None = None) -> int:
     missing = [trial_name(m, s) for m, s in order if not (out / "runs" / trial_name(m, s) / "result.json").exists()]
     settings = {k: v for k, v in base.items() if k != "out"} | {"seeds": seeds, "methods": methods, "missing": missing,
                                                                  "command": _sweep_command(argv or sys.argv[1:])}
+    if "proposed" in methods:
+        settings["classifier"] = classifier_provenance()
     t = aggregate(out, results, settings)
     _atomic_write(out / "table1.json", json.dumps(t, indent=1))
     _atomic_write(out / "table1.md", markdown(t))
