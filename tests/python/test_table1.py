@@ -50,6 +50,11 @@ def test_smoke_sweep_writes_the_table_resumes_and_matches_a_trial_alone(tmp_path
     assert table1.main(["--smoke", "--out", str(alone), "--difficulty", "hard", "--trial", "sac_standard:1"]) == 0
     a = json.loads((alone / "runs" / "sac_standard-s1" / "result.json").read_text())
     assert a["curve"] == sac["curve"] and a["cells"] == sac["cells"]
+    # As in a clean clone, where only runs/NAME/result.json and policies/NAME are committed: the
+    # deployed tier and the aggregation use the committed copy of the policy.
+    for f in (out / "runs" / "sac_standard-s1").iterdir():
+        if f.is_file() and f.name != "result.json":
+            f.unlink()
     # The deployed tier: the same held-out episodes through the daemon and the twin (lockstep camera here).
     twin = tmp_path / "twin.toml"
     twin.write_text("[camera]\nrate_hz = 0.0\n[gap]\nfriction_scale = 1.5\nvessel_radius_scale = 0.9\n")

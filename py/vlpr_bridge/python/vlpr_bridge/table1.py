@@ -217,7 +217,7 @@ def run_deployed(cfg: dict[str, Any], result: dict[str, Any]) -> list[dict[str, 
     run = out / "runs" / name
     done_path = run / "deployed.json"
     done: dict[str, Any] = json.loads(done_path.read_text()) if done_path.exists() else {}
-    policy = result["policy"]
+    policy = str(trial_policy(out, result))
     work = Path(tempfile.mkdtemp(prefix=f"vlpr-deployed-{name}-"))
     cells = []
     try:
@@ -280,6 +280,18 @@ def _mean_or_none(v: list[Any]) -> float | None:
     return float(np.mean(x)) if x else None
 
 
+def trial_policy(out: Path, r: dict[str, Any]) -> Path:
+    """The policy file of a finished trial: the run's own while its folder is there, else the copy
+    committed under ``out/policies/NAME`` (a clean clone has only ``runs/NAME/result.json``)."""
+    src = Path(r["policy"])
+    if src.is_file():
+        return src
+    kept = out / "policies" / trial_name(r["method"], r["seed"]) / "policy.safetensors"
+    if kept.is_file():
+        return kept
+    raise FileNotFoundError(f"{trial_name(r['method'], r['seed'])}: neither {src} nor {kept} exists")
+
+
 def aggregate(out: Path, results: list[dict[str, Any]], settings: dict[str, Any]) -> dict[str, Any]:
     """table1.json's object from the finished trials; copies each trained policy under out/policies."""
     cells = []
@@ -293,10 +305,11 @@ def aggregate(out: Path, results: list[dict[str, Any]], settings: dict[str, Any]
             # check that its held-out draws were never trained on, so the cell re-runs from the copy.
             (pol_dir / name).mkdir(parents=True, exist_ok=True)
             dst = pol_dir / name / "policy.safetensors"
-            src = Path(r["policy"])
-            shutil.copyfile(src, dst)
-            if (src.parent / "config.json").is_file():
-                shutil.copyfile(src.parent / "config.json", pol_dir / name / "config.json")
+            src = trial_policy(out, r)
+            if src.resolve() != dst.resolve():
+                shutil.copyfile(src, dst)
+                if (src.parent / "config.json").is_file():
+                    shutil.copyfile(src.parent / "config.json", pol_dir / name / "config.json")
             # Relative to the working directory (the repository root for the documented command).
             rel = os.path.relpath(dst, Path.cwd()) if Path.cwd() in dst.parents else str(dst)
         for tier, c in [("sim", c) for c in r["cells"]] + [("deployed", c) for c in r.get("deployed_cells", [])]:
