@@ -146,20 +146,29 @@ def run(mcap: Path, out: Path) -> dict[str, Any]:
     if not steps:
         raise ValueError(f"{mcap}: no /control/step messages")
     k = np.array([s["step"] for s in steps])
-    tip = np.array([s["tip_mm"] for s in steps])
+
+    def col(key: str, j: int | None = None) -> np.ndarray:
+        # A step the daemon held before it had an estimate (no frame yet, grip slip, a rejected
+        # frame) is logged without the estimate's and the policy's fields: NaN there, a gap in the plot.
+        return np.array([float(s[key] if j is None else s[key][j]) if key in s else np.nan for s in steps])
+
+    est = [s for s in steps if "tip_mm" in s]
+    if not est:
+        raise ValueError(f"{mcap}: no /control/step message carries a tip estimate")
+    tip = np.array([s["tip_mm"] for s in est])
     fig, ax = plt.subplots(1, 3, figsize=(16, 4.5))
-    sc = ax[0].scatter(tip[:, 0], tip[:, 1], c=k, s=10, cmap="viridis")
+    sc = ax[0].scatter(tip[:, 0], tip[:, 1], c=[s["step"] for s in est], s=10, cmap="viridis")
     ax[0].plot(tip[:, 0], tip[:, 1], lw=0.6, color="0.5")
     ax[0].set_aspect("equal")
     ax[0].set_title("estimated tip (world x/y, mm)")
     fig.colorbar(sc, ax=ax[0], label="step")
-    if all("phase_probs" in s for s in steps):
-        probs = np.array([s["phase_probs"] for s in steps])
-        ax[1].stackplot(k, probs.T, labels=PHASES, colors=[PHASE_COLOURS[p] for p in PHASES])
+    if all("phase_probs" in s for s in est):
+        probs = np.array([s["phase_probs"] for s in est])
+        ax[1].stackplot([s["step"] for s in est], probs.T, labels=PHASES, colors=[PHASE_COLOURS[p] for p in PHASES])
         ax[1].set_title("phase probabilities")
     else:
-        ax[1].plot(k, [s["xi"] for s in steps], label="risk ξ")
-        ax[1].plot(k, [s["confidence"] for s in steps], label="perception confidence")
+        ax[1].plot(k, col("xi"), label="risk ξ")
+        ax[1].plot(k, col("confidence"), label="perception confidence")
         held = [s["step"] for s in steps if s.get("held")]
         if held:
             ax[1].scatter(held, [0.0] * len(held), marker="x", color="red", label="hold")
@@ -167,8 +176,8 @@ def run(mcap: Path, out: Path) -> dict[str, Any]:
     ax[1].set_xlabel("step")
     ax[1].legend(fontsize=8)
     for j, name in enumerate(("translate", "rotate")):
-        ax[2].plot(k, [s["action"][j] for s in steps], lw=0.8, label=f"{name} policy")
-        ax[2].plot(k, [s["executed_action"][j] for s in steps], lw=0.8, ls="--", label=f"{name} executed (prev. step)")
+        ax[2].plot(k, col("action", j), lw=0.8, label=f"{name} policy")
+        ax[2].plot(k, col("executed_action", j), lw=0.8, ls="--", label=f"{name} executed (prev. step)")
     ax[2].set_ylim(-1.1, 1.1)
     ax[2].set_title("actions")
     ax[2].set_xlabel("step")
@@ -176,8 +185,8 @@ def run(mcap: Path, out: Path) -> dict[str, Any]:
     fig.suptitle(mcap.name)
     _save(fig, out)
     plt.close(fig)
-    lat = [s["latency_ms"]["total"] for s in steps]
-    return {"out": str(out), "mcap": str(mcap), "steps": len(steps), "latency_ms_p50": float(np.percentile(lat, 50)),
+    lat = [s["latency_ms"]["total"] for s in steps if "latency_ms" in s] or [float("nan")]
+    return {"out": str(out), "mcap": str(mcap), "steps": len(steps), "held_without_estimate": len(steps) - len(est), "latency_ms_p50": float(np.percentile(lat, 50)),
             "latency_ms_p99": float(np.percentile(lat, 99)), "robot_states": len(topics.get("/robot/state", []))}
 
 
