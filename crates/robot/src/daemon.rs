@@ -1388,8 +1388,8 @@ fn menger(h: &[Vector3<f64>; 3]) -> f64 {
 fn usage() -> String {
     "usage: vlpr-daemon --policy FILE --anatomy coronary|carotid|renal|PATH [--state perception|ground-truth] \
 [--namespace NS] [--mcap-dir DIR] [--mcap-prefix P] [--log-frames-every N] [--episodes N] \
-[--travel-mm T] [--poll-us U] [--camera render.toml] [--period-ms P] [--safety safety.toml] \
-[--faults FILE.toml|random:SEED[:COUNT]]\n       vlpr-daemon estop [--reset] [--namespace NS]"
+[--travel-mm T] [--poll-us U] [--camera render.toml] [--period-ms P] [--camera-latency-ms L] \
+[--safety safety.toml] [--faults FILE.toml|random:SEED[:COUNT]]\n       vlpr-daemon estop [--reset] [--namespace NS]"
         .into()
 }
 
@@ -1424,6 +1424,7 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
     let mut gait = GaitConfig::default();
     let mut poll_us = 200u64;
     let mut camera = vlpr_sim::render::RenderConfig::default();
+    let mut camera_latency_ms = None;
     let mut it = args.into_iter();
     while let Some(a) = it.next() {
         let mut val = || {
@@ -1443,6 +1444,7 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
             "--poll-us" => poll_us = val()?.parse()?,
             "--period-ms" => period_ms = val()?.parse()?,
             "--safety" => safety = SafetyConfig::from_file(std::path::Path::new(&val()?))?,
+            "--camera-latency-ms" => camera_latency_ms = Some(val()?.parse::<f64>()?),
             "--faults" => faults = FaultPlan::parse(&val()?)?,
             "--camera" => {
                 let p = val()?;
@@ -1455,6 +1457,11 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
             }
             other => anyhow::bail!("unknown argument {other:?}\n{}", usage()),
         }
+    }
+    // The camera's nominal latency (a device figure) widens the watchdog's freshness window; it
+    // overrides `[watchdog] camera_latency_ms` of --safety, whatever the order of the two.
+    if let Some(l) = camera_latency_ms {
+        safety.watchdog.camera_latency_ms = l;
     }
     if !(period_ms.is_finite() && period_ms > 0.0 && period_ms <= 60_000.0) {
         anyhow::bail!("--period-ms {period_ms}: expected (0, 60000]");

@@ -36,8 +36,13 @@ pub enum ResumePolicy {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WatchdogConfig {
-    /// Camera frame older than this many control periods is stale (k).
+    /// Camera frame older than this many control periods, beyond `camera_latency_ms`, is stale (k).
     pub frame_stale_periods: u32,
+    /// The camera's nominal capture-to-publish latency, ms (a device figure, as its frame rate):
+    /// a frame is stale once captured more than `camera_latency_ms` + k periods ago. With 0, a
+    /// latency longer than (k - 1) periods holds the loop on every frame (a 40 ms fluoroscope at
+    /// 30 fps: every tick found the newest frame 73 ms old against a 67 ms window).
+    pub camera_latency_ms: f64,
     /// Robot state older than this many control periods is stale.
     pub state_stale_periods: u32,
     /// No message from the driver for this many periods: its heartbeat is lost.
@@ -56,6 +61,7 @@ impl Default for WatchdogConfig {
     fn default() -> Self {
         Self {
             frame_stale_periods: 2,
+            camera_latency_ms: 0.0,
             state_stale_periods: 2,
             heartbeat_timeout_periods: 3,
             confidence_min: 0.3,
@@ -226,6 +232,14 @@ impl Watchdog {
                 expected: "[0, 1]",
             });
         }
+        if !(cfg.camera_latency_ms.is_finite() && (0.0..=10_000.0).contains(&cfg.camera_latency_ms))
+        {
+            return Err(WatchdogError::OutOfRange {
+                field: "camera_latency_ms",
+                value: cfg.camera_latency_ms,
+                expected: "[0, 10000]",
+            });
+        }
         if period_ns == 0 {
             return Err(WatchdogError::OutOfRange {
                 field: "period_ns",
@@ -270,8 +284,11 @@ impl Watchdog {
     }
 
     fn frame_window_ns(&self) -> u64 {
+        // Validated in [0, 10 s]: the cast is exact to the ns.
+        let latency_ns = (self.cfg.camera_latency_ms * 1e6).round() as u64;
         self.period_ns
             .saturating_mul(u64::from(self.cfg.frame_stale_periods))
+            .saturating_add(latency_ns)
     }
 
     fn state_window_ns(&self) -> u64 {
@@ -647,6 +664,58 @@ mod tests {
             last_capture + u64::from(cfg.frame_stale_periods) * P
         );
         assert_eq!(since_ns - detectable_ns, 1);
+    }
+
+    #[test]
+    fn a_known_camera_latency_longer_than_the_period_is_not_staleness() {
+        // Frames published 1.5 periods after capture, one per period; the loop ticks half a period
+        // after each arrival, when the newest frame was captured 2 periods ago.
+        let lat = 3 * P / 2;
+        let held_ticks = |cfg: WatchdogConfig| {
+            let clock = FakeClock::at(1_000_000_000);
+            let mut wd = Watchdog::new(cfg, P, clock.now_ns()).unwrap();
+            let mut held = 0;
+            for k in 1..=20u64 {
+                clock.advance(P / 2);
+                let now = clock.now_ns();
+                wd.on_state(now, k, now - 1_000_000);
+                let fresh = wd.on_frame(now, k, now - lat, 0.9) == FrameFreshness::Fresh;
+                clock.advance(P / 2);
+                held += usize::from(!fresh);
+                held += usize::from(wd.tick(clock.now_ns()).is_hold());
+            }
+            held
+        };
+        let k1 = WatchdogConfig {
+            frame_stale_periods: 1,
+            ..WatchdogConfig::default()
+        };
+        // Without the latency every frame arrives too old and every tick is stale.
+        assert_eq!(held_ticks(k1.clone()), 40);
+        let cfg = WatchdogConfig {
+            camera_latency_ms: lat as f64 / 1e6,
+            ..k1
+        };
+        assert!(held_ticks(cfg.clone()) <= 1, "with it the loop runs");
+        // A camera that stops is still caught, latency + k periods after the last capture.
+        let clock = FakeClock::at(1_000_000_000);
+        let mut wd = Watchdog::new(cfg, P, clock.now_ns()).unwrap();
+        let now = clock.now_ns();
+        wd.on_frame(now, 1, now - lat, 0.9);
+        assert_eq!(wd.next_deadline_ns(), now - lat + (lat + P) + 1);
+        // A latency that is not a number, or negative, is refused by name.
+        for bad in [f64::NAN, -1.0] {
+            let e = Watchdog::new(
+                WatchdogConfig {
+                    camera_latency_ms: bad,
+                    ..WatchdogConfig::default()
+                },
+                P,
+                0,
+            )
+            .unwrap_err();
+            assert!(e.to_string().contains("camera_latency_ms"), "{e}");
+        }
     }
 
     #[test]
