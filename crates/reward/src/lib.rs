@@ -38,6 +38,8 @@
 //! # }
 //! ```
 #![warn(missing_docs)]
+// No panicking index on library paths (issue 10): tests, benches and examples may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod batch;
 mod config;

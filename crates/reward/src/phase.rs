@@ -58,9 +58,7 @@ impl Phase {
 
     /// The one-hot probability vector of this phase.
     pub fn one_hot(self) -> [f64; 4] {
-        let mut p = [0.0; 4];
-        p[self.index()] = 1.0;
-        p
+        Self::ALL.map(|g| if g == self { 1.0 } else { 0.0 })
     }
 }
 

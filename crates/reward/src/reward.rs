@@ -161,8 +161,9 @@ pub fn risk_batch(
     check_len("e", e.len(), n)?;
     check_len("kappa", kappa.len(), n)?;
     check_len("out", out.len(), n)?;
-    for i in 0..n {
-        out[i] = risk_at(tau[i], e[i], kappa[i], params, Some(i))?;
+    let rows = out.iter_mut().zip(tau).zip(e).zip(kappa);
+    for (i, (((o, &tau), &e), &kappa)) in rows.enumerate() {
+        *o = risk_at(tau, e, kappa, params, Some(i))?;
     }
     Ok(())
 }
@@ -200,9 +201,8 @@ fn weights_at(
 ) -> Result<[[f64; 2]; 2], RewardError> {
     let xi = check_xi(xi, row)?;
     let w = weights_unchecked(phase, xi, cfg.weights.get(phase));
-    for (i, v) in w.iter().flatten().enumerate() {
+    for (v, name) in w.iter().flatten().zip(["prog", "safe", "dev", "bend"]) {
         if !v.is_finite() {
-            let name = ["prog", "safe", "dev", "bend"][i];
             return Err(RewardError::NonFinite {
                 field: format!("weights.{phase}.{name}"),
                 value: *v,
@@ -273,8 +273,8 @@ fn context_reward_at(
     check_distribution(p, row.unwrap_or(0))?;
     check_phi(phi, row)?;
     let mut r = 0.0;
-    for phase in Phase::ALL {
-        let pg = p[phase.index()];
+    // `p` is in index order, as `Phase::ALL` is.
+    for (phase, &pg) in Phase::ALL.into_iter().zip(p) {
         if pg != 0.0 {
             r += pg * frobenius(&weights_at(phase, xi, cfg, row)?, phi);
         } else {
@@ -311,8 +311,9 @@ pub fn context_reward_batch(
     check_len("phi", phi.len(), n)?;
     check_len("xi", xi.len(), n)?;
     check_len("out", out.len(), n)?;
-    for i in 0..n {
-        out[i] = context_reward_at(&probs[i], &phi[i], xi[i], cfg, Some(i))?;
+    let rows = out.iter_mut().zip(probs).zip(phi).zip(xi);
+    for (i, (((o, p), phi), &xi)) in rows.enumerate() {
+        *o = context_reward_at(p, phi, xi, cfg, Some(i))?;
     }
     Ok(())
 }
