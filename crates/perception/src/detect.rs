@@ -434,6 +434,10 @@ impl Pipeline {
     }
 
     /// One detection pass over the full frame (`around = None`) or the region around a point.
+    // Indexing: pixel indices `li` come from the region's components (`< rw * rh`, the length of
+    // `resp`, `label` and `dist`), `fi` maps them into the frame-sized mask, component spans are
+    // `components`' own and band indices are clamped to `nb - 1`; this is the per-frame hot pass.
+    #[allow(clippy::indexing_slicing)]
     fn detect(&mut self, frame: &GrayFrame<'_>, track: Option<([f64; 2], f64)>) {
         let around = track.map(|t| t.0);
         let (w, h) = (frame.width(), frame.height());
@@ -554,13 +558,17 @@ impl Pipeline {
                     .map(|(k, c)| (k, score(c)))
                     .collect();
                 scored.sort_by(|a, b| b.1.total_cmp(&a.1));
-                let (k, top) = scored[0];
+                let Some(&(k, top)) = scored.first() else {
+                    return;
+                };
                 let second = scored.get(1).map_or(0.0, |x| x.1);
                 let ratio = if top > 0.0 { second / top } else { 1.0 };
                 (k, (1.0 - ratio * ratio).clamp(0.0, 1.0))
             }
         };
-        let comp = s.comps[best];
+        let Some(&comp) = s.comps.get(best) else {
+            return;
+        };
         // Keep the wire's own strength: pixels much fainter than the component's typical seed-level
         // response (a faint distractor line crossing the wire) are cut off before the geodesic pass.
         let label = best as u32 + 1;
@@ -1080,12 +1088,10 @@ fn bilinear(img: &[u8], w: usize, h: usize, x: f64, y: f64) -> f64 {
     let (ix, iy) = (fx as usize, fy as usize);
     let (tx, ty) = (fx - ix as f64, fy - iy as f64);
     let i = iy * w + ix;
-    let (a, b, c, d) = (
-        img[i] as f64,
-        img[i + 1] as f64,
-        img[i + w] as f64,
-        img[i + w + 1] as f64,
-    );
+    let (Some(&[a, b]), Some(&[c, d])) = (img.get(i..i + 2), img.get(i + w..i + w + 2)) else {
+        return 0.0;
+    };
+    let (a, b, c, d) = (a as f64, b as f64, c as f64, d as f64);
     let top = a + (b - a) * tx;
     let bot = c + (d - c) * tx;
     top + (bot - top) * ty
@@ -1093,6 +1099,9 @@ fn bilinear(img: &[u8], w: usize, h: usize, x: f64, y: f64) -> f64 {
 
 /// The response `255 * (1 - I / b)` over `region` of `frame` into `out` (region-sized, row-major);
 /// 0 within `d` of the frame edge and outside the prior.
+// Indexing: rows `y ± d` and columns `x ± d` stay inside the frame (`lo..w - hi`, `lo..h - hi`
+// with `hi, lo >= d, dd`), `out` is region-sized; the per-pixel kernel.
+#[allow(clippy::indexing_slicing)]
 fn line_response(
     frame: &GrayFrame<'_>,
     region: [usize; 4],
@@ -1144,7 +1153,9 @@ fn line_response(
 
 /// Hysteresis components of `resp` (`rw x rh`): seeds `>= seed`, grown 8-connected through
 /// `>= grow`; components under `min_px` pixels are dropped (their pixels keep label 0).
-#[allow(clippy::too_many_arguments)]
+// Indexing: `label` is resized to `rw * rh` (the length of `resp`) and neighbours are bounds-
+// checked against `rw`, `rh`; the per-pixel flood fill.
+#[allow(clippy::too_many_arguments, clippy::indexing_slicing)]
 fn components(
     resp: &[u8],
     rw: usize,
@@ -1229,6 +1240,9 @@ struct Scratch2<'a> {
 
 /// Chamfer (5-7) geodesic distance over the pixels labelled `label` from `roots`, into `s.dist`;
 /// returns the farthest pixel.
+// Indexing: `dist` is resized to `rw * rh` (the length of `labels`), roots and neighbours are
+// region pixels, bucket indices are taken mod `NB` (the buckets' count); the per-pixel pass.
+#[allow(clippy::indexing_slicing)]
 fn geodesic(
     roots: &[u32],
     rw: usize,
@@ -1308,6 +1322,8 @@ const END_THRESHOLD: f64 = 0.6;
 
 /// One-sidedness of the reached wire pixels within 5 px of `li`: `|sum(q - p)| / sum|q - p|`
 /// (about 1 at a line's end, about 0 in its middle).
+// Indexing: neighbours are bounds-checked against `rw`, `rh`; `labels` and `dist` are `rw * rh`.
+#[allow(clippy::indexing_slicing)]
 fn endness(li: u32, rw: usize, rh: usize, labels: &[u32], label: u32, dist: &[u32]) -> f64 {
     const R: isize = 5;
     let (x, y) = ((li as usize % rw) as isize, (li as usize / rw) as isize);
@@ -1340,6 +1356,9 @@ fn endness(li: u32, rw: usize, rh: usize, labels: &[u32], label: u32, dist: &[u3
 /// Whether the geodesic fronts reaching `li` come from two strands: the reached pixels 5 to 7 px
 /// back along the geodesic, within 9 px of `li`, spread over more than one cross-section of the
 /// wire (a loop's meeting point rather than an end).
+// Indexing: neighbours are bounds-checked against `rw`, `rh` (`labels`, `dist` are `rw * rh`) and
+// `band` is filled only while `n < band.len()`.
+#[allow(clippy::indexing_slicing)]
 fn fork(li: u32, rw: usize, rh: usize, labels: &[u32], label: u32, dist: &[u32]) -> bool {
     const R: isize = 11;
     let d0 = dist[li as usize];
@@ -1390,12 +1409,14 @@ fn weighted_axis(
     let (mut sw, mut sx, mut sy) = (0.0, 0.0, 0.0);
     let mut pts = 0usize;
     for &li in px {
-        let d = dist[li as usize];
+        let (Some(&d), Some(&r)) = (dist.get(li as usize), resp.get(li as usize)) else {
+            continue;
+        };
         if d < lo || d > hi {
             continue;
         }
         let p = to_xy(li);
-        let wgt = resp[li as usize] as f64 + 1.0;
+        let wgt = r as f64 + 1.0;
         sw += wgt;
         sx += wgt * p[0];
         sy += wgt * p[1];
@@ -1407,12 +1428,14 @@ fn weighted_axis(
     let c = [sx / sw, sy / sw];
     let (mut cxx, mut cxy, mut cyy) = (0.0, 0.0, 0.0);
     for &li in px {
-        let d = dist[li as usize];
+        let (Some(&d), Some(&r)) = (dist.get(li as usize), resp.get(li as usize)) else {
+            continue;
+        };
         if d < lo || d > hi {
             continue;
         }
         let p = to_xy(li);
-        let wgt = resp[li as usize] as f64 + 1.0;
+        let wgt = r as f64 + 1.0;
         let (dx, dy) = (p[0] - c[0], p[1] - c[1]);
         cxx += wgt * dx * dx;
         cxy += wgt * dx * dy;

@@ -154,13 +154,16 @@ impl XrayPreprocess {
         self.validate()?;
         check_buffer(width, height, 3, rgb.len())?;
         out.clear();
-        out.extend(rgb.chunks_exact(3).map(|p| {
-            let y = ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32 + 128) >> 8) as u8;
+        let (rgb, _) = rgb.as_chunks::<3>();
+        out.extend(rgb.iter().map(|&[r, g, b]| {
+            let y = ((77 * r as u32 + 150 * g as u32 + 29 * b as u32 + 128) >> 8) as u8;
             if self.invert { 255 - y } else { y }
         }));
         let mut hist = [0u32; 256];
         for &v in out.iter() {
-            hist[v as usize] += 1;
+            if let Some(h) = hist.get_mut(usize::from(v)) {
+                *h += 1;
+            }
         }
         let n = out.len() as f64;
         let level = |pct: f64| {
@@ -186,7 +189,9 @@ impl XrayPreprocess {
             *o = (ol + t * (oh - ol) + 0.5) as u8;
         }
         for v in out.iter_mut() {
-            *v = lut[*v as usize];
+            if let Some(&o) = lut.get(usize::from(*v)) {
+                *v = o;
+            }
         }
         Ok(())
     }

@@ -45,6 +45,8 @@
 //! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 #![warn(missing_docs)]
+// No panicking index on library paths (issue 10): tests, benches and examples may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod detect;
 mod error;

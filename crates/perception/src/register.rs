@@ -422,26 +422,42 @@ impl Registration {
         }
         first_of.push(samples.len());
         let mut adj = vec![Vec::new(); samples.len()];
+        // `first_of` holds each branch's first sample and, last, `samples.len()`.
         let mut link = |a: usize, b: usize, samples: &[Sample]| {
-            let d = (samples[a].p_mm - samples[b].p_mm).norm();
-            adj[a].push((b as u32, d));
-            adj[b].push((a as u32, d));
+            if let (Some(sa), Some(sb)) = (samples.get(a), samples.get(b)) {
+                let d = (sa.p_mm - sb.p_mm).norm();
+                if let Some(v) = adj.get_mut(a) {
+                    v.push((b as u32, d));
+                }
+                if let Some(v) = adj.get_mut(b) {
+                    v.push((a as u32, d));
+                }
+            }
         };
-        for bi in 0..anatomy.branches.len() {
-            for k in first_of[bi]..first_of[bi + 1].saturating_sub(1) {
+        let spans = first_of.iter().zip(first_of.iter().skip(1));
+        for (branch, (&lo, &hi)) in anatomy.branches.iter().zip(spans) {
+            for k in lo..hi.saturating_sub(1) {
                 link(k, k + 1, &samples);
             }
-            if let Some(att) = &anatomy.branches[bi].attach
+            if let Some(att) = &branch.attach
                 && att.parent < anatomy.branches.len()
-                && first_of[bi] < first_of[bi + 1]
+                && lo < hi
+                && let (Some(&ps), Some(&pe)) =
+                    (first_of.get(att.parent), first_of.get(att.parent + 1))
             {
-                let (ps, pe) = (first_of[att.parent], first_of[att.parent + 1]);
-                if let Some(j) = (ps..pe).min_by(|&a, &b| {
-                    (samples[a].arc_mm - att.arc_mm)
-                        .abs()
-                        .total_cmp(&(samples[b].arc_mm - att.arc_mm).abs())
-                }) {
-                    link(first_of[bi], j, &samples);
+                let nearest = samples.get(ps..pe).and_then(|parent| {
+                    parent
+                        .iter()
+                        .enumerate()
+                        .min_by(|(_, a), (_, b)| {
+                            (a.arc_mm - att.arc_mm)
+                                .abs()
+                                .total_cmp(&(b.arc_mm - att.arc_mm).abs())
+                        })
+                        .map(|(i, _)| ps + i)
+                });
+                if let Some(j) = nearest {
+                    link(lo, j, &samples);
                 }
             }
         }
@@ -460,16 +476,17 @@ impl Registration {
         // Distance along the tree from the insertion (nearest sample of the root).
         let root_end = first_of.get(1).copied().unwrap_or(reg.samples.len());
         let ins = anatomy.insertion_mm;
-        let start = (0..root_end.max(1).min(reg.samples.len()))
-            .min_by(|&a, &b| {
-                (reg.samples[a].p_mm - ins)
-                    .norm()
-                    .total_cmp(&(reg.samples[b].p_mm - ins).norm())
-            })
-            .unwrap_or(0);
+        let start = reg
+            .samples
+            .get(..root_end.max(1).min(reg.samples.len()))
+            .unwrap_or_default()
+            .iter()
+            .enumerate()
+            .min_by(|(_, a), (_, b)| (a.p_mm - ins).norm().total_cmp(&(b.p_mm - ins).norm()))
+            .map_or(0, |(k, _)| k);
         reg.dijkstra(start, f64::INFINITY);
-        for k in 0..reg.samples.len() {
-            reg.samples[k].from_insertion_mm = reg.dist[k];
+        for (s, &d) in reg.samples.iter_mut().zip(&reg.dist) {
+            s.from_insertion_mm = d;
         }
         reg.clear_dist();
         Ok(reg)
@@ -513,8 +530,10 @@ impl Registration {
                 let dy = y as f64 + 0.5 - cy;
                 for x in x0..x1 {
                     let dx = x as f64 + 0.5 - cx;
-                    if dx * dx + dy * dy <= r * r {
-                        mask[y * w + x] = 1;
+                    if dx * dx + dy * dy <= r * r
+                        && let Some(m) = mask.get_mut(y * w + x)
+                    {
+                        *m = 1;
                     }
                 }
             }
@@ -529,7 +548,9 @@ impl Registration {
 
     fn clear_dist(&mut self) {
         for &k in &self.touched {
-            self.dist[k as usize] = f64::INFINITY;
+            if let Some(d) = self.dist.get_mut(k as usize) {
+                *d = f64::INFINITY;
+            }
         }
         self.touched.clear();
     }
@@ -538,20 +559,31 @@ impl Registration {
     fn dijkstra(&mut self, start: usize, limit_mm: f64) {
         self.clear_dist();
         let mut heap = BinaryHeap::new();
-        self.dist[start] = 0.0;
+        let Some(d0) = self.dist.get_mut(start) else {
+            return;
+        };
+        *d0 = 0.0;
         self.touched.push(start as u32);
         heap.push(Node(0.0, start as u32));
         while let Some(Node(d, k)) = heap.pop() {
-            if d > self.dist[k as usize] {
+            // Every pushed node is a sample: `dist` and `adj` have one entry per sample.
+            let (Some(&dk), Some(adj)) = (self.dist.get(k as usize), self.adj.get(k as usize))
+            else {
+                continue;
+            };
+            if d > dk {
                 continue;
             }
-            for &(j, l) in &self.adj[k as usize] {
+            for &(j, l) in adj {
+                let Some(dj) = self.dist.get_mut(j as usize) else {
+                    continue;
+                };
                 let nd = d + l;
-                if nd <= limit_mm && nd < self.dist[j as usize] {
-                    if self.dist[j as usize].is_infinite() {
+                if nd <= limit_mm && nd < *dj {
+                    if dj.is_infinite() {
                         self.touched.push(j);
                     }
-                    self.dist[j as usize] = nd;
+                    *dj = nd;
                     heap.push(Node(nd, j));
                 }
             }
@@ -564,6 +596,11 @@ impl Registration {
         let k = self.nearest_sample_3d(&p);
         let bend = any_perpendicular(&tan, &self.camera.view_dir());
         let (progress, deviation) = self.path.project(&p, None);
+        // `k` is a sample (the map has at least one: `new` refuses an anatomy without points).
+        let (branch, arc_mm) = self
+            .samples
+            .get(k)
+            .map_or((0, 0.0), |s| (s.branch, s.arc_mm));
         (
             k,
             Lifted {
@@ -574,8 +611,8 @@ impl Registration {
                     inserted_mm: robot.inserted_mm,
                     last_action: robot.last_action,
                 },
-                branch: self.samples[k].branch,
-                arc_mm: self.samples[k].arc_mm,
+                branch,
+                arc_mm,
                 progress_mm: progress,
                 deviation_mm: deviation,
                 residual_mm: 0.0,
@@ -587,13 +624,15 @@ impl Registration {
     }
 
     fn nearest_sample_3d(&self, p: &Vector3<f64>) -> usize {
-        (0..self.samples.len())
-            .min_by(|&a, &b| {
-                (self.samples[a].p_mm - p)
+        self.samples
+            .iter()
+            .enumerate()
+            .min_by(|(_, a), (_, b)| {
+                (a.p_mm - p)
                     .norm_squared()
-                    .total_cmp(&(self.samples[b].p_mm - p).norm_squared())
+                    .total_cmp(&(b.p_mm - p).norm_squared())
             })
-            .unwrap_or(0)
+            .map_or(0, |(k, _)| k)
     }
 
     /// Lifts a detection to a tip state on the vessel map, tracking the branch. Errors:
@@ -650,15 +689,18 @@ impl Registration {
         let mm = self.camera.mm_per_px;
         let dir = tip2.dir_px;
         let cost = |reg: &Self, k: usize| -> (f64, f64) {
-            let sk = &reg.samples[k];
+            // Candidates are samples; a non-sample costs infinitely much.
+            let Some(sk) = reg.samples.get(k) else {
+                return (f64::INFINITY, f64::INFINITY);
+            };
             let d = ((sk.px[0] - q[0]).powi(2) + (sk.px[1] - q[1]).powi(2)).sqrt();
             let r_px = (sk.radius_mm / mm).max(1.0);
-            let tan = reg.adj[k]
-                .first()
-                .map(|&(j, _)| {
-                    let o = reg.samples[j as usize].px;
-                    [o[0] - sk.px[0], o[1] - sk.px[1]]
-                })
+            let tan = reg
+                .adj
+                .get(k)
+                .and_then(|a| a.first())
+                .and_then(|&(j, _)| reg.samples.get(j as usize))
+                .map(|o| [o.px[0] - sk.px[0], o.px[1] - sk.px[1]])
                 .unwrap_or([0.0, 0.0]);
             let tn = (tan[0] * tan[0] + tan[1] * tan[1]).sqrt();
             let mis = if tn > 1e-9 {
@@ -674,15 +716,17 @@ impl Registration {
         let ins = robot.inserted_mm.max(0.0);
         let global = |reg: &Self| {
             let lim = ins + reg.cfg.search_slack_mm;
-            let short = |k: usize| {
-                ((ins - reg.samples[k].from_insertion_mm - reg.cfg.search_slack_mm).max(0.0))
-                    / SHORT_SCALE_MM
+            let short = |s: &Sample| {
+                ((ins - s.from_insertion_mm - reg.cfg.search_slack_mm).max(0.0)) / SHORT_SCALE_MM
             };
-            (0..reg.samples.len())
-                .filter(|&k| reg.samples[k].from_insertion_mm <= lim)
-                .min_by(|&a, &b| {
-                    (cost(reg, a).0 + short(a)).total_cmp(&(cost(reg, b).0 + short(b)))
+            reg.samples
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| s.from_insertion_mm <= lim)
+                .min_by(|a, b| {
+                    (cost(reg, a.0).0 + short(a.1)).total_cmp(&(cost(reg, b.0).0 + short(b.1)))
                 })
+                .map(|(k, _)| k)
         };
         let best = match prev {
             Some(s) => {
@@ -703,7 +747,7 @@ impl Registration {
             }
             None => global(self),
         };
-        let Some(k) = best else {
+        let Some((k, sk)) = best.and_then(|k| self.samples.get(k).map(|&s| (k, s))) else {
             // No sample reachable (cannot happen with a connected map; keep the last state).
             let (k, l) = match prev {
                 Some(s) => (s.sample, s.lifted),
@@ -723,15 +767,16 @@ impl Registration {
         };
         // Refine on the projected segments adjacent to the sample (same branch only, for the arc).
         let d2 = |a: [f64; 2]| (a[0] - q[0]).powi(2) + (a[1] - q[1]).powi(2);
-        let sk = self.samples[k];
         let mut p3 = sk.p_mm;
         let mut r_mm = sk.radius_mm;
         let mut arc = sk.arc_mm;
         let mut foot = sk.px;
         let mut tangent = Vector3::zeros();
         let mut best_d2 = d2(sk.px);
-        for &(j, _) in &self.adj[k] {
-            let sj = self.samples[j as usize];
+        for &(j, _) in self.adj.get(k).map_or(&[][..], Vec::as_slice) {
+            let Some(&sj) = self.samples.get(j as usize) else {
+                continue;
+            };
             let (a, b) = (sk.px, sj.px);
             let ab = [b[0] - a[0], b[1] - a[1]];
             let l2 = ab[0] * ab[0] + ab[1] * ab[1];
@@ -1049,10 +1094,12 @@ impl RollFilter {
         let whole = x.floor();
         let frac = x - whole;
         let j = whole as usize % ROLL_BINS;
-        for k in 0..ROLL_BINS {
-            let a = self.p[(k + 2 * ROLL_BINS - j) % ROLL_BINS];
-            let b = self.p[(k + 2 * ROLL_BINS - j - 1) % ROLL_BINS];
-            self.scratch[k] = a * (1.0 - frac) + b * frac;
+        // `p` has ROLL_BINS entries, so the wrapped indices are in range.
+        let at = |p: &[f64], i: usize| p.get(i % ROLL_BINS).copied().unwrap_or(0.0);
+        for (k, out) in self.scratch.iter_mut().enumerate() {
+            let a = at(&self.p, k + 2 * ROLL_BINS - j);
+            let b = at(&self.p, k + 2 * ROLL_BINS - j - 1);
+            *out = a * (1.0 - frac) + b * frac;
         }
         std::mem::swap(&mut self.p, &mut self.scratch);
     }
@@ -1067,12 +1114,18 @@ impl RollFilter {
                 (-0.5 * d * d).exp()
             })
             .collect();
-        for k in 0..ROLL_BINS {
+        for (k, out) in self.scratch.iter_mut().enumerate() {
             let mut acc = 0.0;
             for (j, w) in kernel.iter().enumerate() {
-                acc += self.p[(k + ROLL_BINS - j) % ROLL_BINS] * w;
+                // `p` has ROLL_BINS entries, so the wrapped index is in range.
+                acc += self
+                    .p
+                    .get((k + ROLL_BINS - j) % ROLL_BINS)
+                    .copied()
+                    .unwrap_or(0.0)
+                    * w;
             }
-            self.scratch[k] = acc;
+            *out = acc;
         }
         std::mem::swap(&mut self.p, &mut self.scratch);
         self.normalise();
@@ -1091,24 +1144,27 @@ impl RollFilter {
     }
 
     fn update(&mut self, like: impl Fn(f64) -> f64) {
-        for k in 0..ROLL_BINS {
-            self.p[k] *= like(Self::angle(k)).max(1e-12);
+        for (k, p) in self.p.iter_mut().enumerate() {
+            *p *= like(Self::angle(k)).max(1e-12);
         }
         self.normalise();
     }
 
     /// The circular mean of the mode's half of the circle.
     fn estimate(&self) -> f64 {
-        let kmax = (0..ROLL_BINS)
-            .max_by(|&a, &b| self.p[a].total_cmp(&self.p[b]))
-            .unwrap_or(0);
+        let kmax = self
+            .p
+            .iter()
+            .enumerate()
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map_or(0, |(k, _)| k);
         let am = Self::angle(kmax);
         let (mut sx, mut sy) = (0.0, 0.0);
-        for k in 0..ROLL_BINS {
+        for (k, &pk) in self.p.iter().enumerate() {
             let a = Self::angle(k);
             if wrap_pi(a - am).abs() <= std::f64::consts::FRAC_PI_2 {
-                sx += self.p[k] * a.cos();
-                sy += self.p[k] * a.sin();
+                sx += pk * a.cos();
+                sy += pk * a.sin();
             }
         }
         if sx * sx + sy * sy > 1e-24 {
