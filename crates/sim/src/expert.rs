@@ -99,6 +99,15 @@ const JAM_RADIUS_MM: f64 = 5.0;
 /// Most consecutive steps a wrong-branch flag is overridden for a tip heading down the path.
 const GRACE_STEPS: u32 = 4;
 
+/// The unit shaft direction from node `k + 1` to node `k`; `None` past the wire's end or for a
+/// zero-length segment.
+fn shaft_dir(nodes: &[Vector3<f64>], k: usize) -> Option<Vector3<f64>> {
+    match nodes.get(k..k + 2) {
+        Some(&[a, b]) => (a - b).try_normalize(1e-12),
+        _ => None,
+    }
+}
+
 /// Whether the tip, just past a bifurcation the path turns at, points down the path branch rather
 /// than down any of the wrong ones.
 fn heading_down_path(env: &Env, info: &StepInfo, s: f64) -> bool {
@@ -115,7 +124,8 @@ fn heading_down_path(env: &Env, info: &StepInfo, s: f64) -> bool {
     let best_wrong = b
         .other_branches
         .iter()
-        .map(|&c| t.dot(&world.anatomy.branches[c].tangent_at_arc(2.0)))
+        .filter_map(|&c| world.anatomy.branches.get(c))
+        .map(|br| t.dot(&br.tangent_at_arc(2.0)))
         .fold(f64::NEG_INFINITY, f64::max);
     t.dot(&b.path_dir) > best_wrong + 0.2
 }
@@ -194,7 +204,7 @@ fn overshoot(env: &Env) -> Option<(usize, f64)> {
     let tip_branch = world.lumen.branch_of(wire.tip_host());
     let k = lineage.iter().position(|&b| b == tip_branch)?;
     let next = *lineage.get(k + 1)?;
-    let att = anatomy.branches[next].attach.as_ref()?;
+    let att = anatomy.branches.get(next)?.attach.as_ref()?;
     let inside_next = world.lumen.inside_branch(next, &wire.tip_mm()?, 0.0);
     (tip_branch_arc(env) > att.arc_mm && !inside_next).then_some((next, att.arc_mm))
 }
@@ -225,8 +235,12 @@ fn take_off_dir(
         })
         .unwrap_or_else(|| path.at_arc(start).0);
     let mut d = across((aim - tip).try_normalize(1e-9).unwrap_or(b.path_dir));
-    for &c in &b.other_branches {
-        d -= 0.5 * across(world.anatomy.branches[c].tangent_at_arc(2.0));
+    for br in b
+        .other_branches
+        .iter()
+        .filter_map(|&c| world.anatomy.branches.get(c))
+    {
+        d -= 0.5 * across(br.tangent_at_arc(2.0));
     }
     d.try_normalize(1e-6).unwrap_or(b.path_dir)
 }
@@ -347,9 +361,11 @@ impl Expert {
             let Some(tip) = wire.tip_mm() else {
                 return [0.0, 0.0];
             };
-            let parent = world.anatomy.branches[child]
-                .attach
-                .as_ref()
+            let parent = world
+                .anatomy
+                .branches
+                .get(child)
+                .and_then(|b| b.attach.as_ref())
                 .map_or(tip_branch, |a| a.parent);
             // Hooked once the tip is in the child's lumen and out of the parent's.
             if tip_branch == child
@@ -368,16 +384,17 @@ impl Expert {
                 };
                 let nodes = wire.nodes_mm();
                 let k = shaft_node(env, nodes.len());
-                let shaft = (nodes[k] - nodes[k + 1])
-                    .try_normalize(1e-12)
-                    .unwrap_or(Vector3::from(info.tip_dir));
+                let shaft = shaft_dir(nodes, k).unwrap_or(Vector3::from(info.tip_dir));
                 let want = world
                     .path
                     .bifurcations
                     .iter()
                     .find(|b| b.path_branch == child)
                     .map_or_else(
-                        || world.anatomy.branches[child].tangent_at_arc(2.0),
+                        || {
+                            let child = world.anatomy.branches.get(child);
+                            child.map_or_else(Vector3::zeros, |br| br.tangent_at_arc(2.0))
+                        },
                         |b| take_off_dir(world, b, &tip, &shaft),
                     );
                 let a1 = signed_angle(&Vector3::from(info.bend_dir), &want, &shaft)
@@ -406,11 +423,11 @@ impl Expert {
             return [1.0, 0.0];
         }
         // Shaft axis just proximal of the pre-shaped tip.
-        let tip = nodes[0];
+        let Some(&tip) = nodes.first() else {
+            return [1.0, 0.0];
+        };
         let k = shaft_node(env, nodes.len());
-        let shaft = (nodes[k] - nodes[k + 1])
-            .try_normalize(1e-12)
-            .unwrap_or(Vector3::from(info.tip_dir));
+        let shaft = shaft_dir(nodes, k).unwrap_or(Vector3::from(info.tip_dir));
         let bend = Vector3::from(info.bend_dir);
         // The bifurcation ahead within the steering window, or one just passed into a child branch
         // (keep steering into the child until the tip is well inside it).
@@ -432,8 +449,12 @@ impl Expert {
             Some(b) if turns_into_child(path, b) => (take_off_dir(world, b, &tip, &shaft), true),
             Some(b) => {
                 let mut away = Vector3::zeros();
-                for &c in &b.other_branches {
-                    away -= world.anatomy.branches[c].tangent_at_arc(2.0);
+                for br in b
+                    .other_branches
+                    .iter()
+                    .filter_map(|&c| world.anatomy.branches.get(c))
+                {
+                    away -= br.tangent_at_arc(2.0);
                 }
                 (away.try_normalize(1e-9).unwrap_or(b.path_dir), false)
             }
@@ -461,7 +482,10 @@ impl Expert {
         } else {
             self.jams.saturating_sub(1)
         };
-        let offset = RETRY_OFFSETS_RAD[(tries as usize) % RETRY_OFFSETS_RAD.len()];
+        let offset = RETRY_OFFSETS_RAD
+            .get((tries as usize) % RETRY_OFFSETS_RAD.len())
+            .copied()
+            .unwrap_or(0.0);
         let angle = signed_angle(&bend, &desired, &shaft).map(|a| a + offset);
         let slow = self.cfg.slow_translate / (1.0 + 0.5 * self.retries.min(4) as f64);
         // Near ±180° the sign of the error flips from one step to the next; keep turning the way we

@@ -200,6 +200,13 @@ fn tip_frame(t: &TipState) -> [Vector3<f64>; 3] {
 }
 
 #[inline]
+/// Sets `out[i] = Some(v)` (a no-op past the end: the layouts' offsets are in range).
+fn put(out: &mut [Option<f64>], i: usize, v: f64) {
+    if let Some(o) = out.get_mut(i) {
+        *o = Some(v);
+    }
+}
+
 fn in_frame(f: &[Vector3<f64>; 3], v: &Vector3<f64>) -> [f64; 3] {
     [f[0].dot(v), f[1].dot(v), f[2].dot(v)]
 }
@@ -245,18 +252,18 @@ pub fn features_at(
     for (k, off) in LOOKAHEAD_MM.iter().enumerate() {
         let (p, r, _) = path.at_arc(s + off);
         let v = in_frame(&frame, &(p - tip.tip_mm));
-        for d in 0..3 {
-            env_raw[3 * k + d] = Some(v[d]);
+        for (d, vd) in v.into_iter().enumerate() {
+            put(&mut env_raw, 3 * k + d, vd);
         }
-        env_raw[24 + k] = Some(r);
+        put(&mut env_raw, 24 + k, r);
     }
     let next = path.next_bifurcation(s);
     let next_mm = next.map(|b| b.arc_mm - s);
     env_raw[32] = next_mm;
     if let Some(b) = next {
         let v = in_frame(&frame, &b.path_dir);
-        for d in 0..3 {
-            env_raw[33 + d] = Some(v[d]);
+        for (d, vd) in v.into_iter().enumerate() {
+            put(&mut env_raw, 33 + d, vd);
         }
     }
     let remaining = (path.length_mm() - s).max(0.0);
@@ -360,7 +367,9 @@ fn local_geometry_raw(
     let Some((bi, arc, dist)) = host_vessel(anatomy, &tip.tip_mm) else {
         return out;
     };
-    let b = &anatomy.branches[bi];
+    let Some(b) = anatomy.branches.get(bi) else {
+        return out;
+    };
     let len = b.length_mm();
     let (_, r) = b.at_arc(arc);
     let t = b.tangent_at_arc(arc);
@@ -411,8 +420,7 @@ fn local_geometry_raw(
         let (_, rc) = b.at_arc((a_bif + 0.5 * LOCAL_AHEAD_MM).min(len));
         slots.push((d, rc));
     }
-    for &c in &group {
-        let cb = &anatomy.branches[c];
+    for cb in group.iter().filter_map(|&c| anatomy.branches.get(c)) {
         if let Some(d) = ahead_dir(cb, 0.0) {
             let (_, rc) = cb.at_arc((0.5 * LOCAL_AHEAD_MM).min(cb.length_mm()));
             slots.push((d, rc));
@@ -422,10 +430,9 @@ fn local_geometry_raw(
     for (k, (d, rc)) in slots.iter().take(BIFURCATION_SLOTS).enumerate() {
         let v = in_frame(frame, d);
         let base = 13 + 4 * k;
-        out[base] = Some(v[0]);
-        out[base + 1] = Some(v[1]);
-        out[base + 2] = Some(v[2]);
-        out[base + 3] = Some(*rc);
+        for (d, vd) in v.into_iter().chain([*rc]).enumerate() {
+            put(&mut out, base + d, vd);
+        }
     }
     out
 }
@@ -446,9 +453,11 @@ impl Observation {
             ObsMode::Route => &self.s_env,
             ObsMode::Local => &self.s_local,
         };
-        out[..POSE_DIM].copy_from_slice(&self.s_pose);
-        out[POSE_DIM..POSE_DIM + env.len()].copy_from_slice(env);
-        out[POSE_DIM + env.len()..].copy_from_slice(&self.g_goal);
+        // `dim` is the three parts' total length.
+        let parts = self.s_pose.iter().chain(env).chain(&self.g_goal);
+        for (o, &v) in out.iter_mut().zip(parts) {
+            *o = v;
+        }
         Ok(())
     }
 

@@ -10,6 +10,8 @@
 //! # Ok::<(), vlpr_sim::SimError>(())
 //! ```
 #![warn(missing_docs)]
+// No panicking index on library paths (issue 10): tests, benches and examples may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod anatomy;
 pub mod batch;

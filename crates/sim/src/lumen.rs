@@ -79,14 +79,18 @@ impl Lumen {
         let mut first_of_branch = Vec::with_capacity(anatomy.branches.len());
         for (bi, br) in anatomy.branches.iter().enumerate() {
             first_of_branch.push(segments.len());
-            for j in 0..br.points_mm.len().saturating_sub(1) {
+            let pieces = br.points_mm.windows(2).zip(br.radii_mm.windows(2));
+            for ((p, r), &arc) in pieces.zip(&br.cum_arc_mm) {
+                let (&[a_mm, b_mm], &[ra_mm, rb_mm]) = (p, r) else {
+                    continue;
+                };
                 segments.push(TubeSegment {
-                    a_mm: br.points_mm[j],
-                    b_mm: br.points_mm[j + 1],
-                    ra_mm: br.radii_mm[j],
-                    rb_mm: br.radii_mm[j + 1],
+                    a_mm,
+                    b_mm,
+                    ra_mm,
+                    rb_mm,
                     branch: bi,
-                    arc_a_mm: br.cum_arc_mm[j],
+                    arc_a_mm: arc,
                 });
             }
         }
@@ -95,36 +99,47 @@ impl Lumen {
         // parent's segment(s) at the attach arc. Edge weights are arc lengths.
         let n = segments.len();
         let mut adj: Vec<Vec<(u32, f64)>> = vec![Vec::new(); n];
-        for bi in 0..anatomy.branches.len() {
+        // `first_of_branch` holds each branch's first segment and, last, `segments.len()`.
+        let span = |b: usize| {
+            let lo = first_of_branch.get(b).copied().unwrap_or(n);
+            lo..first_of_branch.get(b + 1).copied().unwrap_or(lo)
+        };
+        let mut link = |a: usize, b: usize, w: f64| {
+            if let Some(v) = adj.get_mut(a) {
+                v.push((b as u32, w));
+            }
+        };
+        for (bi, br) in anatomy.branches.iter().enumerate() {
             // A child branch starts on its parent's centreline, so its first millimetres run inside
             // the parent's lumen. That stretch costs no topological distance: otherwise, in a wide
             // parent (the aorta), the ostium would lie outside the neighbourhood of the parent
             // segments the tip rides on, and the tip would meet a closed wall where the branch opens.
             let inside_mm = Self::inside_parent_mm(&segments, &first_of_branch, anatomy, bi);
             let free = |arc: f64| (arc - inside_mm).max(0.0);
-            for s in first_of_branch[bi]..first_of_branch[bi + 1].saturating_sub(1) {
+            let own = span(bi);
+            for s in own.start..own.end.saturating_sub(1) {
                 let Some(seg) = segments.get(s) else {
                     continue;
                 };
                 let len = (seg.b_mm - seg.a_mm).norm();
                 let w = free(seg.arc_a_mm + len) - free(seg.arc_a_mm);
-                adj[s].push((s as u32 + 1, w));
-                adj[s + 1].push((s as u32, w));
+                link(s, s + 1, w);
+                link(s + 1, s, w);
             }
-            if let Some(att) = &anatomy.branches[bi].attach {
-                let c0 = first_of_branch[bi];
-                if c0 >= first_of_branch[bi + 1] {
+            if let Some(att) = &br.attach {
+                let c0 = own.start;
+                if c0 >= own.end {
                     continue;
                 }
-                for s in first_of_branch[att.parent]..first_of_branch[att.parent + 1] {
+                for s in span(att.parent) {
                     let Some(seg) = segments.get(s) else {
                         continue;
                     };
                     let len = (seg.b_mm - seg.a_mm).norm();
                     if att.arc_mm >= seg.arc_a_mm - 1e-9 && att.arc_mm <= seg.arc_a_mm + len + 1e-9
                     {
-                        adj[s].push((c0 as u32, 0.5 * len));
-                        adj[c0].push((s as u32, 0.5 * len));
+                        link(s, c0, 0.5 * len);
+                        link(c0, s, 0.5 * len);
                     }
                 }
             }
@@ -134,19 +149,27 @@ impl Lumen {
         let mut neighbours = Vec::with_capacity(n);
         let mut dist = vec![f64::INFINITY; n];
         let mut touched = Vec::new();
-        for s in 0..n {
-            let mut stack = vec![s as u32];
-            dist[s] = 0.0;
+        for (s, ds) in (0..n).zip(0..) {
+            let mut stack = vec![ds];
+            if let Some(d) = dist.get_mut(s) {
+                *d = 0.0;
+            }
             touched.push(s);
             while let Some(u) = stack.pop() {
-                let du = dist[u as usize];
-                for &(v, w) in &adj[u as usize] {
+                // Every stacked entry is a segment: `dist` and `adj` have one entry per segment.
+                let (Some(&du), Some(edges)) = (dist.get(u as usize), adj.get(u as usize)) else {
+                    continue;
+                };
+                for &(v, w) in edges {
+                    let Some(dv) = dist.get_mut(v as usize) else {
+                        continue;
+                    };
                     let nd = du + w;
-                    if nd < dist[v as usize] && nd <= NEIGHBOURHOOD_MM {
-                        if dist[v as usize].is_infinite() {
+                    if nd < *dv && nd <= NEIGHBOURHOOD_MM {
+                        if dv.is_infinite() {
                             touched.push(v as usize);
                         }
-                        dist[v as usize] = nd;
+                        *dv = nd;
                         stack.push(v);
                     }
                 }
@@ -155,7 +178,9 @@ impl Lumen {
             list.sort_unstable();
             neighbours.push(list);
             for &t in &touched {
-                dist[t] = f64::INFINITY;
+                if let Some(d) = dist.get_mut(t) {
+                    *d = f64::INFINITY;
+                }
             }
             touched.clear();
         }
@@ -184,10 +209,19 @@ impl Lumen {
         anatomy: &Anatomy,
         bi: usize,
     ) -> f64 {
-        let Some(att) = &anatomy.branches[bi].attach else {
+        let Some(br) = anatomy.branches.get(bi) else {
             return 0.0;
         };
-        let parent = first_of_branch[att.parent]..first_of_branch[att.parent + 1];
+        let Some(att) = &br.attach else {
+            return 0.0;
+        };
+        let (Some(&lo), Some(&hi)) = (
+            first_of_branch.get(att.parent),
+            first_of_branch.get(att.parent + 1),
+        ) else {
+            return 0.0;
+        };
+        let parent = lo..hi;
         let inside = |p: &Vector3<f64>| {
             parent.clone().any(|s| {
                 segments.get(s).is_some_and(|seg| {
@@ -196,7 +230,6 @@ impl Lumen {
                 })
             })
         };
-        let br = &anatomy.branches[bi];
         br.points_mm
             .iter()
             .zip(&br.cum_arc_mm)
@@ -212,7 +245,10 @@ impl Lumen {
     /// Clearance of `p` against one segment, with margin `margin_mm` (the wire radius).
     #[inline]
     fn against(&self, s: u32, p: &Vector3<f64>, margin_mm: f64) -> (f64, Vector3<f64>, f64, f64) {
-        let seg = &self.segments[s as usize];
+        let Some(seg) = self.segments.get(s as usize) else {
+            // Not a segment: never the nearest.
+            return (f64::INFINITY, Vector3::zeros(), 0.0, 0.0);
+        };
         let (t, c, r) = seg.project(p);
         let off = p - c;
         let dist = off.norm();
@@ -295,9 +331,10 @@ impl Lumen {
 
     /// Whether `p` lies inside (clearance ≤ 0 with `margin_mm`) any tube segment of `branch`.
     pub fn inside_branch(&self, branch: usize, p: &Vector3<f64>, margin_mm: f64) -> bool {
-        (0..self.segments.len() as u32)
-            .filter(|&s| self.segments[s as usize].branch == branch)
-            .any(|s| self.against(s, p, margin_mm).0 <= 0.0)
+        (0u32..)
+            .zip(&self.segments)
+            .filter(|(_, seg)| seg.branch == branch)
+            .any(|(s, _)| self.against(s, p, margin_mm).0 <= 0.0)
     }
 
     /// Branch of a segment.

@@ -111,7 +111,7 @@ fn map_through(map: &[(f64, f64)], x: f64) -> f64 {
         return y0;
     }
     for w in map.windows(2) {
-        let ((xa, ya), (xb, yb)) = (w[0], w[1]);
+        let &[(xa, ya), (xb, yb)] = w else { continue };
         if x <= xb {
             let t = if xb > xa { (x - xa) / (xb - xa) } else { 1.0 };
             return ya + (yb - ya) * t;
@@ -123,11 +123,13 @@ fn map_through(map: &[(f64, f64)], x: f64) -> f64 {
 fn cumulative(points: &[Vector3<f64>]) -> Vec<f64> {
     let mut cum = Vec::with_capacity(points.len());
     let mut acc = 0.0;
-    for (i, p) in points.iter().enumerate() {
-        if i > 0 {
-            acc += (p - points[i - 1]).norm();
+    let mut prev: Option<&Vector3<f64>> = None;
+    for p in points {
+        if let Some(q) = prev {
+            acc += (p - q).norm();
         }
         cum.push(acc);
+        prev = Some(p);
     }
     cum
 }
@@ -135,29 +137,39 @@ fn cumulative(points: &[Vector3<f64>]) -> Vec<f64> {
 /// Point and radius of a polyline at an arc length (clamped), given its cumulative arcs.
 fn sample(points: &[Vector3<f64>], radii: &[f64], cum: &[f64], arc: f64) -> (Vector3<f64>, f64) {
     let n = points.len();
+    let first = || {
+        let p = points.first().copied().unwrap_or_else(Vector3::zeros);
+        (p, radii.first().copied().unwrap_or(0.0))
+    };
     if n == 1 {
-        return (points[0], radii[0]);
+        return first();
     }
-    let total = cum[n - 1];
+    let total = cum.get(n.saturating_sub(1)).copied().unwrap_or(0.0);
     let a = arc.clamp(0.0, total);
     let j = match cum.binary_search_by(|c| c.total_cmp(&a)) {
-        Ok(j) => j.min(n - 2),
-        Err(j) => j.saturating_sub(1).min(n - 2),
+        Ok(j) => j.min(n.saturating_sub(2)),
+        Err(j) => j.saturating_sub(1).min(n.saturating_sub(2)),
     };
-    let seg = cum[j + 1] - cum[j];
+    // `cum` and `radii` have one entry per point (the caller checks).
+    let (Some(&[ca, cb]), Some(&[pa, pb]), Some(&[ra, rb])) =
+        (cum.get(j..j + 2), points.get(j..j + 2), radii.get(j..j + 2))
+    else {
+        return first();
+    };
+    let seg = cb - ca;
     let t = if seg > 0.0 {
-        ((a - cum[j]) / seg).clamp(0.0, 1.0)
+        ((a - ca) / seg).clamp(0.0, 1.0)
     } else {
         0.0
     };
-    (
-        points[j] + (points[j + 1] - points[j]) * t,
-        radii[j] + (radii[j + 1] - radii[j]) * t,
-    )
+    (pa + (pb - pa) * t, ra + (rb - ra) * t)
 }
 
 /// Solves `(diag(w) + λ DᵀD) x = diag(w) b` for each of `dim` interleaved coordinates (D: second
 /// differences), by a banded Cholesky with half-bandwidth 2. `b` has `n * dim` entries.
+// Indexing: `a` and `l` hold `n` band rows of 3, band offsets are <= 2 and `<= i`, `b` and `x`
+// hold `n * dim` entries; a banded Cholesky whose index arithmetic is the algorithm.
+#[allow(clippy::indexing_slicing)]
 fn whittaker(b: &[f64], dim: usize, w: &[f64], lambda: f64) -> Vec<f64> {
     let n = w.len();
     if n < 3 || lambda <= 0.0 {
@@ -253,7 +265,7 @@ pub fn condition_centreline(
     } else {
         let mut rs = raw_r.clone();
         rs.sort_by(f64::total_cmp);
-        rs[rs.len() / 2].clamp(2.5, 6.0)
+        rs.get(rs.len() / 2).copied().unwrap_or(2.5).clamp(2.5, 6.0)
     };
     let lambda = (smoothing / step).powi(4);
     let frac = opts.max_offset_radius_fraction;
@@ -265,18 +277,19 @@ pub fn condition_centreline(
             0.1 + 0.9 * e * e * (3.0 - 2.0 * e)
         })
         .collect();
-    if pin_first {
-        w[0] = 1e10;
+    if pin_first && let Some(w0) = w.first_mut() {
+        *w0 = 1e10;
     }
     let b: Vec<f64> = raw_p.iter().flat_map(|p| [p.x, p.y, p.z]).collect();
     let mut x = b.clone();
     for _ in 0..8 {
         x = whittaker(&b, 3, &w, lambda);
         let mut violated = false;
-        for i in 0..n {
-            let d = (Vector3::new(x[3 * i], x[3 * i + 1], x[3 * i + 2]) - raw_p[i]).norm();
-            if d > frac * raw_r[i] {
-                w[i] *= 8.0;
+        let raw = raw_p.iter().zip(&raw_r);
+        for ((&[x0, x1, x2], (p, &r)), wi) in x.as_chunks::<3>().0.iter().zip(raw).zip(&mut w) {
+            let d = (Vector3::new(x0, x1, x2) - p).norm();
+            if d > frac * r {
+                *wi *= 8.0;
                 violated = true;
             }
         }
@@ -284,21 +297,24 @@ pub fn condition_centreline(
             break;
         }
     }
-    let mut pts: Vec<Vector3<f64>> = (0..n)
-        .map(|i| Vector3::new(x[3 * i], x[3 * i + 1], x[3 * i + 2]))
+    let mut pts: Vec<Vector3<f64>> = x
+        .as_chunks::<3>()
+        .0
+        .iter()
+        .map(|&[x0, x1, x2]| Vector3::new(x0, x1, x2))
         .collect();
     let mut max_off = 0.0f64;
-    for i in 0..n {
-        let off = pts[i] - raw_p[i];
+    for ((pt, p0), &r0) in pts.iter_mut().zip(&raw_p).zip(&raw_r) {
+        let off = *pt - p0;
         let d = off.norm();
-        let bound = frac * raw_r[i];
+        let bound = frac * r0;
         if d > bound && d > 0.0 {
-            pts[i] = raw_p[i] + off * (bound / d);
+            *pt = p0 + off * (bound / d);
         }
-        max_off = max_off.max((pts[i] - raw_p[i]).norm());
+        max_off = max_off.max((*pt - p0).norm());
     }
-    if pin_first {
-        pts[0] = raw_p[0];
+    if pin_first && let (Some(pt), Some(&p0)) = (pts.first_mut(), raw_p.first()) {
+        *pt = p0;
     }
     // Radii: the same smoother, each within the same fraction of its raw value.
     let wr = vec![1.0; n];
@@ -322,7 +338,8 @@ pub fn max_turn_rad(points_mm: &[Vector3<f64>]) -> f64 {
     points_mm
         .windows(3)
         .map(|w| {
-            let (a, b) = (w[1] - w[0], w[2] - w[1]);
+            let &[p0, p1, p2] = w else { return 0.0 };
+            let (a, b) = (p1 - p0, p2 - p1);
             if a.norm() < 1e-9 || b.norm() < 1e-9 {
                 0.0
             } else {

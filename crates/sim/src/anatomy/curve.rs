@@ -235,7 +235,7 @@ fn profile(knots: &[(f64, f64)], u: f64) -> f64 {
         return r0;
     }
     for w in knots.windows(2) {
-        let ((ua, ra), (ub, rb)) = (w[0], w[1]);
+        let &[(ua, ra), (ub, rb)] = w else { continue };
         if u <= ub {
             let t = if ub > ua {
                 ((u - ua) / (ub - ua)).clamp(0.0, 1.0)

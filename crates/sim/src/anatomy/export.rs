@@ -179,23 +179,31 @@ pub fn write_realistic_slicer_export(
     let mut curves: Vec<(String, Vec<Vector3<f64>>, Vec<f64>)> = Vec::new();
     for (i, b) in anatomy.branches.iter().enumerate() {
         let (mut pts, rad) = resample_jitter(b, opts, &mut rng);
-        if let Some(att) = &b.attach {
-            let parent_r = anatomy.branches[att.parent].at_arc(att.arc_mm).1;
+        if let Some(att) = &b.attach
+            && let Some(parent) = anatomy.branches.get(att.parent)
+            && !pts.is_empty()
+        {
+            let parent_r = parent.at_arc(att.arc_mm).1;
             let t = b.tangent_at_arc(0.5);
             let lo = opts.start_offset_mm.0.min(0.6 * parent_r);
             let hi = opts.start_offset_mm.1.min(0.6 * parent_r).max(lo);
-            pts[0] += perpendicular_unit(&t, &mut rng) * rng.range(lo, hi);
+            let offset = perpendicular_unit(&t, &mut rng) * rng.range(lo, hi);
+            if let Some(p0) = pts.first_mut() {
+                *p0 += offset;
+            }
         }
         let (mut pts, mut rad) = (pts, rad);
-        if i == 0 && opts.behind_mm > 0.0 {
+        if i == 0
+            && opts.behind_mm > 0.0
+            && let (Some(&p0), Some(&r0)) = (pts.first(), b.radii_mm.first())
+        {
             // The vessel continues behind the insertion.
             let d = anatomy.insertion_dir;
-            let r0 = b.radii_mm[0];
             let m = (opts.behind_mm / opts.spacing_mm).ceil().max(1.0) as usize;
             let mut back: Vec<Vector3<f64>> = Vec::with_capacity(m);
             let mut back_r = Vec::with_capacity(m);
             for k in (1..=m).rev() {
-                let p = pts[0] - d * (opts.behind_mm * k as f64 / m as f64);
+                let p = p0 - d * (opts.behind_mm * k as f64 / m as f64);
                 let amp = rng.range(opts.jitter_mm.0, opts.jitter_mm.1).min(0.35 * r0);
                 back.push(p + perpendicular_unit(&d, &mut rng) * amp * rng.uniform().sqrt());
                 back_r.push(r0 * (1.0 + opts.radius_noise * rng.range(-1.0, 1.0)));
@@ -233,7 +241,7 @@ pub fn write_realistic_slicer_export(
         let j = rng.index(i + 1);
         slots.swap(i, j);
     }
-    for (k, (name, pts, rad)) in curves.iter().enumerate() {
+    for ((name, pts, rad), slot) in curves.iter().zip(&slots) {
         let named = rng.uniform() < 2.0 / 3.0;
         let doc = if named {
             curve_json(Some(name), "CL", pts, rad)
@@ -245,7 +253,7 @@ pub fn write_realistic_slicer_export(
             message: format!("cannot encode curve `{name}`: {e}"),
         })?;
         write_atomic(
-            &dir.join(format!("Centerline_{:02}.mrk.json", slots[k])),
+            &dir.join(format!("Centerline_{:02}.mrk.json", slot)),
             text.as_bytes(),
         )?;
     }
@@ -267,7 +275,9 @@ pub fn write_realistic_slicer_export(
         di[2]
     );
     for tg in &anatomy.targets {
-        let b = &anatomy.branches[tg.branch];
+        let Some(b) = anatomy.branches.get(tg.branch) else {
+            continue;
+        };
         let p = lps(&b.at_arc(tg.arc_mm).0);
         t.push_str(&format!(
             "\n[[targets]]\nname = {}\nbranch = {}\npoint_mm = [{:.3}, {:.3}, {:.3}]\n",

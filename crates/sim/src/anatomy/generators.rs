@@ -129,13 +129,9 @@ fn on_parent(
     let (pt, _) = p.at_arc(arc);
     let t = if arc >= p.length_mm() {
         // At the end: the tangent of the last segment, not a centred difference.
-        let n = p.points_mm.len();
-        if n >= 2 {
-            (p.points_mm[n - 1] - p.points_mm[n - 2])
-                .try_normalize(1e-12)
-                .unwrap_or_else(Vector3::x)
-        } else {
-            Vector3::x()
+        match p.points_mm.as_slice() {
+            [.., a, b] => (b - a).try_normalize(1e-12).unwrap_or_else(Vector3::x),
+            _ => Vector3::x(),
         }
     } else {
         p.tangent_at_arc(arc)
@@ -872,11 +868,16 @@ impl CarotidParams {
                 40.0,
             );
             let pts = il.finish("i", &[(0.0, 1.0), (1.0, 1.0)], None).points_mm;
-            let shift = start - pts[pts.len() - 1];
-            let mut b = CurveBuilder::new(pts[0] + shift, z);
-            let moved: Vec<Vector3<f64>> = pts[1..].iter().map(|q| q + shift).collect();
-            b.push_points(&moved, z);
-            b
+            match (pts.first(), pts.last()) {
+                (Some(&first), Some(&last)) => {
+                    let shift = start - last;
+                    let mut b = CurveBuilder::new(first + shift, z);
+                    let moved: Vec<Vector3<f64>> = pts.iter().skip(1).map(|q| q + shift).collect();
+                    b.push_points(&moved, z);
+                    b
+                }
+                _ => CurveBuilder::new(start, z),
+            }
         } else {
             CurveBuilder::new(start, z)
         };
@@ -895,20 +896,30 @@ impl CarotidParams {
                     (t, 0.0)
                 })
                 .collect();
-            let mut cum = vec![0.0; m + 1];
-            for i in 1..=m {
-                cum[i] = cum[i - 1] + (ellipse(table[i].0) - ellipse(table[i - 1].0)).norm();
+            let mut cum = Vec::with_capacity(m + 1);
+            let mut acc = 0.0;
+            cum.push(acc);
+            for w in table.windows(2) {
+                let &[(ta, _), (tb, _)] = w else { continue };
+                acc += (ellipse(tb) - ellipse(ta)).norm();
+                cum.push(acc);
             }
-            let total = cum[m];
+            let total = acc;
             let mut pts = Vec::with_capacity(n);
             let mut j = 0;
             for k in 1..=n {
                 let target = total * k as f64 / n as f64;
-                while j + 1 < m && cum[j + 1] < target {
+                while j + 1 < m && cum.get(j + 1).is_some_and(|&c| c < target) {
                     j += 1;
                 }
-                let f = ((target - cum[j]) / (cum[j + 1] - cum[j]).max(1e-12)).clamp(0.0, 1.0);
-                let t = table[j].0 + (table[j + 1].0 - table[j].0) * f;
+                // `cum` and `table` have m + 1 entries and j + 1 <= m.
+                let (Some(&[c0, c1]), Some(&[(t0, _), (t1, _)])) =
+                    (cum.get(j..j + 2), table.get(j..j + 2))
+                else {
+                    break;
+                };
+                let f = ((target - c0) / (c1 - c0).max(1e-12)).clamp(0.0, 1.0);
+                let t = t0 + (t1 - t0) * f;
                 pts.push(ellipse(t));
             }
             aorta.push_points(&pts, -z);
@@ -917,8 +928,16 @@ impl CarotidParams {
         let aorta = if ilio > 0.0 {
             let tmp = aorta.finish("Aorta", &[(0.0, 1.0), (1.0, 1.0)], None);
             let total = tmp.length_mm();
-            let il_len = tmp.cum_arc_mm[ilio_points.saturating_sub(1)];
-            let desc_end = tmp.cum_arc_mm[desc_end_index.min(tmp.cum_arc_mm.len() - 1)];
+            let cum = &tmp.cum_arc_mm;
+            let il_len = cum
+                .get(ilio_points.saturating_sub(1))
+                .copied()
+                .unwrap_or(0.0);
+            let desc_end = cum
+                .get(desc_end_index)
+                .or(cum.last())
+                .copied()
+                .unwrap_or(0.0);
             let f = |x: f64| if total > 0.0 { x / total } else { 0.0 };
             let knots = [
                 (0.0, p.iliac_radius_mm),
@@ -951,19 +970,21 @@ impl CarotidParams {
                 None,
             )
         };
-        let mut branches = vec![aorta];
-        let centre = Vector3::zeros();
         // Scale from the analytic arch angle to the sampled polyline's arc length.
+        let cum = &aorta.cum_arc_mm;
         let desc_len_sampled = if ilio > 0.0 {
-            branches[0].cum_arc_mm[desc_end_index.min(branches[0].cum_arc_mm.len() - 1)]
+            cum.get(desc_end_index)
+                .or(cum.last())
+                .copied()
+                .unwrap_or(0.0)
         } else {
-            branches[0]
-                .cum_arc_mm
-                .get(p.desc_length_mm.ceil().max(1.0) as usize)
+            cum.get(p.desc_length_mm.ceil().max(1.0) as usize)
                 .copied()
                 .unwrap_or(0.0)
         };
-        let arch_start = desc_len_sampled.min(branches[0].length_mm());
+        let arch_start = desc_len_sampled.min(aorta.length_mm());
+        let mut branches = vec![aorta];
+        let centre = Vector3::zeros();
         let arch_arc = |deg: f64| {
             let t = deg.clamp(1.0, 179.0).to_radians();
             if kh == 1.0 {
@@ -1112,7 +1133,11 @@ impl CarotidParams {
         ));
 
         let m = p.target_margin_mm;
-        let insertion = branches[0].points_mm[0];
+        let insertion = branches
+            .first()
+            .and_then(|b| b.points_mm.first())
+            .copied()
+            .unwrap_or_else(Vector3::zeros);
         let targets = vec![
             target_on(&branches, "LICA", ica_i, m),
             target_on(&branches, "LECA", eca_i, m),
@@ -1335,9 +1360,7 @@ impl RenalParams {
         let segmental = |branches: &mut Vec<Branch>, parent: usize, prefix: &str| {
             let (o, t, att) = on_parent(branches, parent, f64::INFINITY);
             let mut out = [0usize; 2];
-            for (k, (suffix, y)) in [("anterior", 1.0), ("posterior", -1.0)]
-                .into_iter()
-                .enumerate()
+            for (slot, (suffix, y)) in out.iter_mut().zip([("anterior", 1.0), ("posterior", -1.0)])
             {
                 let hint = Vector3::new(0.0, y, 0.0);
                 let mut c =
@@ -1357,7 +1380,7 @@ impl RenalParams {
                     ],
                     Some(att.clone()),
                 ));
-                out[k] = branches.len() - 1;
+                *slot = branches.len() - 1;
             }
             out
         };

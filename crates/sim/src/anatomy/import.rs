@@ -100,17 +100,26 @@ struct Piece {
 
 struct Uf(Vec<usize>);
 impl Uf {
+    // Every entry is an index into the set (`Uf((0..n).collect())`); an index outside it is its
+    // own root.
     fn find(&mut self, mut x: usize) -> usize {
-        while self.0[x] != x {
-            self.0[x] = self.0[self.0[x]];
-            x = self.0[x];
+        while let Some(&p) = self.0.get(x)
+            && p != x
+        {
+            let gp = self.0.get(p).copied().unwrap_or(p);
+            if let Some(s) = self.0.get_mut(x) {
+                *s = gp;
+            }
+            x = gp;
         }
         x
     }
     fn union(&mut self, a: usize, b: usize) {
         let (ra, rb) = (self.find(a), self.find(b));
-        if ra != rb {
-            self.0[ra.max(rb)] = ra.min(rb);
+        if ra != rb
+            && let Some(s) = self.0.get_mut(ra.max(rb))
+        {
+            *s = ra.min(rb);
         }
     }
 }
@@ -160,10 +169,15 @@ fn extract(poly: &Branch, lo: f64, hi: f64, forward: bool) -> (Vec<Vector3<f64>>
     let (p0, r0) = poly.at_arc(lo);
     let mut pts = vec![p0];
     let mut rad = vec![r0];
-    for (i, &c) in poly.cum_arc_mm.iter().enumerate() {
+    let inner = poly
+        .cum_arc_mm
+        .iter()
+        .zip(&poly.points_mm)
+        .zip(&poly.radii_mm);
+    for ((&c, &p), &r) in inner {
         if c > lo + 1e-9 && c < hi - 1e-9 {
-            pts.push(poly.points_mm[i]);
-            rad.push(poly.radii_mm[i]);
+            pts.push(p);
+            rad.push(r);
         }
     }
     let (p1, r1) = poly.at_arc(hi);
@@ -179,12 +193,14 @@ fn extract(poly: &Branch, lo: f64, hi: f64, forward: bool) -> (Vec<Vector3<f64>>
 /// Nearest point of `b` to `p` among segments overlapping the arc window [lo, hi].
 fn project_window(b: &Branch, p: &Vector3<f64>, lo: f64, hi: f64) -> (f64, f64) {
     let mut best = (0.0, f64::INFINITY);
-    for j in 0..b.points_mm.len().saturating_sub(1) {
-        if b.cum_arc_mm[j + 1] < lo || b.cum_arc_mm[j] > hi {
+    for (pw, cw) in b.points_mm.windows(2).zip(b.cum_arc_mm.windows(2)) {
+        let (&[a, a1], &[c0, c1]) = (pw, cw) else {
+            continue;
+        };
+        if c1 < lo || c0 > hi {
             continue;
         }
-        let a = b.points_mm[j];
-        let d = b.points_mm[j + 1] - a;
+        let d = a1 - a;
         let l2 = d.norm_squared();
         let t = if l2 > 0.0 {
             ((p - a).dot(&d) / l2).clamp(0.0, 1.0)
@@ -193,7 +209,7 @@ fn project_window(b: &Branch, p: &Vector3<f64>, lo: f64, hi: f64) -> (f64, f64) 
         };
         let dist = (p - (a + d * t)).norm();
         if dist < best.1 {
-            best = (b.cum_arc_mm[j] + t * l2.sqrt(), dist);
+            best = (c0 + t * l2.sqrt(), dist);
         }
     }
     if best.1.is_infinite() {
@@ -221,6 +237,9 @@ fn fmt_point(p: &Vector3<f64>) -> String {
 }
 
 /// Builds the anatomy (see the module docs). Errors name the place.
+// Indexing: curve, piece and proto indices are built in this function over its own vectors.
+// TODO(issue 10): not yet converted to checked access (~120 sites); import-time code only.
+#[allow(clippy::indexing_slicing)]
 pub(crate) fn build_tree(
     input: ImportInput,
     folder: &std::path::Path,

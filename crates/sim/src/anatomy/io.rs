@@ -78,7 +78,7 @@ pub(crate) fn resolve_tree(named: Vec<NamedBranch>) -> Result<Vec<Branch>, Anato
         return Err(AnatomyError::NoBranches);
     }
     for (i, b) in named.iter().enumerate() {
-        if let Some(first) = named[..i].iter().position(|o| o.name == b.name) {
+        if let Some(first) = named.iter().take(i).position(|o| o.name == b.name) {
             return Err(AnatomyError::DuplicateBranch {
                 name: b.name.clone(),
                 first,
@@ -101,29 +101,35 @@ pub(crate) fn resolve_tree(named: Vec<NamedBranch>) -> Result<Vec<Branch>, Anato
             },
         }
     }
-    let roots: Vec<usize> = (0..n).filter(|&i| parent_of[i].is_none()).collect();
-    if roots.len() > 1 {
-        let second = roots[1];
+    let name = |i: usize| named.get(i).map_or_else(String::new, |b| b.name.clone());
+    // `parent_of` and `new_index` have one entry per branch.
+    let parent = |i: usize| parent_of.get(i).copied().flatten();
+    let roots: Vec<usize> = (0..n).filter(|&i| parent(i).is_none()).collect();
+    if let Some(&second) = roots.get(1) {
         return Err(AnatomyError::MissingParent {
-            branch: named[second].name.clone(),
+            branch: name(second),
             index: second,
         });
     }
     // Place the root, then repeatedly every branch whose parent is placed, in file order.
     let mut new_index: Vec<Option<usize>> = vec![None; n];
     let mut order: Vec<usize> = Vec::with_capacity(n);
-    if let Some(&r) = roots.first() {
-        new_index[r] = Some(0);
+    if let Some(&r) = roots.first()
+        && let Some(slot) = new_index.get_mut(r)
+    {
+        *slot = Some(0);
         order.push(r);
     }
     loop {
         let before = order.len();
         for i in 0..n {
-            if new_index[i].is_none()
-                && let Some(p) = parent_of[i]
-                && new_index[p].is_some()
+            let placed = |j: usize| new_index.get(j).is_some_and(Option::is_some);
+            if !placed(i)
+                && let Some(p) = parent(i)
+                && placed(p)
+                && let Some(slot) = new_index.get_mut(i)
             {
-                new_index[i] = Some(order.len());
+                *slot = Some(order.len());
                 order.push(i);
             }
         }
@@ -133,14 +139,13 @@ pub(crate) fn resolve_tree(named: Vec<NamedBranch>) -> Result<Vec<Branch>, Anato
     }
     if order.len() < n {
         // Something unplaced: follow parent links from it until a branch repeats.
-        let start = (0..n).find(|&i| new_index[i].is_none()).unwrap_or(0);
+        let start = new_index.iter().position(Option::is_none).unwrap_or(0);
         let mut seen: Vec<usize> = vec![start];
         let mut cur = start;
-        while let Some(p) = parent_of[cur] {
+        while let Some(p) = parent(cur) {
             if let Some(k) = seen.iter().position(|&s| s == p) {
-                let mut cycle: Vec<String> =
-                    seen[k..].iter().map(|&i| named[i].name.clone()).collect();
-                cycle.push(named[p].name.clone());
+                let mut cycle: Vec<String> = seen.iter().skip(k).map(|&i| name(i)).collect();
+                cycle.push(name(p));
                 return Err(AnatomyError::Cycle { cycle });
             }
             seen.push(p);
@@ -148,18 +153,20 @@ pub(crate) fn resolve_tree(named: Vec<NamedBranch>) -> Result<Vec<Branch>, Anato
         }
         // Unreachable in practice (no root means every chain cycles), but never panic.
         return Err(AnatomyError::Cycle {
-            cycle: seen.iter().map(|&i| named[i].name.clone()).collect(),
+            cycle: seen.iter().map(|&i| name(i)).collect(),
         });
     }
     let mut slots: Vec<Option<NamedBranch>> = named.into_iter().map(Some).collect();
     let mut out = Vec::with_capacity(n);
     for &i in &order {
-        let Some(b) = slots[i].take() else { continue };
-        let attach = match (parent_of[i], b.attach_arc_mm) {
+        let Some(b) = slots.get_mut(i).and_then(Option::take) else {
+            continue;
+        };
+        let attach = match (parent(i), b.attach_arc_mm) {
             (None, None) => None,
             (None, Some(_)) => return Err(AnatomyError::RootAttachArc { branch: b.name }),
             (Some(p), Some(arc_mm)) => Some(Attach {
-                parent: new_index[p].unwrap_or(0),
+                parent: new_index.get(p).copied().flatten().unwrap_or(0),
                 arc_mm,
             }),
             (Some(_), None) => {

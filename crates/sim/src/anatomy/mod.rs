@@ -69,11 +69,13 @@ impl Branch {
     ) -> Self {
         let mut cum = Vec::with_capacity(points_mm.len());
         let mut acc = 0.0;
-        for (i, p) in points_mm.iter().enumerate() {
-            if i > 0 {
-                acc += (p - points_mm[i - 1]).norm();
+        let mut prev: Option<&Vector3<f64>> = None;
+        for p in &points_mm {
+            if let Some(q) = prev {
+                acc += (p - q).norm();
             }
             cum.push(acc);
+            prev = Some(p);
         }
         Self {
             name: name.into(),
@@ -100,30 +102,38 @@ impl Branch {
             Ok(j) => j.min(n.saturating_sub(2)),
             Err(j) => j.saturating_sub(1).min(n.saturating_sub(2)),
         };
-        if n == 1 {
-            return (self.points_mm[0], self.radii_mm[0]);
-        }
-        let seg = self.cum_arc_mm[j + 1] - self.cum_arc_mm[j];
+        let (Some(&[ca, cb]), Some(&[pa, pb]), Some(&[ra, rb])) = (
+            self.cum_arc_mm.get(j..j + 2),
+            self.points_mm.get(j..j + 2),
+            self.radii_mm.get(j..j + 2),
+        ) else {
+            // One point (or fewer radii than points): the first point.
+            return (
+                self.points_mm
+                    .first()
+                    .copied()
+                    .unwrap_or_else(Vector3::zeros),
+                self.radii_mm.first().copied().unwrap_or(0.0),
+            );
+        };
+        let seg = cb - ca;
         let t = if seg > 0.0 {
-            ((a - self.cum_arc_mm[j]) / seg).clamp(0.0, 1.0)
+            ((a - ca) / seg).clamp(0.0, 1.0)
         } else {
             0.0
         };
-        (
-            self.points_mm[j] + (self.points_mm[j + 1] - self.points_mm[j]) * t,
-            self.radii_mm[j] + (self.radii_mm[j + 1] - self.radii_mm[j]) * t,
-        )
+        (pa + (pb - pa) * t, ra + (rb - ra) * t)
     }
 
     /// Nearest point of the centreline to `p`: (arc length, distance), mm.
     pub fn project(&self, p: &Vector3<f64>) -> (f64, f64) {
-        if self.points_mm.len() == 1 {
-            return (0.0, (p - self.points_mm[0]).norm());
+        if let [p0] = self.points_mm.as_slice() {
+            return (0.0, (p - p0).norm());
         }
         let mut best = (0.0, f64::INFINITY);
-        for j in 0..self.points_mm.len().saturating_sub(1) {
-            let a = self.points_mm[j];
-            let d = self.points_mm[j + 1] - a;
+        for (w, &cum) in self.points_mm.windows(2).zip(&self.cum_arc_mm) {
+            let &[a, b] = w else { continue };
+            let d = b - a;
             let l2 = d.norm_squared();
             let t = if l2 > 0.0 {
                 ((p - a).dot(&d) / l2).clamp(0.0, 1.0)
@@ -132,7 +142,7 @@ impl Branch {
             };
             let dist = (p - (a + d * t)).norm();
             if dist < best.1 {
-                best = (self.cum_arc_mm[j] + t * l2.sqrt(), dist);
+                best = (cum + t * l2.sqrt(), dist);
             }
         }
         best

@@ -46,19 +46,20 @@ impl TargetPath {
         let tgt = anatomy.targets.get(target)?;
         let chain = anatomy.lineage(tgt.branch);
         // Arc ranges on each branch of the chain.
-        let root = anatomy.branches.get(chain[0])?;
+        let root = anatomy.branches.get(*chain.first()?)?;
         let start_arc = root.project(&anatomy.insertion_mm).0;
         let mut pieces: Vec<(usize, f64, f64)> = Vec::new();
         for (k, &b) in chain.iter().enumerate() {
-            let br = &anatomy.branches[b];
+            let br = anatomy.branches.get(b)?;
             let from = if k == 0 { start_arc } else { 0.0 };
-            let to = if k + 1 < chain.len() {
-                anatomy.branches[chain[k + 1]]
+            let to = match chain.get(k + 1) {
+                Some(&next) => anatomy
+                    .branches
+                    .get(next)?
                     .attach
                     .as_ref()
-                    .map_or(br.length_mm(), |a| a.arc_mm)
-            } else {
-                tgt.arc_mm
+                    .map_or(br.length_mm(), |a| a.arc_mm),
+                None => tgt.arc_mm,
             };
             pieces.push((b, from, to.max(from)));
         }
@@ -68,7 +69,7 @@ impl TargetPath {
         let mut bifurcations = Vec::new();
         let mut path_arc_at_piece_start = 0.0;
         for (k, &(b, from, to)) in pieces.iter().enumerate() {
-            let br = &anatomy.branches[b];
+            let br = anatomy.branches.get(b)?;
             let len = to - from;
             let n = (len / PATH_SPACING_MM).floor() as usize;
             let first = if k == 0 { 0 } else { 1 };
@@ -92,7 +93,7 @@ impl TargetPath {
             for (a, g) in groups {
                 let path_arc = path_arc_at_piece_start + (a - from);
                 let (path_branch, path_dir) = match next_on_path.filter(|n| g.contains(n)) {
-                    Some(nb) => (nb, anatomy.branches[nb].tangent_at_arc(1.0)),
+                    Some(nb) => (nb, anatomy.branches.get(nb)?.tangent_at_arc(1.0)),
                     None => (b, br.tangent_at_arc(a + 1.0)),
                 };
                 let others = g
@@ -164,11 +165,21 @@ impl TargetPath {
         let u = (arc_mm / PATH_SPACING_MM).clamp(0.0, (n - 1) as f64);
         let j = (u.floor() as usize).min(n - 2);
         let t = u - j as f64;
-        let p = self.points_mm[j] + (self.points_mm[j + 1] - self.points_mm[j]) * t;
-        let r = self.radii_mm[j] + (self.radii_mm[j + 1] - self.radii_mm[j]) * t;
-        let tan = (self.points_mm[j + 1] - self.points_mm[j])
-            .try_normalize(1e-12)
-            .unwrap_or_else(Vector3::x);
+        let (Some(&[pa, pb]), Some(&[ra, rb])) =
+            (self.points_mm.get(j..j + 2), self.radii_mm.get(j..j + 2))
+        else {
+            // Radii and points have one length (`new`); as for a one-point path.
+            let p = self.points_mm.first().copied();
+            let r = self.radii_mm.first().copied();
+            return (
+                p.unwrap_or_else(Vector3::zeros),
+                r.unwrap_or(0.0),
+                Vector3::x(),
+            );
+        };
+        let p = pa + (pb - pa) * t;
+        let r = ra + (rb - ra) * t;
+        let tan = (pb - pa).try_normalize(1e-12).unwrap_or_else(Vector3::x);
         (p, r, tan)
     }
 
@@ -188,9 +199,10 @@ impl TargetPath {
             None => (0, n - 1),
         };
         let mut best = (0.0, f64::INFINITY);
-        for j in lo..hi {
-            let a = self.points_mm[j];
-            let d = self.points_mm[j + 1] - a;
+        let window = self.points_mm.get(lo..=hi).unwrap_or_default();
+        for (j, w) in (lo..).zip(window.windows(2)) {
+            let &[a, b] = w else { continue };
+            let d = b - a;
             let l2 = d.norm_squared();
             let t = if l2 > 0.0 {
                 ((p - a).dot(&d) / l2).clamp(0.0, 1.0)

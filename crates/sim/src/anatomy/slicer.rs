@@ -366,7 +366,8 @@ fn side_file_template(dir: &Path) -> String {
             .fold((f64::INFINITY, 0.0f64), |(lo, hi), &r| {
                 (lo.min(r), hi.max(r))
             });
-        let (a, b) = (c.points_mm[0], c.points_mm[c.points_mm.len() - 1]);
+        let end = |p: Option<&Vector3<f64>>| p.copied().unwrap_or_else(Vector3::zeros);
+        let (a, b) = (end(c.points_mm.first()), end(c.points_mm.last()));
         t.push_str(&format!(
             "#   {:20} {:7.1} mm, radius {:.1}-{:.1} mm, from ({:.1}, {:.1}, {:.1}) to ({:.1}, {:.1}, {:.1})\n",
             format!("`{}`", c.name),
@@ -457,13 +458,13 @@ pub fn load_slicer_folder_with_report(
         curves.extend(read_curves(f, out_frame)?);
     }
     for (i, c) in curves.iter().enumerate() {
-        if let Some(j) = curves[..i].iter().position(|o| o.name == c.name) {
+        if let Some(first) = curves.iter().take(i).find(|o| o.name == c.name) {
             return Err(AnatomyError::Slicer {
                 path: c.file.clone(),
                 message: format!(
                     "curve name `{}` is also used in {}",
                     c.name,
-                    curves[j].file.display()
+                    first.file.display()
                 ),
             });
         }

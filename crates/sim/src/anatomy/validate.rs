@@ -64,18 +64,20 @@ impl Anatomy {
                 });
             }
             let mut acc = 0.0;
-            for (pi, p) in b.points_mm.iter().enumerate() {
-                if pi > 0 {
-                    acc += (p - b.points_mm[pi - 1]).norm();
+            let mut prev: Option<&nalgebra::Vector3<f64>> = None;
+            for ((pi, p), &cum) in b.points_mm.iter().enumerate().zip(&b.cum_arc_mm) {
+                if let Some(q) = prev {
+                    acc += (p - q).norm();
                 }
-                if (b.cum_arc_mm[pi] - acc).abs() > 1e-6 * (1.0 + acc) {
+                prev = Some(p);
+                if (cum - acc).abs() > 1e-6 * (1.0 + acc) {
                     return Err(AnatomyError::StaleArcLengths {
                         branch: b.name.clone(),
                         point: pi,
                     });
                 }
             }
-            if let Some(first) = self.branches[..bi].iter().position(|o| o.name == b.name) {
+            if let Some(first) = self.branches.iter().take(bi).position(|o| o.name == b.name) {
                 return Err(AnatomyError::DuplicateBranch {
                     name: b.name.clone(),
                     first,
@@ -125,7 +127,10 @@ impl Anatomy {
                         });
                     }
                     let (on_parent, _) = parent.at_arc(att.arc_mm);
-                    let d = (b.points_mm[0] - on_parent).norm();
+                    let d = b
+                        .points_mm
+                        .first()
+                        .map_or(f64::INFINITY, |p0| (p0 - on_parent).norm());
                     if d > ATTACH_TOLERANCE_MM {
                         return Err(AnatomyError::AttachOffCentreline {
                             branch: b.name.clone(),
@@ -142,7 +147,7 @@ impl Anatomy {
             return Err(AnatomyError::NoTargets);
         }
         for (ti, t) in self.targets.iter().enumerate() {
-            if self.targets[..ti].iter().any(|o| o.name == t.name) {
+            if self.targets.iter().take(ti).any(|o| o.name == t.name) {
                 return Err(AnatomyError::DuplicateTarget {
                     name: t.name.clone(),
                 });

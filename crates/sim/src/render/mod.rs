@@ -158,8 +158,13 @@ fn check_wire(wire_mm: &[Vector3<f64>], wire_radius_mm: f64) -> Result<(), Rende
 /// Marks the pixel that holds `tip` (if inside the image).
 fn mark_tip(mask: &mut [u8], w: usize, h: usize, tip: [f64; 2]) {
     let (x, y) = (tip[0].floor(), tip[1].floor());
-    if x >= 0.0 && y >= 0.0 && x < w as f64 && y < h as f64 {
-        mask[y as usize * w + x as usize] = 1;
+    if x >= 0.0
+        && y >= 0.0
+        && x < w as f64
+        && y < h as f64
+        && let Some(m) = mask.get_mut(y as usize * w + x as usize)
+    {
+        *m = 1;
     }
 }
 
@@ -314,7 +319,9 @@ impl Renderer {
             mask: &mut out.mask,
         };
         raster::draw_wire(&mut canvas, &sc.wire_px, r_px, self.wire_att);
-        let tip = sc.wire_px[0];
+        let Some(&tip) = sc.wire_px.first() else {
+            return Err(RenderError::EmptyWire);
+        };
         mark_tip(&mut out.mask, n, n, tip);
         out.tip_px = tip;
         let inv = 1.0 / n as f64;
@@ -340,6 +347,9 @@ impl Renderer {
     /// crop resolution into `out`: the roadmap is sampled bilinearly from the precomputed buffer
     /// (edge values outside the frame), the wire is drawn at crop scale, then the same drift, noise
     /// and blur as a frame. Errors as [`Renderer::frame`].
+    // Indexing: `crop_tap` clamps the taps to the `n x n` roadmap and `base` holds `c * c`
+    // pixels; the per-pixel resampling.
+    #[allow(clippy::indexing_slicing)]
     pub fn crop(
         &self,
         wire_mm: &[Vector3<f64>],
@@ -357,7 +367,10 @@ impl Renderer {
         out.mask.resize(c * c, 0);
         // Frame px per crop px, and the frame position of the tip.
         let k = self.crop_mm_per_px / self.proj.mm_per_px;
-        let tip = self.proj.world_to_pixel(&wire_mm[0]);
+        let Some(tip_mm) = wire_mm.first() else {
+            return Err(RenderError::EmptyWire);
+        };
+        let tip = self.proj.world_to_pixel(tip_mm);
         let half = c as f64 * 0.5;
         let tab = |t: f64, i: usize| {
             let (i0, i1, w) = self.crop_tap(t, i);

@@ -79,6 +79,9 @@ pub(crate) struct PostScratch {
 }
 
 /// Drift, noise, blur and quantise the composed image `work` (`w x h`, gray levels) into `out`.
+// Indexing: `work`, `hbuf` and `out` are `w * h`, `pad` is `w + 2r` and rows are clamped to
+// `h - 1`; the per-pixel noise and box blur.
+#[allow(clippy::indexing_slicing)]
 pub(crate) fn finish(
     p: &Post,
     fc: FrameCoords,

@@ -188,6 +188,9 @@ fn pixel_box(
 
 /// Path length through each pixel's lumen (mm), max over all branch segments (a union of the
 /// segment frusta), with the 1/sin(tilt) lengthening of segments seen obliquely (capped at 4).
+// Indexing: `k1 <= m - 1` (with radii per point, `validate_anatomy`) and the pixel box is clipped
+// to the `n x n` image; the rasteriser.
+#[allow(clippy::indexing_slicing)]
 fn vessel_chord_mm(anatomy: &Anatomy, proj: &Projection, n: usize) -> Vec<f32> {
     let mut chord = vec![0.0f32; n * n];
     let s = proj.mm_per_px;
@@ -249,10 +252,12 @@ fn median_radius_mm(anatomy: &Anatomy) -> Option<f64> {
         return None;
     }
     r.sort_by(f64::total_cmp);
-    Some(r[r.len() / 2])
+    r.get(r.len() / 2).copied()
 }
 
 /// Adds the attenuation of the static distractors (image-space structures) to `att`.
+// Indexing: pixel boxes are clipped to the `n x n` image that `att` holds; the rasteriser.
+#[allow(clippy::indexing_slicing)]
 fn add_distractors(
     att: &mut [f32],
     n: usize,
@@ -340,6 +345,8 @@ fn add_distractors(
 
 /// The static roadmap in gray levels (0..255, f32): background x vignette x vessel and distractor
 /// transmission.
+// Indexing: `att` is `n x n` and `x, y < n`; the per-pixel pass.
+#[allow(clippy::indexing_slicing)]
 pub(crate) fn build_roadmap(anatomy: &Anatomy, proj: &Projection, cfg: &RenderConfig) -> Vec<f32> {
     let n = cfg.image_size_px;
     let mut att = vessel_chord_mm(anatomy, proj, n);
@@ -380,6 +387,9 @@ pub(crate) struct Canvas<'a> {
 /// `exp(-att_centre * sqrt(1 - (d / r_edge)^2))`, the minimum over overlapping capsules (so joints
 /// are not darkened twice), with `r_edge = r_px + 0.5` for anti-aliasing; the mask marks
 /// `d <= r_px`.
+// Indexing: `k, k + 1` are clamped to the polyline and the pixel box is clipped to the `w x h`
+// canvas whose buffers hold `w * h` pixels; the rasteriser.
+#[allow(clippy::indexing_slicing)]
 pub(crate) fn draw_wire(c: &mut Canvas<'_>, pts_px: &[[f64; 2]], r_px: f64, att_centre: f32) {
     let r_edge = r_px + 0.5;
     let (re2, rm2) = (r_edge * r_edge, r_px * r_px);

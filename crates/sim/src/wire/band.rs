@@ -23,8 +23,9 @@ impl BandMatrix {
 
     /// Adds `s` to every diagonal entry (a Levenberg–Marquardt shift).
     pub fn add_diagonal(&mut self, s: f64) {
-        for i in 0..self.n {
-            self.data[i * W] += s;
+        // `data` has `n * W` entries: every W-th is a diagonal one.
+        for d in self.data.iter_mut().step_by(W) {
+            *d += s;
         }
     }
 
@@ -34,7 +35,9 @@ impl BandMatrix {
         let (r, c) = if i >= j { (i, j) } else { (j, i) };
         let k = r - c;
         debug_assert!(k <= HALF_BAND && r < self.n);
-        self.data[r * W + k] += v;
+        if let Some(a) = self.data.get_mut(r * W + k) {
+            *a += v;
+        }
     }
 
     /// Adds `s · I₃` to the 3×3 block of nodes (a, b).
@@ -63,6 +66,9 @@ impl BandMatrix {
     }
 
     /// Factorises in place (A = L Lᵀ); returns `false` if the matrix is not positive definite.
+    // Indexing: `data` has `n * W` entries and every offset is `row * W + (row - col)` with
+    // `row < n` and `row - col <= HALF_BAND < W`; the solver's per-step factorisation.
+    #[allow(clippy::indexing_slicing)]
     pub fn cholesky(&mut self) -> bool {
         let n = self.n;
         for i in 0..n {
@@ -87,9 +93,14 @@ impl BandMatrix {
     }
 
     /// Solves L Lᵀ x = b in place after [`Self::cholesky`].
+    // Indexing: as in `cholesky`; `b` has `n` entries (checked on entry).
     #[allow(clippy::needless_range_loop)] // banded index arithmetic reads clearer as ranges
+    #[allow(clippy::indexing_slicing)]
     pub fn solve_in_place(&self, b: &mut [f64]) {
         let n = self.n;
+        if b.len() < n || self.data.len() < n * W {
+            return;
+        }
         for i in 0..n {
             let mut s = b[i];
             for k in i.saturating_sub(HALF_BAND)..i {

@@ -142,8 +142,8 @@ impl CosseratWire {
     #[inline]
     fn pos(&self, k: usize) -> Vector3<f64> {
         let n = self.x.len();
-        if k < n {
-            self.x[k]
+        if let Some(&p) = self.x.get(k) {
+            p
         } else if k == n {
             self.base
         } else {
@@ -196,6 +196,8 @@ impl CosseratWire {
     }
 
     /// Bishop frame per edge (edge e runs from node e+1 to node e; e = n is the ghost edge).
+    // Indexing: the edge buffers are resized to n + 1 here and `e + 1 <= n`.
+    #[allow(clippy::indexing_slicing)]
     fn compute_frames(&mut self) {
         let n = self.x.len();
         self.t_edge.clear();
@@ -230,6 +232,9 @@ impl CosseratWire {
     }
 
     /// First material director at node i for a twist φ, built on the distal edge's Bishop frame.
+    // Indexing: `i` is a node in 1..=n and the edge buffers hold n + 1 edges (`compute_frames`);
+    // called per node in the solver's loops.
+    #[allow(clippy::indexing_slicing)]
     #[inline]
     fn director(&self, i: usize, phi: f64) -> Vector3<f64> {
         let t = self.t_edge[i - 1];
@@ -257,18 +262,26 @@ impl CosseratWire {
     fn query_all(&mut self, lumen: &Lumen) {
         let n = self.x.len();
         let r = self.cfg.radius_mm;
-        for k in 0..n {
-            let q = lumen.query_local(self.hosts[k], &self.x[k], r);
-            self.hosts[k] = q.segment;
-            self.clearance[k] = q.clearance_mm;
-            self.normals[k] = q.normal;
+        // Hosts: one per free node, then the base's.
+        let per_node = self.clearance.iter_mut().zip(self.normals.iter_mut());
+        for ((x, host), (clearance, normal)) in
+            self.x.iter().zip(self.hosts.iter_mut()).zip(per_node)
+        {
+            let q = lumen.query_local(*host, x, r);
+            *host = q.segment;
+            *clearance = q.clearance_mm;
+            *normal = q.normal;
         }
-        let qb = lumen.query_local(self.hosts[n], &self.base, r);
-        self.hosts[n] = qb.segment;
+        if let Some(host) = self.hosts.get_mut(n) {
+            *host = lumen.query_local(*host, &self.base, r).segment;
+        }
     }
 
     /// Total potential of the current state (frames and lumen queries must be current). Friction
     /// is the potential of the increment (normal force frozen at its start); drag is the proximal term.
+    // Indexing: node and edge indices of the current state (per-node buffers hold n, edge buffers
+    // n + 1 entries); the solver's inner loop.
+    #[allow(clippy::indexing_slicing)]
     fn energy(&self) -> f64 {
         let n = self.x.len();
         let reach = self.cfg.preshape_length_mm + self.seg();
@@ -311,6 +324,9 @@ impl CosseratWire {
 
     /// One Newton step with line search. `frames_current`: the Bishop frames already belong to the
     /// current nodes (true after a previous iteration, whose line search ends by computing them).
+    // Indexing: node indices < n, edge indices <= n and DOF indices < 3n + 1 into buffers sized
+    // at the iteration's start; the solver's inner loop.
+    #[allow(clippy::indexing_slicing)]
     fn newton_iteration(&mut self, lumen: &Lumen, frames_current: bool) -> Result<f64, SimError> {
         let n = self.x.len();
         let dim = 3 * n;
@@ -536,12 +552,14 @@ impl CosseratWire {
 
     /// bᵀ y1 with y1 = H⁻¹(−g) (in `rhs` after the solve) and b the raw border.
     fn border_dot_rhs_raw(&self, dim: usize) -> f64 {
-        (0..dim).map(|i| self.border_raw[i] * self.rhs[i]).sum()
+        let pairs = self.border_raw.iter().zip(&self.rhs).take(dim);
+        pairs.map(|(b, y)| b * y).sum()
     }
 
     /// bᵀ H⁻¹ b.
     fn border_quad(&self, dim: usize) -> f64 {
-        (0..dim).map(|i| self.border_raw[i] * self.border[i]).sum()
+        let pairs = self.border_raw.iter().zip(&self.border).take(dim);
+        pairs.map(|(b, y)| b * y).sum()
     }
 
     /// Newton iterations until the largest node step falls below the tolerance, at least
@@ -596,13 +614,13 @@ impl CosseratWire {
         let n = self.x.len();
         let kc = self.cfg.contact_stiffness_n_per_mm;
         self.forces.clear();
-        for k in 0..n {
+        let per_node = self.clearance.iter().zip(&self.normals);
+        for (x, (&g, normal)) in self.x.iter_mut().zip(per_node) {
             // Wall force of the converged state; then nodes still outside are put back inside.
-            let g = self.clearance[k];
             self.forces
                 .push(contact_law(g, kc, self.cfg.contact_onset_mm).0);
             if g > 0.0 {
-                self.x[k] -= self.normals[k] * g;
+                *x -= normal * g;
             }
         }
         self.forces.push(0.0);
@@ -621,6 +639,9 @@ impl CosseratWire {
     /// Follow-the-leader predictor for an insertion change `dl`: every node slides along the current
     /// wire polyline by `dl` (the tip extrapolates along its direction). Newton then corrects it; the
     /// predictor only makes the first iterate close to equilibrium.
+    // Indexing: `pts` holds the n free nodes and the base, `arc` their arc lengths, and the
+    // search keeps `j + 1 < arc.len()`; called once per actuation for every node.
+    #[allow(clippy::indexing_slicing)]
     fn predict_slide(&mut self, lumen: &Lumen, dl: f64) {
         let n = self.x.len();
         if dl == 0.0 || n == 0 {
@@ -787,8 +808,8 @@ impl WireModel for CosseratWire {
         self.hosts.clear();
         self.clearance.clear();
         self.normals.clear();
-        for k in 0..n {
-            let q = lumen.query_global(&self.x[k], r);
+        for x in &self.x {
+            let q = lumen.query_global(x, r);
             self.hosts.push(q.segment);
             self.clearance.push(q.clearance_mm);
             self.normals.push(q.normal);

@@ -400,7 +400,8 @@ impl RapierWire {
             let mut corr = [Vector::ZERO; 2];
             let mut normals = [Vector::ZERO; 2];
             let mut any = false;
-            for (e, p) in [a, b].into_iter().enumerate() {
+            let slots = corr.iter_mut().zip(normals.iter_mut());
+            for (e, (p, (c, n))) in [a, b].into_iter().zip(slots).enumerate() {
                 let node = i + e;
                 let host = self.hosts.get(node).copied().unwrap_or(0);
                 let pw = to_na(p + base);
@@ -410,16 +411,19 @@ impl RapierWire {
                 }
                 if q.clearance_mm > 0.0 && q.clearance_mm.is_finite() {
                     let nrm = to_glam(&q.normal);
-                    corr[e] = -nrm * q.clearance_mm as f32;
-                    normals[e] = nrm;
+                    *c = -nrm * q.clearance_mm as f32;
+                    *n = nrm;
                     any = true;
                 }
             }
             if !any {
                 continue;
             }
-            let h = self.chain[i];
-            let Some(body) = self.world.bodies.get_mut(h) else {
+            let Some(body) = self
+                .chain
+                .get(i)
+                .and_then(|&h| self.world.bodies.get_mut(h))
+            else {
                 continue;
             };
             let (a2, b2) = (a + corr[0], b + corr[1]);
@@ -435,13 +439,12 @@ impl RapierWire {
             body.set_position(Pose::from_parts(centre, rot), false);
             // Velocity: inelastic normal, Coulomb friction on the tangential part.
             let mut v = body.linvel();
-            for e in 0..2 {
-                let nrm = normals[e];
+            for (e, (&nrm, c)) in normals.iter().zip(&corr).enumerate() {
                 if nrm == Vector::ZERO {
                     continue;
                 }
                 let vn = v.dot(nrm).max(0.0);
-                let dn = vn + corr[e].length() / dt;
+                let dn = vn + c.length() / dt;
                 let mut dv = -nrm * vn;
                 let vt = v - nrm * v.dot(nrm);
                 let vt_len = vt.length();
@@ -483,17 +486,16 @@ impl RapierWire {
         let r = self.cfg.radius_mm;
         self.hosts.resize(self.nodes.len(), 0);
         let last = self.nodes.len() - 1;
-        for (k, p) in self.nodes.iter().enumerate() {
+        for (k, (p, host)) in self.nodes.iter().zip(self.hosts.iter_mut()).enumerate() {
             if k == last {
                 continue;
             }
-            self.hosts[k] = lumen.query_local(self.hosts[k], p, r).segment;
+            *host = lumen.query_local(*host, p, r).segment;
         }
         // Bend direction: the tip capsule's local y, perpendicular to the tip direction.
-        let tip_dir = if self.nodes.len() >= 2 {
-            (self.nodes[0] - self.nodes[1]).try_normalize(1e-12)
-        } else {
-            None
+        let tip_dir = match self.nodes.as_slice() {
+            [a, b, ..] => (a - b).try_normalize(1e-12),
+            _ => None,
         };
         let y = self
             .chain
@@ -632,8 +634,15 @@ impl WireModel for RapierWire {
         }
         bodies_rev.reverse();
         self.chain = bodies_rev;
-        for k in 0..n_dyn {
-            let j = self.add_joint(k, self.chain[k], self.chain[k + 1]);
+        let pairs: Vec<_> = self
+            .chain
+            .iter()
+            .copied()
+            .zip(self.chain.iter().copied().skip(1))
+            .take(n_dyn)
+            .collect();
+        for (k, (a, b)) in pairs.into_iter().enumerate() {
+            let j = self.add_joint(k, a, b);
             self.joints.push(j);
         }
         // Hosts from global queries of the initial nodes.
