@@ -1251,7 +1251,9 @@ impl Daemon {
                     c.n_strokes = p.len as u32;
                     c.insert_mm = p.insert_mm;
                     c.rotate_deg = p.rotate_deg;
-                    c.strokes[..p.len].copy_from_slice(p.strokes());
+                    for (dst, src) in c.strokes.iter_mut().zip(p.strokes()) {
+                        *dst = *src;
+                    }
                 }
                 None => c.mode = CommandMode::Hold as u32,
             }
@@ -1406,7 +1408,7 @@ pub fn load_anatomy(spec: &str) -> Result<Anatomy, DaemonError> {
 /// run summary as the last line.
 pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
     if args.first().map(String::as_str) == Some("estop") {
-        let line = crate::safety::estop::cli(&args[1..])?;
+        let line = crate::safety::estop::cli(args.get(1..).unwrap_or_default())?;
         println!("{line}");
         return Ok(());
     }

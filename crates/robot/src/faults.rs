@@ -196,20 +196,20 @@ impl FaultSchedule {
                 return Err(FaultError::TooLate { index, end });
             }
         }
-        let mut order: Vec<usize> = (0..self.faults.len()).collect();
-        order.sort_by_key(|&i| (self.faults[i].at_step, i));
+        let mut order: Vec<(usize, &Fault)> = self.faults.iter().enumerate().collect();
+        order.sort_by_key(|&(i, f)| (f.at_step, i));
         for w in order.windows(2) {
-            let (a, b) = (self.faults[w[0]], self.faults[w[1]]);
+            let &[(ia, a), (ib, b)] = w else { continue };
             if b.at_step < a.end_step() {
                 return Err(FaultError::Overlap {
-                    first: w[0],
-                    second: w[1],
+                    first: ia,
+                    second: ib,
                     from: b.at_step,
                     to: a.end_step().min(b.end_step()),
                 });
             }
         }
-        let faults = order.into_iter().map(|i| self.faults[i]).collect();
+        let faults = order.into_iter().map(|(_, &f)| f).collect();
         Ok(Self { faults })
     }
 
@@ -242,7 +242,10 @@ impl FaultSchedule {
             if faults.len() >= count || span == 0 {
                 break;
             }
-            let kind = FaultKind::ALL[(rng.next() % FaultKind::ALL.len() as u64) as usize];
+            let kind = FaultKind::ALL
+                .get((rng.next() % FaultKind::ALL.len() as u64) as usize)
+                .copied()
+                .unwrap_or(FaultKind::ALL[0]);
             let at_step = first_step + (rng.next() % u64::from(span)) as u32;
             let duration_steps = 1 + (rng.next() % u64::from(max_duration)) as u32;
             let f = Fault {
@@ -471,9 +474,9 @@ impl FaultLedger {
     /// A worn gripper slips on the next `duration_steps` advancing commands from its step on, so
     /// its window runs from the first of them to the last plus the grace.
     fn window(&self, i: usize) -> Option<(u32, u32)> {
-        let f = &self.faults[i];
+        let f = self.faults.get(i)?;
         if f.kind == FaultKind::GripSlip {
-            let a = &self.advances[i];
+            let a = self.advances.get(i)?;
             let first = *a.first()?;
             let last = if a.len() as u32 >= f.duration_steps {
                 a.last()
@@ -503,25 +506,30 @@ impl FaultLedger {
         safe_ns: u64,
     ) -> bool {
         for i in 0..self.faults.len() {
-            if self.reports[i].detected || !detecting_reasons(self.faults[i].kind).contains(&reason)
-            {
+            // `reports` and `charges` have one entry per fault (`new`).
+            let (Some(f), Some(rep)) = (self.faults.get(i), self.reports.get(i)) else {
+                continue;
+            };
+            if rep.detected || !detecting_reasons(f.kind).contains(&reason) {
                 continue;
             }
+            let kind = f.kind;
             let Some((from, to)) = self.window(i) else {
                 continue;
             };
-            let inside = if self.faults[i].kind == FaultKind::NanPolicy {
+            let inside = if kind == FaultKind::NanPolicy {
                 step >= from && step <= to
             } else {
                 let r = self.robot_steps;
                 r.saturating_add(1) >= from && r <= to
             };
-            if inside {
-                let r = &mut self.reports[i];
+            if inside
+                && let (Some(r), Some(charge)) = (self.reports.get_mut(i), self.charges.get_mut(i))
+            {
                 r.detected = true;
                 r.reason = Some(reason.to_string());
                 r.time_to_safe_ms = Some(safe_ns.saturating_sub(detectable_ns) as f64 / 1e6);
-                self.charges[i] = Some(Charge {
+                *charge = Some(Charge {
                     from_ns: detectable_ns,
                     until_seq: None,
                 });
@@ -539,12 +547,12 @@ impl FaultLedger {
         } else {
             0.0
         };
-        for i in 0..self.faults.len() {
-            if let Some(c) = self.charges[i]
+        for (charge, report) in self.charges.iter().zip(self.reports.iter_mut()) {
+            if let Some(c) = charge
                 && c.until_seq.is_none()
                 && sent_ns >= c.from_ns
             {
-                self.reports[i].commanded_after_fault_mm += insert;
+                report.commanded_after_fault_mm += insert;
             }
         }
     }
@@ -608,19 +616,22 @@ impl FaultLedger {
     /// for `nan_policy`, the daemon's own injection. `ended_by_robot`: the robot ended the
     /// procedure itself (success, step limit), so a fault due at its last step never came.
     pub fn reached(&self, ended_by_robot: bool) -> Vec<FaultReport> {
-        (0..self.faults.len())
-            .filter(|&i| {
-                self.reports[i].detected
-                    || match self.faults[i].kind {
-                        FaultKind::GripSlip => !self.advances[i].is_empty(),
-                        FaultKind::NanPolicy => self.injected_here[i],
+        let per_fault = self.faults.iter().zip(&self.reports);
+        let state = self.advances.iter().zip(&self.injected_here);
+        per_fault
+            .zip(state)
+            .filter(|&((f, report), (advances, &injected))| {
+                report.detected
+                    || match f.kind {
+                        FaultKind::GripSlip => !advances.is_empty(),
+                        FaultKind::NanPolicy => injected,
                         _ => {
-                            let (at, r) = (self.faults[i].at_step, self.robot_steps);
+                            let (at, r) = (f.at_step, self.robot_steps);
                             at < r || (at == r && !ended_by_robot)
                         }
                     }
             })
-            .map(|i| self.reports[i].clone())
+            .map(|((_, report), _)| report.clone())
             .collect()
     }
 }

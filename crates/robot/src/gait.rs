@@ -93,7 +93,7 @@ pub struct Plan {
 impl Plan {
     /// The valid strokes.
     pub fn strokes(&self) -> &[Stroke] {
-        &self.strokes[..self.len]
+        self.strokes.get(..self.len).unwrap_or(&[])
     }
 
     fn push(&mut self, closed: [bool; 2], delta: [f64; 2], rotate_deg: f64) {
@@ -178,6 +178,9 @@ impl Gait {
     }
 
     /// Plans the strokes of one action and advances the state to where they end.
+    // Indexing: `holder` and `free = 1 - holder` are 0 or 1 (`usize::from(bool)`), indices of the
+    // two-carriage arrays `carriage_mm`, `closed` and `delta`.
+    #[allow(clippy::indexing_slicing)]
     pub fn plan(&mut self, insert_mm: f64, rotate_deg: f64) -> Result<Plan, GaitError> {
         let bad = |reason| GaitError::InvalidCommand {
             insert_mm,
@@ -297,8 +300,7 @@ pub fn execute(
                 "stroke {k}: rotation while {n_closed} grippers hold"
             ));
         }
-        let h = if closed[0] { 0 } else { 1 };
-        wire += d[h];
+        wire += if closed[0] { d[0] } else { d[1] };
         rot += s.rotate_deg;
         for (c, dc) in st.carriage_mm.iter_mut().zip(d) {
             *c += dc;

@@ -20,6 +20,8 @@
 //! # Ok::<(), vlpr_robot::gait::GaitError>(())
 //! ```
 #![warn(missing_docs)]
+// No panicking index on library paths (issue 10): tests, benches and examples may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod daemon;
 pub mod faults;

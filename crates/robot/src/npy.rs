@@ -35,20 +35,16 @@ pub fn read_f32_2d(path: &Path) -> Result<(Vec<f32>, usize, usize), NpyError> {
         path: ps.clone(),
         message: m.into(),
     };
-    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+    let Some((b"\x93NUMPY", &[major, _, l0, l1, ..])) = bytes.split_at_checked(6) else {
         return Err(bad("not a .npy file (magic)"));
-    }
-    let major = bytes[6];
+    };
     let (hlen, start) = match major {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        1 => (u16::from_le_bytes([l0, l1]) as usize, 10),
         2 | 3 => {
-            if bytes.len() < 12 {
+            let Some(&[l2, l3]) = bytes.get(10..12) else {
                 return Err(bad("truncated header"));
-            }
-            (
-                u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-                12,
-            )
+            };
+            (u32::from_le_bytes([l0, l1, l2, l3]) as usize, 12)
         }
         v => return Err(bad(&format!("unsupported .npy version {v}"))),
     };
@@ -58,7 +54,7 @@ pub fn read_f32_2d(path: &Path) -> Result<(Vec<f32>, usize, usize), NpyError> {
         .ok_or_else(|| bad("truncated or non-UTF-8 header"))?;
     let field = |key: &str| -> Option<&str> {
         let i = header.find(&format!("'{key}'"))?;
-        let rest = &header[i + key.len() + 2..];
+        let rest = header.get(i + key.len() + 2..)?;
         let rest = rest.trim_start().strip_prefix(':')?.trim_start();
         Some(rest)
     };
@@ -93,7 +89,7 @@ pub fn read_f32_2d(path: &Path) -> Result<(Vec<f32>, usize, usize), NpyError> {
         [c] => (1, *c),
         _ => return Err(bad(&format!("shape {dims:?} is not 2-D"))),
     };
-    let data = &bytes[start + hlen..];
+    let data = bytes.get(start + hlen..).unwrap_or_default();
     let n = rows * cols;
     if data.len() != n * width {
         return Err(bad(&format!(
@@ -102,12 +98,13 @@ pub fn read_f32_2d(path: &Path) -> Result<(Vec<f32>, usize, usize), NpyError> {
         )));
     }
     let v = if width == 4 {
-        data.chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect()
+        let (words, _) = data.as_chunks::<4>();
+        words.iter().map(|&c| f32::from_le_bytes(c)).collect()
     } else {
-        data.chunks_exact(8)
-            .map(|c| f64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]) as f32)
+        let (words, _) = data.as_chunks::<8>();
+        words
+            .iter()
+            .map(|&c| f64::from_le_bytes(c) as f32)
             .collect()
     };
     Ok((v, rows, cols))

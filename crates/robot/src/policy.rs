@@ -267,14 +267,16 @@ impl Policy {
             let bname = format!("layers.{k}.bias");
             let (w, wshape) = read_f32(&st, &wname, path)?;
             let (b, bshape) = read_f32(&st, &bname, path)?;
-            if wshape.len() != 2 || wshape[1] != n_prev {
-                return Err(PolicyError::Tensor {
-                    path: p(),
-                    name: wname,
-                    message: format!("shape {wshape:?}, expected [_, {n_prev}]"),
-                });
-            }
-            let n_out = wshape[0];
+            let n_out = match *wshape.as_slice() {
+                [n_out, n_in] if n_in == n_prev => n_out,
+                _ => {
+                    return Err(PolicyError::Tensor {
+                        path: p(),
+                        name: wname,
+                        message: format!("shape {wshape:?}, expected [_, {n_prev}]"),
+                    });
+                }
+            };
             if bshape != [n_out] {
                 return Err(PolicyError::Tensor {
                     path: p(),
@@ -352,16 +354,20 @@ impl Policy {
         let n = self.layers.len();
         let mut cur: &mut Vec<f32> = s0;
         let mut nxt: &mut Vec<f32> = s1;
-        cur[..dim].copy_from_slice(obs);
+        // The scratch buffers hold the widest layer (`load`); `obs` has `dim` floats.
+        for (c, &o) in cur.iter_mut().zip(obs) {
+            *c = o;
+        }
         for (k, l) in self.layers.iter().enumerate() {
-            let x = &cur[..l.n_in];
-            for (o, (row, b)) in nxt[..l.n_out]
+            let x = cur.get(..l.n_in).unwrap_or_default();
+            for (o, (row, b)) in nxt
                 .iter_mut()
+                .take(l.n_out)
                 .zip(l.w.chunks_exact(l.n_in).zip(&l.b))
             {
                 *o = dot(row, x) + b;
             }
-            let y = &mut nxt[..l.n_out];
+            let y = nxt.get_mut(..l.n_out).unwrap_or_default();
             if k + 1 < n {
                 match self.activation {
                     Activation::Relu => y.iter_mut().for_each(|v| *v = v.max(0.0)),
@@ -375,7 +381,12 @@ impl Policy {
             }
             std::mem::swap(&mut cur, &mut nxt);
         }
-        let a = [cur[0], cur[1]];
+        let &[a0, a1, ..] = cur.as_slice() else {
+            return Err(PolicyError::Input(
+                "policy output has under 2 floats".into(),
+            ));
+        };
+        let a = [a0, a1];
         if !a.iter().all(|v| v.is_finite()) {
             return Err(PolicyError::Input("policy output is not finite".into()));
         }
@@ -404,12 +415,11 @@ impl Policy {
 #[inline]
 fn dot(a: &[f32], b: &[f32]) -> f32 {
     let mut acc = [0f32; 8];
-    let ca = a.chunks_exact(8);
-    let cb = b.chunks_exact(8);
-    let (ra, rb) = (ca.remainder(), cb.remainder());
-    for (x, y) in ca.zip(cb) {
-        for i in 0..8 {
-            acc[i] += x[i] * y[i];
+    let (ca, ra) = a.as_chunks::<8>();
+    let (cb, rb) = b.as_chunks::<8>();
+    for (x, y) in ca.iter().zip(cb) {
+        for ((s, xi), yi) in acc.iter_mut().zip(x).zip(y) {
+            *s += xi * yi;
         }
     }
     let mut s = acc.iter().sum::<f32>();
@@ -436,11 +446,8 @@ fn read_f32(
             message: format!("dtype {:?}, expected F32", t.dtype()),
         });
     }
-    let v = t
-        .data()
-        .chunks_exact(4)
-        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-        .collect();
+    let (words, _) = t.data().as_chunks::<4>();
+    let v = words.iter().map(|&c| f32::from_le_bytes(c)).collect();
     Ok((v, t.shape().to_vec()))
 }
 

@@ -356,13 +356,15 @@ pub fn write_reason(buf: &mut [u8; REASON_BYTES], text: &str) {
     while !text.is_char_boundary(n) {
         n -= 1;
     }
-    buf[..n].copy_from_slice(&text.as_bytes()[..n]);
+    if let (Some(dst), Some(src)) = (buf.get_mut(..n), text.as_bytes().get(..n)) {
+        dst.copy_from_slice(src);
+    }
 }
 
 /// The text of a reason buffer.
 pub fn read_reason(buf: &[u8; REASON_BYTES]) -> String {
     let n = buf.iter().position(|&b| b == 0).unwrap_or(REASON_BYTES);
-    String::from_utf8_lossy(&buf[..n]).into_owned()
+    String::from_utf8_lossy(buf.get(..n).unwrap_or_default()).into_owned()
 }
 
 #[cfg(test)]

@@ -159,7 +159,7 @@ impl ArrivalGate {
             });
         }
         let slot = T::KIND as usize % self.last_seq.len();
-        let last = self.last_seq[slot];
+        let last = self.last_seq.get(slot).copied().unwrap_or(0);
         if h.sequence <= last {
             return Err(Rejection::Sequence {
                 service,
@@ -172,7 +172,9 @@ impl ArrivalGate {
 
     fn accept<T: Payload>(&mut self, h: &MsgHeader) {
         let slot = T::KIND as usize % self.last_seq.len();
-        self.last_seq[slot] = h.sequence;
+        if let Some(last) = self.last_seq.get_mut(slot) {
+            *last = h.sequence;
+        }
     }
 
     /// Checks one received message; every daemon input goes through here before it is used.

@@ -60,7 +60,7 @@ pub fn quantile(v: &[f64], q: f64) -> f64 {
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
     let rank = (q.clamp(0.0, 1.0) * s.len() as f64).ceil() as usize;
-    s[rank.clamp(1, s.len()) - 1]
+    s.get(rank.clamp(1, s.len()) - 1).copied().unwrap_or(0.0)
 }
 
 /// Mean and population standard deviation; (0, 0) when empty.

@@ -249,8 +249,8 @@ pub fn cli(args: &[String]) -> Result<String, EstopError> {
         service: ESTOP_EVENT_SERVICE.into(),
         message: format!("{message}\nusage: {CLI_USAGE}"),
     };
-    while i < args.len() {
-        match args[i].as_str() {
+    while let Some(arg) = args.get(i) {
+        match arg.as_str() {
             "--reset" => {
                 reset = true;
                 i += 1;

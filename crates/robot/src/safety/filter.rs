@@ -465,9 +465,10 @@ impl SafetyFilter {
         let mut nzval = Vec::new();
         for col in 0..2 {
             for (i, r) in rows.iter().enumerate() {
-                if r[col] != 0.0 {
+                let v = r.get(col).copied().unwrap_or(0.0);
+                if v != 0.0 {
                     rowval.push(i);
-                    nzval.push(r[col]);
+                    nzval.push(v);
                 }
             }
             colptr.push(rowval.len());
@@ -542,8 +543,8 @@ impl SafetyFilter {
         let risk_advance = cap(full_advance + (high_risk_advance - full_advance) * r);
         let combined = 2.0 + (self.cfg.combined_at_high_risk - 2.0) * r;
         let mut b = [0.0; N_ROWS];
-        for (i, c) in Constraint::ALL.into_iter().enumerate() {
-            b[i] = match c {
+        for (bi, c) in b.iter_mut().zip(Constraint::ALL) {
+            *bi = match c {
                 Constraint::InsertSpeedMax | Constraint::RetractSpeedMax => ins_speed,
                 Constraint::StrokeAdvance => cap(input.stroke.advance_max_mm / t),
                 Constraint::StrokeRetract => cap(input.stroke.retract_max_mm / t),
@@ -566,9 +567,9 @@ impl SafetyFilter {
 
     fn violated(b: &[f64; N_ROWS], x: [f64; 2], tol: f64) -> ActiveSet {
         let mut set = ActiveSet::default();
-        for (i, c) in Constraint::ALL.into_iter().enumerate() {
+        for (c, &bi) in Constraint::ALL.into_iter().zip(b) {
             let row = c.row();
-            if row[0] * x[0] + row[1] * x[1] > b[i] + tol {
+            if row[0] * x[0] + row[1] * x[1] > bi + tol {
                 set.insert(c);
             }
         }
@@ -672,10 +673,10 @@ impl SafetyFilter {
         }
         // Active rows: tight at the answer (slack within the check tolerance, scaled by |b|).
         let mut active = ActiveSet::default();
-        for (i, c) in Constraint::ALL.into_iter().enumerate() {
+        for (c, &bi) in Constraint::ALL.into_iter().zip(&self.b) {
             let row = c.row();
-            let slack = self.b[i] - (row[0] * x[0] + row[1] * x[1]);
-            if slack <= 1e-6 * (1.0 + self.b[i].abs()) {
+            let slack = bi - (row[0] * x[0] + row[1] * x[1]);
+            if slack <= 1e-6 * (1.0 + bi.abs()) {
                 active.insert(c);
             }
         }
