@@ -971,7 +971,7 @@ pub fn bench_raw(
         b.reset(seed)?;
         let mut rng = vlpr_sim::rng::SplitMix64::new(seed);
         let all: Vec<[f64; 2]> = match given {
-            Some(v) => v.chunks_exact(2).map(|c| [c[0], c[1]]).collect(),
+            Some(v) => v.as_chunks::<2>().0.to_vec(),
             None => (0..steps * num_envs)
                 .map(|_| [rng.range(-1.0, 1.0), rng.range(-1.0, 1.0)])
                 .collect(),

@@ -4,6 +4,8 @@
 //! crates' own functions. Every step, reset, rollout and render runs with the GIL released, and no
 //! panic crosses into Python (see [`errors`]).
 #![allow(missing_docs)]
+// No panicking index on library paths (issue 10): tests may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};

@@ -103,8 +103,7 @@ impl PyPerception {
             .parse()
             .map_err(|e: vlpr_sim::features::UnknownObsMode| BridgeError::Config(e.to_string()))?;
         let last_action = last_action.unwrap_or((0.0, 0.0));
-        let shape = pixels.as_array().shape().to_vec();
-        let (h, w) = (shape[0], shape[1]);
+        let (h, w) = pixels.as_array().dim();
         let buf: Vec<u8> = pixels.as_array().iter().copied().collect();
         let robot = RobotState {
             inserted_mm,
@@ -204,8 +203,7 @@ pub fn preprocess_rgb<'py>(
     rgb: PyReadonlyArray3<'py, u8>,
     invert: bool,
 ) -> PyResult<Bound<'py, PyArray2<u8>>> {
-    let shape = rgb.as_array().shape().to_vec();
-    let (h, w, c) = (shape[0], shape[1], shape[2]);
+    let (h, w, c) = rgb.as_array().dim();
     if c != 3 {
         return Err(BridgeError::Input(format!("expected [H, W, 3] RGB, got {c} channels")).into());
     }
