@@ -92,5 +92,5 @@ def test_classifier_provenance_names_the_shipped_weights() -> None:
     import hashlib
 
     p = table1.classifier_provenance()
-    w = Path(p["path"]) / "model.safetensors"
+    w = Path(p["path"]) / "model.safetensors"  # relative to the working directory when under it
     assert w.is_file() and p["sha256"] == hashlib.sha256(w.read_bytes()).hexdigest()

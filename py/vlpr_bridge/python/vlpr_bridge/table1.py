@@ -116,7 +116,8 @@ def classifier_provenance() -> dict[str, Any]:
 
     p = default_model_path()
     w = p / "model.safetensors"
-    return {"path": str(p), "sha256": hashlib.sha256(w.read_bytes()).hexdigest() if w.is_file() else None}
+    shown = os.path.relpath(p, Path.cwd()) if Path.cwd() in p.resolve().parents else str(p)
+    return {"path": shown, "sha256": hashlib.sha256(w.read_bytes()).hexdigest() if w.is_file() else None}
 
 
 def steps_to_threshold(curve: list[dict[str, Any]], threshold: float = 0.9) -> int | None:
