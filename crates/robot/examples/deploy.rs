@@ -232,6 +232,9 @@ fn main() -> anyhow::Result<()> {
         ])
         .args(["--travel-mm", &cfg.robot.travel_mm.to_string()])
         .args(["--period-ms", &period_ms.to_string()])
+        // The camera's nominal latency, a device figure like its rate: the watchdog's frame
+        // freshness window is the latency plus k periods.
+        .args(["--camera-latency-ms", &cfg.camera.latency_ms.to_string()])
         .args(
             faults_arg
                 .as_ref()

@@ -164,11 +164,16 @@ pub struct Estimate {
     pub projection: Option<(f64, f64)>,
 }
 
+/// Truths kept for matching frames to (more than the frames in flight at any sane latency).
+const TRUTH_HISTORY: usize = 64;
+
 /// The state estimator.
 enum Estimator {
     GroundTruth {
         sub: Sub<TipTruth>,
-        latest: Option<TipTruth>,
+        /// The truths of the last frames (the twin publishes a frame's truth at capture, so with a
+        /// camera latency above the frame period several are ahead of the frame being handled).
+        recent: std::collections::VecDeque<TipTruth>,
         camera: Box<vlpr_sim::render::Renderer>,
     },
     Perception {
@@ -182,7 +187,7 @@ enum Estimator {
 impl Estimator {
     fn reset(&mut self, target: usize) -> Result<(), DaemonError> {
         match self {
-            Self::GroundTruth { latest, .. } => *latest = None,
+            Self::GroundTruth { recent, .. } => recent.clear(),
             Self::Perception {
                 pipeline,
                 camera,
@@ -219,19 +224,29 @@ impl Estimator {
         match self {
             Self::GroundTruth {
                 sub,
-                latest,
+                recent,
                 camera,
             } => {
                 while let Some(s) = sub.receive()? {
                     let t: &TipTruth = s.payload();
                     match gate.admit(Arrival::Truth(t)) {
-                        Ok(()) => *latest = Some(*t),
+                        Ok(()) => {
+                            if recent.len() >= TRUTH_HISTORY {
+                                recent.pop_front();
+                            }
+                            recent.push_back(*t);
+                        }
                         Err(r) => rejections.push(r.to_string()),
                     }
                 }
-                let Some(t) = latest.filter(|t| {
-                    t.episode_id == frame.episode_id && t.frame_index == frame.frame_index
-                }) else {
+                let Some(t) = recent
+                    .iter()
+                    .rev()
+                    .find(|t| {
+                        t.episode_id == frame.episode_id && t.frame_index == frame.frame_index
+                    })
+                    .copied()
+                else {
                     return Ok(None);
                 };
                 let tip = Vector3::from(t.tip_mm);
@@ -309,6 +324,9 @@ struct Episode {
     ledger: FaultLedger,
     last_frame_index: u64,
     last_exec_seq: u64,
+    /// When the robot reported the last command executed (its state's timestamp), ns: a frame
+    /// captured before it shows the wire before that motion.
+    last_exec_ns: u64,
     /// Grip-slip check: the encoder against the perceived tip since the last check.
     slip: SlipTracker,
     /// The robot ended the procedure (not a dead driver, not a shutdown).
@@ -473,7 +491,7 @@ impl Daemon {
         let estimator = match cfg.state_source {
             StateSource::GroundTruth => Estimator::GroundTruth {
                 sub: bus.subscriber::<TipTruth>()?,
-                latest: None,
+                recent: std::collections::VecDeque::with_capacity(TRUTH_HISTORY),
                 camera: Box::new(
                     vlpr_sim::render::Renderer::new(&cfg.anatomy, &cfg.camera)
                         .map_err(|e| DaemonError::Config(e.to_string()))?,
@@ -908,6 +926,7 @@ impl Daemon {
             ledger,
             last_frame_index: 0,
             last_exec_seq: 0,
+            last_exec_ns: 0,
             slip: SlipTracker::new(),
             ended_by_robot: false,
             holds: 0,
@@ -979,6 +998,7 @@ impl Daemon {
                         }
                         // Motion the robot finished after a detected fault became detectable.
                         ep.last_exec_seq = st.last_command_seq;
+                        ep.last_exec_ns = st.header.timestamp_ns;
                         ep.ledger.on_executed(
                             st.last_command_seq,
                             st.header.timestamp_ns,
@@ -1030,9 +1050,17 @@ impl Daemon {
         let Some(robot) = self.robot.filter(|r| r.episode_id == ep.id) else {
             return Ok(());
         };
-        // Act only once the robot has executed the previous command.
-        if robot.last_command_seq < ep.last_sent_seq || robot.busy != 0 {
+        // Act only once the robot has executed the previous command, and only on a frame captured
+        // after that (stop and look): with a camera latency, frames in flight while the robot
+        // moved show the wire before the motion, and acting on them would pair the new robot state
+        // with an old image.
+        if robot.last_command_seq < ep.last_sent_seq
+            || robot.busy != 0
+            || frame.capture_ns < ep.last_exec_ns
+        {
             self.summary.frames_skipped += 1;
+            self.monitor
+                .on_frame_seen(recv_ns, frame.header.sequence, frame.capture_ns);
             return Ok(());
         }
         self.events.clear();

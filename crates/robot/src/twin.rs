@@ -393,6 +393,24 @@ pub struct Twin {
     estop_rx: EstopListener,
     skip_episodes: usize,
     last_frame: Option<(u64, u64, u64)>,
+    /// Frames captured and not yet published (the camera's latency is a delay line: the robot
+    /// keeps executing commands and the camera keeps capturing while earlier frames are in flight).
+    in_flight: std::collections::VecDeque<InFlight>,
+    /// Pixel buffers of published frames, reused by later captures.
+    spare: Vec<Vec<u8>>,
+}
+
+/// A captured frame on its way out of the camera.
+#[derive(Debug)]
+struct InFlight {
+    /// Publication time (capture plus the camera latency), ns.
+    due_ns: u64,
+    episode_id: u64,
+    index: u64,
+    capture_ns: u64,
+    fault: FrameFault,
+    size_px: usize,
+    pixels: Vec<u8>,
 }
 
 /// How the camera misbehaves for one frame (fault injection).
@@ -475,6 +493,8 @@ impl Twin {
             estop_rx,
             skip_episodes: 0,
             last_frame: None,
+            in_flight: std::collections::VecDeque::new(),
+            spare: Vec::new(),
             cfg,
         })
     }
@@ -576,7 +596,8 @@ impl Twin {
         Ok(())
     }
 
-    /// Renders the current wire and publishes the privileged tip, then the frame.
+    /// Renders the current wire, publishes the privileged tip and puts the frame on the delay line
+    /// (published `latency_ms` after `capture_ns`). Returns whether a fault was injected.
     fn capture(
         &mut self,
         env: &Env,
@@ -588,10 +609,6 @@ impl Twin {
         if fault == FrameFault::Drop {
             return Ok(true);
         }
-        let frozen = match (fault, self.last_frame) {
-            (FrameFault::Freeze, Some(last)) => Some(last),
-            _ => None,
-        };
         let Some(w) = env.wire() else {
             return Ok(false);
         };
@@ -613,18 +630,71 @@ impl Twin {
                 s.inserted_mm = tip.inserted_mm;
             })?;
         }
+        // Latency: the frame leaves the camera `latency_ms` after exposure. It joins the delay
+        // line; `publish_due` sends it when it is due, while the loop goes on executing commands.
         let n = self.frame.size_px;
-        let px = &self.frame.pixels;
-        // Latency: the frame leaves the camera `latency_ms` after exposure.
-        let due = capture_ns + (self.cfg.camera.latency_ms * 1e6) as u64;
-        loop {
-            let now = now_ns();
-            if now >= due {
+        let mut pixels = self.spare.pop().unwrap_or_default();
+        pixels.clear();
+        pixels.extend_from_slice(&self.frame.pixels);
+        // A frozen grabber repeats the last frame it sent: injected when there is one before it.
+        let has_prior = self.last_frame.is_some()
+            || self
+                .in_flight
+                .iter()
+                .any(|f| f.episode_id == id && f.fault == FrameFault::None);
+        self.in_flight.push_back(InFlight {
+            due_ns: capture_ns + (self.cfg.camera.latency_ms * 1e6) as u64,
+            episode_id: id,
+            index,
+            capture_ns,
+            fault,
+            size_px: n,
+            pixels,
+        });
+        self.total_frames += 1;
+        self.publish_due()?;
+        Ok(match fault {
+            FrameFault::None => false,
+            FrameFault::Freeze => has_prior,
+            FrameFault::Drop | FrameFault::WrongVersion | FrameFault::WrongSize => true,
+        })
+    }
+
+    /// Publishes the frames of the delay line that are due, oldest first.
+    fn publish_due(&mut self) -> Result<(), TwinError> {
+        let now = now_ns();
+        while self.in_flight.front().is_some_and(|f| f.due_ns <= now) {
+            let Some(f) = self.in_flight.pop_front() else {
                 break;
-            }
-            self.bus
-                .wait(Duration::from_nanos((due - now).min(1_000_000)))?;
+            };
+            self.publish_frame(&f)?;
+            self.spare.push(f.pixels);
         }
+        Ok(())
+    }
+
+    /// Time until the next frame of the delay line is due (`None`: none in flight).
+    fn next_due(&self) -> Option<Duration> {
+        self.in_flight
+            .front()
+            .map(|f| Duration::from_nanos(f.due_ns.saturating_sub(now_ns())))
+    }
+
+    /// Drops the frames still in flight (an episode ended; its frames would be ignored).
+    fn drop_in_flight(&mut self) {
+        while let Some(f) = self.in_flight.pop_front() {
+            self.spare.push(f.pixels);
+        }
+    }
+
+    fn publish_frame(&mut self, fr: &InFlight) -> Result<(), TwinError> {
+        let frozen = match (fr.fault, self.last_frame) {
+            (FrameFault::Freeze, Some(last)) => Some(last),
+            _ => None,
+        };
+        let (id, index, capture_ns, fault, n) =
+            (fr.episode_id, fr.index, fr.capture_ns, fr.fault, fr.size_px);
+        let px = &fr.pixels;
         let seq = self.frames.send_tampered(
             |f| {
                 f.episode_id = id;
@@ -652,12 +722,7 @@ impl Twin {
         if fault == FrameFault::None {
             self.last_frame = Some((seq, capture_ns, index));
         }
-        self.total_frames += 1;
-        Ok(match fault {
-            FrameFault::None => false,
-            FrameFault::Freeze => frozen.is_some(),
-            FrameFault::Drop | FrameFault::WrongVersion | FrameFault::WrongSize => true,
-        })
+        Ok(())
     }
 
     fn episode(&mut self, id: u64, target: usize, seed: u64) -> Result<EpisodeOutcome, TwinError> {
@@ -735,6 +800,8 @@ impl Twin {
         }
         self.publish_state(id, &robot, nan_at(steps))?;
         let end = loop {
+            // Frames whose latency has passed leave the camera.
+            self.publish_due()?;
             // Faults of the step about to be commanded (`steps` commands executed so far).
             let active = schedule.active_at(steps).copied();
             for (f, sent) in schedule.faults.iter().zip(estop_sent.iter_mut()) {
@@ -938,8 +1005,12 @@ impl Twin {
                 }
                 frames += 1;
             }
-            self.bus.wait(Duration::from_micros(100))?;
+            let wait = self.next_due().map_or(Duration::from_micros(100), |d| {
+                d.min(Duration::from_micros(100))
+            });
+            self.bus.wait(wait)?;
         };
+        self.drop_in_flight();
         self.publish_procedure(id, target, false)?;
         let tname = self
             .anatomy

@@ -20,6 +20,10 @@ fn tmpdir(name: &str) -> PathBuf {
 }
 
 fn twin(ns: &str, target: &str, trials: &str) -> Child {
+    twin_camera(ns, target, trials, "0", "0")
+}
+
+fn twin_camera(ns: &str, target: &str, trials: &str, rate_hz: &str, latency_ms: &str) -> Child {
     Command::new(env!("CARGO_BIN_EXE_vlpr-twin"))
         .args([
             "--namespace",
@@ -31,13 +35,24 @@ fn twin(ns: &str, target: &str, trials: &str) -> Child {
             "--trials",
             trials,
         ])
-        .args(["--seed", "1", "--rate-hz", "0", "--latency-ms", "0"])
+        .args([
+            "--seed",
+            "1",
+            "--rate-hz",
+            rate_hz,
+            "--latency-ms",
+            latency_ms,
+        ])
         .stdout(Stdio::piped())
         .spawn()
         .unwrap()
 }
 
 fn daemon(ns: &str, dir: &Path, episodes: &str) -> Child {
+    daemon_with(ns, dir, episodes, &[])
+}
+
+fn daemon_with(ns: &str, dir: &Path, episodes: &str, extra: &[&str]) -> Child {
     Command::new(env!("CARGO_BIN_EXE_vlpr-daemon"))
         .args([
             "--namespace",
@@ -49,6 +64,7 @@ fn daemon(ns: &str, dir: &Path, episodes: &str) -> Child {
             "--state",
             "ground-truth",
         ])
+        .args(extra)
         .args(["--episodes", episodes, "--mcap-dir"])
         .arg(dir)
         .stdout(Stdio::piped())
@@ -143,6 +159,44 @@ fn twin_and_daemon_run_episodes_over_iceoryx2_and_log_mcap() {
     for k in ["t_ns", "gripper_closed", "insertion_mm", "rotation_deg"] {
         assert!(state.get(k).is_some(), "/robot/state lacks {k}");
     }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_camera_latency_longer_than_two_frame_periods_is_pipelined() {
+    // 30 fps with 80 ms from exposure to publication: two or three frames are in flight at any
+    // time. The twin keeps executing commands while they are (a delay line, not a blocking wait),
+    // the daemon matches the privileged truth to each frame by index and acts only on frames
+    // captured after the last motion ended (stop and look), so the episode runs as in lockstep.
+    let ns = format!("test-lat-{}", std::process::id());
+    let dir = tmpdir("lat");
+    let mut d = daemon_with(
+        &ns,
+        &dir,
+        "1",
+        &["--period-ms", "33.333", "--camera-latency-ms", "80"],
+    );
+    let mut t = twin_camera(&ns, "LCx_distal", "1", "30", "80");
+    assert!(
+        wait_with_timeout(&mut t, Duration::from_secs(120)),
+        "twin did not finish"
+    );
+    assert!(
+        wait_with_timeout(&mut d, Duration::from_secs(30)),
+        "daemon did not finish"
+    );
+    let tw = stdout(&mut t);
+    let dm = stdout(&mut d);
+    let ep: serde_json::Value = serde_json::from_str(tw.lines().next().unwrap()).unwrap();
+    assert_eq!(ep["end"], "Success", "{tw}\n{dm}");
+    // (Holds are not asserted: on a loaded machine a late wake-up can still trip the watchdog.)
+    let summary: serde_json::Value = serde_json::from_str(dm.lines().last().unwrap()).unwrap();
+    let skipped = summary["frames_skipped"].as_u64().unwrap();
+    let steps = ep["steps"].as_u64().unwrap();
+    assert!(
+        skipped >= steps,
+        "frames in flight during each motion are skipped: {skipped} skipped, {steps} steps"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -284,6 +284,12 @@ impl SafetyMonitor {
         self.watchdog.on_frame(now_ns, seq, capture_ns, confidence)
     }
 
+    /// A new camera frame that passed the arrival check and that the loop does not act on (see
+    /// [`super::watchdog::Watchdog::on_frame_seen`]).
+    pub fn on_frame_seen(&mut self, now_ns: u64, seq: u64, capture_ns: u64) -> bool {
+        self.watchdog.on_frame_seen(now_ns, seq, capture_ns)
+    }
+
     /// A robot state that passed the arrival check.
     pub fn on_state(&mut self, now_ns: u64, seq: u64, t_ns: u64) -> bool {
         self.watchdog.on_state(now_ns, seq, t_ns)

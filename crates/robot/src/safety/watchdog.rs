@@ -187,6 +187,8 @@ pub struct Watchdog {
     period_ns: u64,
     last_frame_seq: Option<u64>,
     last_fresh_frame_t_ns: Option<u64>,
+    /// Sequence of the last frame seen without being acted on ([`Self::on_frame_seen`]).
+    last_seen_seq: Option<u64>,
     last_state_seq: Option<u64>,
     last_fresh_state_t_ns: Option<u64>,
     last_driver_msg_ns: Option<u64>,
@@ -252,6 +254,7 @@ impl Watchdog {
             period_ns,
             last_frame_seq: None,
             last_fresh_frame_t_ns: None,
+            last_seen_seq: None,
             last_state_seq: None,
             last_fresh_state_t_ns: None,
             last_driver_msg_ns: None,
@@ -332,6 +335,26 @@ impl Watchdog {
             self.good_frames_since_hold = self.good_frames_since_hold.saturating_add(1);
         }
         FrameFreshness::Fresh
+    }
+
+    /// A new camera frame arrived that the loop does not act on (captured before the robot's last
+    /// motion ended: stop and look): it shows the camera alive, so a fresh one keeps the frame
+    /// stream fresh, but it carries no confidence and does not count toward a resume. Returns
+    /// whether it was fresh. A repeated sequence (a frozen grabber) is not fresh.
+    pub fn on_frame_seen(&mut self, now_ns: u64, seq: u64, t_ns: u64) -> bool {
+        if self.last_frame_seq.is_some_and(|last| seq <= last)
+            || self.last_seen_seq.is_some_and(|last| seq <= last)
+        {
+            return false;
+        }
+        self.last_seen_seq = Some(seq);
+        let age = now_ns.saturating_sub(t_ns);
+        let future = t_ns.saturating_sub(now_ns);
+        if age > self.frame_window_ns() || future > self.period_ns {
+            return false;
+        }
+        self.last_fresh_frame_t_ns = Some(t_ns.min(now_ns));
+        true
     }
 
     /// A robot state arrived at `now_ns` with sequence `seq` and sample time `t_ns`. Any message
@@ -664,6 +687,48 @@ mod tests {
             last_capture + u64::from(cfg.frame_stale_periods) * P
         );
         assert_eq!(since_ns - detectable_ns, 1);
+    }
+
+    #[test]
+    fn frames_seen_but_not_acted_on_keep_the_stream_fresh_but_a_frozen_one_does_not() {
+        // Stop and look: the loop acts on one frame in four (the others were captured while the
+        // robot moved). The skipped ones are new frames: the camera is alive.
+        let clock = FakeClock::at(1_000_000_000);
+        let mut wd = Watchdog::new(WatchdogConfig::default(), P, clock.now_ns()).unwrap();
+        let mut held = 0;
+        for k in 1..=30u64 {
+            clock.advance(P);
+            let now = clock.now_ns();
+            wd.on_state(now, k, now);
+            if k % 4 == 1 {
+                assert_eq!(wd.on_frame(now, k, now, 0.9), FrameFreshness::Fresh);
+            } else {
+                assert!(wd.on_frame_seen(now, k, now), "frame {k} fresh");
+            }
+            held += usize::from(wd.tick(now).is_hold());
+        }
+        assert!(held <= 1, "only start-up may hold: {held}");
+        // Only the acted-on frames count: without the seen ones, the gaps of 4 periods go stale.
+        let clock = FakeClock::at(1_000_000_000);
+        let mut wd = Watchdog::new(WatchdogConfig::default(), P, clock.now_ns()).unwrap();
+        let mut stale = 0;
+        for k in 1..=30u64 {
+            clock.advance(P);
+            let now = clock.now_ns();
+            wd.on_state(now, k, now);
+            if k % 4 == 1 {
+                wd.on_frame(now, k, now, 0.9);
+            }
+            stale += usize::from(wd.tick(now).is_hold());
+        }
+        assert!(stale >= 5, "{stale}");
+        // A frozen grabber repeats its sequence: seen again, it is not fresh.
+        let now = clock.now_ns();
+        assert!(!wd.on_frame_seen(now, 28, now));
+        assert!(wd.on_frame_seen(now, 31, now));
+        assert!(!wd.on_frame_seen(now, 31, now));
+        // Nor is a frame captured longer ago than the window.
+        assert!(!wd.on_frame_seen(now, 32, now - 3 * P));
     }
 
     #[test]

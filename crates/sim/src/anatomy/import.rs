@@ -23,11 +23,13 @@
 //!    the join, and the child then starts exactly on that centreline point (the shift is blended out
 //!    over the child's first `max(8 mm, 6 × offset)` (at most half its length), so a start a few mm off leaves no kink).
 
-use super::condition::{ConditioningOptions, condition_centreline};
+use super::condition::{Conditioned, ConditioningOptions, condition_centreline};
 use super::io::{NamedBranch, resolve_tree};
 use super::{Anatomy, AnatomyError, Branch, Target};
 use nalgebra::Vector3;
-use std::collections::BinaryHeap;
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BTreeSet, BinaryHeap};
+use std::ops::Range;
 use std::path::PathBuf;
 
 /// A curve as read from a file, in the output frame, mm.
@@ -236,22 +238,198 @@ fn fmt_point(p: &Vector3<f64>) -> String {
     format!("({:.1}, {:.1}, {:.1})", p.x, p.y, p.z)
 }
 
+/// Checked access by the indices this module builds over its own vectors (curves, pieces, piece
+/// ends, protos, branches): one out of range is a bug here, reported as an internal error.
+trait At<T> {
+    fn at(&self, i: usize, what: &str) -> Result<&T, String>;
+    fn at_mut(&mut self, i: usize, what: &str) -> Result<&mut T, String>;
+    fn span(&self, r: &Range<usize>, what: &str) -> Result<&[T], String>;
+}
+
+impl<T> At<T> for [T] {
+    fn at(&self, i: usize, what: &str) -> Result<&T, String> {
+        self.get(i)
+            .ok_or_else(|| format!("internal: {what} index {i} out of range"))
+    }
+    fn at_mut(&mut self, i: usize, what: &str) -> Result<&mut T, String> {
+        self.get_mut(i)
+            .ok_or_else(|| format!("internal: {what} index {i} out of range"))
+    }
+    fn span(&self, r: &Range<usize>, what: &str) -> Result<&[T], String> {
+        self.get(r.clone())
+            .ok_or_else(|| format!("internal: {what} range {}..{} out of range", r.start, r.end))
+    }
+}
+
+/// Why an import failed: a message about the folder ([`AnatomyError::Slicer`], internal errors
+/// included) or an error of its own.
+enum Fail {
+    Slicer(String),
+    Other(AnatomyError),
+}
+
+impl From<String> for Fail {
+    fn from(message: String) -> Self {
+        Fail::Slicer(message)
+    }
+}
+
+impl From<AnatomyError> for Fail {
+    fn from(e: AnatomyError) -> Self {
+        Fail::Other(e)
+    }
+}
+
 /// Builds the anatomy (see the module docs). Errors name the place.
-// Indexing: curve, piece and proto indices are built in this function over its own vectors.
-// TODO(issue 10): not yet converted to checked access (~120 sites); import-time code only.
-#[allow(clippy::indexing_slicing)]
 pub(crate) fn build_tree(
     input: ImportInput,
     folder: &std::path::Path,
 ) -> Result<(Anatomy, ImportReport), AnatomyError> {
-    let err = |message: String| AnatomyError::Slicer {
-        path: folder.to_path_buf(),
-        message,
-    };
+    build(input, folder).map_err(|f| match f {
+        Fail::Slicer(message) => AnatomyError::Slicer {
+            path: folder.to_path_buf(),
+            message,
+        },
+        Fail::Other(e) => e,
+    })
+}
+
+fn build(input: ImportInput, folder: &std::path::Path) -> Result<(Anatomy, ImportReport), Fail> {
     let mut report = ImportReport::default();
     let curves = &input.curves;
-    let nc = curves.len();
-    if nc == 0 {
+    check_curves(curves)?;
+    let polys: Vec<Branch> = curves.iter().map(polyline).collect();
+    let tol = input.attach_tolerance_mm;
+
+    // 1. Joins of curve ends onto other curves, and the split arcs they make; the insertion.
+    let (mut splits, joins) = find_joins(&polys, tol)?;
+    let ins = find_insertion(&polys, &input.insertion_mm)?;
+    splits.at_mut(ins.curve, "curve")?.push(ins.arc);
+    let ins_poly = polys.at(ins.curve, "curve")?;
+    let ins_name = &curves.at(ins.curve, "curve")?.name;
+    report.insertion_offset_mm = ins.dist;
+    report.insertion_radius_mm = ins_poly.at_arc(ins.arc).1;
+
+    // 2. Pieces and nodes.
+    for s in &mut splits {
+        merge_splits(s);
+    }
+    let g = build_graph(&splits, &joins, &ins)?;
+
+    // 3. Rooting: the pieces leaving the insertion node in the insertion direction; then the tree
+    // grows from there, widest pieces first. Pieces never reached are dropped.
+    let rooting = find_rooting(&g, &polys, curves, input.insertion_dir, ins_poly, ins.arc)?;
+    let growth = grow(&g, &polys, curves, &rooting, &mut report)?;
+    let reach_unblocked = reachable(&g)?;
+    report_dropped(
+        &g,
+        curves,
+        &polys,
+        &growth.placed,
+        &reach_unblocked,
+        &mut report,
+    )?;
+
+    // 4. Merge consecutive pieces of a curve into branches.
+    let mut protos = make_protos(&g, curves, &growth)?;
+    name_protos(&mut protos, curves, &mut report)?;
+
+    // 5. Geometry, parents first (protos are in placement order, parents before children).
+    let (finals, arc_maps) = shape(&protos, &polys, tol, &input.conditioning, &mut report)?;
+
+    let targets = place_targets(
+        &input.targets,
+        curves,
+        &polys,
+        &protos,
+        &arc_maps,
+        &finals,
+        &mut report,
+    )?;
+
+    if report.insertion_offset_mm > report.insertion_radius_mm {
+        report.warnings.push(format!(
+            "the insertion point is {:.1} mm from the nearest centreline (`{}`, lumen radius {:.1} mm): outside the lumen; the wire starts on the centreline there",
+            report.insertion_offset_mm, ins_name, report.insertion_radius_mm
+        ));
+    } else if report.insertion_offset_mm > 0.0 {
+        report.notes.push(format!(
+            "insertion moved {:.2} mm onto the centreline of `{}`",
+            report.insertion_offset_mm, ins_name
+        ));
+    }
+
+    // Order: as in the files (curve order, then along the curve), parents before children.
+    let mut sorted: Vec<(&Proto, &Branch)> = protos.iter().zip(&finals).collect();
+    sorted.sort_by(|(a, _), (b, _)| {
+        (a.curve, a.lo)
+            .partial_cmp(&(b.curve, b.lo))
+            .unwrap_or(std::cmp::Ordering::Equal)
+    });
+    let named = sorted
+        .iter()
+        .map(|&(_, b)| {
+            let parent = match &b.attach {
+                Some(a) => Some(finals.at(a.parent, "branch")?.name.clone()),
+                None => None,
+            };
+            Ok(NamedBranch {
+                name: b.name.clone(),
+                parent,
+                attach_arc_mm: b.attach.as_ref().map(|a| a.arc_mm),
+                points_mm: b.points_mm.clone(),
+                radii_mm: b.radii_mm.clone(),
+            })
+        })
+        .collect::<Result<Vec<_>, String>>()?;
+    let branches = resolve_tree(named).map_err(|e| e.in_file(folder))?;
+    let mut out_targets = Vec::with_capacity(targets.len());
+    for (name, bname, arc) in targets {
+        let branch = branches
+            .iter()
+            .position(|b| b.name == bname)
+            .ok_or_else(|| format!("internal: branch `{bname}` lost"))?;
+        out_targets.push(Target {
+            name,
+            branch,
+            arc_mm: arc,
+        });
+    }
+    let root = branches
+        .first()
+        .ok_or_else(|| "internal: no branches".to_string())?;
+    let &start = root
+        .points_mm
+        .first()
+        .ok_or_else(|| format!("internal: branch `{}` has no points", root.name))?;
+    let dir = (root.at_arc(3.0f64.min(root.length_mm())).0 - start)
+        .try_normalize(1e-12)
+        .or(input.insertion_dir)
+        .unwrap_or_else(Vector3::z);
+    if let Some(d) = input.insertion_dir
+        && let Some(d) = d.try_normalize(1e-12)
+        && d.dot(&dir) < 30f64.to_radians().cos()
+    {
+        report.notes.push(format!(
+            "insertion direction {:.0}° from the vessel's axis there; the sheath is aligned with the vessel",
+            d.dot(&dir).clamp(-1.0, 1.0).acos().to_degrees()
+        ));
+    }
+    let mut a = Anatomy {
+        name: input.name,
+        branches,
+        insertion_mm: start,
+        insertion_dir: dir,
+        targets: out_targets,
+        wire: input.wire,
+    };
+    a.normalize_and_validate().map_err(|e| e.in_file(folder))?;
+    Ok((a, report))
+}
+
+/// Every curve has at least two points, finite coordinates and positive radii.
+fn check_curves(curves: &[RawCurve]) -> Result<(), AnatomyError> {
+    if curves.is_empty() {
         return Err(AnatomyError::NoBranches);
     }
     for c in curves {
@@ -283,32 +461,48 @@ pub(crate) fn build_tree(
             }
         }
     }
-    let polys: Vec<Branch> = curves.iter().map(polyline).collect();
-    let tol = input.attach_tolerance_mm;
-    // A join within the tolerance of another curve's end joins that end: siblings that share a
-    // start (each a little off its parent) meet at one node instead of splitting each other.
-    let snap = |arc: f64, len: f64| {
-        let s = SNAP_MM.max(tol).min(0.25 * len);
-        if arc < s {
-            0.0
-        } else if arc > len - s {
-            len
-        } else {
-            arc
-        }
-    };
+    Ok(())
+}
 
-    // 1. Joins of curve ends onto other curves, and the split arcs they make.
+/// A join within the tolerance of a curve's end (of length `len`) joins that end: siblings that
+/// share a start (each a little off its parent) meet at one node instead of splitting each other.
+fn snap(arc: f64, len: f64, tol: f64) -> f64 {
+    let s = SNAP_MM.max(tol).min(0.25 * len);
+    if arc < s {
+        0.0
+    } else if arc > len - s {
+        len
+    } else {
+        arc
+    }
+}
+
+/// A curve end that joins another curve.
+#[derive(Debug, Clone, Copy)]
+struct Join {
+    /// The curve whose end joins.
+    curve: usize,
+    /// Its last point joins (else its first).
+    at_end: bool,
+    /// The curve joined.
+    other: usize,
+    /// The (snapped) arc on the curve joined.
+    arc: f64,
+}
+
+/// The joins of curve ends onto other curves, and per curve the arcs where it is split (its ends
+/// and the joins onto it, unsorted).
+fn find_joins(polys: &[Branch], tol: f64) -> Result<(Vec<Vec<f64>>, Vec<Join>), String> {
     let mut splits: Vec<Vec<f64>> = polys.iter().map(|p| vec![0.0, p.length_mm()]).collect();
-    // (curve, at its end?, other curve, arc on the other)
-    let mut joins: Vec<(usize, bool, usize, f64)> = Vec::new();
-    for c in 0..nc {
+    let mut joins: Vec<Join> = Vec::new();
+    for (c, pc) in polys.iter().enumerate() {
         for at_end in [false, true] {
-            let p = if at_end {
-                polys[c].points_mm[polys[c].points_mm.len() - 1]
+            let end = if at_end {
+                pc.points_mm.last()
             } else {
-                polys[c].points_mm[0]
+                pc.points_mm.first()
             };
+            let &p = end.ok_or_else(|| format!("internal: curve {c} has no points"))?;
             // The one curve this end joins: the nearest within the tolerance, preferring a join
             // past another curve's start over one at its start (siblings share a start point, and
             // each should join the parent, not the other).
@@ -319,7 +513,7 @@ pub(crate) fn build_tree(
                 }
                 let (arc, dist) = po.project(&p);
                 if dist <= tol {
-                    let arc = snap(arc, po.length_mm());
+                    let arc = snap(arc, po.length_mm(), tol);
                     let key = (arc == 0.0, dist, o, arc);
                     if best.is_none_or(|b| (key.0, key.1) < (b.0, b.1)) {
                         best = Some(key);
@@ -327,182 +521,285 @@ pub(crate) fn build_tree(
                 }
             }
             if let Some((_, _, o, arc)) = best {
-                joins.push((c, at_end, o, arc));
-                splits[o].push(arc);
+                joins.push(Join {
+                    curve: c,
+                    at_end,
+                    other: o,
+                    arc,
+                });
+                splits.at_mut(o, "curve")?.push(arc);
             }
         }
     }
-    // The insertion: nearest centreline point over all curves.
+    Ok((splits, joins))
+}
+
+/// The centreline point the tree is rooted at.
+#[derive(Debug, Clone, Copy)]
+struct Insertion {
+    curve: usize,
+    /// Arc on the curve, snapped onto its end within 2 mm (a quarter of its length at most).
+    arc: f64,
+    /// Distance from the given insertion point, mm.
+    dist: f64,
+}
+
+/// The insertion: the nearest centreline point over all curves.
+fn find_insertion(polys: &[Branch], point: &Vector3<f64>) -> Result<Insertion, String> {
     let mut ins = (0usize, 0.0f64, f64::INFINITY);
     for (c, p) in polys.iter().enumerate() {
-        let (arc, dist) = p.project(&input.insertion_mm);
+        let (arc, dist) = p.project(point);
         if dist < ins.2 {
             ins = (c, arc, dist);
         }
     }
-    let (ins_curve, ins_arc_raw, ins_dist) = ins;
-    let ins_len = polys[ins_curve].length_mm();
-    let ins_arc = if ins_arc_raw < 2.0f64.min(0.25 * ins_len) {
+    let (curve, arc_raw, dist) = ins;
+    let len = polys.at(curve, "curve")?.length_mm();
+    let arc = if arc_raw < 2.0f64.min(0.25 * len) {
         0.0
-    } else if ins_arc_raw > ins_len - 2.0f64.min(0.25 * ins_len) {
-        ins_len
+    } else if arc_raw > len - 2.0f64.min(0.25 * len) {
+        len
     } else {
-        ins_arc_raw
+        arc_raw
     };
-    splits[ins_curve].push(ins_arc);
-    report.insertion_offset_mm = ins_dist;
-    report.insertion_radius_mm = polys[ins_curve].at_arc(ins_arc).1;
+    Ok(Insertion { curve, arc, dist })
+}
 
-    // 2. Pieces and nodes.
-    for s in &mut splits {
-        s.sort_by(f64::total_cmp);
-        let mut merged: Vec<f64> = Vec::with_capacity(s.len());
-        for &a in s.iter() {
-            match merged.last() {
-                Some(&m) if a - m < 0.5 => {}
-                _ => merged.push(a),
+/// Sorts a curve's split arcs and merges those within 0.5 mm (keeping the curve's end exact);
+/// leaves at least two.
+fn merge_splits(s: &mut Vec<f64>) {
+    s.sort_by(f64::total_cmp);
+    let mut merged: Vec<f64> = Vec::with_capacity(s.len());
+    for &a in s.iter() {
+        match merged.last() {
+            Some(&m) if a - m < 0.5 => {}
+            _ => merged.push(a),
+        }
+    }
+    // Keep the curve's end exact.
+    if let (Some(last), Some(&end)) = (merged.last_mut(), s.last()) {
+        *last = end;
+    }
+    if merged.len() < 2 {
+        merged.push(s.last().copied().unwrap_or(0.0));
+    }
+    *s = merged;
+}
+
+/// The split pieces as edges of a graph whose nodes are the joins (and the insertion).
+struct Graph {
+    pieces: Vec<Piece>,
+    /// Per curve, the indices of its pieces (consecutive, along the curve).
+    of_curve: Vec<Range<usize>>,
+    /// Node of each piece end: end e of piece p has id 2p + e (e = 0 start, 1 end).
+    node_of: Vec<usize>,
+    /// Piece ends at each node.
+    incident: BTreeMap<usize, Vec<usize>>,
+    /// The insertion's node.
+    root_node: usize,
+}
+
+impl Graph {
+    fn piece(&self, p: usize) -> Result<&Piece, String> {
+        self.pieces.at(p, "piece")
+    }
+    fn node(&self, end: usize) -> Result<usize, String> {
+        self.node_of.at(end, "piece end").copied()
+    }
+    fn ends_at(&self, node: usize) -> &[usize] {
+        self.incident.get(&node).map_or(&[][..], |v| v.as_slice())
+    }
+}
+
+/// The piece end sitting at arc `arc` of curve `c` (arc must be one of its splits, nearly).
+fn end_at(
+    pieces: &[Piece],
+    of_curve: &[Range<usize>],
+    c: usize,
+    arc: f64,
+) -> Result<usize, String> {
+    let range = of_curve.at(c, "curve")?;
+    let mut best = (2 * range.start, f64::INFINITY);
+    for (p, pc) in range.clone().zip(pieces.span(range, "piece")?) {
+        for (e, a) in [(0, pc.a), (1, pc.b)] {
+            let d = (a - arc).abs();
+            if d < best.1 {
+                best = (2 * p + e, d);
             }
         }
-        // Keep the curve's end exact.
-        if let (Some(last), Some(&end)) = (merged.last_mut(), s.last()) {
-            *last = end;
-        }
-        if merged.len() < 2 {
-            merged.push(end_or(s));
-        }
-        *s = merged;
     }
-    fn end_or(s: &[f64]) -> f64 {
-        s.last().copied().unwrap_or(0.0)
-    }
+    Ok(best.0)
+}
+
+/// Cuts the curves at their (merged) splits and joins the pieces' ends into nodes.
+fn build_graph(splits: &[Vec<f64>], joins: &[Join], ins: &Insertion) -> Result<Graph, String> {
     let mut pieces: Vec<Piece> = Vec::new();
-    let mut first_piece: Vec<usize> = Vec::with_capacity(nc);
+    let mut of_curve: Vec<Range<usize>> = Vec::with_capacity(splits.len());
     for (c, s) in splits.iter().enumerate() {
-        first_piece.push(pieces.len());
+        let first = pieces.len();
         for w in s.windows(2) {
-            pieces.push(Piece {
-                curve: c,
-                a: w[0],
-                b: w[1],
-            });
+            let &[a, b] = w else { continue };
+            pieces.push(Piece { curve: c, a, b });
         }
+        of_curve.push(first..pieces.len());
     }
-    first_piece.push(pieces.len());
     let np = pieces.len();
-    // Piece end e of piece p: id 2p + e (e = 0 start, 1 end).
     let mut uf = Uf((0..2 * np).collect());
-    for c in 0..nc {
-        for p in first_piece[c]..first_piece[c + 1].saturating_sub(1) {
+    for r in &of_curve {
+        for p in r.start..r.end.saturating_sub(1) {
             uf.union(2 * p + 1, 2 * (p + 1));
         }
     }
-    // The piece end sitting at arc `arc` of curve `c` (arc must be one of its splits, nearly).
-    let end_at = |c: usize, arc: f64| -> usize {
-        let range = first_piece[c]..first_piece[c + 1];
-        let mut best = (2 * range.start, f64::INFINITY);
-        for p in range {
-            for (e, a) in [(0, pieces[p].a), (1, pieces[p].b)] {
-                let d = (a - arc).abs();
-                if d < best.1 {
-                    best = (2 * p + e, d);
-                }
-            }
-        }
-        best.0
-    };
-    for &(c, at_end, o, arc) in &joins {
-        let mine = if at_end {
-            2 * (first_piece[c + 1] - 1) + 1
+    for j in joins {
+        let r = of_curve.at(j.curve, "curve")?;
+        let mine = if j.at_end {
+            let last = r
+                .end
+                .checked_sub(1)
+                .ok_or_else(|| format!("internal: curve {} has no pieces", j.curve))?;
+            2 * last + 1
         } else {
-            2 * first_piece[c]
+            2 * r.start
         };
-        let theirs = end_at(o, arc);
+        let theirs = end_at(&pieces, &of_curve, j.other, j.arc)?;
         uf.union(mine, theirs);
     }
-    let ins_end = end_at(ins_curve, ins_arc);
+    let ins_end = end_at(&pieces, &of_curve, ins.curve, ins.arc)?;
     let node_of: Vec<usize> = (0..2 * np).map(|e| uf.find(e)).collect();
-    let root_node = node_of[ins_end];
-    let mut incident: std::collections::BTreeMap<usize, Vec<usize>> = Default::default();
+    let root_node = *node_of.at(ins_end, "piece end")?;
+    let mut incident: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
     for (e, &n) in node_of.iter().enumerate() {
         incident.entry(n).or_default().push(e);
     }
+    Ok(Graph {
+        pieces,
+        of_curve,
+        node_of,
+        incident,
+        root_node,
+    })
+}
 
-    // 3. Rooting: the pieces leaving the insertion node in the insertion direction.
-    let at_root: Vec<usize> = incident.get(&root_node).cloned().unwrap_or_default();
+/// How the tree is entered from the insertion.
+struct Rooting {
+    /// The piece end the tree is rooted at.
+    root_end: usize,
+    /// The piece ends leaving the insertion node in the insertion direction, with their scores.
+    forward_ends: Vec<(usize, f64)>,
+    /// Per piece: it leaves the insertion backwards (behind the sheath).
+    blocked: Vec<bool>,
+}
+
+/// The pieces leaving the insertion node, forward or behind it. Errors if the way in is
+/// ambiguous (no direction given where pieces meet) or none leaves forward.
+fn find_rooting(
+    g: &Graph,
+    polys: &[Branch],
+    curves: &[RawCurve],
+    insertion_dir: Option<Vector3<f64>>,
+    ins_poly: &Branch,
+    ins_arc: f64,
+) -> Result<Rooting, String> {
     let mut leaving: Vec<(usize, f64)> = Vec::new();
-    for &e in &at_root {
-        let p = e / 2;
-        let d = leave_dir(&polys[pieces[p].curve], &pieces[p], e % 2 == 0);
-        let score = match input.insertion_dir {
+    for &e in g.ends_at(g.root_node) {
+        let pc = g.piece(e / 2)?;
+        let d = leave_dir(polys.at(pc.curve, "curve")?, pc, e % 2 == 0);
+        let score = match insertion_dir {
             Some(dir) => d.dot(&dir),
             None => 1.0,
         };
         leaving.push((e, score));
     }
-    if input.insertion_dir.is_none() && leaving.len() > 1 {
-        let names: Vec<String> = leaving
+    if insertion_dir.is_none() && leaving.len() > 1 {
+        let names = leaving
             .iter()
-            .map(|(e, _)| curves[pieces[e / 2].curve].name.clone())
-            .collect();
-        return Err(err(format!(
+            .map(|&(e, _)| Ok(curves.at(g.piece(e / 2)?.curve, "curve")?.name.clone()))
+            .collect::<Result<Vec<String>, String>>()?;
+        return Err(format!(
             "the insertion {} lies where {} vessel pieces meet ({}); give [insertion] direction = [x, y, z] to say which way the wire goes in",
-            fmt_point(&polys[ins_curve].at_arc(ins_arc).0),
+            fmt_point(&ins_poly.at_arc(ins_arc).0),
             leaving.len(),
             names.join(", ")
-        )));
+        ));
     }
-    let mut blocked = vec![false; np];
+    let mut blocked = vec![false; g.pieces.len()];
     let forward_ends: Vec<(usize, f64)> = leaving.iter().copied().filter(|l| l.1 > 0.0).collect();
     for &(e, s) in &leaving {
         if s <= 0.0 {
-            blocked[e / 2] = true;
+            *blocked.at_mut(e / 2, "piece")? = true;
         }
     }
     let Some(&(root_end, _)) = forward_ends
         .iter()
         .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)))
     else {
-        return Err(err(format!(
+        return Err(format!(
             "no vessel leaves the insertion {} in the insertion direction; check [insertion] direction (and frame)",
-            fmt_point(&polys[ins_curve].at_arc(ins_arc).0)
-        )));
+            fmt_point(&ins_poly.at_arc(ins_arc).0)
+        ));
     };
+    Ok(Rooting {
+        root_end,
+        forward_ends,
+        blocked,
+    })
+}
 
-    // Prim from the root node, widest piece first.
-    let weight = |p: usize| -> f64 {
-        let pc = &pieces[p];
-        let poly = &polys[pc.curve];
-        let k = 5;
-        (0..=k)
-            .map(|i| poly.at_arc(pc.a + (pc.b - pc.a) * i as f64 / k as f64).1)
-            .sum::<f64>()
-            / (k + 1) as f64
-    };
-    let mut placed: Vec<Option<Placed>> = vec![None; np];
+/// Mean radius of a piece (six samples), the weight of the maximum spanning tree.
+fn weight(g: &Graph, polys: &[Branch], p: usize) -> Result<f64, String> {
+    let pc = g.piece(p)?;
+    let poly = polys.at(pc.curve, "curve")?;
+    let k = 5;
+    Ok((0..=k)
+        .map(|i| poly.at_arc(pc.a + (pc.b - pc.a) * i as f64 / k as f64).1)
+        .sum::<f64>()
+        / (k + 1) as f64)
+}
+
+/// The tree as grown over the pieces.
+struct Growth {
+    /// Per piece: how it was entered, if it was.
+    placed: Vec<Option<Placed>>,
+    /// Pieces in placement order (parents before children).
+    order: Vec<usize>,
+    /// The piece the tree is rooted at.
+    root_piece: Option<usize>,
+}
+
+/// Prim from the root node, widest piece first; a piece that closes a loop is cut, with a
+/// warning.
+fn grow(
+    g: &Graph,
+    polys: &[Branch],
+    curves: &[RawCurve],
+    rooting: &Rooting,
+    report: &mut ImportReport,
+) -> Result<Growth, String> {
+    let mut placed: Vec<Option<Placed>> = vec![None; g.pieces.len()];
     let mut order: Vec<usize> = Vec::new();
-    let mut visited = std::collections::BTreeSet::new();
-    visited.insert(root_node);
+    let mut visited = BTreeSet::new();
+    visited.insert(g.root_node);
     // (weight bits, tie-break, piece end entered, parent piece)
-    let mut heap: BinaryHeap<(u64, std::cmp::Reverse<usize>, usize, Option<usize>)> =
-        BinaryHeap::new();
-    heap.push((u64::MAX, std::cmp::Reverse(0), root_end, None));
+    let mut heap: BinaryHeap<(u64, Reverse<usize>, usize, Option<usize>)> = BinaryHeap::new();
+    heap.push((u64::MAX, Reverse(0), rooting.root_end, None));
     let mut seq = 1usize;
     let mut root_piece: Option<usize> = None;
     while let Some((_, _, e, parent)) = heap.pop() {
         let p = e / 2;
-        if placed[p].is_some() {
+        let slot = placed.at_mut(p, "piece")?;
+        if slot.is_some() {
             continue;
         }
         let forward = e % 2 == 0;
-        placed[p] = Some(Placed { forward, parent });
+        *slot = Some(Placed { forward, parent });
         if root_piece.is_none() {
             root_piece = Some(p);
             // The other pieces leaving the insertion forward hang off the root's start.
-            for &(oe, _) in &forward_ends {
+            for &(oe, _) in &rooting.forward_ends {
                 if oe != e {
                     heap.push((
-                        weight(oe / 2).to_bits(),
-                        std::cmp::Reverse(seq),
+                        weight(g, polys, oe / 2)?.to_bits(),
+                        Reverse(seq),
                         oe,
                         Some(p),
                     ));
@@ -511,125 +808,168 @@ pub(crate) fn build_tree(
             }
         }
         order.push(p);
-        let far = node_of[2 * p + usize::from(forward)];
+        let far = g.node(2 * p + usize::from(forward))?;
         if !visited.insert(far) {
-            let at = polys[pieces[p].curve].at_arc(if forward { pieces[p].b } else { pieces[p].a });
+            let pc = g.piece(p)?;
+            let at = polys
+                .at(pc.curve, "curve")?
+                .at_arc(if forward { pc.b } else { pc.a });
+            let name = &curves.at(pc.curve, "curve")?.name;
             let msg = format!(
                 "loop: `{}` also joins the tree at {}; that join (mean radius {:.2} mm, the narrowest of the loop) was cut",
-                curves[pieces[p].curve].name,
+                name,
                 fmt_point(&at.0),
-                weight(p)
+                weight(g, polys, p)?
             );
-            report.loops_cut.push(curves[pieces[p].curve].name.clone());
+            report.loops_cut.push(name.clone());
             report.warnings.push(msg);
             continue;
         }
-        for &oe in incident.get(&far).map_or(&[][..], |v| v.as_slice()) {
+        for &oe in g.ends_at(far) {
             let q = oe / 2;
-            if q != p && placed[q].is_none() && !blocked[q] {
-                heap.push((weight(q).to_bits(), std::cmp::Reverse(seq), oe, Some(p)));
+            if q != p && placed.at(q, "piece")?.is_none() && !*rooting.blocked.at(q, "piece")? {
+                heap.push((weight(g, polys, q)?.to_bits(), Reverse(seq), oe, Some(p)));
                 seq += 1;
             }
         }
     }
-    // Which pieces could be reached if the pieces behind the insertion were not blocked.
-    let mut reach_unblocked = vec![false; np];
-    {
-        let mut seen = std::collections::BTreeSet::new();
-        let mut stack = vec![root_node];
-        seen.insert(root_node);
-        while let Some(n) = stack.pop() {
-            for &e in incident.get(&n).map_or(&[][..], |v| v.as_slice()) {
-                let p = e / 2;
-                reach_unblocked[p] = true;
-                let far = node_of[e ^ 1];
-                if seen.insert(far) {
-                    stack.push(far);
-                }
+    Ok(Growth {
+        placed,
+        order,
+        root_piece,
+    })
+}
+
+/// Per piece: it could be reached if the pieces behind the insertion were not blocked.
+fn reachable(g: &Graph) -> Result<Vec<bool>, String> {
+    let mut reach = vec![false; g.pieces.len()];
+    let mut seen = BTreeSet::new();
+    let mut stack = vec![g.root_node];
+    seen.insert(g.root_node);
+    while let Some(n) = stack.pop() {
+        for &e in g.ends_at(n) {
+            *reach.at_mut(e / 2, "piece")? = true;
+            let far = g.node(e ^ 1)?;
+            if seen.insert(far) {
+                stack.push(far);
             }
         }
     }
-    // Dropped pieces, per curve.
-    for c in 0..nc {
-        let lost: f64 = (first_piece[c]..first_piece[c + 1])
-            .filter(|&p| placed[p].is_none())
-            .map(|p| pieces[p].b - pieces[p].a)
+    Ok(reach)
+}
+
+/// A note for each curve that lost pieces, and why.
+fn report_dropped(
+    g: &Graph,
+    curves: &[RawCurve],
+    polys: &[Branch],
+    placed: &[Option<Placed>],
+    reach_unblocked: &[bool],
+    report: &mut ImportReport,
+) -> Result<(), String> {
+    for ((curve, poly), r) in curves.iter().zip(polys).zip(&g.of_curve) {
+        let pieces = g.pieces.span(r, "piece")?;
+        let placed = placed.span(r, "piece")?;
+        let reach = reach_unblocked.span(r, "piece")?;
+        let lost: f64 = pieces
+            .iter()
+            .zip(placed)
+            .filter(|(_, pl)| pl.is_none())
+            .map(|(pc, _)| pc.b - pc.a)
             .sum();
         if lost > 0.0 {
-            let total = polys[c].length_mm();
-            let why = if (first_piece[c]..first_piece[c + 1])
-                .any(|p| placed[p].is_none() && reach_unblocked[p])
-            {
+            let total = poly.length_mm();
+            let why = if placed.iter().zip(reach).any(|(pl, &r)| pl.is_none() && r) {
                 "behind the insertion"
             } else {
                 "not connected to the insertion within the attach tolerance"
             };
             let what = if lost >= total - 1e-6 {
-                format!("curve `{}` ({:.1} mm)", curves[c].name, total)
+                format!("curve `{}` ({:.1} mm)", curve.name, total)
             } else {
-                format!("{lost:.1} of {total:.1} mm of curve `{}`", curves[c].name)
+                format!("{lost:.1} of {total:.1} mm of curve `{}`", curve.name)
             };
             report.notes.push(format!(
                 "dropped {what} from {}: {why}",
-                curves[c].file.display()
+                curve.file.display()
             ));
-            report.dropped.push(curves[c].name.clone());
+            report.dropped.push(curve.name.clone());
         }
     }
+    Ok(())
+}
 
-    // 4. Merge consecutive pieces of a curve into branches.
-    let mut proto_of: Vec<Option<usize>> = vec![None; np];
+/// Merges consecutive pieces of a curve, placed one after the other the same way, into branches
+/// (in placement order: parents before children). A curve's first branch takes its name, further
+/// ones `NAME.2`, `NAME.3`.
+fn make_protos(g: &Graph, curves: &[RawCurve], growth: &Growth) -> Result<Vec<Proto>, String> {
+    let mut proto_of: Vec<Option<usize>> = vec![None; g.pieces.len()];
     let mut protos: Vec<Proto> = Vec::new();
-    let mut named_count: Vec<usize> = vec![0; nc];
-    for &p in &order {
-        let Some(pl) = placed[p] else { continue };
-        let pc = pieces[p];
-        let cont = pl.parent.and_then(|q| {
-            let ql = placed[q]?;
-            let qc = pieces[q];
-            let adjacent = qc.curve == pc.curve
-                && ql.forward == pl.forward
-                && ((pl.forward && (qc.b - pc.a).abs() < 1e-9)
-                    || (!pl.forward && (qc.a - pc.b).abs() < 1e-9));
-            // The parent's far end must be this piece's near end (not a cut loop end).
-            adjacent.then_some(q)
-        });
+    let mut named_count: Vec<usize> = vec![0; curves.len()];
+    for &p in &growth.order {
+        let Some(pl) = *growth.placed.at(p, "piece")? else {
+            continue;
+        };
+        let pc = *g.piece(p)?;
+        let cont = match pl.parent {
+            None => None,
+            Some(q) => match *growth.placed.at(q, "piece")? {
+                None => None,
+                Some(ql) => {
+                    let qc = g.piece(q)?;
+                    let adjacent = qc.curve == pc.curve
+                        && ql.forward == pl.forward
+                        && ((pl.forward && (qc.b - pc.a).abs() < 1e-9)
+                            || (!pl.forward && (qc.a - pc.b).abs() < 1e-9));
+                    // The parent's far end must be this piece's near end (not a cut loop end).
+                    adjacent.then_some(q)
+                }
+            },
+        };
         if let Some(q) = cont
-            && let Some(k) = proto_of[q]
+            && let Some(k) = *proto_of.at(q, "piece")?
         {
-            protos[k].lo = protos[k].lo.min(pc.a);
-            protos[k].hi = protos[k].hi.max(pc.b);
-            proto_of[p] = Some(k);
+            let pr = protos.at_mut(k, "proto")?;
+            pr.lo = pr.lo.min(pc.a);
+            pr.hi = pr.hi.max(pc.b);
+            *proto_of.at_mut(p, "piece")? = Some(k);
             continue;
         }
         let parent = match pl.parent {
             None => None,
             Some(q) => {
-                let k =
-                    proto_of[q].ok_or_else(|| err("internal: parent piece not placed".into()))?;
-                let ql =
-                    placed[q].ok_or_else(|| err("internal: parent piece not placed".into()))?;
+                let k = proto_of
+                    .at(q, "piece")?
+                    .ok_or_else(|| "internal: parent piece not placed".to_string())?;
+                let ql = growth
+                    .placed
+                    .at(q, "piece")?
+                    .ok_or_else(|| "internal: parent piece not placed".to_string())?;
+                let qc = g.piece(q)?;
                 // Joined at the parent piece's far end, or at the root's start for the other pieces
                 // leaving the insertion.
-                let arc = if Some(q) == root_piece
-                    && node_of[2 * p + usize::from(!pl.forward)] == root_node
+                let arc = if Some(q) == growth.root_piece
+                    && g.node(2 * p + usize::from(!pl.forward))? == g.root_node
                 {
-                    if ql.forward { pieces[q].a } else { pieces[q].b }
+                    if ql.forward { qc.a } else { qc.b }
                 } else if ql.forward {
-                    pieces[q].b
+                    qc.b
                 } else {
-                    pieces[q].a
+                    qc.a
                 };
                 Some((k, arc))
             }
         };
-        named_count[pc.curve] += 1;
-        let base = &curves[pc.curve].name;
-        let name = if named_count[pc.curve] == 1 {
+        let count = named_count.at_mut(pc.curve, "curve")?;
+        *count += 1;
+        let count = *count;
+        let base = &curves.at(pc.curve, "curve")?.name;
+        let name = if count == 1 {
             base.clone()
         } else {
-            format!("{base}.{}", named_count[pc.curve])
+            format!("{base}.{count}")
         };
+        *proto_of.at_mut(p, "piece")? = Some(protos.len());
         protos.push(Proto {
             curve: pc.curve,
             lo: pc.a,
@@ -638,78 +978,101 @@ pub(crate) fn build_tree(
             parent,
             name,
         });
-        proto_of[p] = Some(protos.len() - 1);
     }
-    // The branch that keeps most of its curve keeps the plain name.
-    #[allow(clippy::needless_range_loop)]
-    for c in 0..nc {
-        let ks: Vec<usize> = (0..protos.len())
-            .filter(|&k| protos[k].curve == c)
+    Ok(protos)
+}
+
+/// The branch that keeps most of its curve keeps the plain name; notes on curves split or
+/// reversed.
+fn name_protos(
+    protos: &mut [Proto],
+    curves: &[RawCurve],
+    report: &mut ImportReport,
+) -> Result<(), String> {
+    for (c, curve) in curves.iter().enumerate() {
+        // (proto, raw length)
+        let ks: Vec<(usize, f64)> = protos
+            .iter()
+            .enumerate()
+            .filter(|(_, pr)| pr.curve == c)
+            .map(|(k, pr)| (k, pr.hi - pr.lo))
             .collect();
         if ks.len() > 1
-            && let Some(&best) = ks.iter().max_by(|&&a, &&b| {
-                (protos[a].hi - protos[a].lo)
-                    .total_cmp(&(protos[b].hi - protos[b].lo))
-                    .then(b.cmp(&a))
-            })
-            && best != ks[0]
+            && let Some(&(first, _)) = ks.first()
+            && let Some(&(best, _)) = ks
+                .iter()
+                .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)))
+            && best != first
         {
-            let tmp = protos[ks[0]].name.clone();
-            protos[ks[0]].name = protos[best].name.clone();
-            protos[best].name = tmp;
+            let first_name = protos.at(first, "proto")?.name.clone();
+            let best_name = std::mem::replace(&mut protos.at_mut(best, "proto")?.name, first_name);
+            protos.at_mut(first, "proto")?.name = best_name;
         }
         if ks.len() > 1 {
-            let names: Vec<String> = ks
+            let names = ks
                 .iter()
-                .map(|&k| format!("`{}`", protos[k].name))
-                .collect();
+                .map(|&(k, _)| protos.at(k, "proto").map(|pr| format!("`{}`", pr.name)))
+                .collect::<Result<Vec<String>, String>>()?;
             report.notes.push(format!(
                 "curve `{}` is entered in its middle: split into {}",
-                curves[c].name,
+                curve.name,
                 names.join(" and ")
             ));
-        } else if let Some(&k) = ks.first()
-            && !protos[k].forward
+        } else if let Some(&(k, _)) = ks.first()
+            && !protos.at(k, "proto")?.forward
         {
             report.notes.push(format!(
                 "curve `{}` runs toward the insertion: reversed",
-                curves[c].name
+                curve.name
             ));
         }
     }
+    Ok(())
+}
 
-    // 5. Geometry, parents first (protos are in placement order, parents before children).
+/// Each branch's final centreline, parents first: a child starts on its parent's conditioned
+/// centreline (the shift blended out over its first mm), then is conditioned itself. Also each
+/// branch's raw-to-conditioned arc map.
+fn shape(
+    protos: &[Proto],
+    polys: &[Branch],
+    tol: f64,
+    conditioning: &ConditioningOptions,
+    report: &mut ImportReport,
+) -> Result<(Vec<Branch>, Vec<Conditioned>), String> {
     let mut finals: Vec<Branch> = Vec::with_capacity(protos.len());
-    let mut arc_maps: Vec<super::condition::Conditioned> = Vec::with_capacity(protos.len());
-    for pr in protos.iter() {
-        let (mut pts, rad) = extract(&polys[pr.curve], pr.lo, pr.hi, pr.forward);
+    let mut arc_maps: Vec<Conditioned> = Vec::with_capacity(protos.len());
+    for pr in protos {
+        let (mut pts, rad) = extract(polys.at(pr.curve, "curve")?, pr.lo, pr.hi, pr.forward);
         let mut attach = None;
         if let Some((pk, parent_curve_arc)) = pr.parent {
-            let parent = &finals[pk];
-            let raw_arc = protos[pk].branch_arc(parent_curve_arc);
-            let est = arc_maps[pk].map_arc(raw_arc);
+            let parent = finals.at(pk, "branch")?;
+            let raw_arc = protos.at(pk, "proto")?.branch_arc(parent_curve_arc);
+            let est = arc_maps.at(pk, "branch")?.map_arc(raw_arc);
             let w = 5.0 + 2.0 * tol;
-            let (arc, dist) = project_window(parent, &pts[0], est - w, est + w);
+            let &first = pts
+                .first()
+                .ok_or_else(|| format!("internal: branch `{}` has no points", pr.name))?;
+            let (arc, dist) = project_window(parent, &first, est - w, est + w);
             let (on, _) = parent.at_arc(arc);
             // Move the child's start onto the parent's centreline, blending the shift out over
             // its first few mm (no kink where it starts off the centreline).
-            let shift = on - pts[0];
-            let blend = (6.0 * dist)
-                .max(8.0)
-                .min(0.5 * Branch::new("", pts.clone(), rad.clone(), None).length_mm())
-                .max(1e-6);
-            let cum = Branch::new("", pts.clone(), rad.clone(), None).cum_arc_mm;
-            for (p, &c) in pts.iter_mut().zip(&cum) {
+            let shift = on - first;
+            let raw = Branch::new("", pts.clone(), rad.clone(), None);
+            let blend = (6.0 * dist).max(8.0).min(0.5 * raw.length_mm()).max(1e-6);
+            for (p, &c) in pts.iter_mut().zip(&raw.cum_arc_mm) {
                 let u = (1.0 - c / blend).clamp(0.0, 1.0);
                 *p += shift * (u * u * (3.0 - 2.0 * u));
             }
-            pts[0] = on;
+            if let Some(p0) = pts.first_mut() {
+                *p0 = on;
+            }
             attach = Some(super::Attach {
                 parent: pk,
                 arc_mm: arc,
             });
         }
-        let cond = condition_centreline(&pts, &rad, true, &input.conditioning);
+        let cond = condition_centreline(&pts, &rad, true, conditioning);
         report.max_conditioning_offset_mm =
             report.max_conditioning_offset_mm.max(cond.max_offset_mm);
         finals.push(Branch::new(
@@ -720,47 +1083,62 @@ pub(crate) fn build_tree(
         ));
         arc_maps.push(cond);
     }
+    Ok((finals, arc_maps))
+}
 
-    // Targets.
-    let mut targets = Vec::with_capacity(input.targets.len());
-    for t in &input.targets {
+/// Each target as (name, branch name, arc on the final branch); a warning for a point target
+/// outside the lumen.
+fn place_targets(
+    specs: &[TargetSpec],
+    curves: &[RawCurve],
+    polys: &[Branch],
+    protos: &[Proto],
+    arc_maps: &[Conditioned],
+    finals: &[Branch],
+    report: &mut ImportReport,
+) -> Result<Vec<(String, String, f64)>, Fail> {
+    let mut targets = Vec::with_capacity(specs.len());
+    for t in specs {
         let (branch, arc) = match &t.place {
             TargetWhere::CurveArc { curve, arc_mm } => {
                 let Some(c) = curves.iter().position(|x| &x.name == curve) else {
                     return Err(AnatomyError::TargetBranchMissing {
                         target: t.name.clone(),
                         branch: curve.clone(),
-                    });
+                    }
+                    .into());
                 };
-                let len = polys[c].length_mm();
+                let poly = polys.at(c, "curve")?;
+                let len = poly.length_mm();
                 if !(arc_mm.is_finite() && *arc_mm >= -1e-6 && *arc_mm <= len + 1e-6) {
                     return Err(AnatomyError::TargetArcOutside {
                         target: t.name.clone(),
                         branch: curve.clone(),
                         arc_mm: *arc_mm,
                         length_mm: len,
-                    });
+                    }
+                    .into());
                 }
                 let Some(k) = protos
                     .iter()
                     .position(|p| p.curve == c && *arc_mm >= p.lo - 1e-9 && *arc_mm <= p.hi + 1e-9)
                 else {
-                    return Err(err(format!(
+                    return Err(Fail::Slicer(format!(
                         "target `{}` lies on curve `{curve}` at arc {arc_mm} mm, which is not on a path from the insertion (that part was dropped: see the notes)",
                         t.name
                     )));
                 };
-                let raw = protos[k].branch_arc(*arc_mm);
-                let est = arc_maps[k].map_arc(raw);
-                let p = polys[c].at_arc(*arc_mm).0;
-                let (arc, _) = project_window(&finals[k], &p, est - 10.0, est + 10.0);
+                let raw = protos.at(k, "proto")?.branch_arc(*arc_mm);
+                let est = arc_maps.at(k, "branch")?.map_arc(raw);
+                let p = poly.at_arc(*arc_mm).0;
+                let (arc, _) = project_window(finals.at(k, "branch")?, &p, est - 10.0, est + 10.0);
                 (k, arc)
             }
             TargetWhere::Point { point_mm, curve } => {
                 let mut best = (usize::MAX, 0.0, f64::INFINITY);
-                for (k, b) in finals.iter().enumerate() {
+                for (k, (b, pr)) in finals.iter().zip(protos).enumerate() {
                     if let Some(cn) = curve
-                        && &curves[protos[k].curve].name != cn
+                        && &curves.at(pr.curve, "curve")?.name != cn
                         && &b.name != cn
                     {
                         continue;
@@ -772,103 +1150,31 @@ pub(crate) fn build_tree(
                 }
                 if best.0 == usize::MAX {
                     return Err(match curve {
-                        Some(cn) if curves.iter().any(|c| &c.name == cn) => err(format!(
+                        Some(cn) if curves.iter().any(|c| &c.name == cn) => Fail::Slicer(format!(
                             "target `{}`: curve `{cn}` is not on a path from the insertion (dropped: see the notes)",
                             t.name
                         )),
-                        Some(cn) => AnatomyError::TargetBranchMissing {
+                        Some(cn) => Fail::Other(AnatomyError::TargetBranchMissing {
                             target: t.name.clone(),
                             branch: cn.clone(),
-                        },
-                        None => err(format!("target `{}`: no branch", t.name)),
+                        }),
+                        None => Fail::Slicer(format!("target `{}`: no branch", t.name)),
                     });
                 }
-                let r = finals[best.0].at_arc(best.1).1;
+                let b = finals.at(best.0, "branch")?;
+                let r = b.at_arc(best.1).1;
                 if best.2 > r {
                     report.warnings.push(format!(
                         "target `{}` is {:.1} mm from the nearest centreline (`{}`, lumen radius {:.1} mm): outside the lumen",
-                        t.name, best.2, finals[best.0].name, r
+                        t.name, best.2, b.name, r
                     ));
                 }
                 (best.0, best.1)
             }
         };
-        let len = finals[branch].length_mm();
-        targets.push((
-            t.name.clone(),
-            finals[branch].name.clone(),
-            arc.clamp(0.0, len),
-        ));
+        let b = finals.at(branch, "branch")?;
+        let len = b.length_mm();
+        targets.push((t.name.clone(), b.name.clone(), arc.clamp(0.0, len)));
     }
-
-    if report.insertion_offset_mm > report.insertion_radius_mm {
-        report.warnings.push(format!(
-            "the insertion point is {:.1} mm from the nearest centreline (`{}`, lumen radius {:.1} mm): outside the lumen; the wire starts on the centreline there",
-            report.insertion_offset_mm, curves[ins_curve].name, report.insertion_radius_mm
-        ));
-    } else if report.insertion_offset_mm > 0.0 {
-        report.notes.push(format!(
-            "insertion moved {:.2} mm onto the centreline of `{}`",
-            report.insertion_offset_mm, curves[ins_curve].name
-        ));
-    }
-
-    // Order: as in the files (curve order, then along the curve), parents before children.
-    let mut idx: Vec<usize> = (0..finals.len()).collect();
-    idx.sort_by(|&a, &b| {
-        (protos[a].curve, protos[a].lo)
-            .partial_cmp(&(protos[b].curve, protos[b].lo))
-            .unwrap_or(std::cmp::Ordering::Equal)
-    });
-    let named: Vec<NamedBranch> = idx
-        .iter()
-        .map(|&k| {
-            let b = &finals[k];
-            NamedBranch {
-                name: b.name.clone(),
-                parent: b.attach.as_ref().map(|a| finals[a.parent].name.clone()),
-                attach_arc_mm: b.attach.as_ref().map(|a| a.arc_mm),
-                points_mm: b.points_mm.clone(),
-                radii_mm: b.radii_mm.clone(),
-            }
-        })
-        .collect();
-    let branches = resolve_tree(named).map_err(|e| e.in_file(folder))?;
-    let mut out_targets = Vec::with_capacity(targets.len());
-    for (name, bname, arc) in targets {
-        let branch = branches
-            .iter()
-            .position(|b| b.name == bname)
-            .ok_or_else(|| err(format!("internal: branch `{bname}` lost")))?;
-        out_targets.push(Target {
-            name,
-            branch,
-            arc_mm: arc,
-        });
-    }
-    let root = &branches[0];
-    let start = root.points_mm[0];
-    let dir = (root.at_arc(3.0f64.min(root.length_mm())).0 - start)
-        .try_normalize(1e-12)
-        .or(input.insertion_dir)
-        .unwrap_or_else(Vector3::z);
-    if let Some(d) = input.insertion_dir
-        && let Some(d) = d.try_normalize(1e-12)
-        && d.dot(&dir) < 30f64.to_radians().cos()
-    {
-        report.notes.push(format!(
-            "insertion direction {:.0}° from the vessel's axis there; the sheath is aligned with the vessel",
-            d.dot(&dir).clamp(-1.0, 1.0).acos().to_degrees()
-        ));
-    }
-    let mut a = Anatomy {
-        name: input.name,
-        branches,
-        insertion_mm: start,
-        insertion_dir: dir,
-        targets: out_targets,
-        wire: input.wire,
-    };
-    a.normalize_and_validate().map_err(|e| e.in_file(folder))?;
-    Ok((a, report))
+    Ok(targets)
 }
