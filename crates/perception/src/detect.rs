@@ -306,6 +306,9 @@ struct Scratch {
 pub struct Pipeline {
     cfg: PerceptionConfig,
     prior: Option<VesselPrior>,
+    /// The prior's mask as runs `[x_start, x_end)` of nonzero pixels per row (the line response is
+    /// computed only there; outside it is 0 anyway).
+    prior_runs: Vec<Vec<[u32; 2]>>,
     track: Option<Track>,
     det: Detection,
     s: Scratch,
@@ -329,6 +332,7 @@ impl Pipeline {
         Ok(Self {
             cfg,
             prior: None,
+            prior_runs: Vec::new(),
             track: None,
             det: Detection::default(),
             s: Scratch::default(),
@@ -353,6 +357,7 @@ impl Pipeline {
                 got: prior.mask.len(),
             });
         }
+        self.prior_runs = mask_runs(&prior.mask, prior.width);
         self.prior = Some(prior);
         self.track = None;
         Ok(())
@@ -487,7 +492,8 @@ impl Pipeline {
             return;
         }
         let prior = self.prior.as_ref();
-        line_response(frame, region, self.cfg.line_offset_px, prior, &mut s.resp);
+        let runs = prior.map(|_| self.prior_runs.as_slice());
+        line_response(frame, region, self.cfg.line_offset_px, runs, &mut s.resp);
         let seed = (self.cfg.seed_response * 255.0).round() as u8;
         let grow = (self.cfg.grow_response * 255.0).round() as u8;
         components(
@@ -1097,16 +1103,45 @@ fn bilinear(img: &[u8], w: usize, h: usize, x: f64, y: f64) -> f64 {
     top + (bot - top) * ty
 }
 
+/// Runs `[x_start, x_end)` of nonzero values of a row-major `mask` of width `w`, per row.
+fn mask_runs(mask: &[u8], w: usize) -> Vec<Vec<[u32; 2]>> {
+    if w == 0 {
+        return Vec::new();
+    }
+    mask.chunks(w)
+        .map(|row| {
+            let mut runs = Vec::new();
+            let mut start = None;
+            for (x, &m) in row.iter().enumerate() {
+                match (m != 0, start) {
+                    (true, None) => start = Some(x),
+                    (false, Some(a)) => {
+                        runs.push([a as u32, x as u32]);
+                        start = None;
+                    }
+                    _ => {}
+                }
+            }
+            if let Some(a) = start {
+                runs.push([a as u32, row.len() as u32]);
+            }
+            runs
+        })
+        .collect()
+}
+
 /// The response `255 * (1 - I / b)` over `region` of `frame` into `out` (region-sized, row-major);
-/// 0 within `d` of the frame edge and outside the prior.
+/// 0 within `d` of the frame edge and outside the prior (given as its per-row runs, see
+/// [`mask_runs`]; only the pixels inside a run are computed).
 // Indexing: rows `y ± d` and columns `x ± d` stay inside the frame (`lo..w - hi`, `lo..h - hi`
-// with `hi, lo >= d, dd`), `out` is region-sized; the per-pixel kernel.
+// with `hi, lo >= d, dd`), runs are clamped to those columns, `out` is region-sized; the per-pixel
+// kernel.
 #[allow(clippy::indexing_slicing)]
 fn line_response(
     frame: &GrayFrame<'_>,
     region: [usize; 4],
     d: usize,
-    prior: Option<&VesselPrior>,
+    prior_runs: Option<&[Vec<[u32; 2]>]>,
     out: &mut Vec<u8>,
 ) {
     let (w, h) = (frame.width(), frame.height());
@@ -1125,27 +1160,30 @@ fn line_response(
     if xs >= xe {
         return;
     }
+    let full = [[xs as u32, xe as u32]];
     for y in y0.max(lo)..y1.min(h - hi) {
         let row = |yy: usize| &px[yy * w..(yy + 1) * w];
         let (c, up, dn, u2, d2) = (row(y), row(y - d), row(y + d), row(y - dd), row(y + dd));
-        let o = &mut out[(y - y0) * rw + (xs - x0)..(y - y0) * rw + (xe - x0)];
-        let pm = prior.map(|p| &p.mask[y * w + xs..y * w + xe]);
-        for (k, ov) in o.iter_mut().enumerate() {
-            let x = xs + k;
-            let hz = c[x - d].min(c[x + d]);
-            let vt = up[x].min(dn[x]);
-            let g1 = u2[x - dd].min(d2[x + dd]);
-            let g2 = u2[x + dd].min(d2[x - dd]);
-            let b = hz.max(vt).max(g1).max(g2) as f32;
-            let v = c[x] as f32;
-            let r = if b > v { 255.0 * (1.0 - v / b) } else { 0.0 };
-            *ov = r as u8;
-        }
-        if let Some(pm) = pm {
-            for (ov, &m) in o.iter_mut().zip(pm) {
-                if m == 0 {
-                    *ov = 0;
-                }
+        let runs: &[[u32; 2]] = match prior_runs {
+            Some(r) => r.get(y).map_or(&[], Vec::as_slice),
+            None => &full,
+        };
+        for &[a, b] in runs {
+            let (a, b) = ((a as usize).max(xs), (b as usize).min(xe));
+            if a >= b {
+                continue;
+            }
+            let o = &mut out[(y - y0) * rw + (a - x0)..(y - y0) * rw + (b - x0)];
+            for (k, ov) in o.iter_mut().enumerate() {
+                let x = a + k;
+                let hz = c[x - d].min(c[x + d]);
+                let vt = up[x].min(dn[x]);
+                let g1 = u2[x - dd].min(d2[x + dd]);
+                let g2 = u2[x + dd].min(d2[x - dd]);
+                let b = hz.max(vt).max(g1).max(g2) as f32;
+                let v = c[x] as f32;
+                let r = if b > v { 255.0 * (1.0 - v / b) } else { 0.0 };
+                *ov = r as u8;
             }
         }
     }
@@ -1443,4 +1481,57 @@ fn weighted_axis(
     }
     let theta = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
     Some((c, [theta.cos(), theta.sin()]))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The prior's runs give exactly the full response with the pixels outside the mask zeroed
+    /// (the response is computed only inside the runs, a speed-up that must not change a value).
+    #[test]
+    fn line_response_over_prior_runs_equals_the_masked_full_response() {
+        let (w, h) = (97usize, 61usize);
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let px: Vec<u8> = (0..w * h).map(|_| (next() % 256) as u8).collect();
+        // Blobs and stripes, touching the frame edges, plus isolated pixels.
+        let mask: Vec<u8> = (0..w * h)
+            .map(|i| {
+                let (x, y) = ((i % w) as i64, (i / w) as i64);
+                let blob = (x - 30).pow(2) + (y - 20).pow(2) < 300;
+                let stripe = (x + 2 * y) % 23 < 4;
+                let dot = next() % 50 == 0;
+                u8::from(blob || stripe || dot || x == 0 || x == w as i64 - 1)
+            })
+            .collect();
+        let frame = GrayFrame::new(w, h, &px).unwrap();
+        let runs = mask_runs(&mask, w);
+        for region in [[0, 0, w, h], [10, 5, 60, 40], [80, 50, w, h], [0, 0, 3, 3]] {
+            for d in [1usize, 3, 5] {
+                let (mut full, mut fast) = (Vec::new(), Vec::new());
+                line_response(&frame, region, d, None, &mut full);
+                line_response(&frame, region, d, Some(&runs), &mut fast);
+                let [x0, y0, x1, _] = region;
+                let rw = x1 - x0;
+                for (k, v) in full.iter_mut().enumerate() {
+                    let (x, y) = (x0 + k % rw, y0 + k / rw);
+                    if mask[y * w + x] == 0 {
+                        *v = 0;
+                    }
+                }
+                assert_eq!(full, fast, "region {region:?}, d {d}");
+            }
+        }
+        assert_eq!(
+            mask_runs(&[0, 1, 1, 0, 1, 0, 0, 1], 4),
+            vec![vec![[1, 3]], vec![[0, 1], [3, 4]]]
+        );
+        assert!(mask_runs(&[], 0).is_empty());
+    }
 }

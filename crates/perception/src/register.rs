@@ -719,14 +719,29 @@ impl Registration {
             let short = |s: &Sample| {
                 ((ins - s.from_insertion_mm - reg.cfg.search_slack_mm).max(0.0)) / SHORT_SCALE_MM
             };
-            reg.samples
-                .iter()
-                .enumerate()
-                .filter(|(_, s)| s.from_insertion_mm <= lim)
-                .min_by(|a, b| {
-                    (cost(reg, a.0).0 + short(a.1)).total_cmp(&(cost(reg, b.0).0 + short(b.1)))
-                })
-                .map(|(k, _)| k)
+            // The first sample of least cost. The distance term alone (the misalignment is >= 0,
+            // and rounding is monotonic) bounds a sample's cost from below: one whose bound exceeds
+            // the best so far cannot replace it, and its full cost is not computed.
+            let mut best: Option<(usize, f64)> = None;
+            for (k, sk) in reg.samples.iter().enumerate() {
+                if sk.from_insertion_mm > lim {
+                    continue;
+                }
+                let sh = short(sk);
+                if let Some((_, b)) = best {
+                    let d = ((sk.px[0] - q[0]).powi(2) + (sk.px[1] - q[1]).powi(2)).sqrt();
+                    let r_px = (sk.radius_mm / mm).max(1.0);
+                    // (A margin for the misalignment's rounding just below 0.)
+                    if d / r_px + sh > b + 1e-9 {
+                        continue;
+                    }
+                }
+                let c = cost(reg, k).0 + sh;
+                if best.is_none_or(|(_, b)| b.total_cmp(&c) == Ordering::Greater) {
+                    best = Some((k, c));
+                }
+            }
+            best.map(|(k, _)| k)
         };
         let best = match prev {
             Some(s) => {

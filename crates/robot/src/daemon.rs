@@ -204,6 +204,15 @@ impl Estimator {
                 pipeline
                     .set_prior(reg.vessel_prior())
                     .map_err(|e| DaemonError::Estimate(e.to_string()))?;
+                // Warm-up off the control path: one full-frame pass over a blank frame of the
+                // camera's size sizes the detector's buffers, so the episode's first frame does
+                // not pay for the allocations. The track it leaves (none) is then forgotten.
+                let blank = vec![0u8; camera.width_px * camera.height_px];
+                if let Ok(g) =
+                    vlpr_perception::GrayFrame::new(camera.width_px, camera.height_px, &blank)
+                {
+                    let _ = pipeline.process_full_frame(&g);
+                }
                 pipeline.reset();
                 *registration = Some(Box::new(reg));
             }
