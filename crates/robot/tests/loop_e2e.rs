@@ -170,11 +170,27 @@ fn a_camera_latency_longer_than_two_frame_periods_is_pipelined() {
     // captured after the last motion ended (stop and look), so the episode runs as in lockstep.
     let ns = format!("test-lat-{}", std::process::id());
     let dir = tmpdir("lat");
+    // The watchdog's windows widened: the test is about the pipeline, and on a loaded 2-core CI
+    // machine (this test runs beside the others) late wake-ups would otherwise hold the loop.
+    let safety = dir.join("safety.toml");
+    std::fs::write(
+        &safety,
+        "[watchdog]\nframe_stale_periods = 30\nstate_stale_periods = 30\nheartbeat_timeout_periods = 60\n",
+    )
+    .unwrap();
+    let safety = safety.to_str().unwrap().to_string();
     let mut d = daemon_with(
         &ns,
         &dir,
         "1",
-        &["--period-ms", "33.333", "--camera-latency-ms", "80"],
+        &[
+            "--period-ms",
+            "33.333",
+            "--camera-latency-ms",
+            "80",
+            "--safety",
+            &safety,
+        ],
     );
     let mut t = twin_camera(&ns, "LCx_distal", "1", "30", "80");
     assert!(
@@ -189,7 +205,8 @@ fn a_camera_latency_longer_than_two_frame_periods_is_pipelined() {
     let dm = stdout(&mut d);
     let ep: serde_json::Value = serde_json::from_str(tw.lines().next().unwrap()).unwrap();
     assert_eq!(ep["end"], "Success", "{tw}\n{dm}");
-    // (Holds are not asserted: on a loaded machine a late wake-up can still trip the watchdog.)
+    // At most the start-up hold (a command sent before the first frame arrived).
+    assert!(ep["holds"].as_u64().unwrap() <= 1, "{tw}\n{dm}");
     let summary: serde_json::Value = serde_json::from_str(dm.lines().last().unwrap()).unwrap();
     let skipped = summary["frames_skipped"].as_u64().unwrap();
     let steps = ep["steps"].as_u64().unwrap();
