@@ -9,10 +9,11 @@ from conftest import REPO
 @pytest.mark.slow
 def test_table2_on_a_held_out_seed_with_the_shipped_model() -> None:
     """Table II in simulation on held-out seed 1, a regression floor of 93 % per class. The issue's
-    target is 95 % per class (check-contracts classifier); the shipped model (trained on data/sim-v7,
-    recorded with the scripted expert before session 5's expert change) measures 95.3 / 98.8 / 94.6 /
-    99.0 % on this seed (docs/RESULTS.md, session 5), so retraction misses the target by 0.4 points and
-    this test guards against falling further, not the target."""
+    target is 95 % per class (check-contracts classifier); the shipped model (session 7: trained on
+    data/sim-v8, recorded with the current scripted expert) measures 98.3 / 97.6 / 94.6 / 98.0 % on
+    this seed and reaches 95 % on every class of four of the seven held-out seeds of docs/RESULTS.md
+    (session 7); retraction (90.8-99.2 % across them) misses it on three, here by one sample
+    (123/130), so this test guards against falling further, not the target."""
     from vlpr_bridge.classifier import default_model_path, table2
 
     res = table2.run(1, default_model_path())
