@@ -112,26 +112,37 @@ fn readable_messages(path: &Path) -> (Vec<(String, Vec<u8>)>, bool) {
     (out, clean)
 }
 
+/// Waits for the twin (`twin_s`) and then the daemon (30 s), and returns the twin's first episode
+/// line, the daemon's summary line and both outputs (for assertion messages).
+fn finish(
+    t: &mut Child,
+    d: &mut Child,
+    twin_s: u64,
+) -> (serde_json::Value, serde_json::Value, String) {
+    assert!(
+        wait_with_timeout(t, Duration::from_secs(twin_s)),
+        "twin did not finish"
+    );
+    assert!(
+        wait_with_timeout(d, Duration::from_secs(30)),
+        "daemon did not finish"
+    );
+    let tw = stdout(t);
+    let dm = stdout(d);
+    let ep: serde_json::Value = serde_json::from_str(tw.lines().next().unwrap()).unwrap();
+    let summary: serde_json::Value = serde_json::from_str(dm.lines().last().unwrap()).unwrap();
+    (ep, summary, format!("{tw}\n{dm}"))
+}
+
 #[test]
 fn twin_and_daemon_run_episodes_over_iceoryx2_and_log_mcap() {
     let ns = format!("test-e2e-{}", std::process::id());
     let dir = tmpdir("e2e");
     let mut d = daemon(&ns, &dir, "1");
     let mut t = twin(&ns, "LCx_distal", "1");
-    assert!(
-        wait_with_timeout(&mut t, Duration::from_secs(60)),
-        "twin did not finish"
-    );
-    assert!(
-        wait_with_timeout(&mut d, Duration::from_secs(30)),
-        "daemon did not finish"
-    );
-    let tw = stdout(&mut t);
-    let dm = stdout(&mut d);
-    let ep: serde_json::Value = serde_json::from_str(tw.lines().next().unwrap()).unwrap();
-    assert_eq!(ep["end"], "Success", "{tw}");
+    let (ep, summary, out) = finish(&mut t, &mut d, 60);
+    assert_eq!(ep["end"], "Success", "{out}");
     assert_eq!(ep["rejected_commands"], 0);
-    let summary: serde_json::Value = serde_json::from_str(dm.lines().last().unwrap()).unwrap();
     assert_eq!(summary["episodes"], 1);
     assert!(summary["steps"].as_u64().unwrap() >= ep["steps"].as_u64().unwrap());
     assert_eq!(summary["rejected"], 0);
@@ -193,21 +204,10 @@ fn a_camera_latency_longer_than_two_frame_periods_is_pipelined() {
         ],
     );
     let mut t = twin_camera(&ns, "LCx_distal", "1", "30", "80");
-    assert!(
-        wait_with_timeout(&mut t, Duration::from_secs(120)),
-        "twin did not finish"
-    );
-    assert!(
-        wait_with_timeout(&mut d, Duration::from_secs(30)),
-        "daemon did not finish"
-    );
-    let tw = stdout(&mut t);
-    let dm = stdout(&mut d);
-    let ep: serde_json::Value = serde_json::from_str(tw.lines().next().unwrap()).unwrap();
-    assert_eq!(ep["end"], "Success", "{tw}\n{dm}");
+    let (ep, summary, out) = finish(&mut t, &mut d, 120);
+    assert_eq!(ep["end"], "Success", "{out}");
     // At most the start-up hold (a command sent before the first frame arrived).
-    assert!(ep["holds"].as_u64().unwrap() <= 1, "{tw}\n{dm}");
-    let summary: serde_json::Value = serde_json::from_str(dm.lines().last().unwrap()).unwrap();
+    assert!(ep["holds"].as_u64().unwrap() <= 1, "{out}");
     let skipped = summary["frames_skipped"].as_u64().unwrap();
     let steps = ep["steps"].as_u64().unwrap();
     assert!(

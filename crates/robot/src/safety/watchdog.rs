@@ -304,6 +304,12 @@ impl Watchdog {
             .saturating_mul(u64::from(self.cfg.heartbeat_timeout_periods))
     }
 
+    /// Whether a sample taken at `t_ns` is recent at `now_ns`: no older than `window_ns`, and no
+    /// more than one period in the future (clocks a little apart).
+    fn within(&self, now_ns: u64, t_ns: u64, window_ns: u64) -> bool {
+        now_ns.saturating_sub(t_ns) <= window_ns && t_ns.saturating_sub(now_ns) <= self.period_ns
+    }
+
     /// A camera frame arrived at `now_ns` with sequence `seq`, capture time `t_ns` and perception
     /// confidence `confidence` (already validated as finite, in [0, 1]).
     pub fn on_frame(
@@ -317,9 +323,7 @@ impl Watchdog {
             return FrameFreshness::Repeated;
         }
         self.last_frame_seq = Some(seq);
-        let age = now_ns.saturating_sub(t_ns);
-        let future = t_ns.saturating_sub(now_ns);
-        if age > self.frame_window_ns() || future > self.period_ns {
+        if !self.within(now_ns, t_ns, self.frame_window_ns()) {
             self.good_frames_since_hold = 0;
             return FrameFreshness::TooOld;
         }
@@ -348,9 +352,7 @@ impl Watchdog {
             return false;
         }
         self.last_seen_seq = Some(seq);
-        let age = now_ns.saturating_sub(t_ns);
-        let future = t_ns.saturating_sub(now_ns);
-        if age > self.frame_window_ns() || future > self.period_ns {
+        if !self.within(now_ns, t_ns, self.frame_window_ns()) {
             return false;
         }
         self.last_fresh_frame_t_ns = Some(t_ns.min(now_ns));
@@ -365,9 +367,7 @@ impl Watchdog {
             return false;
         }
         self.last_state_seq = Some(seq);
-        let age = now_ns.saturating_sub(t_ns);
-        let future = t_ns.saturating_sub(now_ns);
-        if age > self.state_window_ns() || future > self.period_ns {
+        if !self.within(now_ns, t_ns, self.state_window_ns()) {
             return false;
         }
         self.last_fresh_state_t_ns = Some(t_ns.min(now_ns));
