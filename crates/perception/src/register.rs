@@ -688,13 +688,17 @@ impl Registration {
         let q = tip2.tip_px;
         let mm = self.camera.mm_per_px;
         let dir = tip2.dir_px;
+        // Distance from the 2D tip to a sample over its projected lumen radius.
+        let dist_term = |sk: &Sample| -> f64 {
+            let d = ((sk.px[0] - q[0]).powi(2) + (sk.px[1] - q[1]).powi(2)).sqrt();
+            d / (sk.radius_mm / mm).max(1.0)
+        };
         let cost = |reg: &Self, k: usize| -> (f64, f64) {
             // Candidates are samples; a non-sample costs infinitely much.
             let Some(sk) = reg.samples.get(k) else {
                 return (f64::INFINITY, f64::INFINITY);
             };
-            let d = ((sk.px[0] - q[0]).powi(2) + (sk.px[1] - q[1]).powi(2)).sqrt();
-            let r_px = (sk.radius_mm / mm).max(1.0);
+            let dr = dist_term(sk);
             let tan = reg
                 .adj
                 .get(k)
@@ -708,7 +712,7 @@ impl Registration {
             } else {
                 0.0
             };
-            (d / r_px + mis, d / r_px)
+            (dr + mis, dr)
         };
         // Without a track, the inserted length also speaks: the tip lies no farther along the tree
         // than the inserted length (plus the slack), and rarely much nearer (the wire's slack in the
@@ -728,13 +732,9 @@ impl Registration {
                     continue;
                 }
                 let sh = short(sk);
-                if let Some((_, b)) = best {
-                    let d = ((sk.px[0] - q[0]).powi(2) + (sk.px[1] - q[1]).powi(2)).sqrt();
-                    let r_px = (sk.radius_mm / mm).max(1.0);
-                    // (A margin for the misalignment's rounding just below 0.)
-                    if d / r_px + sh > b + 1e-9 {
-                        continue;
-                    }
+                // (A margin for the misalignment's rounding just below 0.)
+                if best.is_some_and(|(_, b)| dist_term(sk) + sh > b + 1e-9) {
+                    continue;
                 }
                 let c = cost(reg, k).0 + sh;
                 if best.is_none_or(|(_, b)| b.total_cmp(&c) == Ordering::Greater) {

@@ -634,14 +634,11 @@ impl Twin {
         // line; `publish_due` sends it when it is due, while the loop goes on executing commands.
         let n = self.frame.size_px;
         let mut pixels = self.spare.pop().unwrap_or_default();
-        pixels.clear();
-        pixels.extend_from_slice(&self.frame.pixels);
-        // A frozen grabber repeats the last frame it sent: injected when there is one before it.
-        let has_prior = self.last_frame.is_some()
-            || self
-                .in_flight
-                .iter()
-                .any(|f| f.episode_id == id && f.fault == FrameFault::None);
+        pixels.clone_from(&self.frame.pixels);
+        // A frozen grabber repeats the last frame it sent: injected when there is one before it
+        // (the delay line holds only this episode's frames).
+        let has_prior =
+            self.last_frame.is_some() || self.in_flight.iter().any(|f| f.fault == FrameFault::None);
         self.in_flight.push_back(InFlight {
             due_ns: capture_ns + (self.cfg.camera.latency_ms * 1e6) as u64,
             episode_id: id,
