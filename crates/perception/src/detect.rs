@@ -277,6 +277,10 @@ struct Scratch {
     comp_px: Vec<u32>,
     stack: Vec<u32>,
     dist: Vec<u32>,
+    /// Indices of `dist` written by the last geodesic pass (every other entry is `u32::MAX`).
+    dist_set: Vec<u32>,
+    /// Pixels of components dropped as too small, in the current components pass.
+    dropped: Vec<u32>,
     buckets: Vec<Vec<u32>>,
     mask_set: Vec<u32>,
     bands: Vec<[f64; 4]>,
@@ -507,6 +511,8 @@ impl Pipeline {
             &mut s.comps,
             &mut s.comp_px,
             &mut s.stack,
+            &s.merged,
+            &mut s.dropped,
         );
         if s.comps.is_empty() {
             return;
@@ -711,8 +717,26 @@ impl Pipeline {
             let Some(&any) = px.iter().find(|&&li| s.label[li as usize] == label) else {
                 return;
             };
-            let a = geodesic(&[any], rw, rh, &s.label, label, &mut s.dist, &mut s.buckets);
-            let b = geodesic(&[a], rw, rh, &s.label, label, &mut s.dist, &mut s.buckets);
+            let a = geodesic(
+                &[any],
+                rw,
+                rh,
+                &s.label,
+                label,
+                &mut s.dist,
+                &mut s.dist_set,
+                &mut s.buckets,
+            );
+            let b = geodesic(
+                &[a],
+                rw,
+                rh,
+                &s.label,
+                label,
+                &mut s.dist,
+                &mut s.dist_set,
+                &mut s.buckets,
+            );
             let root = match around {
                 Some(c) if d2(to_xy(a), c) < d2(to_xy(b), c) => b,
                 _ => a,
@@ -720,7 +744,16 @@ impl Pipeline {
             s.stack.push(root);
         }
         let roots = std::mem::take(&mut s.stack);
-        let tip_li = geodesic(&roots, rw, rh, &s.label, label, &mut s.dist, &mut s.buckets);
+        let tip_li = geodesic(
+            &roots,
+            rw,
+            rh,
+            &s.label,
+            label,
+            &mut s.dist,
+            &mut s.dist_set,
+            &mut s.buckets,
+        );
         let mut end_found = false;
         let mut ambiguity = 1.0;
         s.stack = roots;
@@ -1191,6 +1224,10 @@ fn line_response(
 
 /// Hysteresis components of `resp` (`rw x rh`): seeds `>= seed`, grown 8-connected through
 /// `>= grow`; components under `min_px` pixels are dropped (their pixels keep label 0).
+///
+/// `label` is kept between frames and is zero except where the last frame labelled: the pixels of
+/// its components (`comp_px`) and of its gap bridges (`merged`). Those are cleared here, not the
+/// whole buffer: a full frame's label buffer is 1 MiB, its wire a few hundred pixels.
 // Indexing: `label` is resized to `rw * rh` (the length of `resp`) and neighbours are bounds-
 // checked against `rw`, `rh`; the per-pixel flood fill.
 #[allow(clippy::too_many_arguments, clippy::indexing_slicing)]
@@ -1205,6 +1242,8 @@ fn components(
     comps: &mut Vec<Comp>,
     comp_px: &mut Vec<u32>,
     stack: &mut Vec<u32>,
+    merged: &[u32],
+    dropped: &mut Vec<u32>,
 ) {
     let s = Scratch2 {
         label,
@@ -1212,10 +1251,15 @@ fn components(
         comp_px,
         stack,
     };
-    s.label.clear();
-    s.label.resize(rw * rh, 0);
+    for &li in s.comp_px.iter().chain(merged) {
+        s.label[li as usize] = 0;
+    }
+    if s.label.len() < rw * rh {
+        s.label.resize(rw * rh, 0);
+    }
     s.comps.clear();
     s.comp_px.clear();
+    dropped.clear();
     const VISITED: u32 = u32::MAX;
     for i in 0..rw * rh {
         if resp[i] < seed || s.label[i] != 0 {
@@ -1257,15 +1301,14 @@ fn components(
             for k in start..s.comp_px.len() {
                 s.label[s.comp_px[k] as usize] = VISITED;
             }
+            dropped.extend_from_slice(&s.comp_px[start..]);
             s.comp_px.truncate(start);
         }
     }
     // Kept components have ids 1..=k in order (a dropped one's id is reused by the next one, its
     // pixels having been marked visited); visited pixels of dropped components become 0.
-    for l in s.label.iter_mut() {
-        if *l == VISITED {
-            *l = 0;
-        }
+    for &li in dropped.iter() {
+        s.label[li as usize] = 0;
     }
 }
 
@@ -1277,10 +1320,12 @@ struct Scratch2<'a> {
 }
 
 /// Chamfer (5-7) geodesic distance over the pixels labelled `label` from `roots`, into `s.dist`;
-/// returns the farthest pixel.
+/// returns the farthest pixel. `dist` is `u32::MAX` except at the indices in `dist_set` (the last
+/// pass's), which are reset here rather than the whole buffer (1 MiB for a full frame, up to three
+/// passes per frame).
 // Indexing: `dist` is resized to `rw * rh` (the length of `labels`), roots and neighbours are
 // region pixels, bucket indices are taken mod `NB` (the buckets' count); the per-pixel pass.
-#[allow(clippy::indexing_slicing)]
+#[allow(clippy::too_many_arguments, clippy::indexing_slicing)]
 fn geodesic(
     roots: &[u32],
     rw: usize,
@@ -1288,11 +1333,17 @@ fn geodesic(
     labels: &[u32],
     label: u32,
     dist: &mut Vec<u32>,
+    dist_set: &mut Vec<u32>,
     buckets: &mut Vec<Vec<u32>>,
 ) -> u32 {
     let s = Scratch3 { dist, buckets };
-    s.dist.clear();
-    s.dist.resize(rw * rh, u32::MAX);
+    for &li in dist_set.iter() {
+        s.dist[li as usize] = u32::MAX;
+    }
+    dist_set.clear();
+    if s.dist.len() < rw * rh {
+        s.dist.resize(rw * rh, u32::MAX);
+    }
     const NB: usize = 8;
     if s.buckets.len() != NB {
         *s.buckets = vec![Vec::new(); NB];
@@ -1302,6 +1353,7 @@ fn geodesic(
     }
     for &r in roots {
         s.dist[r as usize] = 0;
+        dist_set.push(r);
         s.buckets[0].push(r);
     }
     let mut far = roots.first().copied().unwrap_or(0);
@@ -1338,6 +1390,9 @@ fn geodesic(
                     }
                     let nd = d + if dx != 0 && dy != 0 { DIAG } else { ORTHO };
                     if nd < s.dist[j] {
+                        if s.dist[j] == u32::MAX {
+                            dist_set.push(j as u32);
+                        }
                         s.dist[j] = nd;
                         s.buckets[(nd as usize) % NB].push(j as u32);
                         pending += 1;
@@ -1533,5 +1588,87 @@ mod tests {
             vec![vec![[1, 3]], vec![[0, 1], [3, 4]]]
         );
         assert!(mask_runs(&[], 0).is_empty());
+    }
+
+    /// A synthetic frame: a bright noisy field, a dark wire (a smooth random curve from the left
+    /// edge), a second strand close to it where `fold` (a gap to bridge), and small dark specks
+    /// (components dropped as too small).
+    fn wire_frame(w: usize, h: usize, seed: u64, fold: bool) -> Vec<u8> {
+        let mut state = seed | 1;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            state
+        };
+        let mut px: Vec<u8> = (0..w * h).map(|_| 190 + (next() % 20) as u8).collect();
+        let dark = |px: &mut Vec<u8>, x: f64, y: f64| {
+            for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                let (xi, yi) = (x as i64 + dx, y as i64 + dy);
+                if xi >= 0 && yi >= 0 && (xi as usize) < w && (yi as usize) < h {
+                    px[yi as usize * w + xi as usize] = 70;
+                }
+            }
+        };
+        let (mut x, mut y, mut a) = (1.0f64, h as f64 / 2.0, 0.0f64);
+        let len = 40 + (next() % 80) as usize;
+        let mut path = Vec::new();
+        for _ in 0..len {
+            a += ((next() % 1000) as f64 / 1000.0 - 0.5) * 0.3;
+            x += a.cos();
+            y += a.sin();
+            dark(&mut px, x, y);
+            path.push((x, y));
+        }
+        if fold {
+            for &(x, y) in path.iter().rev().take(25).skip(3) {
+                dark(&mut px, x, y + 4.0);
+            }
+        }
+        for _ in 0..6 {
+            let (sx, sy) = ((next() % w as u64) as f64, (next() % h as u64) as f64);
+            dark(&mut px, sx, sy);
+        }
+        px
+    }
+
+    /// The label and distance buffers are kept between frames and only the pixels the last frame
+    /// touched are cleared: a pipeline reused over frames of different regions (full frames and
+    /// tracked ones) must give exactly what a fresh pipeline gives on the same frame and track.
+    #[test]
+    fn a_reused_pipeline_detects_exactly_as_a_fresh_one() {
+        let (w, h) = (160usize, 120usize);
+        let prior = VesselPrior {
+            width: w,
+            height: h,
+            mask: vec![1; w * h],
+            entry_px: Some([1.5, h as f64 / 2.0]),
+        };
+        let fresh = || {
+            let mut p = Pipeline::new(PerceptionConfig::default()).unwrap();
+            p.set_prior(prior.clone()).unwrap();
+            p
+        };
+        let mut reused = fresh();
+        let mut tracked_frames = 0;
+        for k in 0..24u64 {
+            let a = wire_frame(w, h, 0x51_7cc1_b727_220a ^ k, k % 3 == 0);
+            let b = wire_frame(w, h, 0x2545_f491_4f6c_dd1d ^ k, k % 4 == 1);
+            let fa = GrayFrame::new(w, h, &a).unwrap();
+            let fb = GrayFrame::new(w, h, &b).unwrap();
+            let got = format!("{:?}", reused.process_full_frame(&fa).unwrap());
+            let mut f1 = fresh();
+            let want = format!("{:?}", f1.process_full_frame(&fa).unwrap());
+            assert_eq!(got, want, "full frame {k}");
+            // Then a frame processed with the track (a region when tracking, else in full).
+            let got = reused.process(&fb).unwrap().clone();
+            tracked_frames += usize::from(got.mode == DetectionMode::Tracked);
+            let want = format!("{:?}", f1.process(&fb).unwrap());
+            assert_eq!(format!("{got:?}"), want, "frame {k} after the full frame");
+        }
+        assert!(
+            tracked_frames > 0,
+            "no frame was tracked: the test would not cover regions"
+        );
     }
 }
