@@ -29,7 +29,10 @@
 //! Prints a human summary on stderr and, as its last line, one JSON object. `--frames-csv FILE`
 //! writes one row per detected frame (errors, and truth-side diagnostics: where in the lumen the
 //! simulated tip lies; ground truth is only ever used for metrics); `--registration-config FILE.toml`
-//! sets the `RegistrationConfig`.
+//! sets the `RegistrationConfig`. `--verbose` prints a line per frame (misses marked `MISS`);
+//! `--dump-wrong DIR` writes PNGs of the first six confident-wrong frames (`wrong_N.png`) and of the
+//! first six missed ones (`miss_N.png`): a 128 px crop around the true tip, the frame beside the
+//! masks (detected 120, rendered wire 60, both 180) with the detected tip (255) and the truth (200).
 
 use anyhow::{Context, bail};
 use std::time::Instant;
@@ -45,7 +48,7 @@ use vlpr_sim::{EndReason, Env, Scenario, SimConfig, TargetChoice};
 
 fn usage() -> ! {
     eprintln!(
-        "usage: eval --anatomy coronary|carotid|renal|PATH [--episodes N] [--seed S] [--render-config FILE.toml] [--perception-config FILE.toml] [--registration-config FILE.toml] [--frames-csv FILE] [--look default|hard] [--json]"
+        "usage: eval --anatomy coronary|carotid|renal|PATH [--episodes N] [--seed S] [--render-config FILE.toml] [--perception-config FILE.toml] [--registration-config FILE.toml] [--frames-csv FILE] [--look default|hard] [--verbose] [--dump-wrong DIR] [--json]"
     );
     std::process::exit(2)
 }
@@ -118,6 +121,7 @@ fn main() -> anyhow::Result<()> {
     let mut verbose = false;
     let mut dump: Option<String> = None;
     let mut dumped = 0usize;
+    let mut dumped_miss = 0usize;
     let mut csv_path: Option<String> = None;
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
@@ -296,6 +300,21 @@ fn main() -> anyhow::Result<()> {
                         sys_wrong += 1;
                     }
                 }
+                if conf < 0.5
+                    && let Some(dir) = &dump
+                    && dumped_miss < 6
+                {
+                    dumped_miss += 1;
+                    dump_png(
+                        &format!("{dir}/miss_{frames}.png"),
+                        &frame.pixels,
+                        &det.mask,
+                        &frame.mask,
+                        n,
+                        gt,
+                        det.tip.map(|t| t.tip_px),
+                    )?;
+                }
                 if verbose && conf < 0.5 {
                     eprintln!(
                         "MISS ep {e} frame {frames} {:?} conf {conf:.2} snr {:.1} folded {} px {} tip {:?} gt {:.1},{:.1}",
@@ -336,34 +355,14 @@ fn main() -> anyhow::Result<()> {
                             && dumped < 6
                         {
                             dumped += 1;
-                            // Frame | mask (wire gray, detected tip and truth marked), cropped around the truth.
-                            let (cx, cy) = (gt[0] as i64, gt[1] as i64);
-                            let half = 64i64;
-                            let side = (2 * half) as usize;
-                            let mut img = vec![0u8; side * side * 2];
-                            for yy in 0..side {
-                                for xx in 0..side {
-                                    let (fx, fy) = (cx - half + xx as i64, cy - half + yy as i64);
-                                    if fx < 0 || fy < 0 || fx >= n as i64 || fy >= n as i64 {
-                                        continue;
-                                    }
-                                    let i = fy as usize * n + fx as usize;
-                                    img[yy * side * 2 + xx] = frame.pixels[i];
-                                    img[yy * side * 2 + side + xx] =
-                                        det.mask[i] * 120 + frame.mask[i] * 60;
-                                }
-                            }
-                            for (p, v) in [(t.tip_px, 255u8), (gt, 200u8)] {
-                                let (x, y) = (p[0] as i64 - cx + half, p[1] as i64 - cy + half);
-                                if x >= 0 && y >= 0 && (x as usize) < side && (y as usize) < side {
-                                    img[y as usize * side * 2 + side + x as usize] = v;
-                                }
-                            }
-                            vlpr_sim::render::write_png(
-                                format!("{dir}/wrong_{frames}.png"),
-                                side * 2,
-                                side,
-                                &img,
+                            dump_png(
+                                &format!("{dir}/wrong_{frames}.png"),
+                                &frame.pixels,
+                                &det.mask,
+                                &frame.mask,
+                                n,
+                                gt,
+                                Some(t.tip_px),
                             )?;
                         }
                     }
@@ -570,5 +569,41 @@ fn main() -> anyhow::Result<()> {
     } else {
         println!("{}", serde_json::to_string_pretty(&out)?);
     }
+    Ok(())
+}
+
+/// A PNG of a 128 px crop around the true tip: the frame | the masks (the detection's 120, the
+/// rendered wire's 60, both 180), the detected tip (255, if any) and the truth (200) marked.
+fn dump_png(
+    path: &str,
+    pixels: &[u8],
+    det_mask: &[u8],
+    true_mask: &[u8],
+    n: usize,
+    gt: [f64; 2],
+    tip: Option<[f64; 2]>,
+) -> anyhow::Result<()> {
+    let (cx, cy) = (gt[0] as i64, gt[1] as i64);
+    let half = 64i64;
+    let side = (2 * half) as usize;
+    let mut img = vec![0u8; side * side * 2];
+    for yy in 0..side {
+        for xx in 0..side {
+            let (fx, fy) = (cx - half + xx as i64, cy - half + yy as i64);
+            if fx < 0 || fy < 0 || fx >= n as i64 || fy >= n as i64 {
+                continue;
+            }
+            let i = fy as usize * n + fx as usize;
+            img[yy * side * 2 + xx] = pixels[i];
+            img[yy * side * 2 + side + xx] = det_mask[i] * 120 + true_mask[i] * 60;
+        }
+    }
+    for (p, v) in tip.map(|t| (t, 255u8)).into_iter().chain([(gt, 200u8)]) {
+        let (x, y) = (p[0] as i64 - cx + half, p[1] as i64 - cy + half);
+        if x >= 0 && y >= 0 && (x as usize) < side && (y as usize) < side {
+            img[y as usize * side * 2 + side + x as usize] = v;
+        }
+    }
+    vlpr_sim::render::write_png(path, side * 2, side, &img)?;
     Ok(())
 }
