@@ -276,12 +276,9 @@ struct Scratch {
     comps: Vec<Comp>,
     comp_px: Vec<u32>,
     stack: Vec<u32>,
-    dist: Vec<u32>,
-    /// Indices of `dist` written by the last geodesic pass (every other entry is `u32::MAX`).
-    dist_set: Vec<u32>,
+    geo: Geodesic,
     /// Pixels of components dropped as too small, in the current components pass.
     dropped: Vec<u32>,
-    buckets: Vec<Vec<u32>>,
     mask_set: Vec<u32>,
     bands: Vec<[f64; 4]>,
     merged: Vec<u32>,
@@ -717,26 +714,8 @@ impl Pipeline {
             let Some(&any) = px.iter().find(|&&li| s.label[li as usize] == label) else {
                 return;
             };
-            let a = geodesic(
-                &[any],
-                rw,
-                rh,
-                &s.label,
-                label,
-                &mut s.dist,
-                &mut s.dist_set,
-                &mut s.buckets,
-            );
-            let b = geodesic(
-                &[a],
-                rw,
-                rh,
-                &s.label,
-                label,
-                &mut s.dist,
-                &mut s.dist_set,
-                &mut s.buckets,
-            );
+            let a = geodesic(&mut s.geo, &[any], rw, rh, &s.label, label);
+            let b = geodesic(&mut s.geo, &[a], rw, rh, &s.label, label);
             let root = match around {
                 Some(c) if d2(to_xy(a), c) < d2(to_xy(b), c) => b,
                 _ => a,
@@ -744,28 +723,19 @@ impl Pipeline {
             s.stack.push(root);
         }
         let roots = std::mem::take(&mut s.stack);
-        let tip_li = geodesic(
-            &roots,
-            rw,
-            rh,
-            &s.label,
-            label,
-            &mut s.dist,
-            &mut s.dist_set,
-            &mut s.buckets,
-        );
+        let tip_li = geodesic(&mut s.geo, &roots, rw, rh, &s.label, label);
         let mut end_found = false;
         let mut ambiguity = 1.0;
         s.stack = roots;
         // The wire: the pixels the geodesic pass reached from the root.
         for &li in px {
-            if s.dist[li as usize] == u32::MAX {
+            if s.geo.dist[li as usize] == u32::MAX {
                 s.label[li as usize] = 0;
             }
         }
         let reached = px
             .iter()
-            .filter(|&&li| s.dist[li as usize] != u32::MAX)
+            .filter(|&&li| s.geo.dist[li as usize] != u32::MAX)
             .count();
         // The tip is a wire *end*: among the geodesic local maxima, by decreasing distance, the first
         // whose nearby wire pixels all lie to one side. (Where a looped wire's fronts meet, the
@@ -774,7 +744,7 @@ impl Pipeline {
         let tip_li = {
             let mut cands: Vec<(u32, u32)> = Vec::new();
             for &li in px {
-                let d = s.dist[li as usize];
+                let d = s.geo.dist[li as usize];
                 if d == u32::MAX || d == 0 {
                     continue;
                 }
@@ -787,7 +757,7 @@ impl Pipeline {
                             continue;
                         }
                         let j = yy as usize * rw + xx as usize;
-                        if s.label[j] == label && s.dist[j] != u32::MAX && s.dist[j] > d {
+                        if s.label[j] == label && s.geo.dist[j] != u32::MAX && s.geo.dist[j] > d {
                             is_max = false;
                             break 'nb;
                         }
@@ -806,7 +776,7 @@ impl Pipeline {
                     || (lx + m >= rw && x1 < w)
                     || (ly + m >= rh && y1 < h))
             };
-            let dall = s.dist[tip_li as usize];
+            let dall = s.geo.dist[tip_li as usize];
             let mut ends: Vec<(u32, u32)> = Vec::new();
             for &(d, li) in cands.iter() {
                 if ends.len() >= 6 || d * 4 < dall {
@@ -817,8 +787,8 @@ impl Pipeline {
                     continue;
                 }
                 if border_ok(li)
-                    && endness(li, rw, rh, &s.label, label, &s.dist) >= END_THRESHOLD
-                    && !fork(li, rw, rh, &s.label, label, &s.dist)
+                    && endness(li, rw, rh, &s.label, label, &s.geo.dist) >= END_THRESHOLD
+                    && !fork(li, rw, rh, &s.label, label, &s.geo.dist)
                 {
                     ends.push((d, li));
                 }
@@ -848,7 +818,7 @@ impl Pipeline {
                 None => tip_li,
             }
         };
-        let dmax = s.dist[tip_li as usize];
+        let dmax = s.geo.dist[tip_li as usize];
         let tip_xy = to_xy(tip_li);
         if let Some(c) = around {
             let (lx, ly) = (tip_li as usize % rw, tip_li as usize / rw);
@@ -863,7 +833,14 @@ impl Pipeline {
         }
         // Distal principal axis.
         let fit = (self.cfg.tip_fit_px * ORTHO as f64) as u32;
-        let axis = weighted_axis(px, &s.dist, &s.resp, dmax.saturating_sub(fit), dmax, &to_xy);
+        let axis = weighted_axis(
+            px,
+            &s.geo.dist,
+            &s.resp,
+            dmax.saturating_sub(fit),
+            dmax,
+            &to_xy,
+        );
         let Some((c, mut u)) = axis else { return };
         let toward = [tip_xy[0] - c[0], tip_xy[1] - c[1]];
         if u[0] * toward[0] + u[1] * toward[1] < 0.0 {
@@ -871,7 +848,7 @@ impl Pipeline {
         }
         let back = weighted_axis(
             px,
-            &s.dist,
+            &s.geo.dist,
             &s.resp,
             dmax.saturating_sub(2 * fit),
             dmax.saturating_sub(fit),
@@ -986,7 +963,7 @@ impl Pipeline {
         s.bg.clear();
         s.bg.extend(
             px.iter()
-                .filter(|&&li| s.dist[li as usize] != u32::MAX)
+                .filter(|&&li| s.geo.dist[li as usize] != u32::MAX)
                 .map(|&li| s.resp[li as usize] as f32),
         );
         let median = if s.bg.is_empty() {
@@ -1021,7 +998,7 @@ impl Pipeline {
             ],
         );
         for &li in px {
-            let d = s.dist[li as usize];
+            let d = s.geo.dist[li as usize];
             if d == u32::MAX {
                 continue;
             }
@@ -1087,7 +1064,7 @@ impl Pipeline {
         }
         for &li in px {
             let li = li as usize;
-            if s.dist[li] == u32::MAX {
+            if s.geo.dist[li] == u32::MAX {
                 continue;
             }
             let fi = (y0 + li / rw) * w + x0 + li % rw;
@@ -1319,55 +1296,67 @@ struct Scratch2<'a> {
     stack: &'a mut Vec<u32>,
 }
 
-/// Chamfer (5-7) geodesic distance over the pixels labelled `label` from `roots`, into `s.dist`;
+/// The geodesic pass's buffers, kept between frames.
+#[derive(Debug, Default, Clone)]
+struct Geodesic {
+    /// Distance per region pixel; `u32::MAX` except at the indices in `dist_set`.
+    dist: Vec<u32>,
+    /// Indices of `dist` written by the last pass.
+    dist_set: Vec<u32>,
+    buckets: Vec<Vec<u32>>,
+}
+
+/// Chamfer (5-7) geodesic distance over the pixels labelled `label` from `roots`, into `s.geo.dist`;
 /// returns the farthest pixel. `dist` is `u32::MAX` except at the indices in `dist_set` (the last
 /// pass's), which are reset here rather than the whole buffer (1 MiB for a full frame, up to three
 /// passes per frame).
 // Indexing: `dist` is resized to `rw * rh` (the length of `labels`), roots and neighbours are
 // region pixels, bucket indices are taken mod `NB` (the buckets' count); the per-pixel pass.
-#[allow(clippy::too_many_arguments, clippy::indexing_slicing)]
+#[allow(clippy::indexing_slicing)]
 fn geodesic(
+    g: &mut Geodesic,
     roots: &[u32],
     rw: usize,
     rh: usize,
     labels: &[u32],
     label: u32,
-    dist: &mut Vec<u32>,
-    dist_set: &mut Vec<u32>,
-    buckets: &mut Vec<Vec<u32>>,
 ) -> u32 {
-    let s = Scratch3 { dist, buckets };
+    let Geodesic {
+        dist,
+        dist_set,
+        buckets,
+    } = g;
     for &li in dist_set.iter() {
-        s.dist[li as usize] = u32::MAX;
+        dist[li as usize] = u32::MAX;
     }
     dist_set.clear();
-    if s.dist.len() < rw * rh {
-        s.dist.resize(rw * rh, u32::MAX);
+    if dist.len() < rw * rh {
+        dist.resize(rw * rh, u32::MAX);
     }
     const NB: usize = 8;
-    if s.buckets.len() != NB {
-        *s.buckets = vec![Vec::new(); NB];
+    if buckets.len() != NB {
+        *buckets = vec![Vec::new(); NB];
     }
-    for b in s.buckets.iter_mut() {
+    for b in buckets.iter_mut() {
         b.clear();
     }
     for &r in roots {
-        s.dist[r as usize] = 0;
+        dist[r as usize] = 0;
         dist_set.push(r);
-        s.buckets[0].push(r);
+        buckets[0].push(r);
     }
     let mut far = roots.first().copied().unwrap_or(0);
     let mut cur = 0u32;
     let mut pending = roots.len();
     while pending > 0 {
         let bi = (cur as usize) % NB;
-        while let Some(li) = s.buckets[bi].pop() {
+        while let Some(li) = buckets[bi].pop() {
             pending -= 1;
-            let d = s.dist[li as usize];
+            let d = dist[li as usize];
             if d != cur {
                 continue;
             }
-            if d > s.dist[far as usize] || s.dist[far as usize] == u32::MAX {
+            if d > dist[far as usize] || dist[far as usize] == u32::MAX {
                 far = li;
             }
             let (x, y) = ((li as usize) % rw, (li as usize) / rw);
@@ -1389,12 +1378,12 @@ fn geodesic(
                         continue;
                     }
                     let nd = d + if dx != 0 && dy != 0 { DIAG } else { ORTHO };
-                    if nd < s.dist[j] {
-                        if s.dist[j] == u32::MAX {
+                    if nd < dist[j] {
+                        if dist[j] == u32::MAX {
                             dist_set.push(j as u32);
                         }
-                        s.dist[j] = nd;
-                        s.buckets[(nd as usize) % NB].push(j as u32);
+                        dist[j] = nd;
+                        buckets[(nd as usize) % NB].push(j as u32);
                         pending += 1;
                     }
                 }
@@ -1403,11 +1392,6 @@ fn geodesic(
         cur += 1;
     }
     far
-}
-
-struct Scratch3<'a> {
-    dist: &'a mut Vec<u32>,
-    buckets: &'a mut Vec<Vec<u32>>,
 }
 
 /// Least one-sidedness of the wire around a tip candidate.
