@@ -5,7 +5,9 @@
 //! Steps `--envs` environments (a `BatchEnv` across all cores when more than one) with forward-biased
 //! random actions for `--steps` env steps each (episodes reset as they end), then renders full frames
 //! and tip crops for about a second each. Prints as its last line one JSON object with `anatomy`,
-//! `model`, `envs`, `segments` (mean rod segments over the run), `segment_mm`,
+//! `model`, `envs`, `segments` (mean rod segments over the run), `segment_mm`, `fine_length_mm`,
+//! `proximal_segment_mm` and `graded_targets` of `targets` (targets whose path is long enough for
+//! the graded rod),
 //! `physics_steps_per_env_step`, `env_steps_per_s` (all envs together), `render_frames_per_s` and
 //! `render_crops_per_s` (one thread).
 
@@ -56,7 +58,17 @@ fn main() -> anyhow::Result<()> {
     };
     let cfg = SimConfig { model, ..base };
     let preset = cfg.wire_preset_for(&anatomy)?;
-    let segment_mm = cfg.wire_config(preset).segment_mm;
+    let wire_cfg = cfg.wire_config(preset).clone();
+    let segment_mm = wire_cfg.segment_mm;
+    // Targets whose episodes run on the graded rod (path longer than `graded_above_path_mm`).
+    let paths: Vec<f64> = (0..anatomy.targets.len())
+        .filter_map(|t| anatomy.target_path(t))
+        .map(|p| p.length_mm())
+        .collect();
+    let graded_targets = paths
+        .iter()
+        .filter(|&&p| wire_cfg.for_path(p).proximal_segment_mm > segment_mm)
+        .count();
     let scenario = Scenario::fixed(anatomy.clone(), TargetChoice::Random);
     let mut rng = SplitMix64::new(seed);
     let action = |rng: &mut SplitMix64| [rng.range(-0.4, 1.0), rng.range(-1.0, 1.0)];
@@ -136,6 +148,10 @@ fn main() -> anyhow::Result<()> {
         "steps_per_env": steps,
         "segments": segments_sum / steps as f64,
         "segment_mm": segment_mm,
+        "fine_length_mm": wire_cfg.fine_length_mm,
+        "proximal_segment_mm": wire_cfg.proximal_segment_mm,
+        "graded_targets": graded_targets,
+        "targets": paths.len(),
         "physics_steps_per_env_step": physics_steps,
         "env_steps_per_s": total_steps as f64 / elapsed,
         "render_frames_per_s": fps,

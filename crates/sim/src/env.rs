@@ -202,7 +202,10 @@ impl Env {
     ) -> Result<&StepInfo, SimError> {
         let ep = &self.cfg.episode;
         let preset = self.cfg.wire_preset_for(&world.anatomy)?;
-        let wire_cfg = self.cfg.wire_config(preset).clone();
+        let wire_cfg = self
+            .cfg
+            .wire_config(preset)
+            .for_path(world.path.length_mm());
         let mut wire = wire::build(self.cfg.model, &wire_cfg, &self.cfg.solver)?;
         let inserted =
             ep.initial_inserted_mm + rng.range(-1.0, 1.0) * ep.initial_inserted_jitter_mm;
@@ -499,7 +502,7 @@ fn measure(
     let hosts = s.wire.hosts();
     let contact = forces.iter().any(|&f| f > 0.0);
     let tip_contact = forces.iter().take(3).any(|&f| f > 0.0);
-    let max_f = forces.iter().copied().fold(0.0, f64::max);
+    let max_f = s.wire.max_contact_force_n();
     let total_f: f64 = forces.iter().sum();
     let tip_branch = s.world.lumen.branch_of(hosts.first().copied().unwrap_or(0));
     let tip_arc = s

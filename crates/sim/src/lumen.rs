@@ -11,6 +11,12 @@ use parry3d_f64::partitioning::{Bvh, BvhBuildStrategy};
 
 /// Arc-length radius of a tube segment's neighbourhood, mm.
 const NEIGHBOURHOOD_MM: f64 = 4.5;
+/// One candidate of [`Lumen::query_local`]: (clearance, axis parameter, offset from the axis,
+/// distance from the axis, lumen radius).
+type Gap = (f64, f64, Vector3<f64>, f64, f64);
+
+/// Rounding allowance of the segment-skipping bound in [`Lumen::query_local`], mm.
+const BOUND_SLACK_MM: f64 = 1e-6;
 
 /// One tapered capsule of the lumen.
 #[derive(Debug, Clone)]
@@ -69,6 +75,10 @@ pub struct Lumen {
     segments: Vec<TubeSegment>,
     /// For each segment, the segments within `NEIGHBOURHOOD_MM` of arc distance along the tree.
     neighbours: Vec<Vec<u32>>,
+    /// For each segment, its midpoint and a reach (half length plus the larger radius): a point
+    /// `p` has clearance at least `|p − mid| − reach + margin` against it, which lets
+    /// [`Lumen::query_local`] skip segments that cannot beat the host.
+    reach: Vec<(Vector3<f64>, f64)>,
     bvh: Bvh,
 }
 
@@ -194,9 +204,17 @@ impl Lumen {
             })
             .collect();
         let bvh = Bvh::from_leaves(BvhBuildStrategy::default(), &aabbs);
+        let reach = segments
+            .iter()
+            .map(|s| {
+                let mid = (s.a_mm + s.b_mm) * 0.5;
+                (mid, 0.5 * (s.b_mm - s.a_mm).norm() + s.ra_mm.max(s.rb_mm))
+            })
+            .collect();
         Self {
             segments,
             neighbours,
+            reach,
             bvh,
         }
     }
@@ -277,17 +295,59 @@ impl Lumen {
         let Some(list) = self.neighbours.get(host as usize) else {
             return best;
         };
+        // The host's clearance bounds the answer from above, so a segment whose lower bound lies
+        // above it can never be the nearest and is skipped. The scan is otherwise the plain one, in
+        // list order (the first segment with the least clearance wins ties), and the normal and
+        // arc are computed for the winner only, with the same operations as `against`: the
+        // result is the same as a full scan's.
+        let gap = |s: u32| {
+            self.segments.get(s as usize).map(|seg| {
+                let (t, c, r) = seg.project(p);
+                let off = p - c;
+                let dist = off.norm();
+                (dist - (r - margin_mm), t, off, dist, r)
+            })
+        };
+        let Some(at_host) = gap(host) else {
+            return best;
+        };
+        let limit = at_host.0 + BOUND_SLACK_MM - margin_mm;
+        let mut winner: Option<(u32, Gap)> = None;
         for &s in list {
-            let (g, n, r, arc) = self.against(s, p, margin_mm);
-            if g < best.clearance_mm {
-                best = LumenQuery {
-                    segment: s,
-                    clearance_mm: g,
-                    normal: n,
-                    radius_mm: r,
-                    branch_arc_mm: arc,
+            let cand = if s == host {
+                at_host
+            } else {
+                if let Some((mid, reach)) = self.reach.get(s as usize) {
+                    let bound = limit + reach;
+                    if bound < 0.0 || (p - mid).norm_squared() > bound * bound {
+                        continue;
+                    }
+                }
+                let Some(c) = gap(s) else {
+                    continue;
                 };
+                c
+            };
+            if cand.0 < winner.as_ref().map_or(f64::INFINITY, |(_, w)| w.0) {
+                winner = Some((s, cand));
             }
+        }
+        if let Some((s, (g, t, off, dist, r))) = winner {
+            let arc = self
+                .segments
+                .get(s as usize)
+                .map_or(0.0, |seg| seg.arc_a_mm + t * (seg.b_mm - seg.a_mm).norm());
+            best = LumenQuery {
+                segment: s,
+                clearance_mm: g,
+                normal: if dist > 1e-12 {
+                    off / dist
+                } else {
+                    Vector3::zeros()
+                },
+                radius_mm: r,
+                branch_arc_mm: arc,
+            };
         }
         best
     }

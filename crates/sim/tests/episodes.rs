@@ -72,15 +72,38 @@ fn action_seq(seed: u64, n: usize) -> Vec<[f64; 2]> {
 /// checks after every step that no wire node's surface lies outside the lumen by more than 10 % of
 /// the wire radius. Returns the worst clearance (mm, with margin = wire radius) and the radius.
 fn no_tunnelling(kind: AnatomyKind, total_steps: usize) -> (f64, f64) {
-    let anatomy = generate(kind, None);
+    no_tunnelling_in(
+        &format!("{kind:?}"),
+        generate(kind, None),
+        kind as u64,
+        total_steps,
+    )
+    .0
+}
+
+/// Random-action episodes over every target of `anatomy`, checking that no node leaves the lumen;
+/// returns (worst clearance, wire radius) and the mean node count.
+fn no_tunnelling_in(
+    kind: &str,
+    anatomy: vlpr_sim::anatomy::Anatomy,
+    salt: u64,
+    total_steps: usize,
+) -> ((f64, f64), f64) {
     let n_targets = anatomy.targets.len();
     assert!(n_targets > 0, "{kind:?} has no targets");
     let mut envs: Vec<Env> = (0..n_targets)
-        .map(|i| fixed_env(kind, TargetChoice::Index(i)))
+        .map(|i| {
+            Env::new(
+                SimConfig::default(),
+                Scenario::fixed(anatomy.clone(), TargetChoice::Index(i)),
+            )
+            .expect("env")
+        })
         .collect();
-    let mut rng = SplitMix64::new(0xC0FFEE ^ kind as u64);
+    let mut rng = SplitMix64::new(0xC0FFEE ^ salt);
     let mut episode = 0usize;
-    let mut seed = 1000 * (kind as u64 + 1);
+    let mut seed = 1000 * (salt + 1);
+    let mut nodes_sum = 0usize;
     let mut cur = 0usize;
     envs[cur].reset(seed).expect("reset");
     let mut worst = f64::NEG_INFINITY;
@@ -131,6 +154,7 @@ fn no_tunnelling(kind: AnatomyKind, total_steps: usize) -> (f64, f64) {
             ),
         };
         max_inserted = max_inserted.max(info.inserted_mm);
+        nodes_sum += envs[cur].wire().map_or(0, |w| w.nodes_mm().len());
         check(&envs[cur], seed, &mut worst, &mut worst_at, &mut radius);
         if info.end != EndReason::Running {
             ends[info.end as usize] += 1;
@@ -146,7 +170,87 @@ fn no_tunnelling(kind: AnatomyKind, total_steps: usize) -> (f64, f64) {
          max inserted {max_inserted:.1} mm, worst clearance {worst:.3e} mm = {:.4} r (r = {radius} mm) at (seed, step, node) = {worst_at:?}",
         worst / radius
     );
-    (worst, radius)
+    ((worst, radius), nodes_sum as f64 / total_steps as f64)
+}
+
+/// The femoral-to-arch anatomy of `anatomies/femoral-arch` (paths of about 630 mm).
+fn femoral_arch() -> vlpr_sim::anatomy::Anatomy {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../anatomies/femoral-arch/params.toml"
+    );
+    let text = std::fs::read_to_string(path).expect("params");
+    let a = toml::from_str::<vlpr_sim::anatomy::CarotidParams>(&text)
+        .expect("CarotidParams")
+        .build();
+    a.validate().expect("valid");
+    a
+}
+
+#[test]
+fn the_long_paths_graded_rod_stays_in_the_lumen() {
+    // Every target path is longer than `graded_above_path_mm`, so its episodes run on the graded
+    // rod: about half the nodes of a uniform one, and still no node leaves the lumen.
+    let anatomy = femoral_arch();
+    let wc = SimConfig::default().wire_035;
+    for t in 0..anatomy.targets.len() {
+        assert!(anatomy.target_path(t).unwrap().length_mm() > wc.graded_above_path_mm);
+    }
+    let ((worst, r), nodes) = no_tunnelling_in("femoral-arch", anatomy, 7, 1500);
+    assert!(worst <= 0.1 * r, "worst clearance {worst}");
+    let mut env = Env::new(
+        SimConfig::default(),
+        Scenario::fixed(femoral_arch(), TargetChoice::Index(0)),
+    )
+    .unwrap();
+    env.reset(3).unwrap();
+    for _ in 0..200 {
+        env.step([1.0, 0.0]).unwrap();
+    }
+    let w = env.wire().unwrap();
+    let uniform = (w.inserted_mm() / wc.segment_mm).round() + 1.0;
+    eprintln!(
+        "femoral-arch: {nodes:.1} nodes on average; {} at {:.0} mm inserted (uniform: {uniform})",
+        w.nodes_mm().len(),
+        w.inserted_mm()
+    );
+    assert!((w.nodes_mm().len() as f64) < 0.7 * uniform);
+}
+
+#[test]
+fn the_generators_short_paths_keep_the_uniform_rod() {
+    // Their paths are shorter than `graded_above_path_mm`: every edge but the last (proximal)
+    // one is exactly `segment_mm`, as the results in docs/ were computed on.
+    for kind in [
+        AnatomyKind::Coronary,
+        AnatomyKind::Carotid,
+        AnatomyKind::Renal,
+    ] {
+        let mut env = fixed_env(kind, TargetChoice::Random);
+        let seg = SimConfig::default()
+            .wire_config(env_preset(kind))
+            .segment_mm;
+        env.reset(5).unwrap();
+        for _ in 0..150 {
+            if env.step([1.0, 0.2]).unwrap().end != EndReason::Running {
+                break;
+            }
+        }
+        let w = env.wire().unwrap();
+        let nodes = w.nodes_mm();
+        let expect = ((w.inserted_mm() / seg).round() as usize).max(1) + 1;
+        assert_eq!(
+            nodes.len(),
+            expect,
+            "{kind:?}: {} nodes at {} mm",
+            nodes.len(),
+            w.inserted_mm()
+        );
+    }
+}
+
+fn env_preset(kind: AnatomyKind) -> vlpr_sim::wire::WirePreset {
+    generate(kind, None).wire.parse().unwrap()
 }
 
 #[test]

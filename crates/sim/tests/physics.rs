@@ -102,3 +102,83 @@ fn pushing_50_mm_moves_the_tip_at_least_47_5_mm() {
     eprintln!("pushability: advanced 50 mm, tip moved {moved:.3} mm");
     assert!(moved >= 47.5, "tip moved {moved}");
 }
+
+/// The 0.035" preset with its graded rod switched on for every length (the env grades only long
+/// paths; the wire model takes the config as it is).
+fn graded_035() -> WireConfig {
+    let cfg = WireConfig::preset(WirePreset::Wire035);
+    assert!(cfg.proximal_segment_mm > cfg.segment_mm);
+    cfg
+}
+
+#[test]
+fn a_graded_cantilever_matches_beam_theory() {
+    // 300 mm of wire: 100 mm at 3 mm, then segments growing to 20 mm. Beam theory for the whole
+    // length holds as well as on the uniform rod (5 %).
+    let ei = 200.0;
+    let mut cfg = graded_035();
+    cfg.tip_ei_nmm2 = ei;
+    cfg.shaft_ei_nmm2 = ei;
+    cfg.preshape_angle_deg = 0.0;
+    cfg.friction = 0.0;
+    let lumen = Lumen::new(&Anatomy::straight_tube(400.0, 2000.0, "0.035"));
+    let len = 300.0;
+    let mut w = wire::build(ModelKind::Cosserat, &cfg, &SolverConfig::default()).unwrap();
+    w.reset(&lumen, Vector3::zeros(), Vector3::x(), len, 0.0)
+        .unwrap();
+    let uniform_nodes = (len / cfg.segment_mm).round() as usize + 1;
+    assert!(
+        w.nodes_mm().len() < uniform_nodes * 2 / 3,
+        "{} nodes on the graded rod, {uniform_nodes} on a uniform one",
+        w.nodes_mm().len()
+    );
+    let f = 1e-5;
+    w.set_tip_load_n(Vector3::new(0.0, 0.0, -f));
+    // The drag regularisation makes a long cantilever creep to equilibrium: settle until the tip
+    // stops moving.
+    let mut last = f64::INFINITY;
+    for _ in 0..1000 {
+        w.settle(&lumen).unwrap();
+        let z = w.nodes_mm()[0].z;
+        if (z - last).abs() < 1e-6 {
+            break;
+        }
+        last = z;
+    }
+    let tip = w.nodes_mm()[0];
+    let expected = f * len.powi(3) / (3.0 * ei);
+    let got = -tip.z;
+    eprintln!("graded cantilever: got {got:.4} mm, beam theory {expected:.4} mm");
+    assert!(
+        (got - expected).abs() <= 0.05 * expected,
+        "deflection {got} vs {expected}"
+    );
+}
+
+#[test]
+fn a_graded_rod_pushes_its_tip_as_far_as_a_uniform_one() {
+    // 300 mm inserted in a tube of the wire's own scale, pushed 50 mm: the tip follows as on the
+    // uniform rod, within 1 %.
+    let lumen = Lumen::new(&Anatomy::straight_tube(600.0, 4.0, "0.035"));
+    let moved = |cfg: &WireConfig| {
+        let mut w = wire::build(ModelKind::Cosserat, cfg, &SolverConfig::default()).unwrap();
+        w.reset(&lumen, Vector3::zeros(), Vector3::x(), 300.0, 0.0)
+            .unwrap();
+        let start = w.nodes_mm()[0].x;
+        for _ in 0..20 {
+            w.actuate(&lumen, 2.5, 0.0).unwrap();
+        }
+        (w.nodes_mm()[0].x - start, w.nodes_mm().len())
+    };
+    let (graded, n_graded) = moved(&graded_035());
+    let (uniform, n_uniform) = moved(&graded_035().uniform());
+    eprintln!(
+        "push 50 mm: graded {graded:.3} mm ({n_graded} nodes), uniform {uniform:.3} mm ({n_uniform} nodes)"
+    );
+    assert!(n_graded < n_uniform);
+    assert!(graded >= 47.5, "tip moved {graded}");
+    assert!(
+        (graded - uniform).abs() <= 0.5,
+        "graded {graded} vs uniform {uniform}"
+    );
+}

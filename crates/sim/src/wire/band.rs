@@ -21,14 +21,6 @@ impl BandMatrix {
         self.data.resize(n * W, 0.0);
     }
 
-    /// Adds `s` to every diagonal entry (a Levenberg–Marquardt shift).
-    pub fn add_diagonal(&mut self, s: f64) {
-        // `data` has `n * W` entries: every W-th is a diagonal one.
-        for d in self.data.iter_mut().step_by(W) {
-            *d += s;
-        }
-    }
-
     /// Adds `v` to A(i, j) for |i − j| ≤ HALF_BAND (the symmetric partner is implied).
     #[inline]
     pub fn add(&mut self, i: usize, j: usize, v: f64) {
@@ -65,55 +57,106 @@ impl BandMatrix {
         }
     }
 
-    /// Factorises in place (A = L Lᵀ); returns `false` if the matrix is not positive definite.
-    // Indexing: `data` has `n * W` entries and every offset is `row * W + (row - col)` with
-    // `row < n` and `row - col <= HALF_BAND < W`; the solver's per-step factorisation.
-    #[allow(clippy::indexing_slicing)]
-    pub fn cholesky(&mut self) -> bool {
-        let n = self.n;
-        for i in 0..n {
+    /// Factorises `a + shift · I` into `self` (A = L Lᵀ, `a` untouched, so a failed factorisation
+    /// can be retried with a larger shift without a copy); returns `false` if it is not positive
+    /// definite.
+    ///
+    /// Row slices instead of indexed loads: the same operations in the same order as the textbook
+    /// loop (so the same bits), without a bounds check per multiply-add.
+    pub fn factor(&mut self, a: &BandMatrix, shift: f64) -> bool {
+        let n = a.n;
+        self.n = n;
+        self.data.resize(n * W, 0.0);
+        if a.data.len() < n * W {
+            return false;
+        }
+        for (i, a_row) in a.data.chunks_exact(W).enumerate().take(n) {
             let j0 = i.saturating_sub(HALF_BAND);
+            let (done, rest) = self.data.split_at_mut(i * W);
+            let Some(row_i) = rest.get_mut(..W) else {
+                return false;
+            };
             for j in j0..=i {
-                let mut sum = self.data[i * W + (i - j)];
+                // Terms k in k0..j: L(i, k) = row_i[i - k], L(j, k) = row_j[j - k], k ascending.
                 let k0 = j0.max(j.saturating_sub(HALF_BAND));
-                for k in k0..j {
-                    sum -= self.data[i * W + (i - k)] * self.data[j * W + (j - k)];
-                }
-                if i == j {
+                let mut sum = a_row.get(i - j).copied().unwrap_or(0.0);
+                if j == i {
+                    if shift != 0.0 {
+                        sum += shift;
+                    }
+                    if let Some(li) = row_i.get(1..=i - k0) {
+                        for &l in li.iter().rev() {
+                            sum -= l * l;
+                        }
+                    }
                     if sum <= 0.0 || !sum.is_finite() {
                         return false;
                     }
-                    self.data[i * W] = sum.sqrt();
+                    if let Some(d) = row_i.first_mut() {
+                        *d = sum.sqrt();
+                    }
                 } else {
-                    self.data[i * W + (i - j)] = sum / self.data[j * W];
+                    let Some(row_j) = done.get(j * W..j * W + W) else {
+                        return false;
+                    };
+                    let terms = (row_i.get(i - j + 1..=i - k0), row_j.get(1..=j - k0));
+                    if let (Some(li), Some(lj)) = terms {
+                        for (&x, &y) in li.iter().rev().zip(lj.iter().rev()) {
+                            sum -= x * y;
+                        }
+                    }
+                    let d = row_j.first().copied().unwrap_or(1.0);
+                    if let Some(v) = row_i.get_mut(i - j) {
+                        *v = sum / d;
+                    }
                 }
             }
         }
         true
     }
 
-    /// Solves L Lᵀ x = b in place after [`Self::cholesky`].
-    // Indexing: as in `cholesky`; `b` has `n` entries (checked on entry).
-    #[allow(clippy::needless_range_loop)] // banded index arithmetic reads clearer as ranges
+    /// Solves L Lᵀ x = b in place after [`Self::factor`], for two right-hand sides at once
+    /// (one pass over the factor; each vector sees the same operations as a single solve).
+    // Indexing: `b` and `c` have at least `n` entries (checked on entry) and `i < n`.
     #[allow(clippy::indexing_slicing)]
-    pub fn solve_in_place(&self, b: &mut [f64]) {
+    pub fn solve2_in_place(&self, b: &mut [f64], c: &mut [f64]) {
         let n = self.n;
-        if b.len() < n || self.data.len() < n * W {
+        if b.len() < n || c.len() < n || self.data.len() < n * W {
             return;
         }
-        for i in 0..n {
-            let mut s = b[i];
-            for k in i.saturating_sub(HALF_BAND)..i {
-                s -= self.data[i * W + (i - k)] * b[k];
+        let rows = self.data.chunks_exact(W);
+        // Forward: L z = b. Row i's band holds L(i, i - k) at k; terms k = i - lo .. 1 in order
+        // of ascending column.
+        for (i, row) in rows.clone().enumerate().take(n) {
+            let lo = i.saturating_sub(HALF_BAND);
+            let (mut s, mut t) = (b[i], c[i]);
+            if let (Some(l), Some(bp), Some(cp)) = (row.get(1..=i - lo), b.get(lo..i), c.get(lo..i))
+            {
+                for ((&lk, &bk), &ck) in l.iter().rev().zip(bp).zip(cp) {
+                    s -= lk * bk;
+                    t -= lk * ck;
+                }
             }
-            b[i] = s / self.data[i * W];
+            let d = row.first().copied().unwrap_or(1.0);
+            b[i] = s / d;
+            c[i] = t / d;
         }
+        // Backward: Lᵀ x = z. Column i of L below the diagonal is L(k, i) = data[k * W + (k - i)].
         for i in (0..n).rev() {
-            let mut s = b[i];
-            for k in (i + 1)..n.min(i + HALF_BAND + 1) {
-                s -= self.data[k * W + (k - i)] * b[k];
+            let hi = n.min(i + HALF_BAND + 1);
+            let (mut s, mut t) = (b[i], c[i]);
+            for k in (i + 1)..hi {
+                let l = self.data.get(k * W + (k - i)).copied().unwrap_or(0.0);
+                let (bk, ck) = (
+                    b.get(k).copied().unwrap_or(0.0),
+                    c.get(k).copied().unwrap_or(0.0),
+                );
+                s -= l * bk;
+                t -= l * ck;
             }
-            b[i] = s / self.data[i * W];
+            let d = self.data.get(i * W).copied().unwrap_or(1.0);
+            b[i] = s / d;
+            c[i] = t / d;
         }
     }
 }
@@ -140,10 +183,13 @@ mod tests {
         let mut b: Vec<f64> = (0..n)
             .map(|i| (0..n).map(|j| dense[i][j] * x_true[j]).sum())
             .collect();
-        assert!(m.cholesky());
-        m.solve_in_place(&mut b);
+        let mut c: Vec<f64> = b.iter().map(|v| 2.0 * v).collect();
+        let mut l = BandMatrix::default();
+        assert!(l.factor(&m, 0.0));
+        l.solve2_in_place(&mut b, &mut c);
         for i in 0..n {
             assert!((b[i] - x_true[i]).abs() < 1e-10);
+            assert!((c[i] - 2.0 * x_true[i]).abs() < 1e-10);
         }
     }
 }

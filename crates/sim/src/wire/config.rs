@@ -33,8 +33,19 @@ impl std::str::FromStr for WirePreset {
 pub struct WireConfig {
     /// Outer radius, mm.
     pub radius_mm: f64,
-    /// Rest length of one rod segment, mm (the discretisation).
+    /// Rest length of one rod segment over the distal `fine_length_mm`, mm (the discretisation).
     pub segment_mm: f64,
+    /// Distal length discretised at `segment_mm`, mm. Beyond it the segments grow by
+    /// `segment_growth` per segment up to `proximal_segment_mm` (Cosserat model only).
+    pub fine_length_mm: f64,
+    /// Longest segment of the graded proximal shaft, mm; equal to `segment_mm` for a uniform rod.
+    pub proximal_segment_mm: f64,
+    /// Ratio of consecutive segment lengths in the graded zone (1 to 2).
+    pub segment_growth: f64,
+    /// An episode grades the rod only when its target path is longer than this, mm: the long
+    /// femoral access paths (500–750 mm) need it for speed, and the generators' short paths keep
+    /// the uniform rod their results were computed on. 0 grades every episode.
+    pub graded_above_path_mm: f64,
     /// Bending stiffness of the shaft, N·mm².
     pub shaft_ei_nmm2: f64,
     /// Bending stiffness of the soft distal tip, N·mm².
@@ -70,12 +81,34 @@ pub struct WireConfig {
 }
 
 impl WireConfig {
+    /// The same wire on a uniform rod (every segment `segment_mm`).
+    pub fn uniform(&self) -> Self {
+        Self {
+            proximal_segment_mm: self.segment_mm,
+            ..self.clone()
+        }
+    }
+
+    /// The rod an episode with a target path of `path_mm` runs on: graded when the path is longer
+    /// than `graded_above_path_mm`, else uniform.
+    pub fn for_path(&self, path_mm: f64) -> Self {
+        if path_mm > self.graded_above_path_mm {
+            self.clone()
+        } else {
+            self.uniform()
+        }
+    }
+
     /// The preset's parameters.
     pub fn preset(p: WirePreset) -> Self {
         match p {
             WirePreset::Wire014 => Self {
                 radius_mm: 0.178,
                 segment_mm: 2.0,
+                fine_length_mm: 100.0,
+                proximal_segment_mm: 12.0,
+                segment_growth: 1.25,
+                graded_above_path_mm: 300.0,
                 shaft_ei_nmm2: 12.0,
                 tip_ei_nmm2: 1.5,
                 tip_soft_length_mm: 14.0,
@@ -96,6 +129,10 @@ impl WireConfig {
             WirePreset::Wire035 => Self {
                 radius_mm: 0.445,
                 segment_mm: 3.0,
+                fine_length_mm: 100.0,
+                proximal_segment_mm: 20.0,
+                segment_growth: 1.25,
+                graded_above_path_mm: 300.0,
                 shaft_ei_nmm2: 200.0,
                 tip_ei_nmm2: 8.0,
                 tip_soft_length_mm: 30.0,
@@ -171,6 +208,34 @@ impl WireConfig {
                     "wire.{name} must be finite and >= 0, got {v}"
                 )));
             }
+        }
+        if !(self.proximal_segment_mm.is_finite()
+            && self.proximal_segment_mm >= self.segment_mm
+            && self.proximal_segment_mm <= 50.0)
+        {
+            return Err(SimError::InvalidConfig(format!(
+                "wire.proximal_segment_mm must be in [segment_mm = {}, 50] mm, got {}",
+                self.segment_mm, self.proximal_segment_mm
+            )));
+        }
+        if !(self.segment_growth.is_finite() && (1.0..=2.0).contains(&self.segment_growth)) {
+            return Err(SimError::InvalidConfig(format!(
+                "wire.segment_growth must be in [1, 2], got {}",
+                self.segment_growth
+            )));
+        }
+        let min_fine = self.preshape_length_mm + 2.0 * self.segment_mm;
+        if !(self.fine_length_mm.is_finite() && self.fine_length_mm >= min_fine) {
+            return Err(SimError::InvalidConfig(format!(
+                "wire.fine_length_mm must be at least the pre-shape plus two segments ({min_fine} mm), got {}",
+                self.fine_length_mm
+            )));
+        }
+        if !(self.graded_above_path_mm.is_finite() && self.graded_above_path_mm >= 0.0) {
+            return Err(SimError::InvalidConfig(format!(
+                "wire.graded_above_path_mm must be finite and >= 0, got {}",
+                self.graded_above_path_mm
+            )));
         }
         if self.segment_mm > 10.0 {
             return Err(SimError::InvalidConfig(format!(

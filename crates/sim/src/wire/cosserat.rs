@@ -56,7 +56,7 @@ pub struct CosseratWire {
     iterations: u64,
     // Scratch.
     h: BandMatrix,
-    h_copy: BandMatrix,
+    factor: BandMatrix,
     rhs: Vec<f64>,
     border: Vec<f64>,
     border_raw: Vec<f64>,
@@ -65,6 +65,78 @@ pub struct CosseratWire {
     hosts_save: Vec<u32>,
     u_edge: Vec<Vector3<f64>>,
     t_edge: Vec<Vector3<f64>>,
+    /// The discretisation along the wire (fixed material coordinates), extended on demand.
+    grid: Grid,
+    /// The potential of the current state when the last line search computed it (cleared when the
+    /// state or the increment's anchors change): the next iteration's starting energy.
+    energy_now: Option<f64>,
+}
+
+/// Node positions along the wire in material coordinates: `segment_mm` apart over the distal
+/// `fine_length_mm`, then growing by `segment_growth` per segment up to `proximal_segment_mm`
+/// (variable beam density: the proximal shaft, which lies in the wide access vessels, needs fewer
+/// nodes than the tip). With `proximal_segment_mm == segment_mm` the grid is uniform.
+#[derive(Debug, Clone, Default)]
+struct Grid {
+    /// σ_k: material coordinate of node k from the tip, mm.
+    sigma: Vec<f64>,
+    /// Nominal rest length of edge k (node k to node k + 1), mm.
+    spacing: Vec<f64>,
+    /// Node k's share of wire length in units of `segment_mm` (exactly 1 where the grid is fine):
+    /// the per-node contact stiffness and drag scale with it, so the discretisation does not
+    /// change the wall's stiffness per unit length.
+    weight: Vec<f64>,
+}
+
+impl Grid {
+    /// Makes sure edges 0..=k (and so σ of nodes 0..=k + 1) exist.
+    fn ensure(&mut self, cfg: &WireConfig, k: usize) {
+        let l = cfg.segment_mm;
+        if self.sigma.is_empty() {
+            self.sigma.push(0.0);
+        }
+        while self.spacing.len() <= k {
+            let j = self.spacing.len();
+            let sigma = self.sigma.last().copied().unwrap_or(0.0);
+            let prev = self.spacing.last().copied().unwrap_or(l);
+            let dl = if sigma + l <= cfg.fine_length_mm || cfg.proximal_segment_mm <= l {
+                l
+            } else {
+                (prev * cfg.segment_growth).clamp(l, cfg.proximal_segment_mm)
+            };
+            let w = if j == 0 || (prev == l && dl == l) {
+                1.0
+            } else {
+                0.5 * (prev + dl) / l
+            };
+            // In the fine zone σ is a product, exactly as on a uniform grid.
+            let next = if dl == l && prev == l {
+                (j + 1) as f64 * l
+            } else {
+                sigma + dl
+            };
+            self.spacing.push(dl);
+            self.weight.push(w);
+            self.sigma.push(next);
+        }
+    }
+
+    /// Number of free nodes for an inserted length: the last edge within [0.5, 1.5) of its
+    /// nominal spacing.
+    fn nodes_for(&mut self, cfg: &WireConfig, inserted_mm: f64) -> usize {
+        let mut n = MIN_SEGMENTS;
+        loop {
+            self.ensure(cfg, n);
+            let (Some(&s), Some(&dl)) = (self.sigma.get(n), self.spacing.get(n - 1)) else {
+                return n;
+            };
+            if s + 0.5 * dl <= inserted_mm {
+                n += 1;
+            } else {
+                return n;
+            }
+        }
+    }
 }
 
 #[inline]
@@ -111,7 +183,7 @@ impl CosseratWire {
             bend_dir: Vector3::y(),
             iterations: 0,
             h: BandMatrix::default(),
-            h_copy: BandMatrix::default(),
+            factor: BandMatrix::default(),
             rhs: Vec::new(),
             border: Vec::new(),
             border_raw: Vec::new(),
@@ -120,7 +192,25 @@ impl CosseratWire {
             hosts_save: Vec::new(),
             u_edge: Vec::new(),
             t_edge: Vec::new(),
+            grid: Grid::default(),
+            energy_now: None,
         }
+    }
+
+    /// Material coordinate of node k (k may be n, the base's slot), mm.
+    #[inline]
+    fn sigma(&self, k: usize) -> f64 {
+        self.grid
+            .sigma
+            .get(k)
+            .copied()
+            .unwrap_or(k as f64 * self.seg())
+    }
+
+    /// Node k's length weight (1 in the fine zone).
+    #[inline]
+    fn weight(&self, k: usize) -> f64 {
+        self.grid.weight.get(k).copied().unwrap_or(1.0)
     }
 
     fn seg(&self) -> f64 {
@@ -132,9 +222,13 @@ impl CosseratWire {
     fn rest_len(&self, k: usize) -> f64 {
         let n = self.x.len();
         if k + 1 < n {
-            self.seg()
+            self.grid
+                .spacing
+                .get(k)
+                .copied()
+                .unwrap_or(self.cfg.segment_mm)
         } else {
-            self.inserted_mm - (n - 1) as f64 * self.seg()
+            self.inserted_mm - self.sigma(n - 1)
         }
     }
 
@@ -160,14 +254,22 @@ impl CosseratWire {
         (la, lb)
     }
 
-    /// Adds or removes nodes at the proximal end so the last edge stays within [0.5, 1.5) segments.
+    /// Adds or removes nodes at the proximal end so the last edge stays within [0.5, 1.5) of its
+    /// nominal spacing.
     fn update_topology(&mut self, lumen: &Lumen) {
-        let l = self.seg();
         loop {
             let n = self.x.len();
-            let last = self.inserted_mm - (n - 1) as f64 * l;
-            if last >= 1.5 * l {
-                let p = self.base + self.dir * (self.inserted_mm - n as f64 * l);
+            self.grid.ensure(&self.cfg, n);
+            let last = self.inserted_mm - self.sigma(n - 1);
+            let nominal = |k: usize| {
+                self.grid
+                    .spacing
+                    .get(k)
+                    .copied()
+                    .unwrap_or(self.cfg.segment_mm)
+            };
+            if last >= 1.5 * nominal(n - 1) {
+                let p = self.base + self.dir * (self.inserted_mm - self.sigma(n));
                 let host = self
                     .hosts
                     .get(n)
@@ -182,7 +284,7 @@ impl CosseratWire {
                 self.hosts.insert(n, q.segment);
                 self.clearance.push(q.clearance_mm);
                 self.normals.push(q.normal);
-            } else if last < 0.5 * l && n > MIN_SEGMENTS {
+            } else if n > MIN_SEGMENTS && last < 0.5 * nominal(n - 2) {
                 self.x.pop();
                 self.anchors.pop();
                 self.prev.pop();
@@ -223,7 +325,7 @@ impl CosseratWire {
     #[inline]
     fn rest_kappa(&self, i: usize) -> f64 {
         let (la, lb) = self.side_lengths(i);
-        let sigma = i as f64 * self.seg();
+        let sigma = self.sigma(i);
         let hb = if i == self.x.len() { 0.0 } else { 0.5 * lb };
         let ang = self
             .cfg
@@ -288,7 +390,7 @@ impl CosseratWire {
         let mut e = 0.0;
         for i in 1..=n {
             let (_, kap, area) = self.kappa_at(i);
-            let sigma = i as f64 * self.seg();
+            let sigma = self.sigma(i);
             let mut resid = kap;
             if sigma <= reach {
                 let kb = self.rest_kappa(i);
@@ -310,8 +412,9 @@ impl CosseratWire {
         let mu = self.cfg.friction;
         let eps = self.cfg.friction_stick_mm;
         for k in 0..n {
-            e += contact_energy(self.clearance[k], kc, onset);
-            e += 0.5 * self.cfg.drag_n_per_mm * (self.x[k] - self.prev[k]).norm_squared();
+            let w = self.weight(k);
+            e += contact_energy(self.clearance[k], kc * w, onset);
+            e += 0.5 * self.cfg.drag_n_per_mm * w * (self.x[k] - self.prev[k]).norm_squared();
             if mu > 0.0 && self.fn_anchor.get(k).copied().unwrap_or(0.0) > 0.0 {
                 let nrm = self.normals[k];
                 let delta = self.x[k] - self.anchors[k];
@@ -340,7 +443,7 @@ impl CosseratWire {
         let reach = self.cfg.preshape_length_mm + self.seg();
         for i in 1..=n {
             let (c, kap, area) = self.kappa_at(i);
-            let sigma = i as f64 * self.seg();
+            let sigma = self.sigma(i);
             let w = self.cfg.ei_at(sigma) * area;
             let mut resid = kap;
             if sigma <= reach {
@@ -400,15 +503,16 @@ impl CosseratWire {
         // Contact, friction, drag, tip load.
         let kc = self.cfg.contact_stiffness_n_per_mm;
         let mu = self.cfg.friction;
-        let eta = self.cfg.drag_n_per_mm;
         for k in 0..n {
+            let w = self.weight(k);
+            let eta = self.cfg.drag_n_per_mm * w;
             let mut m = [[0.0; 3]; 3];
             let mut g = (self.x[k] - self.prev[k]) * eta;
             for (d, row) in m.iter_mut().enumerate() {
                 row[d] += eta + 1e-9;
             }
             let gap = self.clearance[k];
-            let (fnorm, kn) = contact_law(gap, kc, self.cfg.contact_onset_mm);
+            let (fnorm, kn) = contact_law(gap, kc * w, self.cfg.contact_onset_mm);
             if fnorm > 0.0 {
                 let nrm = self.normals[k];
                 g += nrm * fnorm;
@@ -452,7 +556,7 @@ impl CosseratWire {
         let mut g_phi = 0.0;
         let mut c_phi = 0.0;
         for i in 1..=n {
-            let sigma = i as f64 * self.seg();
+            let sigma = self.sigma(i);
             if sigma > reach {
                 break;
             }
@@ -478,9 +582,9 @@ impl CosseratWire {
         let k_twist = self.cfg.torsion_gj_nmm2 / shaft;
         g_phi += k_twist * (self.phi_tip - self.theta);
         c_phi += k_twist;
-        self.h_copy.clone_from(&self.h);
+        // `h` stays as assembled; its factor (with a diagonal shift if needed) goes to `factor`.
         let mut shift = 0.0;
-        while !self.h.cholesky() {
+        while !self.factor.factor(&self.h, shift) {
             shift = if shift == 0.0 {
                 1e-3 * self.cfg.contact_stiffness_n_per_mm
             } else {
@@ -491,12 +595,9 @@ impl CosseratWire {
                     "rod Hessian could not be made positive definite".into(),
                 ));
             }
-            self.h.clone_from(&self.h_copy);
-            self.h.add_diagonal(shift);
         }
         self.border_raw.clone_from(&self.border);
-        self.h.solve_in_place(&mut self.rhs);
-        self.h.solve_in_place(&mut self.border);
+        self.factor.solve2_in_place(&mut self.rhs, &mut self.border);
         let b_y1: f64 = self.border_dot_rhs_raw(dim);
         let schur = c_phi - self.border_quad(dim);
         let rhs_phi = -g_phi - b_y1;
@@ -528,7 +629,11 @@ impl CosseratWire {
         // Backtracking line search on the potential: a step that raises it is halved (up to 6 times).
         // Small steps (near convergence) are taken as they are.
         let check = max_step * scale > self.solver.line_search_above_mm;
-        let e0 = if check { self.energy() } else { 0.0 };
+        let e0 = match (check, self.energy_now.take()) {
+            (false, _) => 0.0,
+            (true, Some(e)) => e,
+            (true, None) => self.energy(),
+        };
         self.x_save.clone_from(&self.x);
         self.hosts_save.clone_from(&self.hosts);
         let phi0 = self.phi_tip;
@@ -542,7 +647,12 @@ impl CosseratWire {
             self.hosts.clone_from(&self.hosts_save);
             self.query_all(lumen);
             self.compute_frames();
-            if !check || attempt == 6 || self.energy() <= e0 + 1e-12 * (1.0 + e0.abs()) {
+            if !check || attempt == 6 {
+                break;
+            }
+            let e = self.energy();
+            if e <= e0 + 1e-12 * (1.0 + e0.abs()) {
+                self.energy_now = Some(e);
                 break;
             }
             scale *= 0.5;
@@ -565,6 +675,8 @@ impl CosseratWire {
     /// Newton iterations until the largest node step falls below the tolerance, at least
     /// `newton_iterations` and at most `max_newton_iterations`.
     fn solve(&mut self, lumen: &Lumen) -> Result<(), SimError> {
+        // The increment's anchors, drag reference and friction bounds were just set.
+        self.energy_now = None;
         let mut it = 0;
         loop {
             let step = self.newton_iteration(lumen, it > 0)?;
@@ -615,10 +727,11 @@ impl CosseratWire {
         let kc = self.cfg.contact_stiffness_n_per_mm;
         self.forces.clear();
         let per_node = self.clearance.iter().zip(&self.normals);
-        for (x, (&g, normal)) in self.x.iter_mut().zip(per_node) {
+        for (k, (x, (&g, normal))) in self.x.iter_mut().zip(per_node).enumerate() {
             // Wall force of the converged state; then nodes still outside are put back inside.
+            let w = self.grid.weight.get(k).copied().unwrap_or(1.0);
             self.forces
-                .push(contact_law(g, kc, self.cfg.contact_onset_mm).0);
+                .push(contact_law(g, kc * w, self.cfg.contact_onset_mm).0);
             if g > 0.0 {
                 *x -= normal * g;
             }
@@ -705,8 +818,12 @@ impl CosseratWire {
         let kc = self.cfg.contact_stiffness_n_per_mm;
         let onset = self.cfg.contact_onset_mm;
         self.fn_anchor.clear();
+        let weights = &self.grid.weight;
         self.fn_anchor
-            .extend(self.clearance.iter().map(|&g| contact_law(g, kc, onset).0));
+            .extend(self.clearance.iter().enumerate().map(|(k, &g)| {
+                let w = weights.get(k).copied().unwrap_or(1.0);
+                contact_law(g, kc * w, onset).0
+            }));
     }
 
     /// Current tip twist relative to the Bishop frame, rad.
@@ -795,11 +912,11 @@ impl WireModel for CosseratWire {
         self.inserted_mm = inserted_mm.max(self.seg());
         self.theta = rotation_rad;
         self.phi_tip = rotation_rad;
-        let l = self.seg();
-        let n = ((self.inserted_mm / l).round() as usize).max(MIN_SEGMENTS);
+        let n = self.grid.nodes_for(&self.cfg, self.inserted_mm);
+        self.grid.ensure(&self.cfg, n);
         self.x.clear();
         for k in 0..n {
-            let sigma = k as f64 * l;
+            let sigma = self.sigma(k);
             self.x.push(self.base + dir * (self.inserted_mm - sigma));
         }
         self.anchors = self.x.clone();
@@ -868,6 +985,14 @@ impl WireModel for CosseratWire {
     fn contact_forces_n(&self) -> &[f64] {
         &self.forces
     }
+    fn max_contact_force_n(&self) -> f64 {
+        let weights = &self.grid.weight;
+        self.forces
+            .iter()
+            .enumerate()
+            .map(|(k, &f)| f / weights.get(k).copied().unwrap_or(1.0))
+            .fold(0.0, f64::max)
+    }
     fn hosts(&self) -> &[u32] {
         &self.hosts
     }
@@ -891,5 +1016,59 @@ impl WireModel for CosseratWire {
     }
     fn set_tip_load_n(&mut self, force_n: Vector3<f64>) {
         self.tip_load = force_n;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::indexing_slicing)] // tests fail loudly by design
+    use super::*;
+    use crate::wire::WirePreset;
+
+    #[test]
+    fn a_uniform_grid_is_the_product_grid_with_unit_weights() {
+        let cfg = WireConfig::preset(WirePreset::Wire035).uniform();
+        let mut g = Grid::default();
+        g.ensure(&cfg, 400);
+        for k in 0..=400 {
+            assert_eq!(g.sigma[k], k as f64 * cfg.segment_mm);
+            assert_eq!(g.spacing[k], cfg.segment_mm);
+            assert_eq!(g.weight[k], 1.0);
+        }
+        // The node count of a reset is the rounded one of a uniform rod.
+        for inserted in [3.0, 4.4, 4.5, 4.6, 20.0, 151.0, 600.0] {
+            let want = ((inserted / cfg.segment_mm).round() as usize).max(MIN_SEGMENTS);
+            assert_eq!(g.nodes_for(&cfg, inserted), want, "{inserted} mm");
+        }
+    }
+
+    #[test]
+    fn a_graded_grid_is_fine_distally_and_grows_smoothly() {
+        let cfg = WireConfig::preset(WirePreset::Wire035);
+        let mut g = Grid::default();
+        g.ensure(&cfg, 200);
+        let l = cfg.segment_mm;
+        for k in 0..200 {
+            let (s, dl) = (g.sigma[k], g.spacing[k]);
+            assert!((g.sigma[k + 1] - (s + dl)).abs() < 1e-9);
+            if s + l <= cfg.fine_length_mm {
+                assert_eq!(dl, l, "edge {k} at {s} mm");
+                assert_eq!(g.weight[k], 1.0);
+            } else {
+                let prev = g.spacing[k - 1];
+                assert!(
+                    dl >= prev && dl <= prev * cfg.segment_growth + 1e-12,
+                    "edge {k}"
+                );
+                assert!(dl <= cfg.proximal_segment_mm);
+                assert!((g.weight[k] - 0.5 * (prev + dl) / l).abs() < 1e-12);
+            }
+        }
+        assert_eq!(g.spacing[199], cfg.proximal_segment_mm);
+        // 600 mm of wire: 33 fine nodes and about 30 graded ones instead of 200.
+        let n = g.nodes_for(&cfg, 600.0);
+        assert!((55..=70).contains(&n), "{n} nodes");
+        let last = 600.0 - g.sigma[n - 1];
+        assert!(last >= 0.5 * g.spacing[n - 1] && last < 1.5 * g.spacing[n - 1]);
     }
 }

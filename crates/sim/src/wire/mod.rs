@@ -67,6 +67,12 @@ pub trait WireModel: Send + Sync {
     fn nodes_mm(&self) -> &[Vector3<f64>];
     /// Wall contact force on each node (same order as [`Self::nodes_mm`]), N.
     fn contact_forces_n(&self) -> &[f64];
+    /// The largest wall force per `segment_mm` of wire, N: the safety limit's measure. On a uniform
+    /// rod it is the largest nodal force; a graded rod's long proximal nodes carry the force of
+    /// more wire, and count per distal segment's length.
+    fn max_contact_force_n(&self) -> f64 {
+        self.contact_forces_n().iter().copied().fold(0.0, f64::max)
+    }
     /// Tube segment hosting each node (same order).
     fn hosts(&self) -> &[u32];
     /// The tip node (`None` only for a wire that has no nodes, i.e. was never reset).
