@@ -142,7 +142,7 @@ fn main() -> anyhow::Result<()> {
     let out = serde_json::json!({
         "newton_iterations_per_env_step": iterations as f64 / total_steps as f64,
         "anatomy": anatomy_arg,
-        "path_mm_mean": (0..anatomy.targets.len()).filter_map(|t| anatomy.target_path(t)).map(|p| p.length_mm()).sum::<f64>() / anatomy.targets.len().max(1) as f64,
+        "path_mm_mean": paths.iter().sum::<f64>() / paths.len().max(1) as f64,
         "model": format!("{model:?}").to_lowercase(),
         "envs": envs,
         "steps_per_env": steps,

@@ -11,9 +11,21 @@ use parry3d_f64::partitioning::{Bvh, BvhBuildStrategy};
 
 /// Arc-length radius of a tube segment's neighbourhood, mm.
 const NEIGHBOURHOOD_MM: f64 = 4.5;
-/// One candidate of [`Lumen::query_local`]: (clearance, axis parameter, offset from the axis,
-/// distance from the axis, lumen radius).
-type Gap = (f64, f64, Vector3<f64>, f64, f64);
+/// A point's clearance against one tube segment, with what [`Lumen::query_of`] needs to finish the
+/// query for the winner.
+#[derive(Debug, Clone, Copy)]
+struct Gap {
+    /// Distance from the axis minus (radius − margin), mm.
+    clearance_mm: f64,
+    /// Axis parameter of the projection, in [0, 1].
+    t: f64,
+    /// Offset of the point from its projection on the axis.
+    off: Vector3<f64>,
+    /// `|off|`, mm.
+    dist: f64,
+    /// Lumen radius at the projection, mm.
+    radius_mm: f64,
+}
 
 /// Rounding allowance of the segment-skipping bound in [`Lumen::query_local`], mm.
 const BOUND_SLACK_MM: f64 = 1e-6;
@@ -260,32 +272,61 @@ impl Lumen {
         &self.segments
     }
 
-    /// Clearance of `p` against one segment, with margin `margin_mm` (the wire radius).
+    /// Clearance of `p` against segment `s`, with margin `margin_mm` (the wire radius); `None` if
+    /// `s` is not a segment.
     #[inline]
-    fn against(&self, s: u32, p: &Vector3<f64>, margin_mm: f64) -> (f64, Vector3<f64>, f64, f64) {
-        let Some(seg) = self.segments.get(s as usize) else {
-            // Not a segment: never the nearest.
-            return (f64::INFINITY, Vector3::zeros(), 0.0, 0.0);
-        };
-        let (t, c, r) = seg.project(p);
-        let off = p - c;
-        let dist = off.norm();
-        let normal = if dist > 1e-12 {
-            off / dist
-        } else {
-            Vector3::zeros()
-        };
-        (
-            dist - (r - margin_mm),
-            normal,
-            r,
-            seg.arc_a_mm + t * (seg.b_mm - seg.a_mm).norm(),
-        )
+    fn gap(&self, s: u32, p: &Vector3<f64>, margin_mm: f64) -> Option<Gap> {
+        self.segments.get(s as usize).map(|seg| {
+            let (t, c, r) = seg.project(p);
+            let off = p - c;
+            let dist = off.norm();
+            Gap {
+                clearance_mm: dist - (r - margin_mm),
+                t,
+                off,
+                dist,
+                radius_mm: r,
+            }
+        })
+    }
+
+    /// The query result of `p` hosted by segment `s` at `gap` (normal and arc computed here, once,
+    /// for the winner of a scan).
+    fn query_of(&self, s: u32, gap: &Gap) -> LumenQuery {
+        let arc = self.segments.get(s as usize).map_or(0.0, |seg| {
+            seg.arc_a_mm + gap.t * (seg.b_mm - seg.a_mm).norm()
+        });
+        LumenQuery {
+            segment: s,
+            clearance_mm: gap.clearance_mm,
+            normal: if gap.dist > 1e-12 {
+                gap.off / gap.dist
+            } else {
+                Vector3::zeros()
+            },
+            radius_mm: gap.radius_mm,
+            branch_arc_mm: arc,
+        }
+    }
+
+    /// Of `(segment, gap)` candidates in order, the first with the least clearance (none if no
+    /// clearance is below infinity).
+    fn nearest(cands: impl Iterator<Item = (u32, Gap)>) -> Option<(u32, Gap)> {
+        let mut winner: Option<(u32, Gap)> = None;
+        for (s, g) in cands {
+            let best = winner
+                .as_ref()
+                .map_or(f64::INFINITY, |(_, w)| w.clearance_mm);
+            if g.clearance_mm < best {
+                winner = Some((s, g));
+            }
+        }
+        winner
     }
 
     /// Queries `p` against the neighbourhood of `host` (topology-preserving).
     pub fn query_local(&self, host: u32, p: &Vector3<f64>, margin_mm: f64) -> LumenQuery {
-        let mut best = LumenQuery {
+        let best = LumenQuery {
             segment: host,
             clearance_mm: f64::INFINITY,
             normal: Vector3::zeros(),
@@ -298,58 +339,27 @@ impl Lumen {
         // The host's clearance bounds the answer from above, so a segment whose lower bound lies
         // above it can never be the nearest and is skipped. The scan is otherwise the plain one, in
         // list order (the first segment with the least clearance wins ties), and the normal and
-        // arc are computed for the winner only, with the same operations as `against`: the
-        // result is the same as a full scan's.
-        let gap = |s: u32| {
-            self.segments.get(s as usize).map(|seg| {
-                let (t, c, r) = seg.project(p);
-                let off = p - c;
-                let dist = off.norm();
-                (dist - (r - margin_mm), t, off, dist, r)
-            })
-        };
-        let Some(at_host) = gap(host) else {
+        // arc are computed for the winner only: the result is the same as a full scan's.
+        let Some(at_host) = self.gap(host, p, margin_mm) else {
             return best;
         };
-        let limit = at_host.0 + BOUND_SLACK_MM - margin_mm;
-        let mut winner: Option<(u32, Gap)> = None;
-        for &s in list {
-            let cand = if s == host {
-                at_host
-            } else {
-                if let Some((mid, reach)) = self.reach.get(s as usize) {
-                    let bound = limit + reach;
-                    if bound < 0.0 || (p - mid).norm_squared() > bound * bound {
-                        continue;
-                    }
-                }
-                let Some(c) = gap(s) else {
-                    continue;
-                };
-                c
-            };
-            if cand.0 < winner.as_ref().map_or(f64::INFINITY, |(_, w)| w.0) {
-                winner = Some((s, cand));
+        let limit = at_host.clearance_mm + BOUND_SLACK_MM - margin_mm;
+        let cands = list.iter().filter_map(|&s| {
+            if s == host {
+                return Some((s, at_host));
             }
+            if let Some((mid, reach)) = self.reach.get(s as usize) {
+                let bound = limit + reach;
+                if bound < 0.0 || (p - mid).norm_squared() > bound * bound {
+                    return None;
+                }
+            }
+            self.gap(s, p, margin_mm).map(|g| (s, g))
+        });
+        match Self::nearest(cands) {
+            Some((s, g)) => self.query_of(s, &g),
+            None => best,
         }
-        if let Some((s, (g, t, off, dist, r))) = winner {
-            let arc = self
-                .segments
-                .get(s as usize)
-                .map_or(0.0, |seg| seg.arc_a_mm + t * (seg.b_mm - seg.a_mm).norm());
-            best = LumenQuery {
-                segment: s,
-                clearance_mm: g,
-                normal: if dist > 1e-12 {
-                    off / dist
-                } else {
-                    Vector3::zeros()
-                },
-                radius_mm: r,
-                branch_arc_mm: arc,
-            };
-        }
-        best
     }
 
     /// Queries `p` against every segment whose bounding box contains it (through the BVH); if none
@@ -357,36 +367,21 @@ impl Lumen {
     pub fn query_global(&self, p: &Vector3<f64>, margin_mm: f64) -> LumenQuery {
         let q = PVec::new(p.x, p.y, p.z);
         let aabb = Aabb::new(q, q);
-        let mut best = LumenQuery {
+        let none = LumenQuery {
             segment: 0,
             clearance_mm: f64::INFINITY,
             normal: Vector3::zeros(),
             radius_mm: 0.0,
             branch_arc_mm: 0.0,
         };
-        let mut consider = |s: u32| {
-            let (g, n, r, arc) = self.against(s, p, margin_mm);
-            if g < best.clearance_mm {
-                best = LumenQuery {
-                    segment: s,
-                    clearance_mm: g,
-                    normal: n,
-                    radius_mm: r,
-                    branch_arc_mm: arc,
-                };
-            }
+        let gap = |s: u32| self.gap(s, p, margin_mm).map(|g| (s, g));
+        let mut hits = self.bvh.intersect_aabb(&aabb).peekable();
+        let winner = if hits.peek().is_some() {
+            Self::nearest(hits.filter_map(gap))
+        } else {
+            Self::nearest((0..self.segments.len() as u32).filter_map(gap))
         };
-        let mut any = false;
-        for s in self.bvh.intersect_aabb(&aabb) {
-            any = true;
-            consider(s);
-        }
-        if !any {
-            for s in 0..self.segments.len() as u32 {
-                consider(s);
-            }
-        }
-        best
+        winner.map_or(none, |(s, g)| self.query_of(s, &g))
     }
 
     /// Whether `p` lies inside (clearance ≤ 0 with `margin_mm`) any tube segment of `branch`.
@@ -394,7 +389,10 @@ impl Lumen {
         (0u32..)
             .zip(&self.segments)
             .filter(|(_, seg)| seg.branch == branch)
-            .any(|(s, _)| self.against(s, p, margin_mm).0 <= 0.0)
+            .any(|(s, _)| {
+                self.gap(s, p, margin_mm)
+                    .is_some_and(|g| g.clearance_mm <= 0.0)
+            })
     }
 
     /// Branch of a segment.
@@ -408,6 +406,45 @@ impl Lumen {
 mod tests {
     use super::*;
     use crate::anatomy::{AnatomyKind, generate};
+
+    #[test]
+    fn the_bounded_local_query_equals_a_full_scan_of_the_neighbourhood() {
+        // Random points around every segment (inside, at and beyond the wall) of every generator:
+        // the skipping scan returns exactly what scanning the whole neighbourhood returns.
+        let mut rng = crate::rng::SplitMix64::new(17);
+        for kind in [
+            AnatomyKind::Coronary,
+            AnatomyKind::Carotid,
+            AnatomyKind::Renal,
+        ] {
+            let lumen = Lumen::new(&generate(kind, None));
+            for (host, seg) in (0u32..).zip(lumen.segments()) {
+                for _ in 0..8 {
+                    let t = rng.range(0.0, 1.0);
+                    let r = seg.ra_mm.max(seg.rb_mm) * rng.range(0.0, 1.6);
+                    let d = Vector3::new(
+                        rng.range(-1.0, 1.0),
+                        rng.range(-1.0, 1.0),
+                        rng.range(-1.0, 1.0),
+                    );
+                    let p = seg.a_mm + (seg.b_mm - seg.a_mm) * t + d.normalize() * r;
+                    let margin = rng.range(0.0, 0.5);
+                    let list = lumen.neighbours.get(host as usize).unwrap();
+                    let full = Lumen::nearest(
+                        list.iter()
+                            .filter_map(|&s| lumen.gap(s, &p, margin).map(|g| (s, g))),
+                    )
+                    .map(|(s, g)| lumen.query_of(s, &g))
+                    .unwrap();
+                    assert_eq!(
+                        lumen.query_local(host, &p, margin),
+                        full,
+                        "{kind:?} host {host} at {p:?}"
+                    );
+                }
+            }
+        }
+    }
 
     /// Segment of `branch` whose arc interval holds `arc_mm`.
     fn segment_at(lumen: &Lumen, branch: usize, arc_mm: f64) -> u32 {

@@ -81,9 +81,7 @@ impl BandMatrix {
                 let k0 = j0.max(j.saturating_sub(HALF_BAND));
                 let mut sum = a_row.get(i - j).copied().unwrap_or(0.0);
                 if j == i {
-                    if shift != 0.0 {
-                        sum += shift;
-                    }
+                    sum += shift;
                     if let Some(li) = row_i.get(1..=i - k0) {
                         for &l in li.iter().rev() {
                             sum -= l * l;

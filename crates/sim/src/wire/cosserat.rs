@@ -121,6 +121,18 @@ impl Grid {
         }
     }
 
+    /// Nominal rest length of edge k (`segment_mm` beyond what exists).
+    #[inline]
+    fn spacing(&self, k: usize, segment_mm: f64) -> f64 {
+        self.spacing.get(k).copied().unwrap_or(segment_mm)
+    }
+
+    /// Node k's length weight (1 beyond what exists).
+    #[inline]
+    fn weight(&self, k: usize) -> f64 {
+        self.weight.get(k).copied().unwrap_or(1.0)
+    }
+
     /// Number of free nodes for an inserted length: the last edge within [0.5, 1.5) of its
     /// nominal spacing.
     fn nodes_for(&mut self, cfg: &WireConfig, inserted_mm: f64) -> usize {
@@ -207,12 +219,6 @@ impl CosseratWire {
             .unwrap_or(k as f64 * self.seg())
     }
 
-    /// Node k's length weight (1 in the fine zone).
-    #[inline]
-    fn weight(&self, k: usize) -> f64 {
-        self.grid.weight.get(k).copied().unwrap_or(1.0)
-    }
-
     fn seg(&self) -> f64 {
         self.cfg.segment_mm
     }
@@ -222,11 +228,7 @@ impl CosseratWire {
     fn rest_len(&self, k: usize) -> f64 {
         let n = self.x.len();
         if k + 1 < n {
-            self.grid
-                .spacing
-                .get(k)
-                .copied()
-                .unwrap_or(self.cfg.segment_mm)
+            self.grid.spacing(k, self.cfg.segment_mm)
         } else {
             self.inserted_mm - self.sigma(n - 1)
         }
@@ -261,13 +263,7 @@ impl CosseratWire {
             let n = self.x.len();
             self.grid.ensure(&self.cfg, n);
             let last = self.inserted_mm - self.sigma(n - 1);
-            let nominal = |k: usize| {
-                self.grid
-                    .spacing
-                    .get(k)
-                    .copied()
-                    .unwrap_or(self.cfg.segment_mm)
-            };
+            let nominal = |k: usize| self.grid.spacing(k, self.cfg.segment_mm);
             if last >= 1.5 * nominal(n - 1) {
                 let p = self.base + self.dir * (self.inserted_mm - self.sigma(n));
                 let host = self
@@ -412,7 +408,7 @@ impl CosseratWire {
         let mu = self.cfg.friction;
         let eps = self.cfg.friction_stick_mm;
         for k in 0..n {
-            let w = self.weight(k);
+            let w = self.grid.weight(k);
             e += contact_energy(self.clearance[k], kc * w, onset);
             e += 0.5 * self.cfg.drag_n_per_mm * w * (self.x[k] - self.prev[k]).norm_squared();
             if mu > 0.0 && self.fn_anchor.get(k).copied().unwrap_or(0.0) > 0.0 {
@@ -504,7 +500,7 @@ impl CosseratWire {
         let kc = self.cfg.contact_stiffness_n_per_mm;
         let mu = self.cfg.friction;
         for k in 0..n {
-            let w = self.weight(k);
+            let w = self.grid.weight(k);
             let eta = self.cfg.drag_n_per_mm * w;
             let mut m = [[0.0; 3]; 3];
             let mut g = (self.x[k] - self.prev[k]) * eta;
@@ -729,7 +725,7 @@ impl CosseratWire {
         let per_node = self.clearance.iter().zip(&self.normals);
         for (k, (x, (&g, normal))) in self.x.iter_mut().zip(per_node).enumerate() {
             // Wall force of the converged state; then nodes still outside are put back inside.
-            let w = self.grid.weight.get(k).copied().unwrap_or(1.0);
+            let w = self.grid.weight(k);
             self.forces
                 .push(contact_law(g, kc * w, self.cfg.contact_onset_mm).0);
             if g > 0.0 {
@@ -818,12 +814,10 @@ impl CosseratWire {
         let kc = self.cfg.contact_stiffness_n_per_mm;
         let onset = self.cfg.contact_onset_mm;
         self.fn_anchor.clear();
-        let weights = &self.grid.weight;
+        let grid = &self.grid;
+        let forces = self.clearance.iter().enumerate();
         self.fn_anchor
-            .extend(self.clearance.iter().enumerate().map(|(k, &g)| {
-                let w = weights.get(k).copied().unwrap_or(1.0);
-                contact_law(g, kc * w, onset).0
-            }));
+            .extend(forces.map(|(k, &g)| contact_law(g, kc * grid.weight(k), onset).0));
     }
 
     /// Current tip twist relative to the Bishop frame, rad.
@@ -986,11 +980,10 @@ impl WireModel for CosseratWire {
         &self.forces
     }
     fn max_contact_force_n(&self) -> f64 {
-        let weights = &self.grid.weight;
         self.forces
             .iter()
             .enumerate()
-            .map(|(k, &f)| f / weights.get(k).copied().unwrap_or(1.0))
+            .map(|(k, &f)| f / self.grid.weight(k))
             .fold(0.0, f64::max)
     }
     fn hosts(&self) -> &[u32] {
