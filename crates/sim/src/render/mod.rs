@@ -139,6 +139,47 @@ pub struct Renderer {
     crop_mm_per_px: f64,
 }
 
+/// Edges longer than this are drawn as a curve, mm. Every edge of a uniform rod is shorter (at most
+/// 1.5 segments: 4.5 mm for the 0.035"), so only the graded rod's long proximal edges are affected.
+const CURVE_EDGES_ABOVE_MM: f64 = 6.0;
+/// Length of the pieces a long edge is drawn in, mm.
+const CURVE_PIECE_MM: f64 = 2.0;
+
+/// Calls `emit` with the wire's nodes in order and, inside each edge longer than
+/// [`CURVE_EDGES_ABOVE_MM`], points of the Catmull–Rom curve through the nodes, so the graded rod's
+/// 20 mm proximal edges image as the bent wire they stand for, not as chords.
+fn for_each_drawn_point(wire_mm: &[Vector3<f64>], mut emit: impl FnMut(&Vector3<f64>)) {
+    for (i, p1) in wire_mm.iter().enumerate() {
+        emit(p1);
+        let Some(p2) = wire_mm.get(i + 1) else {
+            break;
+        };
+        let len = (p2 - p1).norm();
+        if len <= CURVE_EDGES_ABOVE_MM {
+            continue;
+        }
+        // Where the wire ends, the missing neighbour extrapolates the parabola through the three
+        // nearest nodes (a straight line if there are only two).
+        let before = i.checked_sub(1).and_then(|j| wire_mm.get(j)).copied();
+        let after = wire_mm.get(i + 2).copied();
+        let p0 =
+            before.unwrap_or_else(|| after.map_or(p1 * 2.0 - p2, |p3| p1 * 3.0 - p2 * 3.0 + p3));
+        let p3 =
+            after.unwrap_or_else(|| before.map_or(p2 * 2.0 - p1, |p0| p2 * 3.0 - p1 * 3.0 + p0));
+        let pieces = (len / CURVE_PIECE_MM).ceil() as usize;
+        for k in 1..pieces {
+            let t = k as f64 / pieces as f64;
+            let (t2, t3) = (t * t, t * t * t);
+            let q = (p1 * 2.0
+                + (p2 - p0) * t
+                + (p0 * 2.0 - p1 * 5.0 + p2 * 4.0 - p3) * t2
+                + (p1 * 3.0 - p0 - p2 * 3.0 + p3) * t3)
+                * 0.5;
+            emit(&q);
+        }
+    }
+}
+
 fn check_wire(wire_mm: &[Vector3<f64>], wire_radius_mm: f64) -> Result<(), RenderError> {
     if wire_mm.is_empty() {
         return Err(RenderError::EmptyWire);
@@ -308,8 +349,8 @@ impl Renderer {
         sc.work.clear();
         sc.work.extend_from_slice(&self.roadmap);
         sc.wire_px.clear();
-        sc.wire_px
-            .extend(wire_mm.iter().map(|p| self.proj.world_to_pixel(p)));
+        let (proj, px) = (&self.proj, &mut sc.wire_px);
+        for_each_drawn_point(wire_mm, |p| px.push(proj.world_to_pixel(p)));
         let r_px = (wire_radius_mm / self.proj.mm_per_px).max(0.5 * self.cfg.wire_min_width_px);
         let mut canvas = Canvas {
             w: n,
@@ -397,13 +438,14 @@ impl Renderer {
         sc.work.extend_from_slice(&sc.base);
         let inv_k = 1.0 / k;
         sc.wire_px.clear();
-        sc.wire_px.extend(wire_mm.iter().map(|p| {
-            let q = self.proj.world_to_pixel(p);
-            [
+        let (proj, px) = (&self.proj, &mut sc.wire_px);
+        for_each_drawn_point(wire_mm, |p| {
+            let q = proj.world_to_pixel(p);
+            px.push([
                 (q[0] - tip[0]) * inv_k + half,
                 (q[1] - tip[1]) * inv_k + half,
-            ]
-        }));
+            ]);
+        });
         let r_px = (wire_radius_mm / self.crop_mm_per_px).max(0.5 * self.cfg.wire_min_width_px);
         let mut canvas = Canvas {
             w: c,
@@ -432,5 +474,68 @@ impl Renderer {
             &mut out.pixels,
         );
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod curve_tests {
+    #![allow(clippy::unwrap_used)] // tests fail loudly by design
+    use super::*;
+
+    fn drawn(wire: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
+        let mut out = Vec::new();
+        for_each_drawn_point(wire, |p| out.push(*p));
+        out
+    }
+
+    #[test]
+    fn a_uniform_rod_is_drawn_through_its_nodes_only() {
+        // 3 mm edges and a 4.4 mm last edge (a uniform 0.035" rod): nothing is added.
+        let mut wire: Vec<Vector3<f64>> = (0..40)
+            .map(|k| Vector3::new(3.0 * k as f64, (0.1 * k as f64).sin(), 0.0))
+            .collect();
+        wire.push(Vector3::new(3.0 * 39.0 + 4.4, 0.0, 0.0));
+        assert_eq!(drawn(&wire), wire);
+    }
+
+    #[test]
+    fn long_edges_are_drawn_on_the_curve_they_stand_for() {
+        // Nodes 20 mm apart on a 40 mm circle: a chord strays 1.27 mm inside it; the drawn points
+        // stay within 0.2 mm of it (0.1 mm on the interior edges), every node still drawn, in order.
+        let r = 40.0;
+        let step = 2.0 * (10.0f64 / r).asin();
+        let wire: Vec<Vector3<f64>> = (0..6)
+            .map(|k| {
+                let a = step * k as f64;
+                Vector3::new(r * a.cos(), r * a.sin(), 0.0)
+            })
+            .collect();
+        let pts = drawn(&wire);
+        assert!(pts.len() >= wire.len() + 5 * 9, "{} points", pts.len());
+        let mut next = 0;
+        for p in &pts {
+            if next < wire.len() && (p - wire[next]).norm() < 1e-12 {
+                next += 1;
+            }
+            // Every point, end edges included (extrapolated neighbours), is far closer to the
+            // circle than the chord's 1.27 mm.
+            assert!(
+                (p.norm() - r).abs() < 0.2,
+                "{p:?} is {} from the circle",
+                p.norm() - r
+            );
+        }
+        assert_eq!(next, wire.len());
+        let interior: Vec<_> = pts
+            .iter()
+            .filter(|p| {
+                let a = p.y.atan2(p.x);
+                a > step + 1e-9 && a < 4.0 * step - 1e-9
+            })
+            .collect();
+        assert!(!interior.is_empty());
+        for p in interior {
+            assert!((p.norm() - r).abs() < 0.1, "{p:?}: {}", p.norm() - r);
+        }
     }
 }
