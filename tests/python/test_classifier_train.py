@@ -110,3 +110,48 @@ def test_image_and_pose_only_variant_ignores_s_geo(tmp_path: Path) -> None:
                   arch=CompactConfig(history=2, diff_scale=25.0, vec_hidden=16, z_dim=8), progress=False)
     full = load_classifier(tmp_path / "full")
     assert not np.allclose(full(x), full(scrambled))
+
+
+def test_wall_gap_is_the_tips_distance_to_the_lumen_wall() -> None:
+    import numpy as np
+
+    from vlpr_bridge.classifier import compact
+
+    v = np.zeros((3, 2, compact.VEC_DIM), np.float32)
+    # s_geo stores the radius /5 mm and the deviation ratio as is: r = 2 mm at d = 0, 0.75, 1.5 (step t),
+    # and r = 4 mm at d = 0.5 (step t-1)
+    v[:, 0, compact.RADIUS_INDEX] = 0.4
+    v[:, 0, compact.DEVIATION_INDEX] = [0.0, 0.75, 1.5]
+    v[:, 1, compact.RADIUS_INDEX] = 0.8
+    v[:, 1, compact.DEVIATION_INDEX] = 0.5
+    np.testing.assert_allclose(compact.wall_gap_mm(v), [[2.0, 2.0], [0.5, 2.0], [-1.0, 2.0]], atol=1e-6)
+    x = compact.history_features(v, 1, 25.0, edges=True, gap=True)
+    assert x.shape == (3, compact.input_dim(1, True, True)) == (3, 2 * compact.VEC_DIM + 3 + 2)
+    np.testing.assert_allclose(x[:, -2:], compact.wall_gap_mm(v), atol=1e-6)
+    # without the option the input is what the models trained before it was added read
+    np.testing.assert_array_equal(compact.history_features(v, 1, 25.0, edges=True), x[:, :-2])
+    # the gap is made from s_geo, so the image-and-pose-only variant masks it too
+    mask = compact.geo_mask(1, True, True)
+    assert mask.shape == (x.shape[1],) and not mask[-2:].any()
+
+
+def test_gap_option_round_trips_and_old_configs_read_without_it(tmp_path: Path) -> None:
+    import numpy as np
+
+    from vlpr_bridge.classifier import compact, load_classifier
+
+    assert "gap" not in CompactConfig().to_json() and not CompactConfig.from_json(CompactConfig().to_json()).gap
+    assert CompactConfig.from_json(CompactConfig(gap=True).to_json()).gap
+    parts = list(dataset.record_episodes(range(3), seed=8, max_steps=20))
+    ds = dataset.load(dataset.write(tmp_path / "d", parts, command="test"))
+    arch = CompactConfig(history=2, diff_scale=25.0, standardize=True, edges=True, gap=True, vec_hidden=16, z_dim=8)
+    train_compact(ds, tmp_path / "m", TrainConfig(steps=2, batch_pairs=8), LossWeights(), arch=arch, progress=False)
+    clf = load_classifier(tmp_path / "m")
+    assert clf.net.cfg.gap and clf.net.mlp[0].in_features == compact.input_dim(2, True, True)
+    d = ds.with_history(2)
+    x = d.inputs(np.arange(8))
+    moved = dict(x)
+    hist = np.array(x["history"])
+    hist[:, :, compact.DEVIATION_INDEX] += 0.5  # nearer the wall: the gap moves, so the output does
+    moved["history"] = hist.astype(np.float32)
+    assert not np.allclose(clf(x), clf(moved))

@@ -94,3 +94,31 @@ def test_classifier_provenance_names_the_shipped_weights() -> None:
     p = table1.classifier_provenance()
     w = Path(p["path"]) / "model.safetensors"  # relative to the working directory when under it
     assert w.is_file() and p["sha256"] == hashlib.sha256(w.read_bytes()).hexdigest()
+
+
+def test_ordering_ranks_methods_with_seed_bootstrap_intervals() -> None:
+    from vlpr_bridge import table1
+
+    def cells(method: str, rates: list[list[int]], tier: str = "sim") -> list[dict]:
+        return [{"method": method, "tier": tier, "seed": s + 1, "anatomy": a, "successes": k, "trials": 30}
+                for s, row in enumerate(rates) for a, k in zip(table1.ANATOMIES, row)]
+
+    cs = (cells("proposed", [[27, 28, 29], [26, 27, 30], [28, 29, 28]])
+          + cells("sac_standard", [[10, 12, 8], [9, 11, 14], [12, 8, 10]])
+          + cells("wo_mllm", [[0, 30, 0], [30, 0, 30], [15, 15, 15]])
+          + cells("td3", [[10, 10, 10]])[:2])  # no renal cell: not ranked
+    o = table1.ordering(cs, "sim", draws=2000)
+    assert [r["method"] for r in o["ranking"]] == ["proposed", "wo_mllm", "sac_standard"]
+    assert [r["rank"] for r in o["ranking"]] == [1, 2, 3]
+    top = o["ranking"][0]
+    assert abs(top["success"] - (27 + 26 + 28 + 28 + 27 + 29 + 29 + 30 + 28) / 270) < 1e-12
+    assert top["ci95"][0] < top["success"] < top["ci95"][1]
+    diff = {d["method"]: d for d in o["differences"]}
+    assert diff["sac_standard"]["p_greater"] == 1.0 and diff["sac_standard"]["ci95"][0] > 0.4
+    # a method whose seeds disagree wildly gets a wide interval, so the difference to it is uncertain
+    wide = next(r for r in o["ranking"] if r["method"] == "wo_mllm")
+    assert wide["ci95"][1] - wide["ci95"][0] > 2 * (top["ci95"][1] - top["ci95"][0])
+    assert table1.ordering(cs, "sim", draws=2000) == o  # deterministic
+    assert table1.ordering(cs, "deployed")["ranking"] == []
+    md = "\n".join(table1._ordering_markdown(o))
+    assert "| 1 | proposed | 3 |" in md and "sac_standard" in md

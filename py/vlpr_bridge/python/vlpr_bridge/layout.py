@@ -73,6 +73,22 @@ def indices(layout: str, wanted: Sequence[str], block: str | None = None) -> lis
     return [index(layout, w, block) for w in wanted]
 
 
+def raw(layout: str, name: str, x: Any) -> Any:
+    """Entry ``name``'s stored value(s) ``x`` back in the raw unit its layout names (the inverse of its
+    scale; a clamped value stays at the clamp)."""
+    entry = next((e for e in _layout(layout)["entries"] if e["name"] == name), None)
+    if entry is None:
+        raise _native.InvalidConfig(f"layout {layout!r} has no entry {name!r}")
+    kind, k = entry["scale"]
+    if kind == "div":
+        return x * k
+    if kind == "mul":
+        return x / k
+    if kind == "identity":
+        return x
+    raise _native.InvalidConfig(f"layout {layout!r} entry {name!r}: unknown scale {kind!r}")
+
+
 def check(found: Any, layout: str = ROUTE, *, path: str | Path | None = None, names_found: Sequence[str] | None = None) -> None:
     """Raises :class:`LayoutMismatch` unless ``found`` is this build's version of ``layout`` (and, if
     given, ``names_found`` its entry names)."""

@@ -13,6 +13,9 @@ keys (the paper's rows):
 - ``td3``, ``ppo``, ``ddpg``: Stable-Baselines3, static reward
 - ``manual``: the scripted expert (no training; one run, its ``seed`` is 0)
 - ``oracle``: SAC, success replay 0.3, the oracle's context (an upper reference)
+- ``sac_replay``: SAC, static reward, success replay 0.3. Not a row of the paper: the diagnostic
+  between ``sac_standard`` and ``wo_mllm``/``proposed``, which differ from it in the reward only, so
+  that the effect of the context-aware reward is not confounded with that of success replay
 
 Resumable at every level: a finished trial leaves ``runs/METHOD-sSEED/result.json`` and is not run
 again; an unfinished one continues from its last finished chunk (training checkpoints are written
@@ -58,6 +61,7 @@ METHODS: dict[str, dict[str, Any]] = {
     "ddpg": {"algo": "ddpg", "context": "static"},
     "manual": {"algo": "expert"},
     "oracle": {"algo": "sac", "context": "oracle", "success_replay": 0.3},
+    "sac_replay": {"algo": "sac", "context": "static", "success_replay": 0.3},
 }
 ANATOMIES = ("coronary", "carotid", "renal")
 TIERS = ("sim", "deployed")
@@ -334,7 +338,81 @@ def aggregate(out: Path, results: list[dict[str, Any]], settings: dict[str, Any]
                             "peak_force_n": _mean_or_none([c["peak_force_n"] for c in cs]),
                             "steps_to_90": s90})
     return {"settings": settings, "cells": cells, "summary": summary,
+            "ordering": {tier: ordering(cells, tier) for tier in TIERS},
             "curves": {trial_name(r["method"], r["seed"]): r["curve"] for r in results if r["curve"]}}
+
+
+BOOTSTRAP = 10_000
+
+
+def ordering(cells: list[dict[str, Any]], tier: str, *, reference: str = "proposed", draws: int = BOOTSTRAP,
+             seed: int = 0) -> dict[str, Any]:
+    """The methods of one tier ranked by success over the three anatomies, with 95% intervals.
+
+    A method's score is its mean success over the anatomies (each anatomy the pooled rate over its seeds).
+    The interval is a two-level bootstrap: the training seeds of the method are resampled with
+    replacement (seed-to-seed spread, the larger part here), then each resampled cell's episodes
+    (binomial with the cell's rate). ``reference − X`` is bootstrapped the same way, independently per
+    method; ``p_greater`` is the share of draws where the reference scores above X. Only methods with
+    every anatomy are ranked. Deterministic for a given ``seed``."""
+    rng = np.random.default_rng(seed)
+    per: dict[str, dict[int, dict[str, tuple[int, int]]]] = {}
+    for c in cells:
+        if c["tier"] != tier:
+            continue
+        per.setdefault(c["method"], {}).setdefault(int(c["seed"]), {})[c["anatomy"]] = (int(c["successes"]), int(c["trials"]))
+    methods = [m for m in METHODS if m in per and all(all(a in v for a in ANATOMIES) for v in per[m].values())]
+    boot: dict[str, np.ndarray] = {}
+    rows = []
+    for m in methods:
+        seeds = sorted(per[m])
+        k = np.array([[per[m][s][a][0] for a in ANATOMIES] for s in seeds], np.float64)
+        n = np.array([[per[m][s][a][1] for a in ANATOMIES] for s in seeds], np.float64)
+        point = float(np.mean(k.sum(0) / n.sum(0)))
+        pick = rng.integers(0, len(seeds), size=(draws, len(seeds)))
+        kk = rng.binomial(n[pick].astype(np.int64), k[pick] / n[pick])
+        draw = np.mean(kk.sum(1) / n[pick].sum(1), axis=1)
+        boot[m] = draw
+        lo, hi = np.quantile(draw, [0.025, 0.975])
+        rows.append({"method": m, "seeds": len(seeds), "success": point, "ci95": [float(lo), float(hi)],
+                     "per_anatomy": {a: float(k[:, j].sum() / n[:, j].sum()) for j, a in enumerate(ANATOMIES)}})
+    rows.sort(key=lambda r: -r["success"])
+    for i, r in enumerate(rows):
+        r["rank"] = i + 1
+    diffs = []
+    if reference in boot:
+        for m in methods:
+            if m == reference:
+                continue
+            d = boot[reference] - boot[m]
+            lo, hi = np.quantile(d, [0.025, 0.975])
+            ref_pt = next(r["success"] for r in rows if r["method"] == reference)
+            m_pt = next(r["success"] for r in rows if r["method"] == m)
+            diffs.append({"method": m, "difference": ref_pt - m_pt, "ci95": [float(lo), float(hi)],
+                          "p_greater": float(np.mean(d > 0))})
+    return {"tier": tier, "reference": reference, "draws": draws, "ranking": rows, "differences": diffs}
+
+
+def _ordering_markdown(o: dict[str, Any]) -> list[str]:
+    if not o["ranking"]:
+        return []
+    lines = ["", f"### Ordering, tier `{o['tier']}`", "",
+             "Mean success over coronary, carotid and renal (each pooled over its seeds); 95% interval from a "
+             f"bootstrap over training seeds and then episodes ({o['draws']} draws). A row with one seed (`manual`, "
+             "which has one run, and rows whose other seeds have not run) has an interval from its episodes only, "
+             "narrower than the seed-to-seed spread of the trained rows.", "",
+             "| rank | method | seeds | success | 95% interval |", "|---|---|---|---|---|"]
+    for r in o["ranking"]:
+        lo, hi = r["ci95"]
+        lines.append(f"| {r['rank']} | {r['method']} | {r['seeds']} | {100 * r['success']:.1f}% | {100 * lo:.1f}–{100 * hi:.1f}% |")
+    if o["differences"]:
+        lines += ["", f"`{o['reference']}` minus each other row (points of success; 95% interval; share of draws "
+                      f"where `{o['reference']}` is higher):", "",
+                  "| method | difference | 95% interval | P(reference higher) |", "|---|---|---|---|"]
+        for d in o["differences"]:
+            lo, hi = d["ci95"]
+            lines.append(f"| {d['method']} | {100 * d['difference']:+.1f} | {100 * lo:+.1f} to {100 * hi:+.1f} | {d['p_greater']:.2f} |")
+    return lines
 
 
 def markdown(t: dict[str, Any]) -> str:
@@ -358,6 +436,8 @@ def markdown(t: dict[str, Any]) -> str:
         lines.append(f"| {r.get('tier', 'sim')} | {r['method']} | {r['anatomy']} | {r['seeds']} | {100 * r['success_mean']:.1f} ± "
                      f"{100 * r['success_std']:.1f}% | {r['successes']}/{r['trials']} ({100 * lo:.0f}–{100 * hi:.0f}%) | {steps} | {cf} | "
                      f"{pk} | {s90} |")
+    for tier in TIERS:
+        lines += _ordering_markdown(t.get("ordering", {}).get(tier, {"ranking": []}))
     missing = s.get("missing", [])
     if missing:
         lines += ["", f"Not yet run ({len(missing)} trials): " + ", ".join(missing) + "."]

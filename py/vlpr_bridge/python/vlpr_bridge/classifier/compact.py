@@ -26,6 +26,8 @@ from vlpr_bridge.atomic import atomic_path, atomic_write_text
 VEC_DIM = len(_layout.names(_layout.CLASSIFIER))
 # s_geo's next-bifurcation, since-bifurcation and remaining entries within (s_pose, g_goal, s_geo)
 EDGE_INDEX = _layout.indices(_layout.CLASSIFIER, ["geo_next_bif", "geo_since_bif", "geo_remaining"])
+# s_geo's lumen radius and deviation ratio within (s_pose, g_goal, s_geo), for the wall gap
+RADIUS_INDEX, DEVIATION_INDEX = _layout.indices(_layout.CLASSIFIER, ["geo_radius", "geo_deviation_ratio"])
 # the last action within s_pose (exactly (0, 0) at every episode start)
 LAST_ACTION_INDEX = _layout.indices(_layout.ROUTE, ["last_a0", "last_a1"], block="s_pose")
 PHASES = list(_native.PHASES)
@@ -59,6 +61,12 @@ class CompactConfig:
     # the MLP input, their differences and the edge features are zeroed after standardisation, so the
     # model sees only I_t and (s_pose, g_goal) and what the image carries shows in the accuracy.
     geo: bool = True
+    # True: the MLP also gets the wall gap of every step of the history, clip(r·(1 − d), −3, 3) mm with
+    # r the lumen radius and d the deviation ratio of s_geo: the distance from the tip to the wall of
+    # the target path's lumen (the wire's radius, 0.18 or 0.45 mm, where it touches; negative outside).
+    # Retraction's "stuck" is contact held over steps, and contact is this gap against the wire's radius:
+    # a product of two inputs that the MLP otherwise has to form itself.
+    gap: bool = False
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
@@ -66,6 +74,8 @@ class CompactConfig:
         d["channels"] = list(self.channels)
         if self.geo:
             del d["geo"]  # the full model: configs written before the variant existed read the same
+        if not self.gap:
+            del d["gap"]  # likewise for the models trained before the gap features
         return d
 
     @staticmethod
@@ -75,7 +85,7 @@ class CompactConfig:
         return CompactConfig(**{k: d[k] for k in ("crop_px", "channels", "vec_hidden", "z_dim", "n_classes")},
                              history=int(d.get("history", 0)), diff_scale=float(d.get("diff_scale", 1.0)),
                              standardize=bool(d.get("standardize", False)), edges=bool(d.get("edges", False)),
-                             geo=bool(d.get("geo", True)), extra=d.get("extra", {}))
+                             geo=bool(d.get("geo", True)), gap=bool(d.get("gap", False)), extra=d.get("extra", {}))
 
 
 class CompactNet(nn.Module):
@@ -91,12 +101,12 @@ class CompactNet(nn.Module):
             nn.Conv2d(c2, c3, 3, stride=2, padding=1), nn.ReLU(),
             nn.AdaptiveAvgPool2d(4), nn.Flatten(),
         )
-        vin = VEC_DIM * (1 + self.cfg.history) + (len(EDGE_INDEX) if self.cfg.edges else 0)
+        vin = input_dim(self.cfg.history, self.cfg.edges, self.cfg.gap)
         if self.cfg.standardize:
             self.register_buffer("vec_mean", torch.zeros(vin))
             self.register_buffer("vec_std", torch.ones(vin))
         if not self.cfg.geo:
-            self.register_buffer("vec_mask", torch.as_tensor(geo_mask(self.cfg.history, self.cfg.edges)))
+            self.register_buffer("vec_mask", torch.as_tensor(geo_mask(self.cfg.history, self.cfg.edges, self.cfg.gap)))
         self.mlp = nn.Sequential(nn.Linear(vin, self.cfg.vec_hidden), nn.ReLU(),
                                  nn.Linear(self.cfg.vec_hidden, self.cfg.vec_hidden), nn.ReLU())
         self.fuse = nn.Sequential(nn.Linear(c3 * 16 + self.cfg.vec_hidden, self.cfg.z_dim), nn.ReLU())
@@ -127,14 +137,21 @@ class CompactNet(nn.Module):
 GEO_INDEX = [i for i, n in enumerate(_layout.names(_layout.CLASSIFIER)) if n in set(_layout.names(_layout.CLASSIFIER, "s_geo"))]
 
 
-def geo_mask(history: int, edges: bool) -> np.ndarray:
+def input_dim(history: int, edges: bool, gap: bool = False) -> int:
+    """Width of the MLP input of :func:`history_features`."""
+    return VEC_DIM * (1 + history) + (len(EDGE_INDEX) if edges else 0) + ((1 + history) if gap else 0)
+
+
+def geo_mask(history: int, edges: bool, gap: bool = False) -> np.ndarray:
     """float32 mask over the MLP input of :func:`history_features`: 0 at every s_geo entry (of v_t and
-    of each difference) and at the edge features, 1 elsewhere."""
+    of each difference), at the edge features and at the wall gaps (all made from s_geo), 1 elsewhere."""
     one = np.ones(VEC_DIM, np.float32)
     one[GEO_INDEX] = 0.0
     parts = [one] * (1 + history)
     if edges:
         parts.append(np.zeros(len(EDGE_INDEX), np.float32))
+    if gap:
+        parts.append(np.zeros(1 + history, np.float32))
     return np.concatenate(parts)
 
 
@@ -144,14 +161,26 @@ def vec_of(o: Mapping[str, Any]) -> np.ndarray:
                            np.asarray(o["s_geo"], np.float32)], axis=-1)
 
 
-def history_features(vecs: np.ndarray, history: int, diff_scale: float = 1.0, edges: bool = False) -> np.ndarray:
-    """[N, k+1, 24] (v_t, v_{t-1}, ..., v_{t-k}) → [N, 24·(1+k) (+3)]: v_t, the k successive differences
-    each multiplied by ``diff_scale``, and with ``edges`` clip(20·(x − 1), −3, 3) of v_t's boundary
-    distances (:data:`EDGE_INDEX`)."""
+def wall_gap_mm(vecs: np.ndarray) -> np.ndarray:
+    """clip(r·(1 − d), −3, 3) in mm of every step of [N, k+1, 24]: the lumen radius r and deviation
+    ratio d of s_geo (un-scaled by the layout's own scales), so the tip's distance to the wall."""
+    r = _layout.raw(_layout.CLASSIFIER, "geo_radius", vecs[..., RADIUS_INDEX])
+    d = _layout.raw(_layout.CLASSIFIER, "geo_deviation_ratio", vecs[..., DEVIATION_INDEX])
+    return np.clip(r * (1.0 - d), -3.0, 3.0)
+
+
+def history_features(vecs: np.ndarray, history: int, diff_scale: float = 1.0, edges: bool = False,
+                     gap: bool = False) -> np.ndarray:
+    """[N, k+1, 24] (v_t, v_{t-1}, ..., v_{t-k}) → [N, 24·(1+k) (+3) (+k+1)]: v_t, the k successive
+    differences each multiplied by ``diff_scale``, with ``edges`` clip(20·(x − 1), −3, 3) of v_t's boundary
+    distances (:data:`EDGE_INDEX`), and with ``gap`` the wall gap of each of the k+1 steps
+    (:func:`wall_gap_mm`)."""
     parts = [vecs[:, 0]]
     parts += [(vecs[:, j] - vecs[:, j + 1]) * diff_scale for j in range(history)]
     if edges:
         parts.append(np.clip(20.0 * (vecs[:, 0, EDGE_INDEX] - 1.0), -3.0, 3.0))
+    if gap:
+        parts.append(wall_gap_mm(vecs))
     return np.concatenate(parts, axis=-1).astype(np.float32)
 
 
@@ -219,7 +248,7 @@ class CompactClassifier:
                 # before the history is touched: a rejected batch changes no state
                 raise _native.InvalidInput(f"o_t[{k!r}] is not finite in batch rows {np.flatnonzero(bad).tolist()[:8]}")
         vec = torch.as_tensor(history_features(self._vec_hist(o, n), self.history, self.net.cfg.diff_scale,
-                                                    self.net.cfg.edges))
+                                                    self.net.cfg.edges, self.net.cfg.gap))
         return self.net(img, vec)[0]
 
     def __call__(self, o: Mapping[str, Any]) -> np.ndarray:

@@ -22,7 +22,7 @@ def train_compact(ds: Dataset, out: str | Path, cfg: TrainConfig, weights: LossW
     img = torch.as_tensor(ds["image"])
     k = net.cfg.history
     hist = compact.dataset_history(ds["episode"], ds["step"], compact.vec_of(ds.arrays), k)
-    vec = torch.as_tensor(compact.history_features(hist, k, net.cfg.diff_scale, net.cfg.edges))
+    vec = torch.as_tensor(compact.history_features(hist, k, net.cfg.diff_scale, net.cfg.edges, net.cfg.gap))
     ds.arrays["history"] = hist
     if net.cfg.standardize:
         net.set_standardization(vec)
