@@ -5,8 +5,10 @@
 Rebuilds the held-out set exactly as ``vlpr_bridge.classifier table2`` draws it (same episodes, same
 subsample), while keeping every step's info, then prints the confusion matrix, one line per error
 (label, prediction, behaviour, anatomy, wrong_branch, tip contact, progress and insertion deltas,
-distances) and, as the last line, a JSON summary: errors, the errors that involve retraction, and how
-many of those lie more than 75 mm from the target. It uses only APIs that every committed version
+distances), the retraction samples of every step of those episodes broken down by the oracle's reason
+(wrong branch, stuck: tip contact with stalled progress for k steps, buckling) with the model's hits
+and misses, and, as the last line, a JSON summary: errors, the errors that involve retraction, how
+many of those lie more than 75 mm from the target, and the retraction breakdown. It uses only APIs that every committed version
 since 2026-12-14 has, so it also runs on an older checkout (docs/RESULTS.md names the commit behind
 each figure).
 """
@@ -86,8 +88,37 @@ def main() -> None:
               f"step {ds['step'][j]} wrong_branch={i['wrong_branch']} tip_contact={i['tip_contact']} "
               f"d_progress={i['progress_delta_mm']:.2f} d_inserted={i['inserted_delta_mm']:.2f} "
               f"next_bif={i['next_bifurcation_mm']} since_bif={i['since_bifurcation_mm']} remaining={i['remaining_mm']:.1f}")
+    reasons = retraction_reasons(infos, arr["oracle"].astype(int), predict(clf, dataset.Dataset(arr), np.arange(arr["oracle"].size)).argmax(1))
+    print("retraction samples of every step, by the oracle's reason (hits / samples):")
+    for k, (hit, n) in sorted(reasons.items()):
+        print(f"  {k:28s} {hit:5d} / {n:5d}")
     print(json.dumps({"seed": a.seed, "model": a.model, "errors": int(errors.size), "retraction_involved": len(involved),
-                      "retraction_involved_beyond_75mm": len(far)}))
+                      "retraction_involved_beyond_75mm": len(far), "retraction_by_reason": reasons}))
+
+
+def retraction_reasons(infos: list[dict[str, Any]], lab: np.ndarray, pred: np.ndarray) -> dict[str, tuple[int, int]]:
+    """{reason: (model hits, samples)} over the retraction-labelled steps, the reason recomputed from the
+    step infos with the shipped oracle's thresholds (the [oracle] table of crates/reward/reward.toml; the
+    rules are crates/reward/src/oracle.rs): "+"-joined of wrong_branch, stuck and buckling."""
+    import tomllib
+
+    o = tomllib.loads(_native.DEFAULT_REWARD_TOML)["oracle"]
+    k_stuck, stall = max(1, int(o["stuck_contact_steps"])), float(o["stall_progress_mm"])
+    b_ins, b_frac = float(o["buckle_insert_mm"]), float(o["buckle_advance_fraction"])
+    retr = table2.PHASES.index("retraction")
+    out: dict[str, list[int]] = {}
+    stuck = 0
+    for i, y, p in zip(infos, lab, pred):
+        stuck = 0 if i["step"] == 0 else stuck
+        stuck = stuck + 1 if (i["tip_contact"] and i["progress_delta_mm"] < stall) else 0
+        if y != retr:
+            continue
+        why = [w for w, on in (("wrong_branch", i["wrong_branch"]), ("stuck", stuck >= k_stuck),
+                               ("buckling", i["inserted_delta_mm"] > b_ins and i["progress_delta_mm"] < b_frac * i["inserted_delta_mm"])) if on]
+        c = out.setdefault("+".join(why) or "none", [0, 0])
+        c[0] += int(p == retr)
+        c[1] += 1
+    return {k: (v[0], v[1]) for k, v in out.items()}
 
 
 if __name__ == "__main__":

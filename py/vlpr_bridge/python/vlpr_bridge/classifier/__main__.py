@@ -172,8 +172,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="compact: add sharp features of s_geo's distances around the oracle's boundaries")
     t.add_argument("--geo", action=argparse.BooleanOptionalAction, default=True,
                    help="compact: --no-geo trains the image-and-pose-only variant (s_geo and its edges zeroed at the input)")
-    t.add_argument("--gap", action=argparse.BooleanOptionalAction, default=True,
-                   help="compact: add the tip's distance to the lumen wall (from s_geo) for every step of the history")
+    t.add_argument("--gap", action=argparse.BooleanOptionalAction, default=False,
+                   help="compact: add the tip's distance to the lumen wall (from s_geo) for every step of the history "
+                        "(tried in session 10, not in the shipped model: docs/RESULTS.md)")
     t.add_argument("--vec-hidden", type=int, default=128, help="compact: width of the (s_pose, g_goal, s_geo) MLP")
     t.add_argument("--z-dim", type=int, default=128, help="compact: width of the fused z_t")
     t.add_argument("--class-boost", default="1,1,2,1", help="compact: sampling multipliers per class after balancing (cruise,bifurcation,retraction,final_align)")
