@@ -68,6 +68,9 @@ struct Args {
     state: String,
 }
 
+const USAGE: &str = "usage: soak [--episodes 1000] [--seed 1] [--policy P] [--anatomy coronary] \
+[--faults-per-episode 2] [--period-ms 50] [--out DIR] [--state ground-truth|perception]";
+
 fn parse() -> Result<Args> {
     let mut a = Args {
         episodes: 1000,
@@ -83,6 +86,10 @@ fn parse() -> Result<Args> {
     while let Some(k) = it.next() {
         let mut v = || it.next().with_context(|| format!("{k} needs a value"));
         match k.as_str() {
+            "-h" | "--help" => {
+                println!("{USAGE}");
+                std::process::exit(0);
+            }
             "--episodes" => a.episodes = v()?.parse()?,
             "--seed" => a.seed = v()?.parse()?,
             "--policy" => a.policy = PathBuf::from(v()?),
@@ -91,7 +98,7 @@ fn parse() -> Result<Args> {
             "--period-ms" => a.period_ms = v()?.parse()?,
             "--out" => a.out = PathBuf::from(v()?),
             "--state" => a.state = v()?,
-            other => bail!("unknown argument {other:?}"),
+            other => bail!("unknown argument {other:?}\n{USAGE}"),
         }
     }
     Ok(a)
