@@ -1,13 +1,14 @@
 //! Soak run: many deployed episodes with random faults, the twin and the daemon as processes.
 //!
 //! `cargo run --release -p vlpr-robot --example soak -- --episodes 1000 --seed 1 [--policy P]
-//!  [--anatomy coronary] [--faults-per-episode 2] [--period-ms 50] [--out DIR] [--state ground-truth]`
+//!  [--anatomy coronary] [--faults-per-episode 2] [--period-ms 50] [--out DIR] [--state ground-truth]
+//!  [--keep-mcap]`
 //!
 //! One daemon runs for the whole soak; twins run the episodes (lockstep camera) with
 //! `--faults random:SEED:COUNT`, the daemon with the same plan (it injects `nan_policy` and labels its
 //! holds). A `driver_crash` kills the twin: the soak waits for the daemon's hold, cleans the dead
 //! node's iceoryx2 resources and starts a new twin that skips the episodes already run. Every MCAP
-//! log is read back completely (then deleted, to bound disk use). The daemon's and the twins'
+//! log is read back completely (then deleted, to bound disk use, unless `--keep-mcap`). The daemon's and the twins'
 //! resident memory is sampled from `/proc`. Prints a progress line every 50 episodes and a summary
 //! JSON line last (also written to `DIR/summary.json`; every daemon and twin episode line goes to
 //! `DIR/episodes.jsonl`).
@@ -66,10 +67,11 @@ struct Args {
     period_ms: f64,
     out: PathBuf,
     state: String,
+    keep_mcap: bool,
 }
 
 const USAGE: &str = "usage: soak [--episodes 1000] [--seed 1] [--policy P] [--anatomy coronary] \
-[--faults-per-episode 2] [--period-ms 50] [--out DIR] [--state ground-truth|perception]";
+[--faults-per-episode 2] [--period-ms 50] [--out DIR] [--state ground-truth|perception] [--keep-mcap]";
 
 fn parse() -> Result<Args> {
     let mut a = Args {
@@ -81,6 +83,7 @@ fn parse() -> Result<Args> {
         period_ms: 50.0,
         out: PathBuf::from("out/soak"),
         state: "ground-truth".into(),
+        keep_mcap: false,
     };
     let mut it = std::env::args().skip(1);
     while let Some(k) = it.next() {
@@ -98,6 +101,7 @@ fn parse() -> Result<Args> {
             "--period-ms" => a.period_ms = v()?.parse()?,
             "--out" => a.out = PathBuf::from(v()?),
             "--state" => a.state = v()?,
+            "--keep-mcap" => a.keep_mcap = true,
             other => bail!("unknown argument {other:?}\n{USAGE}"),
         }
     }
@@ -227,7 +231,11 @@ fn main() -> Result<()> {
                         Ok(_) => mcap_ok += 1,
                         Err(e) => mcap_bad.push(e.to_string()),
                     }
+                    if !a.keep_mcap {
+                        if !a.keep_mcap {
                     let _ = std::fs::remove_file(p);
+                }
+                    }
                 }
                 if daemon_eps.is_multiple_of(50) {
                     println!(
@@ -278,7 +286,9 @@ fn main() -> Result<()> {
                     Ok(_) => mcap_ok += 1,
                     Err(e) => mcap_bad.push(e.to_string()),
                 }
-                let _ = std::fs::remove_file(p);
+                if !a.keep_mcap {
+                    let _ = std::fs::remove_file(p);
+                }
             }
         }
     }

@@ -435,6 +435,9 @@ pub struct Daemon {
     policy: Policy,
     gait: Gait,
     gate: ArrivalGate,
+    /// Whether the driver was silent at the last safety update (its sequence numbers are
+    /// forgotten once, when it falls silent).
+    driver_silent: bool,
     monitor: SafetyMonitor,
     estop_events: EstopListener,
     last_command: Instant,
@@ -542,6 +545,7 @@ impl Daemon {
             policy,
             gait,
             gate: ArrivalGate::new(),
+            driver_silent: false,
             monitor,
             estop_events,
             last_command: Instant::now(),
@@ -732,10 +736,14 @@ impl Daemon {
     /// reason and labelled in the episode's fault report.
     fn safety_update(&mut self) -> Result<(), DaemonError> {
         let now = now_ns();
-        if self.monitor.driver_silent(now) {
-            // The driver is gone; a restarted one numbers its messages from 1 again.
-            self.gate.reset_sequences();
+        let silent = self.monitor.driver_silent(now);
+        if silent && !self.driver_silent {
+            // The driver is gone; a restarted one numbers its messages from 1 again, and what the
+            // dead one left queued must not be taken for the new one's. Once, when it falls
+            // silent: the refusal by publish time must not move past the new driver's messages.
+            self.gate.reset_sequences(now);
         }
+        self.driver_silent = silent;
         let was_holding = self.monitor.is_holding();
         let step = self.episode.as_ref().map_or(0, |e| e.step);
         let mut hold_sent = None;

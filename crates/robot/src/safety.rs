@@ -54,6 +54,20 @@ pub enum Rejection {
         /// Last accepted.
         last: u64,
     },
+    /// A message the driver published before its restart was seen: one still queued from the
+    /// previous process (after a driver crash), whose sequence numbers are not comparable with the
+    /// new process's.
+    #[error(
+        "{service}: published at {published_ns} ns, before the driver's restart was seen at {not_before_ns} ns (from the previous process)"
+    )]
+    BeforeRestart {
+        /// Service.
+        service: &'static str,
+        /// The message's publish time.
+        published_ns: u64,
+        /// When the daemon saw the driver silent and forgot its sequence numbers.
+        not_before_ns: u64,
+    },
     /// A field is malformed (size, flag, range).
     #[error("{service}: field {field} malformed: {detail}")]
     Malformed {
@@ -80,7 +94,8 @@ impl Rejection {
         match self {
             Self::Version { .. } => "version",
             Self::Kind { .. } => "kind",
-            Self::Sequence { .. } => "sequence",
+            // the same code: a message out of its publisher's order, for the holds and fault reports
+            Self::Sequence { .. } | Self::BeforeRestart { .. } => "sequence",
             Self::Malformed { .. } => "malformed",
             Self::NotFinite { .. } => "not_finite",
         }
@@ -108,6 +123,9 @@ pub enum Arrival<'a> {
 #[derive(Debug, Clone, Default)]
 pub struct ArrivalGate {
     last_seq: [u64; 8],
+    /// Per service: messages published before this time are refused (set by
+    /// [`ArrivalGate::reset_sequences`] for the driver's services).
+    not_before_ns: [u64; 8],
     /// Messages rejected so far.
     pub rejected: u64,
 }
@@ -137,8 +155,25 @@ impl ArrivalGate {
         Self::default()
     }
 
-    /// Forgets the sequence numbers (a publisher restarted, e.g. a new twin process).
-    pub fn reset_sequences(&mut self) {
+    /// Forgets the sequence numbers (a publisher restarted, e.g. a new twin process, numbers its
+    /// messages from 1 again), and from now on refuses the driver's frames, states and truth
+    /// published before `now_ns`. Those are messages of the dead process still queued in the
+    /// subscribers. Admitting one would set the last sequence number back to the old process's
+    /// count, and every message of the new one would then be refused as replayed (seen in a soak:
+    /// the truth stream of a restarted twin refused for 4 episodes). E-stop events and procedures
+    /// are not refused by time: an operator's stop is never dropped.
+    ///
+    /// A stream that has accepted nothing yet gets no such bound (at start-up the driver's first
+    /// frame may well be older than the daemon's first silence check).
+    pub fn reset_sequences(&mut self, now_ns: u64) {
+        for kind in [MsgKind::CameraFrame, MsgKind::RobotState, MsgKind::TipTruth] {
+            let slot = kind as usize % 8;
+            if self.last_seq.get(slot).is_some_and(|&s| s > 0)
+                && let Some(t) = self.not_before_ns.get_mut(slot)
+            {
+                *t = now_ns;
+            }
+        }
         self.last_seq = [0; 8];
     }
 
@@ -159,6 +194,14 @@ impl ArrivalGate {
             });
         }
         let slot = T::KIND as usize % self.last_seq.len();
+        let not_before_ns = self.not_before_ns.get(slot).copied().unwrap_or(0);
+        if h.timestamp_ns < not_before_ns {
+            return Err(Rejection::BeforeRestart {
+                service,
+                published_ns: h.timestamp_ns,
+                not_before_ns,
+            });
+        }
         let last = self.last_seq.get(slot).copied().unwrap_or(0);
         if h.sequence <= last {
             return Err(Rejection::Sequence {
@@ -340,6 +383,51 @@ mod tests {
             commands_executed: 0,
             wire_motion_mm: 0.0,
         }
+    }
+
+    #[test]
+    fn a_restarted_driver_is_admitted_and_what_the_dead_one_left_queued_is_not() {
+        let mut g = ArrivalGate::new();
+        let mut s = state();
+        s.header.timestamp_ns = 1_000;
+        // start-up: silent before anything arrived, then the driver's first (older) state is taken
+        g.reset_sequences(5_000);
+        assert!(g.admit(Arrival::State(&s)).is_ok());
+        for k in 2..=400 {
+            s.header.sequence = k;
+            s.header.timestamp_ns = 1_000 + k;
+            assert!(g.admit(Arrival::State(&s)).is_ok());
+        }
+        // the driver dies with a message still queued; the daemon sees it silent at t = 10_000
+        let mut queued = s;
+        queued.header.sequence = 401;
+        queued.header.timestamp_ns = 1_401;
+        g.reset_sequences(10_000);
+        let e = g.admit(Arrival::State(&queued)).unwrap_err();
+        assert_eq!(e.code(), "sequence");
+        assert!(matches!(e, Rejection::BeforeRestart { .. }), "{e}");
+        // the new process numbers from 1 again: admitted, and its successors too
+        let mut fresh = state();
+        fresh.header.timestamp_ns = 10_500;
+        assert!(g.admit(Arrival::State(&fresh)).is_ok());
+        fresh.header.sequence = 2;
+        fresh.header.timestamp_ns = 10_600;
+        assert!(g.admit(Arrival::State(&fresh)).is_ok());
+        // a replay within the new process is still refused
+        assert_eq!(g.admit(Arrival::State(&fresh)).unwrap_err().code(), "sequence");
+        // e-stop events are never refused by time
+        let e = EstopEvent {
+            header: MsgHeader {
+                version: PROTOCOL_VERSION,
+                kind: MsgKind::EstopEvent as u32,
+                sequence: 1,
+                timestamp_ns: 1,
+            },
+            action: 1,
+            reserved: 0,
+            reason: [0; crate::protocol::REASON_BYTES],
+        };
+        assert!(g.admit(Arrival::Estop(&e)).is_ok());
     }
 
     #[test]
