@@ -281,3 +281,74 @@ fn a_fault_during_another_faults_hold_is_detected() {
     }
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// After a driver crash, a restarted driver (a new twin process numbering its messages from 1
+/// again) is driven as before. Its first episode is the next one; the daemon must neither refuse
+/// the new process's messages as replays nor take what the dead one left queued for them (a soak
+/// once refused a restarted twin's truth stream for four episodes).
+#[test]
+fn a_restarted_driver_is_driven_again_after_a_crash() {
+    let _guard = SERIAL
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    let ns = format!("e2e-restart-{}", std::process::id());
+    let dir = std::env::temp_dir().join(format!("vlpr-{ns}"));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let faults = dir.join("faults.toml");
+    std::fs::write(
+        &faults,
+        format!("[[faults]]\nkind = \"driver_crash\"\nat_step = {AT_STEP}\nduration_steps = 1\n"),
+    )
+    .unwrap();
+    let policy = root().join("policies/sac-oracle-mixed/policy.safetensors");
+    let mut daemon = Command::new(env!("CARGO_BIN_EXE_vlpr-daemon"))
+        .args(["--policy"])
+        .arg(&policy)
+        .args(["--anatomy", "coronary", "--state", "ground-truth", "--namespace", &ns])
+        .arg("--mcap-dir")
+        .arg(&dir)
+        .args(["--episodes", "2", "--period-ms", &PERIOD_MS.to_string()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    let twin = |extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_vlpr-twin"))
+            .args(["--anatomy", "coronary", "--target", "LAD_distal", "--trials", "2"])
+            .args(["--seed", "3", "--namespace", &ns, "--rate-hz", "0"])
+            .args(extra)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let mut first = twin(&["--faults", faults.to_str().unwrap()]);
+    let st = wait_timeout(&mut first, Duration::from_secs(120)).expect("the first twin hung");
+    assert!(!st.success(), "the first twin should have been killed: {st:?}");
+    std::thread::sleep(Duration::from_millis(600));
+    let _ = vlpr_robot::ipc::cleanup_dead_nodes();
+    let mut second = twin(&["--skip", "1"]);
+    let st = wait_timeout(&mut second, Duration::from_secs(120));
+    if st.is_none() {
+        let _ = second.kill();
+    }
+    if wait_timeout(&mut daemon, Duration::from_secs(30)).is_none() {
+        terminate(&mut daemon);
+    }
+    let _ = vlpr_robot::ipc::cleanup_dead_nodes();
+    let lines = json_lines(&read_all(&mut daemon));
+    let twin_lines = json_lines(&read_all(&mut second));
+    let ep2 = lines
+        .iter()
+        .find(|v| v["daemon_episode"] == 2)
+        .unwrap_or_else(|| panic!("no second daemon episode: {lines:?}"));
+    let t2 = twin_lines
+        .iter()
+        .find(|v| v.get("episode_id").is_some())
+        .unwrap_or_else(|| panic!("no episode line from the restarted twin: {twin_lines:?}"));
+    assert!(ep2["steps"].as_u64().unwrap() > 5, "the restarted twin was not driven: {ep2}");
+    assert_eq!(t2["success"], true, "restarted twin's episode: {t2}; daemon: {ep2}");
+    let _ = std::fs::remove_dir_all(dir);
+}
