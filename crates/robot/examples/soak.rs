@@ -233,8 +233,8 @@ fn main() -> Result<()> {
                     }
                     if !a.keep_mcap {
                         if !a.keep_mcap {
-                    let _ = std::fs::remove_file(p);
-                }
+                            let _ = std::fs::remove_file(p);
+                        }
                     }
                 }
                 if daemon_eps.is_multiple_of(50) {

@@ -414,7 +414,10 @@ mod tests {
         fresh.header.timestamp_ns = 10_600;
         assert!(g.admit(Arrival::State(&fresh)).is_ok());
         // a replay within the new process is still refused
-        assert_eq!(g.admit(Arrival::State(&fresh)).unwrap_err().code(), "sequence");
+        assert_eq!(
+            g.admit(Arrival::State(&fresh)).unwrap_err().code(),
+            "sequence"
+        );
         // e-stop events are never refused by time
         let e = EstopEvent {
             header: MsgHeader {

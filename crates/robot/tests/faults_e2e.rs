@@ -283,9 +283,11 @@ fn a_fault_during_another_faults_hold_is_detected() {
 }
 
 /// After a driver crash, a restarted driver (a new twin process numbering its messages from 1
-/// again) is driven as before. Its first episode is the next one; the daemon must neither refuse
-/// the new process's messages as replays nor take what the dead one left queued for them (a soak
-/// once refused a restarted twin's truth stream for four episodes).
+/// again) is driven as before. The daemon must neither refuse the new process's messages as
+/// replays nor take what the dead one left queued for them: a soak once refused a restarted twin's
+/// truth stream for four episodes, because the dead twin's queued truth messages re-taught the
+/// daemon the old count (~400, after nine episodes). Here the soak's own fault plan (`random:10:2`)
+/// kills the first twin in episode 9, and a fault-free new twin runs episode 10.
 #[test]
 fn a_restarted_driver_is_driven_again_after_a_crash() {
     let _guard = SERIAL
@@ -295,20 +297,21 @@ fn a_restarted_driver_is_driven_again_after_a_crash() {
     let dir = std::env::temp_dir().join(format!("vlpr-{ns}"));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    let faults = dir.join("faults.toml");
-    std::fs::write(
-        &faults,
-        format!("[[faults]]\nkind = \"driver_crash\"\nat_step = {AT_STEP}\nduration_steps = 1\n"),
-    )
-    .unwrap();
     let policy = root().join("policies/sac-oracle-mixed/policy.safetensors");
     let mut daemon = Command::new(env!("CARGO_BIN_EXE_vlpr-daemon"))
         .args(["--policy"])
         .arg(&policy)
-        .args(["--anatomy", "coronary", "--state", "ground-truth", "--namespace", &ns])
+        .args([
+            "--anatomy",
+            "coronary",
+            "--state",
+            "ground-truth",
+            "--namespace",
+            &ns,
+        ])
         .arg("--mcap-dir")
         .arg(&dir)
-        .args(["--episodes", "2", "--period-ms", &PERIOD_MS.to_string()])
+        .args(["--episodes", "10", "--period-ms", &PERIOD_MS.to_string()])
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -316,20 +319,31 @@ fn a_restarted_driver_is_driven_again_after_a_crash() {
     std::thread::sleep(Duration::from_millis(300));
     let twin = |extra: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_vlpr-twin"))
-            .args(["--anatomy", "coronary", "--target", "LAD_distal", "--trials", "2"])
-            .args(["--seed", "3", "--namespace", &ns, "--rate-hz", "0"])
+            .args(["--anatomy", "coronary", "--target", "all", "--trials", "3"])
+            .args(["--seed", "10", "--namespace", &ns, "--rate-hz", "0"])
             .args(extra)
             .stdout(Stdio::piped())
             .stderr(Stdio::null())
             .spawn()
             .unwrap()
     };
-    let mut first = twin(&["--faults", faults.to_str().unwrap()]);
-    let st = wait_timeout(&mut first, Duration::from_secs(120)).expect("the first twin hung");
-    assert!(!st.success(), "the first twin should have been killed: {st:?}");
+    let mut first = twin(&["--faults", "random:10:2"]);
+    let st = wait_timeout(&mut first, Duration::from_secs(180)).expect("the first twin hung");
+    assert!(
+        !st.success(),
+        "the first twin should have been killed: {st:?}"
+    );
+    let done = json_lines(&read_all(&mut first))
+        .iter()
+        .filter(|v| v.get("episode_id").is_some())
+        .count();
+    assert_eq!(
+        done, 8,
+        "the plan's first crash moved from episode 9: the test needs another seed"
+    );
     std::thread::sleep(Duration::from_millis(600));
     let _ = vlpr_robot::ipc::cleanup_dead_nodes();
-    let mut second = twin(&["--skip", "1"]);
+    let mut second = twin(&["--skip", "9"]);
     let st = wait_timeout(&mut second, Duration::from_secs(120));
     if st.is_none() {
         let _ = second.kill();
@@ -340,15 +354,25 @@ fn a_restarted_driver_is_driven_again_after_a_crash() {
     let _ = vlpr_robot::ipc::cleanup_dead_nodes();
     let lines = json_lines(&read_all(&mut daemon));
     let twin_lines = json_lines(&read_all(&mut second));
-    let ep2 = lines
+    let ep = lines
         .iter()
-        .find(|v| v["daemon_episode"] == 2)
-        .unwrap_or_else(|| panic!("no second daemon episode: {lines:?}"));
-    let t2 = twin_lines
+        .find(|v| v["daemon_episode"] == 10)
+        .unwrap_or_else(|| panic!("no daemon episode 10: {lines:?}"));
+    let t = twin_lines
         .iter()
         .find(|v| v.get("episode_id").is_some())
         .unwrap_or_else(|| panic!("no episode line from the restarted twin: {twin_lines:?}"));
-    assert!(ep2["steps"].as_u64().unwrap() > 5, "the restarted twin was not driven: {ep2}");
-    assert_eq!(t2["success"], true, "restarted twin's episode: {t2}; daemon: {ep2}");
+    assert!(
+        ep["steps"].as_u64().unwrap() > 5,
+        "the restarted twin was not driven: {ep}"
+    );
+    assert!(
+        ep["rejected"].as_u64().unwrap() < 10,
+        "the restarted twin's messages were refused: {ep}"
+    );
+    assert_eq!(
+        t["success"], true,
+        "restarted twin's episode: {t}; daemon: {ep}"
+    );
     let _ = std::fs::remove_dir_all(dir);
 }
