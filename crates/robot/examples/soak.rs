@@ -232,9 +232,7 @@ fn main() -> Result<()> {
                         Err(e) => mcap_bad.push(e.to_string()),
                     }
                     if !a.keep_mcap {
-                        if !a.keep_mcap {
-                            let _ = std::fs::remove_file(p);
-                        }
+                        let _ = std::fs::remove_file(p);
                     }
                 }
                 if daemon_eps.is_multiple_of(50) {
