@@ -167,7 +167,7 @@ impl ArrivalGate {
     /// frame may well be older than the daemon's first silence check).
     pub fn reset_sequences(&mut self, now_ns: u64) {
         for kind in [MsgKind::CameraFrame, MsgKind::RobotState, MsgKind::TipTruth] {
-            let slot = kind as usize % 8;
+            let slot = kind as usize % self.last_seq.len();
             if self.last_seq.get(slot).is_some_and(|&s| s > 0)
                 && let Some(t) = self.not_before_ns.get_mut(slot)
             {

@@ -82,6 +82,41 @@ fn run_fault(kind: &str, duration: u32) -> (serde_json::Value, PathBuf) {
     )
 }
 
+/// The daemon of one test: the shipped Mixed policy on coronary, ground-truth state, logs in
+/// `dir`, `episodes` episodes, and the fault schedule if any; it is given 300 ms to come up.
+fn spawn_daemon(ns: &str, dir: &Path, episodes: u32, faults: Option<&Path>) -> Child {
+    let policy = root().join("policies/sac-oracle-mixed/policy.safetensors");
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_vlpr-daemon"));
+    cmd.arg("--policy")
+        .arg(&policy)
+        .args([
+            "--anatomy",
+            "coronary",
+            "--state",
+            "ground-truth",
+            "--namespace",
+            ns,
+        ])
+        .arg("--mcap-dir")
+        .arg(dir)
+        .args([
+            "--episodes",
+            &episodes.to_string(),
+            "--period-ms",
+            &PERIOD_MS.to_string(),
+        ]);
+    if let Some(f) = faults {
+        cmd.arg("--faults").arg(f);
+    }
+    let daemon = cmd
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(300));
+    daemon
+}
+
 /// Runs one episode under a fault schedule (TOML); `name` names the namespace and the folder.
 fn run_schedule(name: &str, schedule: &str) -> (serde_json::Value, PathBuf) {
     let kind = name;
@@ -91,33 +126,7 @@ fn run_schedule(name: &str, schedule: &str) -> (serde_json::Value, PathBuf) {
     std::fs::create_dir_all(&dir).unwrap();
     let faults = dir.join("faults.toml");
     std::fs::write(&faults, schedule).unwrap();
-    let policy = root().join("policies/sac-oracle-mixed/policy.safetensors");
-    let mut daemon = Command::new(env!("CARGO_BIN_EXE_vlpr-daemon"))
-        .args(["--policy"])
-        .arg(&policy)
-        .args([
-            "--anatomy",
-            "coronary",
-            "--state",
-            "ground-truth",
-            "--namespace",
-            &ns,
-        ])
-        .arg("--mcap-dir")
-        .arg(&dir)
-        .args([
-            "--episodes",
-            "1",
-            "--period-ms",
-            &PERIOD_MS.to_string(),
-            "--faults",
-        ])
-        .arg(&faults)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(300));
+    let mut daemon = spawn_daemon(&ns, &dir, 1, Some(&faults));
     let mut twin = Command::new(env!("CARGO_BIN_EXE_vlpr-twin"))
         .args([
             "--anatomy",
@@ -297,26 +306,7 @@ fn a_restarted_driver_is_driven_again_after_a_crash() {
     let dir = std::env::temp_dir().join(format!("vlpr-{ns}"));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    let policy = root().join("policies/sac-oracle-mixed/policy.safetensors");
-    let mut daemon = Command::new(env!("CARGO_BIN_EXE_vlpr-daemon"))
-        .args(["--policy"])
-        .arg(&policy)
-        .args([
-            "--anatomy",
-            "coronary",
-            "--state",
-            "ground-truth",
-            "--namespace",
-            &ns,
-        ])
-        .arg("--mcap-dir")
-        .arg(&dir)
-        .args(["--episodes", "10", "--period-ms", &PERIOD_MS.to_string()])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(300));
+    let mut daemon = spawn_daemon(&ns, &dir, 10, None);
     let twin = |extra: &[&str]| {
         Command::new(env!("CARGO_BIN_EXE_vlpr-twin"))
             .args(["--anatomy", "coronary", "--target", "all", "--trials", "3"])
