@@ -122,3 +122,37 @@ def test_ordering_ranks_methods_with_seed_bootstrap_intervals() -> None:
     assert table1.ordering(cs, "deployed")["ranking"] == []
     md = "\n".join(table1._ordering_markdown(o))
     assert "| 1 | proposed | 3 |" in md and "sac_standard" in md
+
+
+def test_a_methods_reward_config_reaches_training(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from vlpr_bridge import _native, train
+
+    seen: list[list[str]] = []
+    monkeypatch.setattr(train, "main", lambda argv: seen.append(list(argv)) or 0)
+    cfg = {"train_env": "vlpr/Mixed-easy-v0", "obs": "local", "seed": 1, "num_envs": 2, "learning_starts": 10,
+           "updates_per_step": 0.5, "batch_size": 8, "buffer_size": 100}
+    for method, spec in table1.METHODS.items():
+        if spec["algo"] == "expert":
+            continue
+        seen.clear()
+        table1._train_chunk(cfg, spec, tmp_path / method, 10)
+        argv = seen[0]
+        if spec.get("reward_config"):
+            path = Path(argv[argv.index("--reward-config") + 1])
+            assert path.is_file() and path.parent == REPO / "crates" / "reward"
+            w0 = _native.RewardConfig.from_file(str(path))  # a valid reward file
+            assert w0 is not None
+        else:
+            assert "--reward-config" not in argv
+    assert {m for m, s in table1.METHODS.items() if s.get("reward_config")} == {"proposed_w0", "oracle_w0"}
+    shared = (REPO / "crates" / "reward" / "reward-shared-w0.toml").read_text()
+    import tomllib
+
+    t = tomllib.loads(shared)
+    for phase in ("cruise", "bifurcation", "final_align"):
+        assert t["weights"][phase] == t["static_weights"]
+    assert t["weights"]["retraction"] == t["static_weights"] | {"prog": 0.0}
+    # Missing file: a clear error before training starts.
+    monkeypatch.setitem(table1.METHODS, "broken", {"algo": "sac", "context": "oracle", "success_replay": 0.3, "reward_config": "nope.toml"})
+    with pytest.raises(FileNotFoundError, match="nope.toml"):
+        table1._train_chunk(cfg, table1.METHODS["broken"], tmp_path / "broken", 10)

@@ -16,6 +16,11 @@ keys (the paper's rows):
 - ``sac_replay``: SAC, static reward, success replay 0.3. Not a row of the paper: the diagnostic
   between ``sac_standard`` and ``wo_mllm``/``proposed``, which differ from it in the reward only, so
   that the effect of the context-aware reward is not confounded with that of success replay
+- ``proposed_w0``, ``oracle_w0``: ``proposed`` and ``oracle`` with the shared base weights of
+  ``crates/reward/reward-shared-w0.toml`` (every phase's w0 equal to the static reward's W, progress
+  0 in retraction): the context-aware reward that differs from the static one only by the paper's
+  (1 ± xi) factors and the suppressed progress in retraction. Diagnostic rows of the base weights,
+  which the paper leaves to empirical tuning per phase
 
 Resumable at every level: a finished trial leaves ``runs/METHOD-sSEED/result.json`` and is not run
 again; an unfinished one continues from its last finished chunk (training checkpoints are written
@@ -62,7 +67,11 @@ METHODS: dict[str, dict[str, Any]] = {
     "manual": {"algo": "expert"},
     "oracle": {"algo": "sac", "context": "oracle", "success_replay": 0.3},
     "sac_replay": {"algo": "sac", "context": "static", "success_replay": 0.3},
+    "proposed_w0": {"algo": "sac", "context": "model", "success_replay": 0.3, "reward_config": "reward-shared-w0.toml"},
+    "oracle_w0": {"algo": "sac", "context": "oracle", "success_replay": 0.3, "reward_config": "reward-shared-w0.toml"},
 }
+# A method's ``reward_config`` names a file in crates/reward/ (the repository's, not the working directory's).
+REWARD_DIR = Path(__file__).resolve().parents[4] / "crates" / "reward"
 ANATOMIES = ("coronary", "carotid", "renal")
 TIERS = ("sim", "deployed")
 CLASSIFIER = "vlpr_bridge.classifier:default_classifier"
@@ -101,6 +110,11 @@ def _train_chunk(cfg: dict[str, Any], spec: dict[str, Any], run: Path, steps: in
         argv += ["--success-replay", str(spec["success_replay"])]
     if spec["context"] == "model":
         argv += ["--classifier", CLASSIFIER]
+    if spec.get("reward_config"):
+        reward = REWARD_DIR / spec["reward_config"]
+        if not reward.is_file():
+            raise FileNotFoundError(f"{run.name}: the method's reward config {reward} does not exist (run from a checkout)")
+        argv += ["--reward-config", str(reward)]
     if train.main(argv) != 0:
         raise RuntimeError(f"training {run.name} to {steps} steps failed")
 
