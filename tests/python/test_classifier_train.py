@@ -155,3 +155,134 @@ def test_gap_option_round_trips_and_old_configs_read_without_it(tmp_path: Path) 
     hist[:, :, compact.DEVIATION_INDEX] += 0.5  # nearer the wall: the gap moves, so the output does
     moved["history"] = hist.astype(np.float32)
     assert not np.allclose(clf(x), clf(moved))
+
+
+def test_kinematic_cues_are_the_oracles_rules_on_the_classifiers_inputs() -> None:
+    import numpy as np
+
+    from vlpr_bridge import layout
+    from vlpr_bridge.classifier import compact
+
+    kin = compact.default_kinematics()
+    assert kin["stall_progress_mm"] == 0.2 and kin["buckle_insert_mm"] == 0.5 and kin["buckle_advance_fraction"] == 0.25
+
+    def stored(name: str, mm: np.ndarray) -> np.ndarray:
+        return mm / layout.raw(layout.CLASSIFIER, name, 1.0)  # the layout's scales are divisions
+
+    k = 3
+    v = np.zeros((3, k + 1, compact.VEC_DIM), np.float32)
+    v[:, :, compact.RADIUS_INDEX] = stored("geo_radius", np.full(k + 1, 2.0))
+    t = np.arange(k + 1)[::-1]  # v_t first: step counts k, k-1, ..., 0
+    # row 0: 1 mm inserted per step, the tip does not move (buckling); 2 mm from the wall
+    v[0, :, compact.INSERTED_INDEX] = stored("inserted", 10.0 + 1.0 * t)
+    v[0, :, compact.REMAINING_INDEX] = stored("geo_remaining", np.full(k + 1, 100.0))
+    # row 1: 0.1 mm inserted per step, no progress, 0.3 mm from the wall (stuck for three steps)
+    v[1, :, compact.INSERTED_INDEX] = stored("inserted", 10.0 + 0.1 * t)
+    v[1, :, compact.REMAINING_INDEX] = stored("geo_remaining", np.full(k + 1, 100.0))
+    v[1, :, compact.DEVIATION_INDEX] = 1.0 - 0.3 / 2.0
+    # row 2: 1 mm inserted and 1 mm of progress per step, on the centreline (cruise)
+    v[2, :, compact.INSERTED_INDEX] = stored("inserted", 10.0 + 1.0 * t)
+    v[2, :, compact.REMAINING_INDEX] = stored("geo_remaining", 100.0 - 1.0 * t)
+    f = compact.kinematic_features(v, kin)
+    assert f.shape == (3, compact.kin_dim(k)) == (3, 4 * k + k + 2)
+    prog, dins, gap = f[:, :k], f[:, k:2 * k], f[:, 2 * k:3 * k + 1]
+    buck, stall, run = f[:, 3 * k + 1:4 * k + 1], f[:, 4 * k + 1:5 * k + 1], f[:, -1]
+    np.testing.assert_allclose(prog, [[0, 0, 0], [0, 0, 0], [1, 1, 1]], atol=1e-4)
+    np.testing.assert_allclose(dins, [[1, 1, 1], [0.1, 0.1, 0.1], [1, 1, 1]], atol=1e-4)
+    np.testing.assert_allclose(gap, [[2] * 4, [0.3] * 4, [2] * 4], atol=1e-4)
+    assert (buck[0] > 0).all() and (buck[1:] < 0).all()
+    assert (stall[1] > 0).all() and (stall[[0, 2]] < 0).all()
+    np.testing.assert_array_equal(run, [0, 3, 0])
+    # the contact broken one step back: the run counts from v_t only
+    v[1, 1, compact.DEVIATION_INDEX] = 0.0
+    assert compact.kinematic_features(v, kin)[1, -1] == 1
+    x = compact.history_features(v, k, 25.0, edges=True, kin=kin)
+    assert x.shape == (3, compact.input_dim(k, True, False, True))
+    np.testing.assert_array_equal(x[:, -compact.kin_dim(k):], compact.kinematic_features(v, kin))
+    np.testing.assert_array_equal(compact.history_features(v, k, 25.0, edges=True), x[:, :-compact.kin_dim(k)])
+    assert not compact.geo_mask(k, True, False, True)[-compact.kin_dim(k):].any()
+
+
+def test_kinematic_progress_and_insertion_equal_the_simulators(tmp_path: Path) -> None:
+    """The cues are exact: the progress and insertion of every recorded step, from the classifier's own
+    inputs, equal the simulator's progress_delta_mm and inserted_delta_mm (what the oracle's rules read)."""
+    import numpy as np
+
+    from vlpr_bridge import _native
+    from vlpr_bridge.classifier import compact
+
+    infos: list[dict] = []
+    real = _native.Env
+
+    class Recording:
+        def __init__(self, *a, **kw):  # type: ignore[no-untyped-def]
+            self.e = real(*a, **kw)
+
+        def reset(self, s):  # type: ignore[no-untyped-def]
+            o, i = self.e.reset(s)
+            infos.append(i)
+            return o, i
+
+        def step(self, act):  # type: ignore[no-untyped-def]
+            r = self.e.step(act)
+            infos.append(r[4])
+            return r
+
+        def __getattr__(self, n):  # type: ignore[no-untyped-def]
+            return getattr(self.e, n)
+
+    dataset._native.Env = Recording  # type: ignore[misc]
+    try:
+        parts = list(dataset.record_episodes(range(4), seed=31, max_steps=40))
+    finally:
+        dataset._native.Env = real  # type: ignore[misc]
+    a = dataset.concat(parts)
+    assert len(infos) == a["oracle"].size
+    h = compact.dataset_history(a["episode"], a["step"], compact.vec_of(a), 1)
+    f = compact.kinematic_features(h, compact.default_kinematics())
+    later = a["step"] > 0
+    p = np.array([i["progress_delta_mm"] for i in infos])
+    d = np.array([i["inserted_delta_mm"] for i in infos])
+    assert later.sum() > 50
+    inside = later & (np.abs(p) < 5) & (np.abs(d) < 5)
+    np.testing.assert_allclose(f[inside, 0], p[inside], atol=1e-3)
+    np.testing.assert_allclose(f[inside, 1], d[inside], atol=1e-3)
+
+
+def test_a_frozen_image_branch_trains_only_the_rest(tmp_path: Path) -> None:
+    import numpy as np
+    import torch
+
+    from vlpr_bridge import _native
+    from vlpr_bridge.classifier import compact, load_classifier
+
+    parts = list(dataset.record_episodes(range(3), seed=8, max_steps=20))
+    ds = dataset.load(dataset.write(tmp_path / "d", parts, command="test"))
+    donor = CompactConfig(history=2, diff_scale=25.0, standardize=True, edges=True, vec_hidden=16, z_dim=8)
+    train_compact(ds, tmp_path / "donor", TrainConfig(steps=2, batch_pairs=8), LossWeights(), arch=donor, progress=False)
+    arch = CompactConfig(history=2, diff_scale=25.0, standardize=True, edges=True, vec_hidden=16, z_dim=8,
+                         kinematics=compact.default_kinematics())
+    s = train_compact(ds, tmp_path / "m", TrainConfig(steps=3, batch_pairs=8), LossWeights(), arch=arch, progress=False,
+                      init_cnn=tmp_path / "donor")
+    assert s["train_config"]["init_cnn"] == str(tmp_path / "donor") and s["train_config"]["cnn_frozen"]
+    a, b = load_classifier(tmp_path / "donor"), load_classifier(tmp_path / "m")
+    for pa, pb in zip(a.net.cnn.parameters(), b.net.cnn.parameters()):
+        assert torch.equal(pa, pb)
+    assert b.net.cfg.kinematics == compact.default_kinematics()
+    assert b.net.mlp[0].in_features == compact.input_dim(2, True, False, True)
+    x = ds.with_history(2).inputs(np.arange(6))
+    p = b(x)
+    assert p.shape == (6, 4) and np.allclose(p.sum(1), 1.0)
+    # the cues move the output: a step of the history pushed to the wall
+    moved = dict(x)
+    hist = np.array(x["history"])
+    hist[:, :, compact.DEVIATION_INDEX] = 0.95
+    moved["history"] = hist.astype(np.float32)
+    assert not np.allclose(b(x), b(moved))
+    # an image branch of another shape is refused by name
+    other = CompactConfig(history=2, channels=(8, 16, 16), vec_hidden=16, z_dim=8)
+    with pytest.raises(_native.InvalidConfig, match="does not fit"):
+        train_compact(ds, tmp_path / "m2", TrainConfig(steps=1, batch_pairs=8), LossWeights(), arch=other, progress=False,
+                      init_cnn=tmp_path / "donor")
+    with pytest.raises(_native.InvalidConfig, match="kinematics already holds"):
+        CompactConfig(history=2, gap=True, kinematics=compact.default_kinematics())

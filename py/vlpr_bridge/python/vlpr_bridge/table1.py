@@ -21,6 +21,9 @@ keys (the paper's rows):
   0 in retraction): the context-aware reward that differs from the static one only by the paper's
   (1 ± xi) factors and the suppressed progress in retraction. Diagnostic rows of the base weights,
   which the paper leaves to empirical tuning per phase
+- ``proposed_w0_xi0``: ``proposed_w0`` with the risk indicator off (every lambda 0, so xi = 0:
+  ``crates/reward/reward-shared-w0-xi0.toml``): the static reward but for the suppressed progress in
+  retraction
 
 Resumable at every level: a finished trial leaves ``runs/METHOD-sSEED/result.json`` and is not run
 again; an unfinished one continues from its last finished chunk (training checkpoints are written
@@ -69,6 +72,7 @@ METHODS: dict[str, dict[str, Any]] = {
     "sac_replay": {"algo": "sac", "context": "static", "success_replay": 0.3},
     "proposed_w0": {"algo": "sac", "context": "model", "success_replay": 0.3, "reward_config": "reward-shared-w0.toml"},
     "oracle_w0": {"algo": "sac", "context": "oracle", "success_replay": 0.3, "reward_config": "reward-shared-w0.toml"},
+    "proposed_w0_xi0": {"algo": "sac", "context": "model", "success_replay": 0.3, "reward_config": "reward-shared-w0-xi0.toml"},
 }
 # A method's ``reward_config`` names a file in crates/reward/ (the repository's, not the working directory's).
 REWARD_DIR = Path(__file__).resolve().parents[4] / "crates" / "reward"

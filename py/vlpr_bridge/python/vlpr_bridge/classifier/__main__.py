@@ -44,9 +44,12 @@ def cmd_train(a: argparse.Namespace) -> int:
                           class_boost=boost)  # type: ignore[arg-type]
         from vlpr_bridge.classifier.compact import CompactConfig
 
-        summary = train_compact(ds, a.out, cfg, _weights(a), data_path=a.data, progress=not a.no_progress,
+        from vlpr_bridge.classifier.compact import default_kinematics
+
+        summary = train_compact(ds, a.out, cfg, _weights(a), data_path=a.data, progress=not a.no_progress, init_cnn=a.init_cnn,
                                 arch=CompactConfig(history=a.history, diff_scale=a.diff_scale, standardize=a.standardize, edges=a.edges,
-                                                   vec_hidden=a.vec_hidden, z_dim=a.z_dim, geo=a.geo, gap=a.gap))
+                                                   vec_hidden=a.vec_hidden, z_dim=a.z_dim, geo=a.geo, gap=a.gap,
+                                                   kinematics=default_kinematics() if a.kinematics else None))
     else:
         from vlpr_bridge.classifier import qwen
 
@@ -175,6 +178,11 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--gap", action=argparse.BooleanOptionalAction, default=False,
                    help="compact: add the tip's distance to the lumen wall (from s_geo) for every step of the history "
                         "(tried in session 10, not in the shipped model: docs/RESULTS.md)")
+    t.add_argument("--kinematics", action=argparse.BooleanOptionalAction, default=False,
+                   help="compact: add per-step progress, insertion, wall gap and the margins of the oracle's buckling and "
+                        "stalled-contact rules computed from them (compact.kinematic_features; includes --gap's cues)")
+    t.add_argument("--init-cnn", type=Path, default=None, metavar="MODEL",
+                   help="compact: take the image branch of this compact model, frozen, and train only the rest (minutes)")
     t.add_argument("--vec-hidden", type=int, default=128, help="compact: width of the (s_pose, g_goal, s_geo) MLP")
     t.add_argument("--z-dim", type=int, default=128, help="compact: width of the fused z_t")
     t.add_argument("--class-boost", default="1,1,2,1", help="compact: sampling multipliers per class after balancing (cruise,bifurcation,retraction,final_align)")

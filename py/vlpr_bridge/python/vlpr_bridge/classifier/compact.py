@@ -67,6 +67,16 @@ class CompactConfig:
     # Retraction's "stuck" is contact held over steps, and contact is this gap against the wire's radius:
     # a product of two inputs that the MLP otherwise has to form itself.
     gap: bool = False
+    # The kinematic cues (:func:`kinematic_features`), or None: for each of the k steps of the history
+    # the progress along the target path and the insertion (mm, both exact from s_geo's remaining path
+    # and s_pose's inserted length), the wall gap of each of the k+1 steps, and the margins of the
+    # oracle's retraction rules computed from them with the thresholds held here: buckling
+    # min(Δins − buckle_insert_mm, buckle_advance_fraction·Δins − Δprog) and stalled contact
+    # min(contact_gap_mm − gap, stall_progress_mm − Δprog) per step (> 0 where the rule holds), and the
+    # count of consecutive stalled-contact steps, newest first. The thresholds default to the shipped
+    # oracle's ([oracle] of crates/reward/reward.toml; the gap under which the tip counts as touching,
+    # contact_gap_mm, is the classifier's own, the 0.035" wire's radius plus 0.15 mm). Superset of ``gap``.
+    kinematics: dict[str, float] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
@@ -76,6 +86,8 @@ class CompactConfig:
             del d["geo"]  # the full model: configs written before the variant existed read the same
         if not self.gap:
             del d["gap"]  # likewise for the models trained before the gap features
+        if self.kinematics is None:
+            del d["kinematics"]
         return d
 
     @staticmethod
@@ -85,7 +97,17 @@ class CompactConfig:
         return CompactConfig(**{k: d[k] for k in ("crop_px", "channels", "vec_hidden", "z_dim", "n_classes")},
                              history=int(d.get("history", 0)), diff_scale=float(d.get("diff_scale", 1.0)),
                              standardize=bool(d.get("standardize", False)), edges=bool(d.get("edges", False)),
-                             geo=bool(d.get("geo", True)), gap=bool(d.get("gap", False)), extra=d.get("extra", {}))
+                             geo=bool(d.get("geo", True)), gap=bool(d.get("gap", False)),
+                             kinematics=({k: float(v) for k, v in d["kinematics"].items()} if d.get("kinematics") is not None else None),
+                             extra=d.get("extra", {}))
+
+    def __post_init__(self) -> None:
+        if self.kinematics is not None:
+            if self.gap:
+                raise _native.InvalidConfig("kinematics already holds the wall gaps: do not also set gap")
+            missing = set(KIN_KEYS) - set(self.kinematics)
+            if missing or self.history < 1:
+                raise _native.InvalidConfig(f"kinematics needs history >= 1 and the thresholds {KIN_KEYS} (missing {sorted(missing)})")
 
 
 class CompactNet(nn.Module):
@@ -101,12 +123,13 @@ class CompactNet(nn.Module):
             nn.Conv2d(c2, c3, 3, stride=2, padding=1), nn.ReLU(),
             nn.AdaptiveAvgPool2d(4), nn.Flatten(),
         )
-        vin = input_dim(self.cfg.history, self.cfg.edges, self.cfg.gap)
+        vin = input_dim(self.cfg.history, self.cfg.edges, self.cfg.gap, self.cfg.kinematics is not None)
         if self.cfg.standardize:
             self.register_buffer("vec_mean", torch.zeros(vin))
             self.register_buffer("vec_std", torch.ones(vin))
         if not self.cfg.geo:
-            self.register_buffer("vec_mask", torch.as_tensor(geo_mask(self.cfg.history, self.cfg.edges, self.cfg.gap)))
+            self.register_buffer("vec_mask", torch.as_tensor(geo_mask(self.cfg.history, self.cfg.edges, self.cfg.gap,
+                                                                             self.cfg.kinematics is not None)))
         self.mlp = nn.Sequential(nn.Linear(vin, self.cfg.vec_hidden), nn.ReLU(),
                                  nn.Linear(self.cfg.vec_hidden, self.cfg.vec_hidden), nn.ReLU())
         self.fuse = nn.Sequential(nn.Linear(c3 * 16 + self.cfg.vec_hidden, self.cfg.z_dim), nn.ReLU())
@@ -114,12 +137,7 @@ class CompactNet(nn.Module):
 
     def encode(self, image: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
         x = image.float().unsqueeze(1) * (1.0 / 255.0) - 0.5
-        v = vec.float()
-        if self.cfg.standardize:
-            v = ((v - self.vec_mean) / self.vec_std).clamp(-10.0, 10.0)
-        if not self.cfg.geo:
-            v = v * self.vec_mask
-        return self.fuse(torch.cat([self.cnn(x), self.mlp(v)], dim=-1))
+        return self.encode_cnn(self.cnn(x), vec)
 
     def set_standardization(self, vec: torch.Tensor) -> None:
         """Sets the input mean and std (floored at 0.01) from MLP inputs ``vec`` [N, D]."""
@@ -129,6 +147,15 @@ class CompactNet(nn.Module):
         self.vec_mean.copy_(v.mean(dim=0).float())
         self.vec_std.copy_(v.std(dim=0).clamp_min(0.01).float())
 
+    def encode_cnn(self, cnn: torch.Tensor, vec: torch.Tensor) -> torch.Tensor:
+        """:meth:`encode` from the image branch's output ``cnn`` [N, c3·16] (a frozen CNN's, computed once)."""
+        v = vec.float()
+        if self.cfg.standardize:
+            v = ((v - self.vec_mean) / self.vec_std).clamp(-10.0, 10.0)
+        if not self.cfg.geo:
+            v = v * self.vec_mask
+        return self.fuse(torch.cat([cnn, self.mlp(v)], dim=-1))
+
     def forward(self, image: torch.Tensor, vec: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         z = self.encode(image, vec)
         return self.head(z), z
@@ -137,14 +164,51 @@ class CompactNet(nn.Module):
 GEO_INDEX = [i for i, n in enumerate(_layout.names(_layout.CLASSIFIER)) if n in set(_layout.names(_layout.CLASSIFIER, "s_geo"))]
 
 
-def input_dim(history: int, edges: bool, gap: bool = False) -> int:
+KIN_KEYS = ("stall_progress_mm", "buckle_insert_mm", "buckle_advance_fraction", "contact_gap_mm")
+INSERTED_INDEX, REMAINING_INDEX = _layout.indices(_layout.CLASSIFIER, ["inserted", "geo_remaining"])
+
+
+def default_kinematics() -> dict[str, float]:
+    """The kinematic cues' thresholds: the shipped oracle's, and the classifier's contact gap (0.6 mm)."""
+    import tomllib
+
+    o = tomllib.loads(_native.DEFAULT_REWARD_TOML)["oracle"]
+    return {"stall_progress_mm": float(o["stall_progress_mm"]), "buckle_insert_mm": float(o["buckle_insert_mm"]),
+            "buckle_advance_fraction": float(o["buckle_advance_fraction"]), "contact_gap_mm": 0.6}
+
+
+def kin_dim(history: int) -> int:
+    """Width of :func:`kinematic_features` for a history of k steps: 4k + (k + 1) + 1."""
+    return 4 * history + (history + 1) + 1
+
+
+def kinematic_features(vecs: np.ndarray, kin: Mapping[str, float]) -> np.ndarray:
+    """[N, k+1, 24] → [N, 4k + (k+1) + 1]: per step (newest first) the progress along the target path
+    and the insertion in mm (clipped to ±5), the k+1 wall gaps (:func:`wall_gap_mm`), the buckling and
+    stalled-contact margins (clipped to ±3; > 0 where the oracle's rule would hold with these inputs)
+    and the count of consecutive stalled-contact steps ending at v_t (see :class:`CompactConfig`)."""
+    rem = _layout.raw(_layout.CLASSIFIER, "geo_remaining", vecs[..., REMAINING_INDEX])
+    ins = _layout.raw(_layout.CLASSIFIER, "inserted", vecs[..., INSERTED_INDEX])
+    prog = rem[:, 1:] - rem[:, :-1]
+    dins = ins[:, :-1] - ins[:, 1:]
+    gap = wall_gap_mm(vecs)
+    buck = np.minimum(dins - kin["buckle_insert_mm"], kin["buckle_advance_fraction"] * dins - prog)
+    stall = np.minimum(kin["contact_gap_mm"] - gap[:, :-1], kin["stall_progress_mm"] - prog)
+    run = np.cumprod(stall > 0, axis=1).sum(axis=1, keepdims=True)
+    return np.concatenate([np.clip(prog, -5.0, 5.0), np.clip(dins, -5.0, 5.0), gap, np.clip(buck, -3.0, 3.0),
+                           np.clip(stall, -3.0, 3.0), run], axis=-1).astype(np.float32)
+
+
+def input_dim(history: int, edges: bool, gap: bool = False, kin: bool = False) -> int:
     """Width of the MLP input of :func:`history_features`."""
-    return VEC_DIM * (1 + history) + (len(EDGE_INDEX) if edges else 0) + ((1 + history) if gap else 0)
+    return (VEC_DIM * (1 + history) + (len(EDGE_INDEX) if edges else 0) + ((1 + history) if gap else 0)
+            + (kin_dim(history) if kin else 0))
 
 
-def geo_mask(history: int, edges: bool, gap: bool = False) -> np.ndarray:
+def geo_mask(history: int, edges: bool, gap: bool = False, kin: bool = False) -> np.ndarray:
     """float32 mask over the MLP input of :func:`history_features`: 0 at every s_geo entry (of v_t and
-    of each difference), at the edge features and at the wall gaps (all made from s_geo), 1 elsewhere."""
+    of each difference), at the edge features, the wall gaps and the kinematic cues (all made from s_geo,
+    but for the insertion, which the differences of s_pose carry anyway), 1 elsewhere."""
     one = np.ones(VEC_DIM, np.float32)
     one[GEO_INDEX] = 0.0
     parts = [one] * (1 + history)
@@ -152,6 +216,8 @@ def geo_mask(history: int, edges: bool, gap: bool = False) -> np.ndarray:
         parts.append(np.zeros(len(EDGE_INDEX), np.float32))
     if gap:
         parts.append(np.zeros(1 + history, np.float32))
+    if kin:
+        parts.append(np.zeros(kin_dim(history), np.float32))
     return np.concatenate(parts)
 
 
@@ -170,17 +236,19 @@ def wall_gap_mm(vecs: np.ndarray) -> np.ndarray:
 
 
 def history_features(vecs: np.ndarray, history: int, diff_scale: float = 1.0, edges: bool = False,
-                     gap: bool = False) -> np.ndarray:
-    """[N, k+1, 24] (v_t, v_{t-1}, ..., v_{t-k}) → [N, 24·(1+k) (+3) (+k+1)]: v_t, the k successive
-    differences each multiplied by ``diff_scale``, with ``edges`` clip(20·(x − 1), −3, 3) of v_t's boundary
-    distances (:data:`EDGE_INDEX`), and with ``gap`` the wall gap of each of the k+1 steps
-    (:func:`wall_gap_mm`)."""
+                     gap: bool = False, kin: Mapping[str, float] | None = None) -> np.ndarray:
+    """[N, k+1, 24] (v_t, v_{t-1}, ..., v_{t-k}) → [N, 24·(1+k) (+3) (+k+1) (+kin_dim(k))]: v_t, the k
+    successive differences each multiplied by ``diff_scale``, with ``edges`` clip(20·(x − 1), −3, 3) of
+    v_t's boundary distances (:data:`EDGE_INDEX`), with ``gap`` the wall gap of each of the k+1 steps
+    (:func:`wall_gap_mm`), and with ``kin`` (the thresholds) the kinematic cues (:func:`kinematic_features`)."""
     parts = [vecs[:, 0]]
     parts += [(vecs[:, j] - vecs[:, j + 1]) * diff_scale for j in range(history)]
     if edges:
         parts.append(np.clip(20.0 * (vecs[:, 0, EDGE_INDEX] - 1.0), -3.0, 3.0))
     if gap:
         parts.append(wall_gap_mm(vecs))
+    if kin is not None:
+        parts.append(kinematic_features(vecs, kin))
     return np.concatenate(parts, axis=-1).astype(np.float32)
 
 
@@ -248,7 +316,7 @@ class CompactClassifier:
                 # before the history is touched: a rejected batch changes no state
                 raise _native.InvalidInput(f"o_t[{k!r}] is not finite in batch rows {np.flatnonzero(bad).tolist()[:8]}")
         vec = torch.as_tensor(history_features(self._vec_hist(o, n), self.history, self.net.cfg.diff_scale,
-                                                    self.net.cfg.edges, self.net.cfg.gap))
+                                                    self.net.cfg.edges, self.net.cfg.gap, self.net.cfg.kinematics))
         return self.net(img, vec)[0]
 
     def __call__(self, o: Mapping[str, Any]) -> np.ndarray:
