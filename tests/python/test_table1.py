@@ -144,7 +144,7 @@ def test_a_methods_reward_config_reaches_training(tmp_path: Path, monkeypatch: p
             assert w0 is not None
         else:
             assert "--reward-config" not in argv
-    assert {m for m, s in table1.METHODS.items() if s.get("reward_config")} == {"proposed_w0", "oracle_w0", "proposed_w0_xi0"}
+    assert {m for m, s in table1.METHODS.items() if s.get("reward_config")} == {"proposed_w0", "oracle_w0", "proposed_w0_xi0", "proposed_w0_lowxi"}
     shared = (REPO / "crates" / "reward" / "reward-shared-w0.toml").read_text()
     import tomllib
 
@@ -154,6 +154,8 @@ def test_a_methods_reward_config_reaches_training(tmp_path: Path, monkeypatch: p
     assert t["weights"]["retraction"] == t["static_weights"] | {"prog": 0.0}
     xi0 = tomllib.loads((REPO / "crates" / "reward" / "reward-shared-w0-xi0.toml").read_text())
     assert xi0["weights"] == t["weights"] and xi0["risk"] == {"lambda_tau": 0.0, "lambda_e": 0.0, "lambda_kappa": 0.0}
+    low = tomllib.loads((REPO / "crates" / "reward" / "reward-shared-w0-lowxi.toml").read_text())
+    assert low["weights"] == t["weights"] and low["risk"] == {k: v / 4 for k, v in t["risk"].items()}
     assert _native.risk(50.0, 3.0, 0.5, config=_native.RewardConfig.from_file(str(REPO / "crates" / "reward" / "reward-shared-w0-xi0.toml"))) == 0.0
     # Missing file: a clear error before training starts.
     monkeypatch.setitem(table1.METHODS, "broken", {"algo": "sac", "context": "oracle", "success_replay": 0.3, "reward_config": "nope.toml"})

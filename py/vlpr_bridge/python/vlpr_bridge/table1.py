@@ -24,6 +24,9 @@ keys (the paper's rows):
 - ``proposed_w0_xi0``: ``proposed_w0`` with the risk indicator off (every lambda 0, so xi = 0:
   ``crates/reward/reward-shared-w0-xi0.toml``): the static reward but for the suppressed progress in
   retraction
+- ``proposed_w0_lowxi``: ``proposed_w0`` with every lambda a quarter of the shipped one
+  (``crates/reward/reward-shared-w0-lowxi.toml``): xi's median on the scripted expert's runs about
+  0.1 instead of 0.24-0.40
 
 Resumable at every level: a finished trial leaves ``runs/METHOD-sSEED/result.json`` and is not run
 again; an unfinished one continues from its last finished chunk (training checkpoints are written
@@ -73,6 +76,7 @@ METHODS: dict[str, dict[str, Any]] = {
     "proposed_w0": {"algo": "sac", "context": "model", "success_replay": 0.3, "reward_config": "reward-shared-w0.toml"},
     "oracle_w0": {"algo": "sac", "context": "oracle", "success_replay": 0.3, "reward_config": "reward-shared-w0.toml"},
     "proposed_w0_xi0": {"algo": "sac", "context": "model", "success_replay": 0.3, "reward_config": "reward-shared-w0-xi0.toml"},
+    "proposed_w0_lowxi": {"algo": "sac", "context": "model", "success_replay": 0.3, "reward_config": "reward-shared-w0-lowxi.toml"},
 }
 # A method's ``reward_config`` names a file in crates/reward/ (the repository's, not the working directory's).
 REWARD_DIR = Path(__file__).resolve().parents[4] / "crates" / "reward"
