@@ -144,6 +144,7 @@ def test_a_methods_reward_config_reaches_training(tmp_path: Path, monkeypatch: p
             assert w0 is not None
         else:
             assert "--reward-config" not in argv
+    assert set(table1.PAPER_ROWS) <= set(table1.METHODS) and not any(table1.METHODS[m].get("reward_config") for m in table1.PAPER_ROWS)
     assert {m for m, s in table1.METHODS.items() if s.get("reward_config")} == {"proposed_w0", "oracle_w0", "proposed_w0_xi0", "proposed_w0_lowxi"}
     shared = (REPO / "crates" / "reward" / "reward-shared-w0.toml").read_text()
     import tomllib

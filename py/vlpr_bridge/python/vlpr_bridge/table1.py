@@ -28,6 +28,8 @@ keys (the paper's rows):
   (``crates/reward/reward-shared-w0-lowxi.toml``): xi's median on the scripted expert's runs about
   0.1 instead of 0.24-0.40
 
+``--methods`` defaults to the paper's eight rows (:data:`PAPER_ROWS`); the diagnostic rows run when named.
+
 Resumable at every level: a finished trial leaves ``runs/METHOD-sSEED/result.json`` and is not run
 again; an unfinished one continues from its last finished chunk (training checkpoints are written
 only at chunk ends, so the continuation equals an uninterrupted run of the same chunks). A trial
@@ -78,6 +80,8 @@ METHODS: dict[str, dict[str, Any]] = {
     "proposed_w0_xi0": {"algo": "sac", "context": "model", "success_replay": 0.3, "reward_config": "reward-shared-w0-xi0.toml"},
     "proposed_w0_lowxi": {"algo": "sac", "context": "model", "success_replay": 0.3, "reward_config": "reward-shared-w0-lowxi.toml"},
 }
+# The paper's rows (issue 15's method keys): the default of ``--methods``; the others are diagnostics, run by name.
+PAPER_ROWS = ("proposed", "wo_mllm", "sac_standard", "td3", "ppo", "ddpg", "manual", "oracle")
 # A method's ``reward_config`` names a file in crates/reward/ (the repository's, not the working directory's).
 REWARD_DIR = Path(__file__).resolve().parents[4] / "crates" / "reward"
 ANATOMIES = ("coronary", "carotid", "renal")
@@ -547,7 +551,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--budget", type=int, default=100_000, help="env steps per training run")
     p.add_argument("--seeds", type=int, default=3, help="training seeds 1..K")
     p.add_argument("--out", type=Path, default=Path("docs/table1"))
-    p.add_argument("--methods", default=",".join(METHODS), help="comma-separated method keys")
+    p.add_argument("--methods", default=",".join(PAPER_ROWS),
+                   help="comma-separated method keys (default: the paper's rows; diagnostic rows such as sac_replay by name)")
     p.add_argument("--difficulty", choices=["easy", "hard"], default="hard")
     p.add_argument("--obs", choices=["local", "route"], default="local")
     p.add_argument("--trials", type=int, default=30, help="final held-out trials per anatomy and seed")
