@@ -26,7 +26,7 @@ keys (the paper's rows):
   retraction
 - ``proposed_w0_lowxi``: ``proposed_w0`` with every lambda a quarter of the shipped one
   (``crates/reward/reward-shared-w0-lowxi.toml``): xi's median on the scripted expert's runs about
-  0.1 instead of 0.24-0.40
+  0.1 instead of 0.25-0.40
 
 ``--methods`` defaults to the paper's eight rows (:data:`PAPER_ROWS`); the diagnostic rows run when named.
 
