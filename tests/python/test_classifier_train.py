@@ -284,5 +284,8 @@ def test_a_frozen_image_branch_trains_only_the_rest(tmp_path: Path) -> None:
     with pytest.raises(_native.InvalidConfig, match="does not fit"):
         train_compact(ds, tmp_path / "m2", TrainConfig(steps=1, batch_pairs=8), LossWeights(), arch=other, progress=False,
                       init_cnn=tmp_path / "donor")
+    with pytest.raises(_native.InvalidConfig, match="not a compact model folder"):
+        train_compact(ds, tmp_path / "m3", TrainConfig(steps=1, batch_pairs=8), LossWeights(), arch=arch, progress=False,
+                      init_cnn=tmp_path / "nowhere")
     with pytest.raises(_native.InvalidConfig, match="kinematics already holds"):
         CompactConfig(history=2, gap=True, kinematics=compact.default_kinematics())

@@ -18,6 +18,8 @@ from vlpr_bridge.dataset import Dataset
 def frozen_cnn_of(net: compact.CompactNet, donor: str | Path) -> None:
     """Copies the image branch of the compact model in folder ``donor`` into ``net`` and freezes it (the
     same crop size and channels are required; a mismatch is a typed error naming both)."""
+    if not (Path(donor) / "config.json").is_file():
+        raise _native.InvalidConfig(f"--init-cnn {donor}: not a compact model folder (no config.json there)")
     src = compact.load(donor).net
     if (src.cfg.crop_px, src.cfg.channels) != (net.cfg.crop_px, net.cfg.channels):
         raise _native.InvalidConfig(f"{donor}: its image branch ({src.cfg.crop_px} px, channels {src.cfg.channels}) does not fit "
