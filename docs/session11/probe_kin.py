@@ -13,7 +13,6 @@ K = 3
 L = compact._layout
 RM = L.indices(L.CLASSIFIER, ["geo_remaining"])[0]
 INS = L.indices(L.CLASSIFIER, ["inserted"])[0] if "inserted" in L.names(L.CLASSIFIER) else None
-print("classifier names", L.names(L.CLASSIFIER), flush=True)
 
 def kin(h):
     rem = L.raw(L.CLASSIFIER, "geo_remaining", h[:, :, RM])
@@ -50,23 +49,28 @@ def held_out(seed):
     assert len(infos) == f["oracle"].size
     return f, infos
 
-ds = dataset.load("data/sim-v8")
-evals = [(s,) + held_out(s) for s in map(int, sys.argv[1:])]
-for use_kin in (False, True):
-    torch.manual_seed(0); rng = np.random.default_rng(0)
-    X = torch.as_tensor(feats(ds["episode"], ds["step"], ds.arrays, use_kin)); y = torch.as_tensor(ds["oracle"].astype(np.int64))
-    mu, sd = X.mean(0), X.std(0) + 1e-6
-    net = torch.nn.Sequential(torch.nn.Linear(X.shape[1], 128), torch.nn.ReLU(), torch.nn.Linear(128, 128), torch.nn.ReLU(), torch.nn.Linear(128, 4))
-    cnt = np.bincount(y.numpy(), minlength=4); w = (1.0 / cnt * np.array([1, 1, 2, 1]))[y.numpy()]; w /= w.sum()
-    steps = 6000
-    opt = torch.optim.AdamW(net.parameters(), lr=2e-3, weight_decay=1e-4)
-    sch = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=2e-3, total_steps=steps)
-    t0 = time.time()
-    for it in range(steps):
-        i = torch.as_tensor(rng.choice(len(y), 1024, p=w))
-        loss = torch.nn.functional.cross_entropy(net((X[i] - mu) / sd), y[i]); opt.zero_grad(); loss.backward(); opt.step(); sch.step()
-    for s, f, infos in evals:
-        Xe = torch.as_tensor(feats(f["episode"], f["step"], f.arrays, use_kin)); ye = f["oracle"].astype(int)
-        with torch.no_grad(): p = net((Xe - mu) / sd).argmax(1).numpy()
-        print(f"kin={use_kin} seed={s}", " ".join(f"{c}:{(p[ye==c]==c).mean():.4f}" for c in range(4)), f"{time.time()-t0:.0f}s", flush=True)
-        print("   ", {k: v for k, v in sorted(retraction_reasons(infos, ye, p).items())}, flush=True)
+def main() -> None:
+    ds = dataset.load("data/sim-v8")
+    evals = [(s,) + held_out(s) for s in map(int, sys.argv[1:])]
+    for use_kin in (False, True):
+        torch.manual_seed(0); rng = np.random.default_rng(0)
+        X = torch.as_tensor(feats(ds["episode"], ds["step"], ds.arrays, use_kin)); y = torch.as_tensor(ds["oracle"].astype(np.int64))
+        mu, sd = X.mean(0), X.std(0) + 1e-6
+        net = torch.nn.Sequential(torch.nn.Linear(X.shape[1], 128), torch.nn.ReLU(), torch.nn.Linear(128, 128), torch.nn.ReLU(), torch.nn.Linear(128, 4))
+        cnt = np.bincount(y.numpy(), minlength=4); w = (1.0 / cnt * np.array([1, 1, 2, 1]))[y.numpy()]; w /= w.sum()
+        steps = 6000
+        opt = torch.optim.AdamW(net.parameters(), lr=2e-3, weight_decay=1e-4)
+        sch = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=2e-3, total_steps=steps)
+        t0 = time.time()
+        for it in range(steps):
+            i = torch.as_tensor(rng.choice(len(y), 1024, p=w))
+            loss = torch.nn.functional.cross_entropy(net((X[i] - mu) / sd), y[i]); opt.zero_grad(); loss.backward(); opt.step(); sch.step()
+        for s, f, infos in evals:
+            Xe = torch.as_tensor(feats(f["episode"], f["step"], f.arrays, use_kin)); ye = f["oracle"].astype(int)
+            with torch.no_grad(): p = net((Xe - mu) / sd).argmax(1).numpy()
+            print(f"kin={use_kin} seed={s}", " ".join(f"{c}:{(p[ye==c]==c).mean():.4f}" for c in range(4)), f"{time.time()-t0:.0f}s", flush=True)
+            print("   ", {k: v for k, v in sorted(retraction_reasons(infos, ye, p).items())}, flush=True)
+
+
+if __name__ == "__main__":
+    main()
