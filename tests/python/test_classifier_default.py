@@ -16,7 +16,8 @@ from vlpr_bridge.envs import VlprVectorEnv
 def test_default_classifies_the_stored_example() -> None:
     clf = default_classifier()
     ex = np.load(default_model_path() / "example.npz")
-    o = {k: ex[k] for k in ("image", "s_pose", "g_goal", "s_geo", "history")}
+    o = {k: ex[k] for k in ex.files if k not in ("probs", "oracle")}
+    assert {"image", "s_pose", "g_goal", "s_geo", "history"} <= set(o)
     p1, p2 = clf(o), clf(o)
     np.testing.assert_array_equal(p1, p2)
     np.testing.assert_allclose(p1, ex["probs"], rtol=0, atol=1e-6)
@@ -57,7 +58,7 @@ def test_train_command_spec_loads_the_default() -> None:
 
     clf = load_spec("vlpr_bridge.classifier:default_classifier")
     ex = np.load(default_model_path() / "example.npz")
-    o = {k: ex[k] for k in ("image", "s_pose", "g_goal", "s_geo", "history")}
+    o = {k: ex[k] for k in ex.files if k not in ("probs", "oracle")}
     np.testing.assert_allclose(clf(o), ex["probs"], atol=1e-6)
 
 
@@ -84,7 +85,7 @@ def test_non_finite_inputs_are_typed_errors_and_keep_the_history() -> None:
 
     clf = default_classifier()
     ex = np.load(default_model_path() / "example.npz")
-    o = {k: ex[k][:3].copy() for k in ("image", "s_pose", "g_goal", "s_geo")}
+    o = {k: ex[k][:3].copy() for k in dataset.INPUTS if k in ex.files}
     o["reset"] = np.ones(3, bool)
     clf.inner.reset_state()
     clf(o)

@@ -289,3 +289,98 @@ def test_a_frozen_image_branch_trains_only_the_rest(tmp_path: Path) -> None:
                       init_cnn=tmp_path / "nowhere")
     with pytest.raises(_native.InvalidConfig, match="kinematics already holds"):
         CompactConfig(history=2, gap=True, kinematics=compact.default_kinematics())
+
+
+def test_map_features_are_the_stalled_contact_rule_on_the_vessel_map_cues() -> None:
+    import numpy as np
+
+    from vlpr_bridge import layout
+    from vlpr_bridge.classifier import compact
+
+    cues = compact.default_map_cues()
+    assert cues["stall_progress_mm"] == 0.2 and cues["contact_clearance_mm"] == 0.05
+    assert layout.names(layout.CLASSIFIER_MAP) == ["map_clearance", "map_off_path", "map_overshoot"]
+    k = 2
+    v = np.zeros((2, k + 1, compact.VEC_DIM), np.float32)
+    v[:, :, compact.REMAINING_INDEX] = 100.0 / layout.raw(layout.CLASSIFIER, "geo_remaining", 1.0)
+    m = np.zeros((2, k + 1, compact.MAP_DIM), np.float32)
+    m[0, :, compact.MAP_CLEARANCE] = -0.1  # touching at every step, no progress: stuck
+    m[1, :, compact.MAP_CLEARANCE] = 1.5  # clear of the wall
+    m[1, :, compact.MAP_OFF_PATH] = 7.0  # deep in a branch off the path (clipped to 5)
+    m[:, :, compact.MAP_OVERSHOOT] = [[-10.0, -10.0, -10.0], [6.0, 4.0, 2.0]]
+    f = compact.map_features(v, m, cues)
+    assert f.shape == (2, compact.map_dim(k)) == (2, 2 * (k + 1) + 1 + k + 1)
+    clear, off, over = f[:, :k + 1], f[:, k + 1:2 * (k + 1)], f[:, 2 * (k + 1)]
+    stall, run = f[:, 2 * (k + 1) + 1:-1], f[:, -1]
+    np.testing.assert_allclose(clear, [[-0.1] * 3, [1.5] * 3], atol=1e-6)
+    np.testing.assert_allclose(off, [[0] * 3, [5] * 3])
+    np.testing.assert_allclose(over, [-1.0, 0.6], atol=1e-6)  # v_t's, /10 mm
+    assert (stall[0] > 0).all() and (stall[1] < 0).all()
+    np.testing.assert_array_equal(run, [k, 0])
+    x = compact.history_features(v, k, 25.0, edges=True, kin=compact.default_kinematics(), maps=m, map_cues=cues)
+    assert x.shape == (2, compact.input_dim(k, True, False, True, True))
+    np.testing.assert_array_equal(x[:, -compact.map_dim(k):], f)
+    assert not compact.geo_mask(k, True, False, True, True)[-compact.map_dim(k):].any()
+    with pytest.raises(Exception, match="s_map"):
+        compact.history_features(v, k, 25.0, map_cues=cues)
+    with pytest.raises(Exception, match="s_map history has shape"):
+        compact.map_features(v, m[:, :, :2], cues)
+
+
+def test_a_map_cue_model_trains_saves_loads_and_names_what_it_lacks(tmp_path: Path) -> None:
+    import numpy as np
+
+    from vlpr_bridge import _native, layout
+    from vlpr_bridge.classifier import compact, load_classifier
+
+    parts = list(dataset.record_episodes(range(3), seed=12, max_steps=20))
+    assert all(p["s_map"].shape == (p["oracle"].size, _native.MAP_DIM) and np.isfinite(p["s_map"]).all() for p in parts)
+    ds = dataset.load(dataset.write(tmp_path / "d", parts, command="test"))
+    idx = json.loads((tmp_path / "d" / "index.json").read_text())
+    assert idx["map_layout_version"] == layout.version(layout.CLASSIFIER_MAP) and "s_map" in idx["fields"]
+    arch = CompactConfig(history=2, diff_scale=25.0, standardize=True, edges=True, vec_hidden=16, z_dim=8,
+                         kinematics=compact.default_kinematics(), map_cues=compact.default_map_cues())
+    train_compact(ds, tmp_path / "m", TrainConfig(steps=2, batch_pairs=8), LossWeights(), arch=arch, progress=False)
+    cfg = json.loads((tmp_path / "m" / "config.json").read_text())
+    assert cfg["map_layout_version"] == layout.version(layout.CLASSIFIER_MAP)
+    assert cfg["architecture"]["map_cues"] == compact.default_map_cues()
+    clf = load_classifier(tmp_path / "m")
+    assert clf.net.mlp[0].in_features == compact.input_dim(2, True, False, True, True)
+    # the dataset's history path and the stateful path give the same probabilities
+    d = ds.with_history(2)
+    sel = np.arange(6)
+    x = d.inputs(sel)
+    assert x["map_history"].shape == (6, 3, _native.MAP_DIM)
+    p_hist = clf(x)
+    moved = dict(x)
+    mh = np.array(x["map_history"])
+    mh[:, :, compact.MAP_OFF_PATH] += 3.0
+    moved["map_history"] = mh
+    assert not np.allclose(p_hist, clf(moved)), "the off-path depth reaches the output"
+    no_map = {k: v for k, v in x.items() if k != "map_history"}
+    with pytest.raises(_native.InvalidInput, match="map_history"):
+        clf(no_map)
+    with pytest.raises(_native.InvalidInput, match="s_map"):
+        clf({k: v for k, v in x.items() if k not in ("s_map", "map_history", "history")})
+    # a map-cue model refuses a dataset recorded without s_map, by name
+    old = dataset.Dataset({k: v for k, v in ds.arrays.items() if k not in ("s_map", "map_history")}, dict(ds.meta))
+    with pytest.raises(_native.InvalidInput, match="no s_map"):
+        train_compact(old, tmp_path / "m2", TrainConfig(steps=1, batch_pairs=8), LossWeights(), arch=arch, progress=False)
+    # a model written under another map layout version is refused naming both
+    cfg["map_layout_version"] = "classifier_map-00000000"
+    (tmp_path / "m" / "config.json").write_text(json.dumps(cfg))
+    with pytest.raises(layout.LayoutMismatch, match="classifier_map-00000000"):
+        load_classifier(tmp_path / "m")
+
+
+def test_a_dataset_written_before_s_map_still_loads(tmp_path: Path) -> None:
+    import numpy as np
+
+    parts = list(dataset.record_episodes(range(2), seed=5, max_steps=10))
+    out = dataset.write(tmp_path / "d", [{k: v for k, v in p.items() if k != "s_map"} for p in parts], command="test")
+    idx = json.loads((out / "index.json").read_text())
+    assert "s_map" not in idx["fields"] and "map_layout_version" not in idx
+    ds = dataset.load(out)
+    assert "s_map" not in ds.arrays and ds["oracle"].size == sum(p["oracle"].size for p in parts)
+    assert "map_history" not in ds.with_history(2).arrays
+    np.testing.assert_array_equal(ds["s_pose"], np.concatenate([p["s_pose"] for p in parts]))

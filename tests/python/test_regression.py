@@ -8,19 +8,18 @@ from conftest import REPO
 
 @pytest.mark.slow
 def test_table2_on_a_held_out_seed_with_the_shipped_model() -> None:
-    """Table II in simulation on held-out seed 1, a regression floor of 93 % per class. The issue's
-    target is 95 % per class (check-contracts classifier); the shipped model (session 7: trained on
-    data/sim-v8, recorded with the current scripted expert) measures 98.3 / 97.6 / 94.6 / 98.0 % on
-    this seed and reaches 95 % on every class of four of the seven held-out seeds of docs/RESULTS.md
-    (session 7); retraction (90.8-99.2 % across them) misses it on three, here by one sample
-    (123/130), so this test guards against falling further, not the target."""
+    """Table II in simulation on held-out seed 1, the issue's floor of 95 % per class (as
+    check-contracts classifier). The shipped model (session 12: the vessel-map and kinematic cues,
+    trained on data/sim-v9) measures 98.7 / 99.4 / 100 / 100 % on this seed; over the thirteen held-out
+    seeds of docs/RESULTS.md (session 12) its lowest cells are 97.7 % (cruise), 97.6 % (bifurcation),
+    92.3 % (retraction, seed 8191, the one cell under 95 %) and 98 % (final_align)."""
     from vlpr_bridge.classifier import default_model_path, table2
 
     res = table2.run(1, default_model_path())
     assert res["seen_seed_overlap"] == 0
     for phase, r in res["per_class"].items():
         acc = r["model_correct"] / r["n"]
-        assert acc >= 0.93, f"{phase}: {acc:.3f} ({r})"
+        assert acc >= 0.95, f"{phase}: {acc:.3f} ({r})"
 
 
 @pytest.mark.slow

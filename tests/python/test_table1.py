@@ -162,3 +162,16 @@ def test_a_methods_reward_config_reaches_training(tmp_path: Path, monkeypatch: p
     monkeypatch.setitem(table1.METHODS, "broken", {"algo": "sac", "context": "oracle", "success_replay": 0.3, "reward_config": "nope.toml"})
     with pytest.raises(FileNotFoundError, match="nope.toml"):
         table1._train_chunk(cfg, table1.METHODS["broken"], tmp_path / "broken", 10)
+
+
+def test_the_table_names_proposed_trials_run_with_another_classifier() -> None:
+    """table1.md says which `proposed` trials ran with a classifier other than today's default (each
+    trial's result.json records the SHA-256 of the one it ran with)."""
+    t = json.loads((REPO / "docs" / "table1" / "table1.json").read_text())
+    s = dict(t["settings"])
+    sha = s["classifier"]["sha256"]
+    t["settings"] = s | {"classifier_of_trials": {"proposed-s1": sha, "proposed-s2": "0" * 64}}
+    md = table1.markdown(t)
+    assert "trials proposed-s2 ran with another classifier" in md and "proposed-s1" not in md.split("| tier |")[0]
+    t["settings"] = s | {"classifier_of_trials": {"proposed-s1": sha}}
+    assert "another classifier" not in table1.markdown(t)

@@ -226,6 +226,24 @@ impl SimConfig {
         }
     }
 
+    /// The classifier's vessel-map cues ([`crate::features::map_cues`]) of a tip heading to `target`
+    /// in `anatomy`, with the radius and distal segment of the anatomy's wire preset.
+    pub fn map_cues(
+        &self,
+        tip: &crate::features::TipState,
+        anatomy: &Anatomy,
+        target: usize,
+    ) -> Result<[f32; crate::features::MAP_DIM], SimError> {
+        let w = self.wire_config(self.wire_preset_for(anatomy)?);
+        Ok(crate::features::map_cues(
+            tip,
+            anatomy,
+            target,
+            w.radius_mm,
+            w.segment_mm,
+        ))
+    }
+
     /// The parameters of a preset.
     pub fn wire_config(&self, p: WirePreset) -> &WireConfig {
         match p {

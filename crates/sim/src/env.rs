@@ -333,6 +333,17 @@ impl Env {
         ))
     }
 
+    /// The classifier's vessel-map cues (s_map, [`features::map_cues`]) of the current tip, with the
+    /// episode's wire preset.
+    pub fn map_cues(&self) -> Result<[f32; features::MAP_DIM], SimError> {
+        let s = self
+            .state
+            .as_ref()
+            .ok_or_else(|| SimError::InvalidConfig("env used before reset".into()))?;
+        self.cfg
+            .map_cues(&tip_state(s), &s.world.anatomy, s.world.path.target)
+    }
+
     /// Length of the flat observation (of the configured [`features::ObsMode`]).
     pub fn obs_dim(&self) -> usize {
         self.cfg.observation.dim()

@@ -23,7 +23,7 @@
 use crate::SimError;
 use crate::anatomy::{Anatomy, TargetPath};
 use crate::layout;
-pub use crate::layout::{CLASSIFIER, LOCAL, Layout, ROUTE};
+pub use crate::layout::{CLASSIFIER, CLASSIFIER_MAP, LOCAL, Layout, ROUTE};
 use nalgebra::Vector3;
 use serde::{Deserialize, Serialize};
 use std::fmt;
@@ -109,6 +109,8 @@ pub const ENV_DIM: usize = 38;
 pub const GOAL_DIM: usize = 4;
 /// Length of s_geo (classifier cues).
 pub const GEO_DIM: usize = 8;
+/// Length of s_map (the classifier's vessel-map cues, [`map_cues`]).
+pub const MAP_DIM: usize = 3;
 /// Length of the policy observation.
 pub const OBS_DIM: usize = POSE_DIM + ENV_DIM + GOAL_DIM;
 /// Length of the classifier's vector input `s_pose ‖ g_goal ‖ s_geo`.
@@ -315,6 +317,68 @@ pub fn features_at(
             ObsMode::Local => local_geometry(tip, &frame, anatomy),
         },
     }
+}
+
+/// The largest clearance of `p` over `branches` (radius at the branch's nearest centreline point
+/// minus the distance to it), mm: > 0 inside their union. `None` without branches.
+fn clearance_in<'a>(
+    branches: impl Iterator<Item = &'a crate::anatomy::Branch>,
+    p: &Vector3<f64>,
+) -> Option<f64> {
+    branches
+        .map(|b| {
+            let (arc, d) = b.project(p);
+            b.at_arc(arc).1 - d
+        })
+        .reduce(f64::max)
+}
+
+/// s_map, the classifier's vessel-map cues ([`layout::S_MAP`]), of a tip heading to `target`:
+/// the least wall clearance of the tip and of the points one and two `segment_mm` behind it along
+/// its direction (a straight distal wire) less `wire_radius_mm`, the tip's clearance in all tubes
+/// minus that in the target path's, and the arc past the next path take-off on a path vessel. They
+/// read the tip's position and direction, the anatomy and the target only, so the simulator's tip and
+/// the perceived one give them alike; the simulator's own tip contact and wrong-branch flags, which
+/// the oracle reads, come from the wire's nodes and hosts and stay privileged.
+pub fn map_cues(
+    tip: &TipState,
+    anatomy: &Anatomy,
+    target: usize,
+    wire_radius_mm: f64,
+    segment_mm: f64,
+) -> [f32; MAP_DIM] {
+    let u = tip
+        .tip_dir
+        .try_normalize(1e-12)
+        .unwrap_or_else(Vector3::zeros);
+    let clearance = (0..3)
+        .filter_map(|k| {
+            clearance_in(
+                anatomy.branches.iter(),
+                &(tip.tip_mm - u * (k as f64 * segment_mm)),
+            )
+        })
+        .reduce(f64::min)
+        .map(|c| c - wire_radius_mm);
+    let lineage = anatomy
+        .targets
+        .get(target)
+        .map(|t| anatomy.lineage(t.branch))
+        .unwrap_or_default();
+    let all = clearance_in(anatomy.branches.iter(), &tip.tip_mm);
+    let on_path = clearance_in(
+        lineage.iter().filter_map(|&b| anatomy.branches.get(b)),
+        &tip.tip_mm,
+    );
+    let off_path = all.zip(on_path).map(|(a, p)| (a - p).max(0.0));
+    let overshoot = host_vessel(anatomy, &tip.tip_mm).and_then(|(host, arc, _)| {
+        let k = lineage.iter().position(|&b| b == host)?;
+        let next = anatomy.branches.get(*lineage.get(k + 1)?)?;
+        Some((arc - next.attach.as_ref()?.arc_mm).max(-10.0))
+    });
+    let mut out = [0f32; MAP_DIM];
+    layout::S_MAP.encode_into(&[clearance, off_path, overshoot], &mut out);
+    out
 }
 
 /// The vessel the tip is in, from the vessel map alone: the branch whose centreline is nearest

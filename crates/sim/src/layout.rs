@@ -433,6 +433,38 @@ pub static ROUTE: Layout = Layout {
     blocks: &[&S_POSE, &S_ENV_ROUTE, &G_GOAL],
 };
 
+/// s_map: the classifier's vessel-map cues, from the tip's position and direction, the anatomy and
+/// the target alone (so a deployed loop computes them from the lifted tip exactly as the simulator
+/// does). In mm, unscaled: the oracle's retraction rules turn on sub-millimetre margins.
+pub static S_MAP: Block = Block {
+    name: "s_map",
+    entries: &[
+        id(
+            "map_clearance",
+            "least clearance of the tip and of the points one and two distal segments behind it along the tip direction, in the union of the anatomy's tubes (radius at the nearest centreline point minus the distance to it, the largest over branches), less the wire's radius, mm",
+        )
+        .clamped(10.0),
+        id(
+            "map_off_path",
+            "the tip's clearance in the union of all tubes minus its clearance in the target path's tubes, mm (0 inside the path's lumen)",
+        )
+        .clamped(10.0),
+        id(
+            "map_overshoot",
+            "in a target-path vessel (host by the vessel map) that is not the last: the tip's arc along it past the take-off of the next path vessel, floored at -10 mm; -10 elsewhere",
+        )
+        .clamped(10.0)
+        .or_absent(-10.0),
+    ],
+};
+
+/// The classifier's vessel-map cues on their own (a separate layout, so that models and datasets
+/// without them keep their `classifier` version): `s_map`.
+pub static CLASSIFIER_MAP: Layout = Layout {
+    name: "classifier_map",
+    blocks: &[&S_MAP],
+};
+
 /// The classifier's vector input: `s_pose ‖ g_goal ‖ s_geo`.
 pub static CLASSIFIER: Layout = Layout {
     name: "classifier",
@@ -440,7 +472,7 @@ pub static CLASSIFIER: Layout = Layout {
 };
 
 /// Every layout, by name.
-pub static LAYOUTS: [&Layout; 3] = [&ROUTE, &LOCAL, &CLASSIFIER];
+pub static LAYOUTS: [&Layout; 4] = [&ROUTE, &LOCAL, &CLASSIFIER, &CLASSIFIER_MAP];
 
 /// The layout called `name`.
 pub fn layout(name: &str) -> Option<&'static Layout> {

@@ -11,7 +11,7 @@ use pyo3::types::{PyDict, PyList};
 use rayon::prelude::*;
 use vlpr_reward::{Context, ContextBatch, EpisodeEnv, EpisodeStep, Fault, RewardConfig};
 use vlpr_sim::anatomy::Difficulty;
-use vlpr_sim::features::{GEO_DIM, GOAL_DIM, POSE_DIM};
+use vlpr_sim::features::{GEO_DIM, GOAL_DIM, MAP_DIM, POSE_DIM};
 use vlpr_sim::render::RenderConfig;
 use vlpr_sim::{EndReason, Scenario, SimConfig, StepInfo, TargetChoice};
 
@@ -346,7 +346,7 @@ fn image_of<'py>(
 }
 
 /// The classifier's o_t of `envs` into flat buffers (rendered across cores).
-type ClassifierBufs = (Vec<u8>, Vec<f32>, Vec<f32>, Vec<f32>);
+type ClassifierBufs = (Vec<u8>, Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>);
 fn classifier_bufs(envs: &mut [EpisodeEnv], cfg: &RenderConfig) -> BResult<ClassifierBufs> {
     let n = envs.len();
     let s = cfg.crop_size_px;
@@ -354,20 +354,23 @@ fn classifier_bufs(envs: &mut [EpisodeEnv], cfg: &RenderConfig) -> BResult<Class
     let mut pose = vec![0f32; n * POSE_DIM];
     let mut goal = vec![0f32; n * GOAL_DIM];
     let mut geo = vec![0f32; n * GEO_DIM];
+    let mut map = vec![0f32; n * MAP_DIM];
     img.par_chunks_mut(s * s)
         .zip(pose.par_chunks_mut(POSE_DIM))
         .zip(goal.par_chunks_mut(GOAL_DIM))
         .zip(geo.par_chunks_mut(GEO_DIM))
+        .zip(map.par_chunks_mut(MAP_DIM))
         .zip(envs.par_iter_mut())
-        .try_for_each(|((((im, p), g), ge), e)| -> BResult<()> {
+        .try_for_each(|(((((im, p), g), ge), m), e)| -> BResult<()> {
             e.crop_into(cfg, im)?;
             let o = e.env().observation()?;
             p.copy_from_slice(&o.s_pose);
             g.copy_from_slice(&o.g_goal);
             ge.copy_from_slice(&o.s_geo);
+            m.copy_from_slice(&e.env().map_cues()?);
             Ok(())
         })?;
-    Ok((img, pose, goal, geo))
+    Ok((img, pose, goal, geo, map))
 }
 
 /// One guidewire navigation environment with the context reward.
@@ -484,17 +487,19 @@ impl PyEnv {
         image_of(py, &f.pixels, &f.mask, f.tip_px, f.size_px)
     }
 
-    /// The classifier's o_t: dict(image uint8 [S, S], s_pose [12], g_goal [4], s_geo [8]) float32.
+    /// The classifier's o_t: dict(image uint8 [S, S], s_pose [12], g_goal [4], s_geo [8], s_map [3])
+    /// float32.
     fn classifier_inputs<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let s = self.c.render.crop_size_px;
         let (ep, cfg) = (&mut self.ep, &self.c.render);
-        let (img, pose, goal, geo) =
+        let (img, pose, goal, geo, map) =
             detached(py, move || classifier_bufs(std::slice::from_mut(ep), cfg))?;
         let d = PyDict::new(py);
         d.set_item("image", arr2(s, s, img)?.into_pyarray(py))?;
         d.set_item("s_pose", PyArray1::from_slice(py, &pose))?;
         d.set_item("g_goal", PyArray1::from_slice(py, &goal))?;
         d.set_item("s_geo", PyArray1::from_slice(py, &geo))?;
+        d.set_item("s_map", PyArray1::from_slice(py, &map))?;
         Ok(d)
     }
 
@@ -749,17 +754,19 @@ impl PyBatchEnv {
     }
 
     /// The classifier's o_t for every env: dict(image uint8 [N, S, S], s_pose [N, 12], g_goal [N, 4],
-    /// s_geo [N, 8]) float32; rendered across cores with the GIL released.
+    /// s_geo [N, 8], s_map [N, 3]) float32; rendered across cores with the GIL released.
     fn classifier_inputs<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let n = self.batch.len();
         let s = self.c.render.crop_size_px;
         let (batch, cfg) = (&mut self.batch, &self.c.render);
-        let (img, pose, goal, geo) = detached(py, move || classifier_bufs(batch.envs_mut(), cfg))?;
+        let (img, pose, goal, geo, map) =
+            detached(py, move || classifier_bufs(batch.envs_mut(), cfg))?;
         let d = PyDict::new(py);
         d.set_item("image", arr3(n, s, s, img)?.into_pyarray(py))?;
         d.set_item("s_pose", arr2(n, POSE_DIM, pose)?.into_pyarray(py))?;
         d.set_item("g_goal", arr2(n, GOAL_DIM, goal)?.into_pyarray(py))?;
         d.set_item("s_geo", arr2(n, GEO_DIM, geo)?.into_pyarray(py))?;
+        d.set_item("s_map", arr2(n, MAP_DIM, map)?.into_pyarray(py))?;
         Ok(d)
     }
 

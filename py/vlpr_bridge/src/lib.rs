@@ -76,6 +76,7 @@ fn native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ENV_DIM", vlpr_sim::features::ENV_DIM)?;
     m.add("GOAL_DIM", vlpr_sim::features::GOAL_DIM)?;
     m.add("GEO_DIM", vlpr_sim::features::GEO_DIM)?;
+    m.add("MAP_DIM", vlpr_sim::features::MAP_DIM)?;
     m.add("LAYOUT_VERSION", vlpr_sim::layout::ROUTE.version())?;
     m.add("OBS_NAMES", vlpr_sim::layout::ROUTE.names())?;
     m.add(

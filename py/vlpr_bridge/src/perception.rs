@@ -33,6 +33,11 @@ pub struct PyPerception {
     size_px: usize,
     /// The camera's renderer: its projection and crop spacing cut the classifier's crop from a frame.
     renderer: Renderer,
+    /// The anatomy and target, for the classifier's vessel-map cues (s_map) of the lifted tip.
+    anatomy: std::sync::Arc<vlpr_sim::anatomy::Anatomy>,
+    target: usize,
+    /// The simulator's defaults: the wire preset's radius and distal segment of those cues.
+    sim: vlpr_sim::SimConfig,
 }
 
 #[pymethods]
@@ -64,6 +69,9 @@ impl PyPerception {
             registration,
             size_px: renderer.image_size_px(),
             renderer,
+            anatomy: anatomy.inner.clone(),
+            target,
+            sim: vlpr_sim::SimConfig::default(),
         })
     }
 
@@ -112,6 +120,7 @@ impl PyPerception {
         };
         let (pipeline, registration, renderer) =
             (&mut self.pipeline, &mut self.registration, &self.renderer);
+        let (anatomy, target, sim) = (&self.anatomy, self.target, &self.sim);
         let out = detached(py, move || {
             let frame = GrayFrame::new(w, h, &buf).map_err(err)?;
             let det = pipeline.process(&frame).map_err(err)?;
@@ -126,7 +135,10 @@ impl PyPerception {
                 renderer
                     .crop_from_frame(&buf, centre, &mut crop)
                     .map_err(BridgeError::from)?;
-                Some((crop, o.s_pose, o.g_goal, o.s_geo))
+                let map = sim
+                    .map_cues(&lifted.tip, anatomy, target)
+                    .map_err(BridgeError::from)?;
+                Some((crop, o.s_pose, o.g_goal, o.s_geo, map))
             } else {
                 None
             };
@@ -169,7 +181,7 @@ impl PyPerception {
         d.set_item("measured", lifted.measured)?;
         d.set_item("lift_confidence", lifted.confidence)?;
         d.set_item("obs", PyArray1::from_vec(py, obs))?;
-        if let Some((crop, pose, goal, geo)) = cls {
+        if let Some((crop, pose, goal, geo, map)) = cls {
             let c = self.renderer.config().crop_size_px;
             let ci = PyDict::new(py);
             ci.set_item(
@@ -181,6 +193,7 @@ impl PyPerception {
             ci.set_item("s_pose", PyArray1::from_slice(py, &pose))?;
             ci.set_item("g_goal", PyArray1::from_slice(py, &goal))?;
             ci.set_item("s_geo", PyArray1::from_slice(py, &geo))?;
+            ci.set_item("s_map", PyArray1::from_slice(py, &map))?;
             d.set_item("classifier", ci)?;
         }
         Ok(d)

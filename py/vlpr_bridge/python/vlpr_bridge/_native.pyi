@@ -6,7 +6,7 @@ from typing import Any, Final, final
 import numpy as np
 import numpy.typing as npt
 
-__all__ = ["VlprError", "InvalidConfig", "InvalidAnatomy", "InvalidInput", "SimulationError", "StateError", "SimConfig", "RewardConfig", "RenderConfig", "Anatomy", "Env", "BatchEnv", "Renderer", "load_anatomy", "anatomy_draws", "episode_seeds", "bench_raw", "risk", "risk_batch", "weights", "phi", "context_reward", "static_reward", "terminal_reward", "OBS_DIM", "POSE_DIM", "ENV_DIM", "GOAL_DIM", "GEO_DIM", "LAYOUT_VERSION", "OBS_NAMES", "CLASSIFIER_LAYOUT_VERSION", "CLASSIFIER_NAMES", "LAYOUTS", "DEFAULT_REWARD_TOML", "LOCAL_ENV_DIM", "LOCAL_OBS_DIM", "LOCAL_LAYOUT_VERSION", "LOCAL_OBS_NAMES", "OBS_MODES", "PHASES", "END_REASONS", "ANATOMY_KINDS", "__version__", "Perception", "preprocess_rgb"]
+__all__ = ["VlprError", "InvalidConfig", "InvalidAnatomy", "InvalidInput", "SimulationError", "StateError", "SimConfig", "RewardConfig", "RenderConfig", "Anatomy", "Env", "BatchEnv", "Renderer", "load_anatomy", "anatomy_draws", "episode_seeds", "bench_raw", "risk", "risk_batch", "weights", "phi", "context_reward", "static_reward", "terminal_reward", "OBS_DIM", "POSE_DIM", "ENV_DIM", "GOAL_DIM", "GEO_DIM", "MAP_DIM", "LAYOUT_VERSION", "OBS_NAMES", "CLASSIFIER_LAYOUT_VERSION", "CLASSIFIER_NAMES", "LAYOUTS", "DEFAULT_REWARD_TOML", "LOCAL_ENV_DIM", "LOCAL_OBS_DIM", "LOCAL_LAYOUT_VERSION", "LOCAL_OBS_NAMES", "OBS_MODES", "PHASES", "END_REASONS", "ANATOMY_KINDS", "__version__", "Perception", "preprocess_rgb"]
 
 __version__: Final[str]
 OBS_DIM: Final[int]
@@ -14,6 +14,7 @@ POSE_DIM: Final[int]
 ENV_DIM: Final[int]
 GOAL_DIM: Final[int]
 GEO_DIM: Final[int]
+MAP_DIM: Final[int]
 LAYOUT_VERSION: Final[str]
 OBS_NAMES: Final[list[str]]
 CLASSIFIER_LAYOUT_VERSION: Final[str]

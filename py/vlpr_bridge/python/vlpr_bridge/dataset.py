@@ -47,6 +47,7 @@ FIELDS: dict[str, tuple[str, tuple[int, ...]]] = {
     "s_pose": ("float32", (_native.POSE_DIM,)),
     "g_goal": ("float32", (_native.GOAL_DIM,)),
     "s_geo": ("float32", (_native.GEO_DIM,)),
+    "s_map": ("float32", (_native.MAP_DIM,)),
     "oracle": ("int8", ()),
     "rule": ("int8", ()),
     "episode": ("int32", ()),
@@ -55,7 +56,10 @@ FIELDS: dict[str, tuple[str, tuple[int, ...]]] = {
     "behaviour": ("int8", ()),
     "episode_seed": ("int64", ()),
 }
-INPUTS = ("image", "s_pose", "g_goal", "s_geo")
+INPUTS = ("image", "s_pose", "g_goal", "s_geo", "s_map")
+# Fields a dataset written before they existed may lack (s_map: the vessel-map cues, layout
+# "classifier_map"); a model that needs one refuses such a dataset by name.
+OPTIONAL_FIELDS = ("s_map",)
 
 
 def episode_seed(seed: int, episode: int) -> int:
@@ -79,14 +83,18 @@ class Dataset:
     def inputs(self, idx: np.ndarray | slice | None = None) -> dict[str, np.ndarray]:
         """o_t of the selected samples as the env's ``model`` context batches it."""
         sel = slice(None) if idx is None else idx
-        return {k: self.arrays[k][sel] for k in INPUTS + ("history",) if k in self.arrays}
+        return {k: self.arrays[k][sel] for k in INPUTS + ("history", "map_history") if k in self.arrays}
 
     def with_history(self, k: int) -> Dataset:
-        """Adds ``history`` [N, k+1, 23]: (s_pose, g_goal, s_geo) of steps t, t-1, ..., t-k of each episode."""
+        """Adds ``history`` [N, k+1, 24]: (s_pose, g_goal, s_geo) of steps t, t-1, ..., t-k of each
+        episode, and ``map_history`` [N, k+1, 3] (s_map of the same steps) where the dataset has s_map."""
         if k > 0:
             from vlpr_bridge.classifier.compact import dataset_history, vec_of
 
             self.arrays["history"] = dataset_history(self.arrays["episode"], self.arrays["step"], vec_of(self.arrays), k)
+            if "s_map" in self.arrays:
+                self.arrays["map_history"] = dataset_history(self.arrays["episode"], self.arrays["step"],
+                                                             np.asarray(self.arrays["s_map"], np.float32), k)
         return self
 
     def subset(self, idx: np.ndarray) -> Dataset:
@@ -234,7 +242,8 @@ def record_episodes(
 def concat(parts: list[dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
     if not parts:
         return {k: np.zeros((0, *s), dtype=d) for k, (d, s) in FIELDS.items()}
-    return {k: np.concatenate([p[k] for p in parts]) for k in FIELDS}
+    keys = [k for k in FIELDS if k not in OPTIONAL_FIELDS or all(k in p for p in parts)]
+    return {k: np.concatenate([p[k] for p in parts]) for k in keys}
 
 
 def write(out: str | Path, parts: list[dict[str, np.ndarray]], *, command: str, shard_size: int = 8192,
@@ -264,11 +273,13 @@ def write(out: str | Path, parts: list[dict[str, np.ndarray]], *, command: str, 
         if nbuf >= shard_size:
             flush()
     flush()
-    allc = counts_of(concat(parts))
+    whole = concat(parts)
+    allc = counts_of(whole)
     index = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "layout": _layout.CLASSIFIER, "layout_version": _layout.version(_layout.CLASSIFIER),
+        **({"map_layout_version": _layout.version(_layout.CLASSIFIER_MAP)} if "s_map" in whole else {}),
         "phases": PHASES, "anatomy_kinds": KINDS, "behaviours": BEHAVIOURS,
-        "fields": {k: {"dtype": d, "shape": list(s)} for k, (d, s) in FIELDS.items()},
+        "fields": {k: {"dtype": d, "shape": list(s)} for k, (d, s) in FIELDS.items() if k in whole},
         "shards": shards, "counts": allc, "command": command, **(extra or {}),
     }
     # the shards first, the index last: a reader never sees an index naming a missing shard
@@ -299,12 +310,14 @@ def _card(index: dict[str, Any]) -> str:
     meaning = {
         "image": "tip crop I_t (fluoroscopy-like, grey)", "s_pose": "tip pose (see vlpr-sim features.rs)",
         "g_goal": "target in the tip frame /50 mm, distance /100 mm", "s_geo": "local geometry cues",
+        "s_map": "vessel-map cues, mm: wall clearance, off-path depth, overshoot (layout classifier_map)",
         "oracle": "oracle phase g*_t (index into phases)", "rule": "rule classifier's phase",
         "episode": "episode id", "step": "step index in the episode", "anatomy": "index into anatomy_kinds",
         "behaviour": "index into behaviours", "episode_seed": "simulator seed of the episode (anatomy, target)",
     }
     for k, (d, s) in FIELDS.items():
-        lines.append(f"| `{k}` | {d} | {list(s)} | {meaning[k]} |")
+        if k in index["fields"]:
+            lines.append(f"| `{k}` | {d} | {list(s)} | {meaning[k]} |")
     lines += ["", "```python", "import json, numpy as np", "idx = json.load(open('index.json'))",
               "parts = [np.load(s['file']) for s in idx['shards']]",
               "images = np.concatenate([p['image'] for p in parts])", "```", ""]
@@ -318,10 +331,13 @@ def load(path: str | Path) -> Dataset:
     if index.get("format") != FORMAT:
         raise _native.InvalidInput(f"{path}: not a {FORMAT} folder")
     _layout.check(index.get("layout_version"), _layout.CLASSIFIER, path=path)
+    has_map = "s_map" in index.get("fields", {})
+    if has_map:
+        _layout.check(index.get("map_layout_version"), _layout.CLASSIFIER_MAP, path=path)
     parts = []
     for s in index["shards"]:
         with np.load(path / s["file"]) as z:
-            parts.append({k: z[k] for k in FIELDS})
+            parts.append({k: z[k] for k in FIELDS if k in z.files or k not in OPTIONAL_FIELDS})
     return Dataset(concat(parts), index)
 
 

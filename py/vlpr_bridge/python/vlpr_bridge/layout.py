@@ -31,6 +31,7 @@ from vlpr_bridge import _native
 LAYOUTS: dict[str, dict[str, Any]] = dict(_native.LAYOUTS)
 ROUTE = "route"
 CLASSIFIER = "classifier"
+CLASSIFIER_MAP = "classifier_map"
 
 
 class LayoutMismatch(_native.InvalidConfig):

@@ -450,8 +450,13 @@ def markdown(t: dict[str, Any]) -> str:
              f"({s['eval_trials']} Mixed episodes every {s['eval_every']} env steps; '–' where never reached).", "",
              "Tier `sim`: ground-truth state. Tier `deployed`: the same held-out episodes through the daemon and the twin "
              "(perception state, the twin's reality gap and camera timing; `--tier deployed`); the scripted expert reads "
-             "privileged state, so `manual` has no deployed row.", "",
-             "| tier | method | anatomy | seeds | success (mean ± std) | pooled (95% CI) | steps | contact fraction | peak force (N) | env steps to 90% |",
+             "privileged state, so `manual` has no deployed row.", ""]
+    cls = s.get("classifier") or {}
+    stale = sorted(k for k, v in (s.get("classifier_of_trials") or {}).items() if v != cls.get("sha256"))
+    if stale:
+        lines += [f"The `proposed` trials {', '.join(stale)} ran with another classifier than today's default "
+                  f"(`{cls.get('path')}`, SHA-256 {str(cls.get('sha256'))[:12]}…): each result.json names its own.", ""]
+    lines += ["| tier | method | anatomy | seeds | success (mean ± std) | pooled (95% CI) | steps | contact fraction | peak force (N) | env steps to 90% |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in t["summary"]:
         lo, hi = r["wilson95"]
@@ -650,6 +655,10 @@ def main(argv: list[str] | None = None) -> int:
                                                                  "command": _sweep_command(argv or sys.argv[1:])}
     if "proposed" in methods:
         settings["classifier"] = classifier_provenance()
+        # the classifier each finished `proposed` trial ran with (its result.json): a row trained before
+        # the shipped classifier was retrained shows here as another SHA-256 than the default's
+        settings["classifier_of_trials"] = {trial_name(r["method"], r["seed"]): (r.get("classifier") or {}).get("sha256")
+                                            for r in results if r["method"] == "proposed"}
     t = aggregate(out, results, settings)
     _atomic_write(out / "table1.json", json.dumps(t, indent=1))
     _atomic_write(out / "table1.md", markdown(t))

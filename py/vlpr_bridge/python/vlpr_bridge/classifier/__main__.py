@@ -40,16 +40,17 @@ def cmd_train(a: argparse.Namespace) -> int:
         boost = tuple(float(x) for x in a.class_boost.split(","))
         if len(boost) != 4 or min(boost) <= 0:
             raise SystemExit(f"--class-boost needs 4 positive numbers (cruise,bifurcation,retraction,final_align), got {a.class_boost!r}")
-        cfg = TrainConfig(steps=a.steps or 12000, batch_pairs=a.batch_pairs or 128, lr=a.lr or 2e-3, seed=a.seed,
+        cfg = TrainConfig(steps=a.steps or 12000, batch_pairs=a.batch_pairs or 512, lr=a.lr or 2e-3, seed=a.seed,
                           class_boost=boost)  # type: ignore[arg-type]
         from vlpr_bridge.classifier.compact import CompactConfig
 
-        from vlpr_bridge.classifier.compact import default_kinematics
+        from vlpr_bridge.classifier.compact import default_kinematics, default_map_cues
 
         summary = train_compact(ds, a.out, cfg, _weights(a), data_path=a.data, progress=not a.no_progress, init_cnn=a.init_cnn,
                                 arch=CompactConfig(history=a.history, diff_scale=a.diff_scale, standardize=a.standardize, edges=a.edges,
                                                    vec_hidden=a.vec_hidden, z_dim=a.z_dim, geo=a.geo, gap=a.gap,
-                                                   kinematics=default_kinematics() if a.kinematics else None))
+                                                   kinematics=default_kinematics() if a.kinematics else None,
+                                                   map_cues=default_map_cues() if a.map_cues else None))
     else:
         from vlpr_bridge.classifier import qwen
 
@@ -160,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--model-path", default="Qwen/Qwen2.5-VL-3B-Instruct", help="qwen2.5-vl: local folder or hub id")
     t.add_argument("--steps", type=int, default=None, help="optimiser steps (compact: default 12000; qwen: cap)")
     t.add_argument("--epochs", type=int, default=3, help="qwen2.5-vl: epochs over the pairs")
-    t.add_argument("--batch-pairs", type=int, default=None, help="consecutive pairs per batch (compact 128, qwen 4)")
+    t.add_argument("--batch-pairs", type=int, default=None, help="consecutive pairs per batch (compact 512, qwen 4)")
     t.add_argument("--lr", type=float, default=None, help="compact 2e-3, qwen 2e-4")
     t.add_argument("--lambda-ce", type=float, default=1.0)
     t.add_argument("--lambda-temp", type=float, default=0.01)
@@ -178,9 +179,13 @@ def main(argv: list[str] | None = None) -> int:
     t.add_argument("--gap", action=argparse.BooleanOptionalAction, default=False,
                    help="compact: add the tip's distance to the lumen wall (from s_geo) for every step of the history "
                         "(tried in session 10, not in the shipped model: docs/RESULTS.md)")
-    t.add_argument("--kinematics", action=argparse.BooleanOptionalAction, default=False,
+    t.add_argument("--kinematics", action=argparse.BooleanOptionalAction, default=True,
                    help="compact: add per-step progress, insertion, wall gap and the margins of the oracle's buckling and "
                         "stalled-contact rules computed from them (compact.kinematic_features; includes --gap's cues)")
+    t.add_argument("--map-cues", action=argparse.BooleanOptionalAction, default=True,
+                   help="compact: add the vessel-map cues of s_map (wall clearance of the distal wire and depth off the target "
+                        "path in the anatomy's tubes, overshoot past the next take-off) and the stalled-contact margin from "
+                        "them (compact.map_features; needs a dataset recorded with s_map)")
     t.add_argument("--init-cnn", type=Path, default=None, metavar="MODEL",
                    help="compact: take the image branch of this compact model, frozen, and train only the rest (minutes)")
     t.add_argument("--vec-hidden", type=int, default=128, help="compact: width of the (s_pose, g_goal, s_geo) MLP")

@@ -28,6 +28,9 @@ VEC_DIM = len(_layout.names(_layout.CLASSIFIER))
 EDGE_INDEX = _layout.indices(_layout.CLASSIFIER, ["geo_next_bif", "geo_since_bif", "geo_remaining"])
 # s_geo's lumen radius and deviation ratio within (s_pose, g_goal, s_geo), for the wall gap
 RADIUS_INDEX, DEVIATION_INDEX = _layout.indices(_layout.CLASSIFIER, ["geo_radius", "geo_deviation_ratio"])
+# the vessel-map cues s_map (layout "classifier_map"): wall clearance, off-path depth, overshoot, mm
+MAP_DIM = len(_layout.names(_layout.CLASSIFIER_MAP))
+MAP_CLEARANCE, MAP_OFF_PATH, MAP_OVERSHOOT = _layout.indices(_layout.CLASSIFIER_MAP, ["map_clearance", "map_off_path", "map_overshoot"])
 # the last action within s_pose (exactly (0, 0) at every episode start)
 LAST_ACTION_INDEX = _layout.indices(_layout.ROUTE, ["last_a0", "last_a1"], block="s_pose")
 PHASES = list(_native.PHASES)
@@ -77,6 +80,17 @@ class CompactConfig:
     # oracle's ([oracle] of crates/reward/reward.toml; the gap under which the tip counts as touching,
     # contact_gap_mm, is the classifier's own, the 0.035" wire's radius plus 0.15 mm). Superset of ``gap``.
     kinematics: dict[str, float] | None = None
+    # The vessel-map cues (:func:`map_features`), or None: from s_map (the tip's wall clearance over its
+    # distal three segments and its depth off the target path in the union of the anatomy's tubes, and
+    # its arc past the next path take-off; features.rs ``map_cues``, computed from the tip pose and the
+    # anatomy, so a deployed loop has them from the lifted tip) the clearance and off-path depth of each
+    # of the k+1 steps, the overshoot of v_t, the stalled-contact margin min(contact_clearance_mm − c,
+    # stall_progress_mm − Δprog) of each of the k steps, and the run of stalled-contact steps. They are
+    # what the oracle's "stuck" and "wrong branch" read (the simulator's tip contact and host branch),
+    # seen through the vessel map: the clearance agrees with the simulator's tip contact on 93–95% of
+    # held-out steps, the off-path depth and overshoot with its wrong-branch flag on 98–99.6%
+    # (docs/RESULTS.md, session 12), against 88% for the wall gap of ``gap``/``kinematics``.
+    map_cues: dict[str, float] | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
@@ -88,6 +102,8 @@ class CompactConfig:
             del d["gap"]  # likewise for the models trained before the gap features
         if self.kinematics is None:
             del d["kinematics"]
+        if self.map_cues is None:
+            del d["map_cues"]
         return d
 
     @staticmethod
@@ -99,6 +115,7 @@ class CompactConfig:
                              standardize=bool(d.get("standardize", False)), edges=bool(d.get("edges", False)),
                              geo=bool(d.get("geo", True)), gap=bool(d.get("gap", False)),
                              kinematics=({k: float(v) for k, v in d["kinematics"].items()} if d.get("kinematics") is not None else None),
+                             map_cues=({k: float(v) for k, v in d["map_cues"].items()} if d.get("map_cues") is not None else None),
                              extra=d.get("extra", {}))
 
     def __post_init__(self) -> None:
@@ -108,6 +125,10 @@ class CompactConfig:
             missing = set(KIN_KEYS) - set(self.kinematics)
             if missing or self.history < 1:
                 raise _native.InvalidConfig(f"kinematics needs history >= 1 and the thresholds {KIN_KEYS} (missing {sorted(missing)})")
+        if self.map_cues is not None:
+            missing = set(MAP_KEYS) - set(self.map_cues)
+            if missing or self.history < 1:
+                raise _native.InvalidConfig(f"map_cues needs history >= 1 and the thresholds {MAP_KEYS} (missing {sorted(missing)})")
 
 
 class CompactNet(nn.Module):
@@ -123,13 +144,14 @@ class CompactNet(nn.Module):
             nn.Conv2d(c2, c3, 3, stride=2, padding=1), nn.ReLU(),
             nn.AdaptiveAvgPool2d(4), nn.Flatten(),
         )
-        vin = input_dim(self.cfg.history, self.cfg.edges, self.cfg.gap, self.cfg.kinematics is not None)
+        vin = input_dim(self.cfg.history, self.cfg.edges, self.cfg.gap, self.cfg.kinematics is not None, self.cfg.map_cues is not None)
         if self.cfg.standardize:
             self.register_buffer("vec_mean", torch.zeros(vin))
             self.register_buffer("vec_std", torch.ones(vin))
         if not self.cfg.geo:
             self.register_buffer("vec_mask", torch.as_tensor(geo_mask(self.cfg.history, self.cfg.edges, self.cfg.gap,
-                                                                             self.cfg.kinematics is not None)))
+                                                                             self.cfg.kinematics is not None,
+                                                                             self.cfg.map_cues is not None)))
         self.mlp = nn.Sequential(nn.Linear(vin, self.cfg.vec_hidden), nn.ReLU(),
                                  nn.Linear(self.cfg.vec_hidden, self.cfg.vec_hidden), nn.ReLU())
         self.fuse = nn.Sequential(nn.Linear(c3 * 16 + self.cfg.vec_hidden, self.cfg.z_dim), nn.ReLU())
@@ -177,6 +199,40 @@ def default_kinematics() -> dict[str, float]:
             "buckle_advance_fraction": float(o["buckle_advance_fraction"]), "contact_gap_mm": 0.6}
 
 
+MAP_KEYS = ("contact_clearance_mm", "stall_progress_mm")
+
+
+def default_map_cues() -> dict[str, float]:
+    """The vessel-map cues' thresholds: the clearance under which the tip counts as touching (0.05 mm,
+    where the clearance of the simulator's own distal nodes agrees best with its tip contact: the
+    contact force ramps in over the wire's contact onset) and the shipped oracle's stall threshold."""
+    import tomllib
+
+    o = tomllib.loads(_native.DEFAULT_REWARD_TOML)["oracle"]
+    return {"contact_clearance_mm": 0.05, "stall_progress_mm": float(o["stall_progress_mm"])}
+
+
+def map_dim(history: int) -> int:
+    """Width of :func:`map_features` for a history of k steps: 2(k + 1) + 1 + k + 1."""
+    return 2 * (history + 1) + 1 + history + 1
+
+
+def map_features(vecs: np.ndarray, maps: np.ndarray, cues: Mapping[str, float]) -> np.ndarray:
+    """([N, k+1, 24], s_map [N, k+1, 3]) → [N, map_dim(k)]: the wall clearances (clipped to ±3 mm) and
+    off-path depths (clipped to [0, 5] mm) of the k+1 steps, the overshoot of v_t /10 mm, the
+    stalled-contact margin of each of the k steps (clipped to ±3; > 0 where the tip touches by the
+    vessel map and the progress stalls) and the run of stalled-contact steps ending at v_t."""
+    if maps.shape[:2] != vecs.shape[:2] or maps.shape[2] != MAP_DIM:
+        raise _native.InvalidInput(f"s_map history has shape {list(maps.shape)}, expected {[*vecs.shape[:2], MAP_DIM]}")
+    rem = _layout.raw(_layout.CLASSIFIER, "geo_remaining", vecs[..., REMAINING_INDEX])
+    prog = rem[:, 1:] - rem[:, :-1]
+    c = maps[..., MAP_CLEARANCE]
+    stall = np.minimum(cues["contact_clearance_mm"] - c[:, :-1], cues["stall_progress_mm"] - prog)
+    run = np.cumprod(stall > 0, axis=1).sum(axis=1, keepdims=True)
+    return np.concatenate([np.clip(c, -3.0, 3.0), np.clip(maps[..., MAP_OFF_PATH], 0.0, 5.0), maps[:, :1, MAP_OVERSHOOT] / 10.0,
+                           np.clip(stall, -3.0, 3.0), run], axis=-1).astype(np.float32)
+
+
 def kin_dim(history: int) -> int:
     """Width of :func:`kinematic_features` for a history of k steps: 4k + (k + 1) + 1."""
     return 4 * history + (history + 1) + 1
@@ -199,13 +255,13 @@ def kinematic_features(vecs: np.ndarray, kin: Mapping[str, float]) -> np.ndarray
                            np.clip(stall, -3.0, 3.0), run], axis=-1).astype(np.float32)
 
 
-def input_dim(history: int, edges: bool, gap: bool = False, kin: bool = False) -> int:
+def input_dim(history: int, edges: bool, gap: bool = False, kin: bool = False, maps: bool = False) -> int:
     """Width of the MLP input of :func:`history_features`."""
     return (VEC_DIM * (1 + history) + (len(EDGE_INDEX) if edges else 0) + ((1 + history) if gap else 0)
-            + (kin_dim(history) if kin else 0))
+            + (kin_dim(history) if kin else 0) + (map_dim(history) if maps else 0))
 
 
-def geo_mask(history: int, edges: bool, gap: bool = False, kin: bool = False) -> np.ndarray:
+def geo_mask(history: int, edges: bool, gap: bool = False, kin: bool = False, maps: bool = False) -> np.ndarray:
     """float32 mask over the MLP input of :func:`history_features`: 0 at every s_geo entry (of v_t and
     of each difference), at the edge features, the wall gaps and the kinematic cues (all made from s_geo,
     but for the insertion, which the differences of s_pose carry anyway), 1 elsewhere."""
@@ -218,6 +274,8 @@ def geo_mask(history: int, edges: bool, gap: bool = False, kin: bool = False) ->
         parts.append(np.zeros(1 + history, np.float32))
     if kin:
         parts.append(np.zeros(kin_dim(history), np.float32))
+    if maps:
+        parts.append(np.zeros(map_dim(history), np.float32))
     return np.concatenate(parts)
 
 
@@ -236,11 +294,14 @@ def wall_gap_mm(vecs: np.ndarray) -> np.ndarray:
 
 
 def history_features(vecs: np.ndarray, history: int, diff_scale: float = 1.0, edges: bool = False,
-                     gap: bool = False, kin: Mapping[str, float] | None = None) -> np.ndarray:
+                     gap: bool = False, kin: Mapping[str, float] | None = None, maps: np.ndarray | None = None,
+                     map_cues: Mapping[str, float] | None = None) -> np.ndarray:
     """[N, k+1, 24] (v_t, v_{t-1}, ..., v_{t-k}) → [N, 24·(1+k) (+3) (+k+1) (+kin_dim(k))]: v_t, the k
     successive differences each multiplied by ``diff_scale``, with ``edges`` clip(20·(x − 1), −3, 3) of
     v_t's boundary distances (:data:`EDGE_INDEX`), with ``gap`` the wall gap of each of the k+1 steps
-    (:func:`wall_gap_mm`), and with ``kin`` (the thresholds) the kinematic cues (:func:`kinematic_features`)."""
+    (:func:`wall_gap_mm`), with ``kin`` (the thresholds) the kinematic cues (:func:`kinematic_features`),
+    and with ``map_cues`` (the thresholds) the vessel-map cues of the s_map history ``maps`` [N, k+1, 3]
+    (:func:`map_features`)."""
     parts = [vecs[:, 0]]
     parts += [(vecs[:, j] - vecs[:, j + 1]) * diff_scale for j in range(history)]
     if edges:
@@ -249,6 +310,10 @@ def history_features(vecs: np.ndarray, history: int, diff_scale: float = 1.0, ed
         parts.append(wall_gap_mm(vecs))
     if kin is not None:
         parts.append(kinematic_features(vecs, kin))
+    if map_cues is not None:
+        if maps is None:
+            raise _native.InvalidInput("this model reads the vessel-map cues: o_t needs 's_map' (and 'map_history' with 'history')")
+        parts.append(map_features(vecs, maps, map_cues))
     return np.concatenate(parts, axis=-1).astype(np.float32)
 
 
@@ -287,11 +352,20 @@ class CompactClassifier:
         self._hist = None
 
     def _vec_hist(self, o: Mapping[str, Any], n: int) -> np.ndarray:
+        """[n, k+1, 24 (+3 with the vessel-map cues: s_map appended)] history of this batch."""
         v = vec_of(o).reshape(n, VEC_DIM)
+        maps = self.net.cfg.map_cues is not None
+        if maps:
+            v = np.concatenate([v, np.asarray(o["s_map"], np.float32).reshape(n, MAP_DIM)], axis=1)
         if self.history == 0:
             return v[:, None]
         if "history" in o:
-            return np.asarray(o["history"], np.float32).reshape(n, self.history + 1, VEC_DIM)
+            h = np.asarray(o["history"], np.float32).reshape(n, self.history + 1, VEC_DIM)
+            if maps:
+                if "map_history" not in o:
+                    raise _native.InvalidInput("o_t has 'history' but no 'map_history', which this model's vessel-map cues need")
+                h = np.concatenate([h, np.asarray(o["map_history"], np.float32).reshape(n, self.history + 1, MAP_DIM)], axis=2)
+            return h
         if "reset" in o:
             new = np.asarray(o["reset"], bool).reshape(n)
         else:
@@ -310,13 +384,19 @@ class CompactClassifier:
         if img.ndim == 2:
             img = img[None]
         n = img.shape[0]
-        for k in ("s_pose", "g_goal", "s_geo"):
+        keys = ("s_pose", "g_goal", "s_geo") + (("s_map",) if self.net.cfg.map_cues is not None else ())
+        missing = [k for k in keys if k not in o]
+        if missing:
+            raise _native.InvalidInput(f"o_t lacks {missing} (this model reads {list(keys)})")
+        for k in keys:
             bad = ~np.isfinite(np.asarray(o[k], np.float32).reshape(n, -1)).all(axis=1)
             if bad.any():
                 # before the history is touched: a rejected batch changes no state
                 raise _native.InvalidInput(f"o_t[{k!r}] is not finite in batch rows {np.flatnonzero(bad).tolist()[:8]}")
-        vec = torch.as_tensor(history_features(self._vec_hist(o, n), self.history, self.net.cfg.diff_scale,
-                                                    self.net.cfg.edges, self.net.cfg.gap, self.net.cfg.kinematics))
+        h = self._vec_hist(o, n)
+        vec = torch.as_tensor(history_features(h[..., :VEC_DIM], self.history, self.net.cfg.diff_scale,
+                                               self.net.cfg.edges, self.net.cfg.gap, self.net.cfg.kinematics,
+                                               h[..., VEC_DIM:], self.net.cfg.map_cues))
         return self.net(img, vec)[0]
 
     def __call__(self, o: Mapping[str, Any]) -> np.ndarray:
@@ -336,6 +416,8 @@ def save(net: CompactNet, out: str | Path, **meta: Any) -> Path:
                   metadata={"format": "vlpr-phase-classifier", "backend": "compact"})
     cfg = {"backend": "compact", "format_version": 1, "phases": PHASES, "layout": _layout.CLASSIFIER,
            "layout_version": _layout.version(_layout.CLASSIFIER), "architecture": net.cfg.to_json(), **meta}
+    if net.cfg.map_cues is not None:
+        cfg["map_layout_version"] = _layout.version(_layout.CLASSIFIER_MAP)
     atomic_write_text(out / "config.json", json.dumps(cfg, indent=1, default=str) + "\n")
     return out
 
@@ -350,6 +432,9 @@ def load(path: str | Path) -> CompactClassifier:
     if cfg.get("phases") != PHASES:
         raise _native.InvalidConfig(f"{path}: phases {cfg.get('phases')} differ from {PHASES}")
     _layout.check(cfg.get("layout_version"), _layout.CLASSIFIER, path=path)
-    net = CompactNet(CompactConfig.from_json(cfg["architecture"]))
+    arch = CompactConfig.from_json(cfg["architecture"])
+    if arch.map_cues is not None:
+        _layout.check(cfg.get("map_layout_version"), _layout.CLASSIFIER_MAP, path=path)
+    net = CompactNet(arch)
     net.load_state_dict(load_file(str(path / "model.safetensors")))
     return CompactClassifier(net, cfg)

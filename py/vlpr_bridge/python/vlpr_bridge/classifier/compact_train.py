@@ -41,7 +41,15 @@ def train_compact(ds: Dataset, out: str | Path, cfg: TrainConfig, weights: LossW
     img = torch.as_tensor(ds["image"])
     k = net.cfg.history
     hist = compact.dataset_history(ds["episode"], ds["step"], compact.vec_of(ds.arrays), k)
-    vec = torch.as_tensor(compact.history_features(hist, k, net.cfg.diff_scale, net.cfg.edges, net.cfg.gap, net.cfg.kinematics))
+    maps = None
+    if net.cfg.map_cues is not None:
+        if "s_map" not in ds.arrays:
+            raise _native.InvalidInput(f"{data_path or 'the dataset'} has no s_map (recorded before the vessel-map cues existed): "
+                                       "record it again to train with --map-cues")
+        maps = compact.dataset_history(ds["episode"], ds["step"], np.asarray(ds["s_map"], np.float32), k)
+        ds.arrays["map_history"] = maps
+    vec = torch.as_tensor(compact.history_features(hist, k, net.cfg.diff_scale, net.cfg.edges, net.cfg.gap, net.cfg.kinematics,
+                                                   maps, net.cfg.map_cues))
     ds.arrays["history"] = hist
     if net.cfg.standardize:
         net.set_standardization(vec)
