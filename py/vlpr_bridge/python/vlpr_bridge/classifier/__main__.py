@@ -178,7 +178,8 @@ def main(argv: list[str] | None = None) -> int:
                    help="compact: --no-geo trains the image-and-pose-only variant (s_geo and its edges zeroed at the input)")
     t.add_argument("--gap", action=argparse.BooleanOptionalAction, default=False,
                    help="compact: add the tip's distance to the lumen wall (from s_geo) for every step of the history "
-                        "(tried in session 10, not in the shipped model: docs/RESULTS.md)")
+                        "(tried in session 10, not in the shipped model: docs/RESULTS.md; --kinematics, on by default, "
+                        "already holds these gaps, so this needs --no-kinematics)")
     t.add_argument("--kinematics", action=argparse.BooleanOptionalAction, default=True,
                    help="compact: add per-step progress, insertion, wall gap and the margins of the oracle's buckling and "
                         "stalled-contact rules computed from them (compact.kinematic_features; includes --gap's cues)")
