@@ -212,6 +212,13 @@ def default_map_cues() -> dict[str, float]:
     return {"contact_clearance_mm": 0.05, "stall_progress_mm": float(o["stall_progress_mm"])}
 
 
+def progress_mm(vecs: np.ndarray) -> np.ndarray:
+    """[N, k+1, 24] → [N, k]: the progress along the target path of each of the k steps (newest first),
+    mm, from s_geo's remaining path (exact, but for its clamp)."""
+    rem = _layout.raw(_layout.CLASSIFIER, "geo_remaining", vecs[..., REMAINING_INDEX])
+    return rem[:, 1:] - rem[:, :-1]
+
+
 def map_dim(history: int) -> int:
     """Width of :func:`map_features` for a history of k steps: 2(k + 1) + 1 + k + 1."""
     return 2 * (history + 1) + 1 + history + 1
@@ -224,8 +231,7 @@ def map_features(vecs: np.ndarray, maps: np.ndarray, cues: Mapping[str, float]) 
     vessel map and the progress stalls) and the run of stalled-contact steps ending at v_t."""
     if maps.shape[:2] != vecs.shape[:2] or maps.shape[2] != MAP_DIM:
         raise _native.InvalidInput(f"s_map history has shape {list(maps.shape)}, expected {[*vecs.shape[:2], MAP_DIM]}")
-    rem = _layout.raw(_layout.CLASSIFIER, "geo_remaining", vecs[..., REMAINING_INDEX])
-    prog = rem[:, 1:] - rem[:, :-1]
+    prog = progress_mm(vecs)
     c = maps[..., MAP_CLEARANCE]
     stall = np.minimum(cues["contact_clearance_mm"] - c[:, :-1], cues["stall_progress_mm"] - prog)
     run = np.cumprod(stall > 0, axis=1).sum(axis=1, keepdims=True)
@@ -243,9 +249,8 @@ def kinematic_features(vecs: np.ndarray, kin: Mapping[str, float]) -> np.ndarray
     and the insertion in mm (clipped to ±5), the k+1 wall gaps (:func:`wall_gap_mm`), the buckling and
     stalled-contact margins (clipped to ±3; > 0 where the oracle's rule would hold with these inputs)
     and the count of consecutive stalled-contact steps ending at v_t (see :class:`CompactConfig`)."""
-    rem = _layout.raw(_layout.CLASSIFIER, "geo_remaining", vecs[..., REMAINING_INDEX])
     ins = _layout.raw(_layout.CLASSIFIER, "inserted", vecs[..., INSERTED_INDEX])
-    prog = rem[:, 1:] - rem[:, :-1]
+    prog = progress_mm(vecs)
     dins = ins[:, :-1] - ins[:, 1:]
     gap = wall_gap_mm(vecs)
     buck = np.minimum(dins - kin["buckle_insert_mm"], kin["buckle_advance_fraction"] * dins - prog)
