@@ -32,28 +32,6 @@ def main() -> None:
     p.add_argument("--model", default="models/phase-compact")
     a = p.parse_args()
     infos: list[dict[str, Any]] = []
-    real_env = _native.Env
-
-    class Recording:
-        """The native env, recording every info it returns (reset and step) in order."""
-
-        def __init__(self, *args: Any, **kw: Any) -> None:
-            self.e = real_env(*args, **kw)
-
-        def reset(self, s: int) -> Any:
-            o, i = self.e.reset(s)
-            infos.append(i)
-            return o, i
-
-        def step(self, act: Any) -> Any:
-            r = self.e.step(act)
-            infos.append(r[4])
-            return r
-
-        def __getattr__(self, n: str) -> Any:
-            return getattr(self.e, n)
-
-    dataset._native.Env = Recording  # type: ignore[misc]
     clf = load_classifier(a.model)
     phases = table2.PHASES
     need = {phases.index(k): int(np.ceil(2 * n)) for k, n in table2.QUOTA.items()}
@@ -62,7 +40,7 @@ def main() -> None:
     exclude = table2.training_seeds(a.model)
     while any(have[c] < n for c, n in need.items()):
         if dataset.episode_seed(a.seed, ep) not in exclude:
-            part = next(dataset.record_episodes([ep], seed=a.seed))
+            part = next(dataset.record_episodes([ep], seed=a.seed, on_step=lambda _e, i: infos.append(i)))
             parts.append(part)
             have += np.bincount(part["oracle"].astype(np.int64), minlength=4)
         ep += 1

@@ -5,7 +5,7 @@ per class on every sample of held-out seeds, retraction broken down by the oracl
 PYTHONPATH=py/vlpr_bridge/python python docs/session11/probe_kin.py SEED..."""
 import sys, time, numpy as np, torch
 sys.path.insert(0, "docs/analysis")
-from vlpr_bridge import _native, dataset
+from vlpr_bridge import dataset
 from vlpr_bridge.classifier import compact
 from classifier_errors import retraction_reasons
 torch.set_num_threads(1)
@@ -34,18 +34,8 @@ def feats(episode, step, arrays, use_kin):
 
 def held_out(seed):
     infos = []
-    real = _native.Env
-    class Rec:
-        def __init__(s, *a, **k): s.e = real(*a, **k)
-        def reset(s, x):
-            o, i = s.e.reset(x); infos.append(i); return o, i
-        def step(s, a):
-            r = s.e.step(a); infos.append(r[4]); return r
-        def __getattr__(s, n): return getattr(s.e, n)
-    dataset._native.Env = Rec
     from vlpr_bridge.classifier.table2 import held_out_episodes
-    f, _ = held_out_episodes(seed, exclude_seeds=set(), history=0)
-    dataset._native.Env = real
+    f, _ = held_out_episodes(seed, exclude_seeds=set(), history=0, on_step=lambda _e, i: infos.append(i))
     assert len(infos) == f["oracle"].size
     return f, infos
 

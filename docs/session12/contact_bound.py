@@ -9,7 +9,6 @@ import sys
 
 import numpy as np
 
-from vlpr_bridge import _native, dataset
 
 WIRE_R = {"0.014": 0.1778, "0.035": 0.4445}
 
@@ -36,35 +35,13 @@ def clearance(t, x):
 def main() -> None:
     for seed in map(int, sys.argv[1:]):
         rows = []
-        real = _native.Env
 
-        class Rec:
-            def __init__(s, *a, **k):
-                s.e = real(*a, **k)
+        def log(env, info):
+            n = np.asarray(env.wire_nodes_mm())
+            rows.append((tubes(env.anatomy), n[:3].copy(), info, WIRE_R[env.anatomy.wire]))
 
-            def _log(s, info):
-                n = np.asarray(s.e.wire_nodes_mm())
-                rows.append((s.t, n[:3].copy(), info, s.wr))
-
-            def reset(s, x):
-                o, i = s.e.reset(x)
-                s.t = tubes(s.e.anatomy)
-                s.wr = WIRE_R[s.e.anatomy.wire]
-                s._log(i)
-                return o, i
-
-            def step(s, a):
-                r = s.e.step(a)
-                s._log(r[4])
-                return r
-
-            def __getattr__(s, n):
-                return getattr(s.e, n)
-
-        dataset._native.Env = Rec
         from vlpr_bridge.classifier.table2 import held_out_episodes
-        f, _ = held_out_episodes(seed, exclude_seeds=set(), history=0)
-        dataset._native.Env = real
+        held_out_episodes(seed, exclude_seeds=set(), history=0, on_step=log)
         C = np.array([bool(i["tip_contact"]) for _, _, i, _ in rows])
         sim, straight = [], []
         for t, n, i, w in rows:

@@ -208,34 +208,10 @@ def test_kinematic_progress_and_insertion_equal_the_simulators(tmp_path: Path) -
     inputs, equal the simulator's progress_delta_mm and inserted_delta_mm (what the oracle's rules read)."""
     import numpy as np
 
-    from vlpr_bridge import _native
     from vlpr_bridge.classifier import compact
 
     infos: list[dict] = []
-    real = _native.Env
-
-    class Recording:
-        def __init__(self, *a, **kw):  # type: ignore[no-untyped-def]
-            self.e = real(*a, **kw)
-
-        def reset(self, s):  # type: ignore[no-untyped-def]
-            o, i = self.e.reset(s)
-            infos.append(i)
-            return o, i
-
-        def step(self, act):  # type: ignore[no-untyped-def]
-            r = self.e.step(act)
-            infos.append(r[4])
-            return r
-
-        def __getattr__(self, n):  # type: ignore[no-untyped-def]
-            return getattr(self.e, n)
-
-    dataset._native.Env = Recording  # type: ignore[misc]
-    try:
-        parts = list(dataset.record_episodes(range(4), seed=31, max_steps=40))
-    finally:
-        dataset._native.Env = real  # type: ignore[misc]
+    parts = list(dataset.record_episodes(range(4), seed=31, max_steps=40, on_step=lambda _e, i: infos.append(i)))
     a = dataset.concat(parts)
     assert len(infos) == a["oracle"].size
     h = compact.dataset_history(a["episode"], a["step"], compact.vec_of(a), 1)

@@ -24,7 +24,7 @@ import json
 import shlex
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -143,6 +143,7 @@ def record_episodes(
     mix: dict[str, float] | None = None,
     state: str = "sim",
     render_config: Any = None,
+    on_step: Callable[[_native.Env, dict[str, Any]], None] | None = None,
 ) -> Iterator[dict[str, np.ndarray]]:
     """Yields one dict of field arrays per episode (steps 0..T, the reset state included).
 
@@ -153,7 +154,11 @@ def record_episodes(
     inserted length and the commanded rotation), s_pose/g_goal/s_geo come from that estimate and the
     image is the crop cut from the frame around the detected tip. The oracle label stays the
     simulator's (it is what the classifier is scored against); the rule label is then -1, since the
-    rule reads the simulator's state."""
+    rule reads the simulator's state.
+
+    ``on_step(env, info)``, if given, is called with the env and its info after the reset and after
+    every step, in the order of the recorded rows (one call per row): analyses read the simulator's
+    privileged state there (contact, host branch, wire nodes) beside what was recorded."""
     if state not in ("sim", "perception"):
         raise _native.InvalidConfig(f"unknown state {state!r} (expected 'sim' or 'perception')")
     env = _native.Env(kinds=list(kinds or KINDS), **({"render_config": render_config} if render_config is not None else {}))
@@ -172,6 +177,8 @@ def record_episodes(
         rng = np.random.default_rng(es ^ 0x5DEECE66D)
         beh = names[int(rng.choice(len(names), p=probs))]
         obs, info = env.reset(es)
+        if on_step is not None:
+            on_step(env, info)
         kind = _kind_of(env)
         noise = float(rng.choice([0.05, 0.15, 0.3]))
         # detour: a window [t0, t0 + len) with a perturbation mode
@@ -219,6 +226,8 @@ def record_episodes(
                         a = np.array([1.0, rng.choice([-1.0, 1.0])])
             a = np.clip(a, -1.0, 1.0)
             obs, _r, term, trunc, info = env.step(a)
+            if on_step is not None:
+                on_step(env, info)
             rotation_deg += float(np.degrees(info["rotate_delta_rad"]))
             last = (float(a[0]), float(a[1]))
             t += 1

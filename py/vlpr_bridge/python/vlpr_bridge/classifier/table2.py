@@ -38,9 +38,10 @@ def held_out(seed: int, *, exclude_seeds: set[int] | None = None, quota: dict[st
 
 def held_out_episodes(seed: int, *, exclude_seeds: set[int] | None = None, quota: dict[str, int] | None = None,
                       oversample: float = 2.0, max_episodes: int = 3000, progress: bool = False,
-                      history: int = 0, state: str = "sim", render_config: Any = None) -> tuple[dataset.Dataset, np.ndarray]:
+                      history: int = 0, state: str = "sim", render_config: Any = None,
+                      on_step: Any = None) -> tuple[dataset.Dataset, np.ndarray]:
     """Every sample of the held-out episodes, and the indices of the subsampled set (exactly ``quota``
-    per class) in it."""
+    per class) in it. ``on_step`` is passed to :func:`dataset.record_episodes`."""
     quota = dict(quota or QUOTA)
     exclude = exclude_seeds or set()
     need = {PHASES.index(p): int(np.ceil(oversample * n)) for p, n in quota.items()}
@@ -55,7 +56,8 @@ def held_out_episodes(seed: int, *, exclude_seeds: set[int] | None = None, quota
         if dataset.episode_seed(seed, ep) in exclude:
             ep += 1
             continue
-        part = next(dataset.record_episodes([ep], seed=seed, state=state, render_config=render_config))
+        part = next(dataset.record_episodes([ep], seed=seed, state=state, render_config=render_config,
+                                                on_step=on_step))
         parts.append(part)
         have += np.bincount(part["oracle"].astype(np.int64), minlength=4)
         ep += 1
