@@ -91,6 +91,9 @@ pub struct Expert {
     jams: u32,
     /// Path arc of the first of those stalls, mm.
     jam_arc_mm: f64,
+    /// The child branch the last hook got the tip into. Losing it again to the parent counts as a
+    /// failed attempt, so the next one varies the roll instead of repeating the same cycle.
+    hooked: Option<usize>,
 }
 
 /// Stalls within this path arc of each other count as one jam, mm.
@@ -267,6 +270,7 @@ impl Expert {
             grace: 0,
             jams: 0,
             jam_arc_mm: f64::NEG_INFINITY,
+            hooked: None,
         }
     }
 
@@ -281,6 +285,7 @@ impl Expert {
         self.grace = 0;
         self.jams = 0;
         self.jam_arc_mm = f64::NEG_INFINITY;
+        self.hooked = None;
     }
 
     /// The action for the env's current state; [0, 0] if the env has not been reset.
@@ -310,6 +315,9 @@ impl Expert {
         if let Mode::Advance = self.mode {
             if wrong && let Some((child, attach)) = overshoot(env) {
                 // Past the take-off but still in the parent: hook the ostium on withdrawal.
+                if self.hooked == Some(child) {
+                    self.retries += 1;
+                }
                 self.mode = Mode::Hook {
                     child,
                     attach_arc_mm: attach,
@@ -372,6 +380,7 @@ impl Expert {
                 || (world.lumen.inside_branch(child, &tip, 0.0)
                     && !world.lumen.inside_branch(parent, &tip, 0.0))
             {
+                self.hooked = Some(child);
                 self.mode = Mode::Advance;
             } else if steps_left == 0 || tip_arc < attach_arc_mm - self.cfg.backoff_mm {
                 self.retries += 1;
@@ -443,6 +452,14 @@ impl Expert {
                         && turns_into_child(path, b)
                 })
             });
+        // Just inside a child the path turned into (the tip holds the ostium by a few mm only): a
+        // retry there varies the roll too.
+        let just_entered = near_bif.is_none()
+            && path.prev_bifurcation(s).is_some_and(|b| {
+                info.tip_branch == b.path_branch
+                    && s - b.arc_mm <= self.cfg.follow_through_mm
+                    && turns_into_child(path, b)
+            });
         // A bifurcation where the path turns into a child: point the bend into it. One where the path
         // stays in the parent: point the bend away from the side branch(es).
         let (desired, turning) = match near_bif {
@@ -472,11 +489,13 @@ impl Expert {
             }
         };
         // After a failed attempt, aim off by a growing offset on alternating sides (an expert varies
-        // the approach instead of repeating it) and approach more slowly.
+        // the approach instead of repeating it) and approach faster: a tip that slid past the ostium
+        // or folded back out of it at half speed is carried through by a longer stroke (measured on
+        // held-out episodes: slower retries did worse; docs/RESULTS.md, session 13).
         // That includes a bifurcation the path passes by: a pre-bent tip that keeps dropping into the
         // side branch with its bend turned away needs another roll angle, not the same one again.
         // Away from a bifurcation a tip that keeps jamming at one place gets the same treatment.
-        let vary = turning || near_bif.is_some();
+        let vary = turning || near_bif.is_some() || just_entered;
         let tries = if vary {
             self.retries
         } else {
@@ -487,7 +506,7 @@ impl Expert {
             .copied()
             .unwrap_or(0.0);
         let angle = signed_angle(&bend, &desired, &shaft).map(|a| a + offset);
-        let slow = self.cfg.slow_translate / (1.0 + 0.5 * self.retries.min(4) as f64);
+        let slow = (self.cfg.slow_translate * (1.0 + 0.5 * self.retries.min(4) as f64)).min(1.0);
         // Near ±180° the sign of the error flips from one step to the next; keep turning the way we
         // were turning, or the tip only rocks in place.
         let angle = angle.map(|a| {

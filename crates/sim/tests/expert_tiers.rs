@@ -66,3 +66,32 @@ fn expert_takes_the_rcca_beside_the_rsa_at_a_brachiocephalic_split() {
     let n = seeds.iter().filter(|&&s| reaches(s)).count();
     assert!(n >= 2, "expert {n}/3 on these randomised RCCA episodes");
 }
+
+/// Randomised coronary instance 11: the LAD turns about 24° just before D1 leaves it at 46°. The
+/// expert hooks the D1 ostium on withdrawal, the next push folds the tip back out into the LAD, and
+/// the old expert repeated that hook-push-slip cycle identically until the step limit (1/5 on these
+/// seeds). Losing a hooked ostium now counts as a failed attempt, so the next one changes the roll
+/// and the approach.
+#[test]
+fn expert_varies_its_approach_after_losing_a_hooked_ostium() {
+    let anatomy = vlpr_sim::anatomy::generate(AnatomyKind::Coronary, Some(11));
+    let d1 = anatomy.targets.iter().position(|t| t.name == "D1").unwrap();
+    let mut env = Env::new(
+        SimConfig::default(),
+        Scenario::fixed(anatomy, TargetChoice::Index(d1)),
+    )
+    .unwrap();
+    let mut n = 0;
+    for seed in 1000..1005 {
+        env.reset(seed).unwrap();
+        let mut expert = Expert::default();
+        loop {
+            let info = env.step(expert.act(&env)).unwrap();
+            if info.end != EndReason::Running {
+                n += usize::from(info.end == EndReason::Success);
+                break;
+            }
+        }
+    }
+    assert!(n >= 4, "expert {n}/5 on D1 of coronary instance 11");
+}
