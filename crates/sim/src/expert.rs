@@ -4,7 +4,8 @@
 //! in small rotation steps while it is close to the carina, then advances; elsewhere it keeps the tip
 //! bent along the path's curve. It backs off when the tip enters a wrong branch (withdrawing to
 //! before the bifurcation) or when tip contact persists while progress stalls; a stall repeated at
-//! one place backs off farther and varies the roll. At a take-off it aims at the path inside the
+//! one place backs off farther and varies the roll. Each failed pass of a bifurcation (a wrong branch,
+//! or a hooked ostium lost again) makes the next approach faster and changes its roll. At a take-off it aims at the path inside the
 //! child past the parent's wall and away from siblings leaving at the same point (see
 //! `take_off_dir`), which tells a straight-on child from a lateral sibling and a common origin's two
 //! branches apart.
@@ -22,7 +23,8 @@ pub struct ExpertConfig {
     pub lookahead_mm: f64,
     /// Hold translation while the steering error exceeds this near a bifurcation, degrees.
     pub hold_angle_deg: f64,
-    /// Translation command near a bifurcation (fraction of the maximum).
+    /// Translation command near a bifurcation on the first attempt (fraction of the maximum); each
+    /// failed attempt raises it by half of this, up to the maximum.
     pub slow_translate: f64,
     /// Steps of stalled progress with tip contact before backing off.
     pub stall_steps: u32,
