@@ -15,8 +15,11 @@
 //! tilt to the image plane (capped at 4x); `mu` makes a vessel of the anatomy's median radius reach
 //! `vessel_contrast` on its centreline. Everything up to the wire is static and precomputed in
 //! [`Renderer::new`]; a frame costs only the wire, noise, blur and drift. The wire is drawn as
-//! capsules with a cylinder profile, at least `wire_min_width_px` wide; its mask marks pixels whose
-//! centre lies within the (widened) wire radius of the polyline, plus the pixel holding the tip.
+//! capsules with a cylinder profile, at least `wire_min_width_px` wide; `T_wire` is `exp` of minus the
+//! attenuation of every pass of the wire over the pixel, summed (a wire folded back over itself or a
+//! loop crossing its shaft images two strands deep, as in an X-ray), each pass counted once at its
+//! joints; its mask marks pixels whose centre lies within the (widened) wire radius of the polyline,
+//! plus the pixel holding the tip.
 //!
 //! # Coordinates
 //! Pixel `(i, j)` covers `[i, i+1) x [j, j+1)`; its centre is `(i + 0.5, j + 0.5)`. `x` goes right
@@ -69,7 +72,7 @@ pub use png_io::write_png;
 use crate::anatomy::Anatomy;
 use nalgebra::Vector3;
 use post::{FrameCoords, Post, PostScratch};
-use raster::{Canvas, Projection};
+use raster::{Canvas, Projection, WireScratch};
 
 /// Noise-stream salts, so a frame and a crop with the same seed have independent noise.
 const SALT_FRAME: u64 = 0x0F4A_3E00;
@@ -83,6 +86,7 @@ struct Scratch {
     wire_px: Vec<[f64; 2]>,
     xtab: Vec<(u32, u32, f32)>,
     post: PostScratch,
+    wire: WireScratch,
 }
 
 /// A rendered full frame with its ground truth. Reuse one across calls: its buffers are kept, so
@@ -358,6 +362,7 @@ impl Renderer {
             base: &self.roadmap,
             work: &mut sc.work,
             mask: &mut out.mask,
+            wire: &mut sc.wire,
         };
         raster::draw_wire(&mut canvas, &sc.wire_px, r_px, self.wire_att);
         let Some(&tip) = sc.wire_px.first() else {
@@ -453,6 +458,7 @@ impl Renderer {
             base: &sc.base,
             work: &mut sc.work,
             mask: &mut out.mask,
+            wire: &mut sc.wire,
         };
         raster::draw_wire(&mut canvas, &sc.wire_px, r_px, self.wire_att);
         mark_tip(&mut out.mask, c, c, [half, half]);

@@ -373,6 +373,21 @@ pub(crate) fn build_roadmap(anatomy: &Anatomy, proj: &Projection, cfg: &RenderCo
     att
 }
 
+/// Per-pixel state of [`draw_wire`]'s passes, kept between frames (reset where the last frame drew).
+#[derive(Debug, Default, Clone)]
+pub(crate) struct WireScratch {
+    /// Index of the last segment that reached the pixel; `u32::MAX` where none has.
+    last_seg: Vec<u32>,
+    /// Largest attenuation profile of the pass now over the pixel.
+    pass: Vec<f32>,
+    /// Summed profiles of the earlier passes over the pixel.
+    done: Vec<f32>,
+    /// Pixels reached this frame.
+    touched: Vec<u32>,
+    /// Arc length of each polyline point from the first, px.
+    arc: Vec<f64>,
+}
+
 /// Where the wire is drawn: a `w x h` canvas with the wire-free image `base`, the image being
 /// composed `work` (initialised to `base`) and the ground-truth mask.
 pub(crate) struct Canvas<'a> {
@@ -381,19 +396,46 @@ pub(crate) struct Canvas<'a> {
     pub base: &'a [f32],
     pub work: &'a mut [f32],
     pub mask: &'a mut [u8],
+    pub wire: &'a mut WireScratch,
 }
 
-/// Draws the wire polyline (pixel coordinates) as capsules: transmission
-/// `exp(-att_centre * sqrt(1 - (d / r_edge)^2))`, the minimum over overlapping capsules (so joints
-/// are not darkened twice), with `r_edge = r_px + 0.5` for anti-aliasing; the mask marks
-/// `d <= r_px`.
-// Indexing: `k, k + 1` are clamped to the polyline and the pixel box is clipped to the `w x h`
-// canvas whose buffers hold `w * h` pixels; the rasteriser.
+/// Draws the wire polyline (pixel coordinates) as capsules with the attenuation profile
+/// `att_centre * sqrt(1 - (d / r_edge)^2)`, `r_edge = r_px + 0.5` for anti-aliasing; the mask marks
+/// `d <= r_px`. Within one pass of the wire over a pixel (consecutive segments, whose capsules
+/// overlap at their joints) the profile is the largest of its capsules', so joints are not darkened
+/// twice; separate passes (the wire folded back over itself, a loop crossing its shaft: segments
+/// more than a wire width apart along the wire) add their profiles, as the attenuation of two
+/// strands of wire in one ray does. The pixel's transmission is `exp(-sum)` times `base`.
+// Indexing: `k, k + 1` are clamped to the polyline, the pixel box is clipped to the `w x h`
+// canvas whose buffers hold `w * h` pixels, and the scratch buffers are resized to `w * h`; the
+// rasteriser.
 #[allow(clippy::indexing_slicing)]
 pub(crate) fn draw_wire(c: &mut Canvas<'_>, pts_px: &[[f64; 2]], r_px: f64, att_centre: f32) {
     let r_edge = r_px + 0.5;
     let (re2, rm2) = (r_edge * r_edge, r_px * r_px);
     let inv_re2 = 1.0 / re2;
+    // Segments that reach one pixel and lie closer than this along the wire are one pass.
+    let join_px = 2.0 * r_edge;
+    let n = c.w * c.h;
+    let ws = &mut *c.wire;
+    if ws.last_seg.len() != n {
+        ws.last_seg.clear();
+        ws.last_seg.resize(n, u32::MAX);
+        ws.pass.clear();
+        ws.pass.resize(n, 0.0);
+        ws.done.clear();
+        ws.done.resize(n, 0.0);
+        ws.touched.clear();
+    }
+    ws.arc.clear();
+    let mut acc = 0.0;
+    for (k, p) in pts_px.iter().enumerate() {
+        if k > 0 {
+            let q = pts_px[k - 1];
+            acc += ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2)).sqrt();
+        }
+        ws.arc.push(acc);
+    }
     let segs = if pts_px.len() == 1 {
         1
     } else {
@@ -408,6 +450,7 @@ pub(crate) fn draw_wire(c: &mut Canvas<'_>, pts_px: &[[f64; 2]], r_px: f64, att_
         let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
         let l2 = dx * dx + dy * dy;
         let inv = if l2 > 1e-12 { 1.0 / l2 } else { 0.0 };
+        let arc_start = ws.arc[k];
         for y in y0..y1 {
             let py = y as f64 + 0.5 - a[1];
             let row = y * c.w;
@@ -419,15 +462,122 @@ pub(crate) fn draw_wire(c: &mut Canvas<'_>, pts_px: &[[f64; 2]], r_px: f64, att_
                 if d2 < re2 {
                     let i = row + x;
                     let prof = ((1.0 - d2 * inv_re2) as f32).sqrt();
-                    let v = c.base[i] * (-att_centre * prof).exp();
-                    if v < c.work[i] {
-                        c.work[i] = v;
+                    let last = ws.last_seg[i];
+                    if last == u32::MAX {
+                        ws.touched.push(i as u32);
+                        ws.pass[i] = prof;
+                    } else {
+                        let last_end = ws.arc[(last as usize + 1).min(ws.arc.len() - 1)];
+                        if arc_start - last_end > join_px {
+                            ws.done[i] += ws.pass[i];
+                            ws.pass[i] = prof;
+                        } else if prof > ws.pass[i] {
+                            ws.pass[i] = prof;
+                        }
                     }
+                    ws.last_seg[i] = k as u32;
                     if d2 <= rm2 {
                         c.mask[i] = 1;
                     }
                 }
             }
         }
+    }
+    for &i in &ws.touched {
+        let i = i as usize;
+        let v = c.base[i] * (-att_centre * (ws.done[i] + ws.pass[i])).exp();
+        if v < c.work[i] {
+            c.work[i] = v;
+        }
+        ws.last_seg[i] = u32::MAX;
+        ws.pass[i] = 0.0;
+        ws.done[i] = 0.0;
+    }
+    ws.touched.clear();
+}
+
+#[cfg(test)]
+mod wire_tests {
+    #![allow(clippy::unwrap_used, clippy::indexing_slicing)] // tests fail loudly by design
+    use super::*;
+
+    const W: usize = 64;
+    const ATT: f32 = 0.8;
+
+    /// The composed image of `pts` on a uniform base of 1.0, drawn twice through one scratch (the
+    /// second draw must not see the first's state).
+    fn draw(pts: &[[f64; 2]], r_px: f64) -> Vec<f32> {
+        let base = vec![1.0f32; W * W];
+        let mut ws = WireScratch::default();
+        let mut out = Vec::new();
+        for _ in 0..2 {
+            let mut work = base.clone();
+            let mut mask = vec![0u8; W * W];
+            let mut c = Canvas {
+                w: W,
+                h: W,
+                base: &base,
+                work: &mut work,
+                mask: &mut mask,
+                wire: &mut ws,
+            };
+            draw_wire(&mut c, pts, r_px, ATT);
+            out = work;
+        }
+        out
+    }
+
+    fn at(img: &[f32], x: usize, y: usize) -> f32 {
+        img[y * W + x]
+    }
+
+    #[test]
+    fn one_pass_is_darkened_once_however_finely_it_is_cut() {
+        // A straight wire along y = 32.5 drawn as 2 points or as 201 (joints every 0.2 px): the same
+        // image, the centre row at exp(-ATT) (profile 1 on the axis) and nowhere darker.
+        let coarse = draw(&[[8.0, 32.5], [56.0, 32.5]], 1.5);
+        let fine: Vec<[f64; 2]> = (0..=240).map(|k| [8.0 + 0.2 * k as f64, 32.5]).collect();
+        let fine = draw(&fine, 1.5);
+        for (a, b) in coarse.iter().zip(&fine) {
+            assert!((a - b).abs() < 1e-6, "{a} vs {b}");
+        }
+        let centre = at(&coarse, 30, 32);
+        assert!((centre - (-ATT).exp()).abs() < 1e-3, "centre {centre}");
+        assert!(coarse.iter().all(|&v| v >= (-ATT).exp() - 1e-6));
+    }
+
+    #[test]
+    fn a_wire_folded_back_over_itself_images_two_strands_deep() {
+        // Out along y = 32.5 and back along y = 32.9 (a hairpin, the strands 0.4 px apart): where they
+        // overlap the transmission is the product of the two strands', as in an X-ray; the single
+        // strand beyond the fold's end is as dark as an unfolded wire.
+        let mut pts: Vec<[f64; 2]> = (0..=40).map(|k| [10.0 + k as f64, 32.5]).collect();
+        pts.extend((0..=20).map(|k| [50.0 - k as f64, 32.9]));
+        let folded = draw(&pts, 1.5);
+        let single = draw(&[[10.0, 32.5], [50.0, 32.5]], 1.5);
+        let back = draw(&[[50.0, 32.9], [30.0, 32.9]], 1.5);
+        let (f, s, b) = (at(&folded, 40, 32), at(&single, 40, 32), at(&back, 40, 32));
+        assert!((f - s * b).abs() < 1e-4, "folded {f}, strands {s} and {b}");
+        assert!(f < 0.6 * s);
+        // Past the returning strand's end (x = 30) only the first strand lies.
+        let (f, s) = (at(&folded, 20, 32), at(&single, 20, 32));
+        assert!((f - s).abs() < 1e-6, "{f} vs {s}");
+    }
+
+    #[test]
+    fn a_loop_crossing_its_shaft_is_darker_at_the_crossing() {
+        // Right along y = 20.5, down, then up across the first run at x = 40.5: the crossing pixel
+        // has both strands' attenuation, a pixel on one strand only has one.
+        let mut pts: Vec<[f64; 2]> = (0..=30).map(|k| [10.0 + k as f64, 20.5]).collect();
+        pts.extend((1..=20).map(|k| [40.0 + 0.5 * k as f64 / 20.0, 20.5 + k as f64]));
+        pts.extend((1..=30).map(|k| [40.5, 40.5 - k as f64]));
+        let img = draw(&pts, 1.0);
+        let one = (-ATT).exp();
+        let crossing = at(&img, 40, 20);
+        assert!(
+            crossing < one * one * 1.05,
+            "crossing {crossing}, one strand {one}"
+        );
+        assert!((at(&img, 25, 20) - one).abs() < 2e-2);
     }
 }
