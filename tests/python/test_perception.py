@@ -38,6 +38,40 @@ def test_perception_on_a_rendered_frame() -> None:
         p.process(frame["pixels"], inserted_mm=30.0, obs="panorama")
 
 
+def test_observation_for_a_tip_state_and_the_registration_config() -> None:
+    env = _native.Env("renal", target=1)
+    _obs, info = env.reset(5)
+    for _ in range(6):
+        _obs, _r, _t, _tr, info = env.step(np.array([1.0, 0.0]))
+    anatomy, target = env.anatomy, env.target
+    assert anatomy is not None and target is not None
+    p = Perception(anatomy, target)
+    out = p.process(env.render_frame()["pixels"], inserted_mm=float(info["inserted_mm"]), obs="local")
+    # The lift's own tip state gives the lift's observation.
+    again = p.observation_for(out["tip_mm"], out["tip_dir"], out["bend_dir"], inserted_mm=float(info["inserted_mm"]),
+                              obs="local", progress_hint_mm=out["progress_mm"])
+    assert again.dtype == np.float32 and again.shape == (_native.LOCAL_OBS_DIM,)
+    np.testing.assert_allclose(again, out["obs"], atol=1e-6)
+    # The simulator's tip state gives the simulator's observation (what a diagnostic swaps in).
+    mode = "route" if len(_obs) == _native.OBS_DIM else "local"
+    truth = p.observation_for(info["tip_mm"], info["tip_dir"], info["bend_dir"], inserted_mm=float(info["inserted_mm"]),
+                              last_action=(1.0, 0.0), obs=mode)
+    np.testing.assert_allclose(truth, _obs, atol=1e-4)
+    v = np.array(p.view_dir)
+    assert v.shape == (3,) and abs(np.linalg.norm(v) - 1.0) < 1e-9
+    with pytest.raises(_native.InvalidInput, match="tip_dir"):
+        p.observation_for(out["tip_mm"], (0.0, 0.0, 0.0), out["bend_dir"], inserted_mm=10.0)
+    with pytest.raises(_native.InvalidInput, match="tip_mm"):
+        p.observation_for((float("nan"), 0.0, 0.0), out["tip_dir"], out["bend_dir"], inserted_mm=10.0)
+    # The lift's constants from TOML, closed to unknown keys and range-checked by name.
+    q = Perception(anatomy, target, registration_toml="roll_offset_sigma = 1.0\nroll_bend_side_cost = 2.0\n")
+    assert q.process(env.render_frame()["pixels"], inserted_mm=float(info["inserted_mm"]))["detected"]
+    with pytest.raises(_native.InvalidConfig, match="roll_offset_sigmaa"):
+        Perception(anatomy, target, registration_toml="roll_offset_sigmaa = 1.0")
+    with pytest.raises(_native.InvalidConfig, match="roll_bend_side_cost"):
+        Perception(anatomy, target, registration_toml="roll_bend_side_cost = -1.0")
+
+
 def test_bad_frames_raise_typed_errors() -> None:
     p = Perception(_native.Anatomy.generate("coronary"), 0)
     with pytest.raises(_native.InvalidInput, match="registered view"):

@@ -71,4 +71,13 @@ pub enum PerceptionError {
         /// Its value.
         value: f64,
     },
+    /// A tip state given to [`crate::Registration::observation_for`] has a non-finite value or a
+    /// zero-length direction.
+    #[error("invalid tip state: `{field}` {reason}")]
+    InvalidTipState {
+        /// The field of the `TipState`.
+        field: &'static str,
+        /// What is wrong with it.
+        reason: &'static str,
+    },
 }

@@ -208,10 +208,15 @@ pub struct RegistrationConfig {
     /// Roll filter: spread added per degree of robot rotation (the tip lags and whips). Default 0.25.
     pub roll_noise_per_rotation: f64,
     /// Roll filter: spread of the imaged in-plane offset about the model's, as a fraction of the
-    /// lumen radius (plus 1.5 px). Default 0.35.
+    /// lumen radius (plus 1.5 px). Default 0.7: the tip does not always rest on the wall toward its
+    /// bend (in a wide aorta, at an ostium), and a tighter spread lets the offset turn the roll
+    /// against what the rotation and the tip direction say (session 14, docs/RESULTS.md).
     pub roll_offset_sigma: f64,
     /// Roll filter: spread of the imaged tip direction about the model's, degrees. Default 25.
     pub roll_direction_sigma_deg: f64,
+    /// Roll filter: log-likelihood cost of a roll whose bend lies on the other side of the tip from
+    /// the bend the image shows (when the distal wire visibly turns). Default 1.
+    pub roll_bend_side_cost: f64,
 }
 
 impl Default for RegistrationConfig {
@@ -228,8 +233,9 @@ impl Default for RegistrationConfig {
             tip_angle_radii_mm: [2.0, 6.0],
             roll_noise_deg: 4.0,
             roll_noise_per_rotation: 0.25,
-            roll_offset_sigma: 0.35,
+            roll_offset_sigma: 0.7,
             roll_direction_sigma_deg: 25.0,
+            roll_bend_side_cost: 1.0,
         }
     }
 }
@@ -250,6 +256,7 @@ impl RegistrationConfig {
                 self.roll_direction_sigma_deg,
                 1e-3,
             ),
+            ("roll_bend_side_cost", self.roll_bend_side_cost, 0.0),
         ] {
             if !(v.is_finite() && v >= lo) {
                 return Err(PerceptionError::InvalidConfig {
@@ -971,6 +978,7 @@ impl Registration {
             }
             best
         };
+        let side_cost = self.cfg.roll_bend_side_cost;
         let like = |a: f64| {
             let (sa, ca) = a.sin_cos();
             let b = n1 * ca + n2 * sa;
@@ -986,7 +994,7 @@ impl Registration {
                 1.0
             };
             let eb = match bend_img {
-                Some(bi) if b.dot(&bi) < 0.0 => 1.0,
+                Some(bi) if b.dot(&bi) < 0.0 => side_cost,
                 _ => 0.0,
             };
             (-0.5 * eo * eo - eb).exp() * dir_like
@@ -1029,6 +1037,68 @@ impl Registration {
             lifted.deviation_mm,
             mode,
         )
+    }
+
+    /// The policy observation of any tip state on this map (its path projection computed here,
+    /// near `progress_hint_mm` when given): what a policy would see if the estimate were `tip`.
+    /// Diagnostics use it to swap parts of an estimate (the depth, the direction) one at a time.
+    /// The directions are normalised and the bend made perpendicular to the tip direction. A
+    /// non-finite value, a zero-length direction or a bend along the tip direction is
+    /// [`PerceptionError::InvalidTipState`].
+    pub fn observation_for(
+        &self,
+        tip: &TipState,
+        progress_hint_mm: Option<f64>,
+        mode: ObsMode,
+    ) -> Result<Observation, PerceptionError> {
+        let bad = |field: &'static str, reason: &'static str| {
+            Err(PerceptionError::InvalidTipState { field, reason })
+        };
+        let finite = |v: &Vector3<f64>| v.iter().all(|x| x.is_finite());
+        for (field, v, unit) in [
+            ("tip_mm", &tip.tip_mm, false),
+            ("tip_dir", &tip.tip_dir, true),
+            ("bend_dir", &tip.bend_dir, true),
+        ] {
+            if !finite(v) {
+                return bad(field, "is not finite");
+            }
+            if unit && v.norm() < 1e-9 {
+                return bad(field, "has zero length");
+            }
+        }
+        if !tip.inserted_mm.is_finite() {
+            return bad("inserted_mm", "is not finite");
+        }
+        if tip.last_action.iter().any(|x| !x.is_finite()) {
+            return bad("last_action", "is not finite");
+        }
+        if progress_hint_mm.is_some_and(|h| !h.is_finite()) {
+            return bad("progress_hint_mm", "is not finite");
+        }
+        // Unit directions, the bend perpendicular to the tip direction (as an estimate has them).
+        let tip_dir = tip.tip_dir.normalize();
+        let Some(bend_dir) =
+            (tip.bend_dir - tip_dir * tip_dir.dot(&tip.bend_dir)).try_normalize(1e-9)
+        else {
+            return bad("bend_dir", "is parallel to tip_dir");
+        };
+        let tip = TipState {
+            tip_dir,
+            bend_dir,
+            ..*tip
+        };
+        let (progress_mm, deviation_mm) = self
+            .path
+            .project(&tip.tip_mm, progress_hint_mm.map(|h| (h, 12.0)));
+        Ok(features_at(
+            &tip,
+            &self.anatomy,
+            &self.path,
+            progress_mm,
+            deviation_mm,
+            mode,
+        ))
     }
 }
 

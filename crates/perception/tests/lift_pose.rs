@@ -187,3 +187,113 @@ fn rendered_renal_episodes_give_depth_direction_and_bend() {
     assert!(md < 22.0, "direction median {md:.1} deg");
     assert!(mb < 60.0, "bend median {mb:.1} deg");
 }
+
+/// `observation_for` of the lifted tip is the observation of the lift; another tip state gives
+/// another observation; a bad tip state is a typed error naming the field.
+#[test]
+fn observation_for_a_tip_state_matches_the_lift_and_names_bad_fields() {
+    use vlpr_perception::PerceptionError;
+    use vlpr_sim::features::ObsMode;
+    let (anatomy, cam) = tube();
+    let mut reg =
+        Registration::new(&anatomy, cam.clone(), 0, RegistrationConfig::default()).unwrap();
+    let truth = Vector3::new(40.0, 3.0, 0.0);
+    let tip_px = cam.world_to_pixel(&truth);
+    let ahead = cam.world_to_pixel(&(truth + Vector3::x()));
+    let d = [ahead[0] - tip_px[0], ahead[1] - tip_px[1]];
+    let dn = (d[0] * d[0] + d[1] * d[1]).sqrt();
+    let det = Detection {
+        width: 512,
+        height: 512,
+        tip: Some(TipPx {
+            tip_px,
+            dir_px: [d[0] / dn, d[1] / dn],
+            bend_px: None,
+            turn_rad: 0.0,
+        }),
+        confidence: 0.9,
+        ..Detection::default()
+    };
+    let robot = RobotState {
+        inserted_mm: 40.0,
+        rotation_deg: 0.0,
+        last_action: [0.5, 0.0],
+    };
+    let l = reg.lift(&det, &robot).unwrap();
+    for mode in [ObsMode::Route, ObsMode::Local] {
+        let a = reg.observation(&l, mode).to_flat();
+        let b = reg
+            .observation_for(&l.tip, Some(l.progress_mm), mode)
+            .unwrap()
+            .to_flat();
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(&b) {
+            assert!((x - y).abs() < 1e-6, "{mode:?}: {a:?} vs {b:?}");
+        }
+        // The same tip turned the other way round its axis sees the world mirrored.
+        let mut other = l.tip;
+        other.bend_dir = -other.bend_dir;
+        let c = reg.observation_for(&other, None, mode).unwrap().to_flat();
+        assert!(a.iter().zip(&c).any(|(x, y)| (x - y).abs() > 1e-3));
+    }
+    let field_of = |e: PerceptionError| match e {
+        PerceptionError::InvalidTipState { field, .. } => field,
+        other => panic!("unexpected error {other:?}"),
+    };
+    let mut bad = l.tip;
+    bad.tip_mm.y = f64::NAN;
+    let e = reg.observation_for(&bad, None, ObsMode::Local).unwrap_err();
+    assert!(e.to_string().contains("tip_mm"), "{e}");
+    assert_eq!(field_of(e), "tip_mm");
+    let mut bad = l.tip;
+    bad.tip_dir = Vector3::zeros();
+    assert_eq!(
+        field_of(reg.observation_for(&bad, None, ObsMode::Local).unwrap_err()),
+        "tip_dir"
+    );
+    let mut bad = l.tip;
+    bad.bend_dir = bad.tip_dir * 2.0;
+    assert_eq!(
+        field_of(reg.observation_for(&bad, None, ObsMode::Local).unwrap_err()),
+        "bend_dir"
+    );
+    let mut bad = l.tip;
+    bad.inserted_mm = f64::INFINITY;
+    assert_eq!(
+        field_of(reg.observation_for(&bad, None, ObsMode::Local).unwrap_err()),
+        "inserted_mm"
+    );
+    assert_eq!(
+        field_of(
+            reg.observation_for(&l.tip, Some(f64::NAN), ObsMode::Local)
+                .unwrap_err()
+        ),
+        "progress_hint_mm"
+    );
+}
+
+/// The registration config loads from TOML closed to unknown keys, and a negative bend-side cost
+/// is refused by name.
+#[test]
+fn registration_config_from_toml_is_closed_and_checked() {
+    use vlpr_perception::PerceptionError;
+    let cfg: RegistrationConfig = toml::from_str("roll_offset_sigma = 0.5").unwrap();
+    assert_eq!(cfg.roll_offset_sigma, 0.5);
+    assert_eq!(
+        cfg.roll_bend_side_cost,
+        RegistrationConfig::default().roll_bend_side_cost
+    );
+    let e = toml::from_str::<RegistrationConfig>("roll_offset_sigmaa = 0.5").unwrap_err();
+    assert!(e.to_string().contains("roll_offset_sigmaa"), "{e}");
+    let (anatomy, cam) = tube();
+    let cfg = RegistrationConfig {
+        roll_bend_side_cost: -1.0,
+        ..RegistrationConfig::default()
+    };
+    match Registration::new(&anatomy, cam, 0, cfg) {
+        Err(PerceptionError::InvalidConfig { field, .. }) => {
+            assert_eq!(field, "roll_bend_side_cost")
+        }
+        other => panic!("expected InvalidConfig, got {:?}", other.map(|_| ())),
+    }
+}

@@ -43,12 +43,13 @@ pub struct PyPerception {
 #[pymethods]
 impl PyPerception {
     #[new]
-    #[pyo3(signature = (anatomy, target, *, render_config=None, config_toml=None))]
+    #[pyo3(signature = (anatomy, target, *, render_config=None, config_toml=None, registration_toml=None))]
     fn new(
         anatomy: PyRef<'_, PyAnatomy>,
         target: usize,
         render_config: Option<PyRef<'_, PyRenderConfig>>,
         config_toml: Option<&str>,
+        registration_toml: Option<&str>,
     ) -> PyResult<Self> {
         let rc = render_config.map(|r| r.inner.clone()).unwrap_or_default();
         let cfg: PerceptionConfig = match config_toml {
@@ -57,9 +58,12 @@ impl PyPerception {
         };
         let renderer = Renderer::new(&anatomy.inner, &rc).map_err(BridgeError::from)?;
         let cam = CameraModel::from_renderer(&renderer).map_err(err)?;
-        let registration =
-            Registration::new(&anatomy.inner, cam, target, RegistrationConfig::default())
-                .map_err(err)?;
+        let reg_cfg: RegistrationConfig = match registration_toml {
+            Some(t) => toml::from_str(t)
+                .map_err(|e| BridgeError::Config(format!("registration config: {e}")))?,
+            None => RegistrationConfig::default(),
+        };
+        let registration = Registration::new(&anatomy.inner, cam, target, reg_cfg).map_err(err)?;
         let mut pipeline = Pipeline::new(cfg).map_err(err)?;
         pipeline
             .set_prior(registration.vessel_prior())
@@ -197,6 +201,50 @@ impl PyPerception {
             d.set_item("classifier", ci)?;
         }
         Ok(d)
+    }
+
+    /// The camera's viewing direction (unit 3-vector, world): the depth axis one view cannot see.
+    #[getter]
+    fn view_dir(&self) -> (f64, f64, f64) {
+        let v = self.registration.camera().view_dir();
+        (v.x, v.y, v.z)
+    }
+
+    /// The policy observation (float32, in mode ``obs``) of any tip state on this map: ``tip_mm``,
+    /// ``tip_dir`` and ``bend_dir`` (3-vectors, world mm; directions normalised here), the robot's
+    /// ``inserted_mm`` and ``last_action``, the path projection searched near
+    /// ``progress_hint_mm`` when given. What a policy would see if the estimate were that tip:
+    /// diagnostics swap parts of an estimate with it. A non-finite value or a zero-length direction
+    /// raises ``InvalidInput``.
+    #[pyo3(signature = (tip_mm, tip_dir, bend_dir, *, inserted_mm, last_action=None, obs="route", progress_hint_mm=None))]
+    #[allow(clippy::too_many_arguments)]
+    fn observation_for<'py>(
+        &self,
+        py: Python<'py>,
+        tip_mm: [f64; 3],
+        tip_dir: [f64; 3],
+        bend_dir: [f64; 3],
+        inserted_mm: f64,
+        last_action: Option<(f64, f64)>,
+        obs: &str,
+        progress_hint_mm: Option<f64>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let mode: vlpr_sim::features::ObsMode = obs
+            .parse()
+            .map_err(|e: vlpr_sim::features::UnknownObsMode| BridgeError::Config(e.to_string()))?;
+        let la = last_action.unwrap_or((0.0, 0.0));
+        let tip = vlpr_sim::features::TipState {
+            tip_mm: nalgebra::Vector3::from(tip_mm),
+            tip_dir: nalgebra::Vector3::from(tip_dir),
+            bend_dir: nalgebra::Vector3::from(bend_dir),
+            inserted_mm,
+            last_action: [la.0, la.1],
+        };
+        let o = self
+            .registration
+            .observation_for(&tip, progress_hint_mm, mode)
+            .map_err(err)?;
+        Ok(PyArray1::from_vec(py, o.to_flat()))
     }
 }
 

@@ -1,6 +1,7 @@
 """Typed stub of the native module `vlpr_bridge._native` (checked against the runtime by the tests)."""
 
 import os
+from collections.abc import Sequence
 from typing import Any, Final, final
 
 import numpy as np
@@ -191,11 +192,19 @@ class Renderer:
 @final
 class Perception:
     def __new__(
-        cls, anatomy: Anatomy, target: int, *, render_config: RenderConfig | None = None, config_toml: str | None = None
+        cls,
+        anatomy: Anatomy,
+        target: int,
+        *,
+        render_config: RenderConfig | None = None,
+        config_toml: str | None = None,
+        registration_toml: str | None = None,
     ) -> Perception: ...
     def reset(self) -> None: ...
     @property
     def image_size_px(self) -> int: ...
+    @property
+    def view_dir(self) -> tuple[float, float, float]: ...
     def process(
         self,
         pixels: npt.NDArray[np.uint8],
@@ -206,6 +215,17 @@ class Perception:
         obs: str = "route",
         classifier: bool = False,
     ) -> dict[str, Any]: ...
+    def observation_for(
+        self,
+        tip_mm: Sequence[float],
+        tip_dir: Sequence[float],
+        bend_dir: Sequence[float],
+        *,
+        inserted_mm: float,
+        last_action: tuple[float, float] | None = None,
+        obs: str = "route",
+        progress_hint_mm: float | None = None,
+    ) -> npt.NDArray[np.float32]: ...
 
 def preprocess_rgb(rgb: npt.NDArray[np.uint8], *, invert: bool = True) -> npt.NDArray[np.uint8]: ...
 def bench_raw(
