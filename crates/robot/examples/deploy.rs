@@ -2,7 +2,11 @@
 //!
 //! `cargo run --release -p vlpr-robot --example deploy -- --policy P --anatomy A --target all
 //!  --trials N --seed S [--state perception|ground-truth] [--twin-config F] [--mcap-dir DIR]
-//!  [--rate-hz R] [--latency-ms L] [--log-frames-every K] [--faults FILE.toml|random:SEED[:N]] [--json]`
+//!  [--rate-hz R] [--latency-ms L] [--log-frames-every K] [--faults FILE.toml|random:SEED[:N]]
+//!  [--safety FILE.toml] [--json]`
+//!
+//! `--safety` hands the daemon its safety config (the QP filter, watchdog and grip-slip thresholds,
+//! `vlpr_robot::safety::SafetyConfig`, as `vlpr-daemon --safety`); without it the daemon's defaults.
 //!
 //! With `--faults`, the twin and the daemon inject the scheduled faults in every episode (see
 //! `vlpr_robot::faults`); a `driver_crash` kills the twin, which is restarted for the remaining
@@ -32,7 +36,7 @@ use vlpr_robot::twin::TwinConfig;
 fn usage() -> &'static str {
     "usage: deploy --policy P --anatomy A [--target all|NAME] [--trials N] [--seed S] \
 [--state perception|ground-truth] [--twin-config F] [--mcap-dir DIR] [--rate-hz R] [--latency-ms L] \
-[--log-frames-every K] [--timeout-s T] [--faults FILE.toml|random:SEED[:N]] [--json]"
+[--log-frames-every K] [--timeout-s T] [--faults FILE.toml|random:SEED[:N]] [--safety FILE.toml] [--json]"
 }
 
 enum Line {
@@ -113,6 +117,7 @@ fn main() -> anyhow::Result<()> {
     let mut seed = None;
     let mut state = String::from("perception");
     let mut twin_config = None;
+    let mut safety: Option<std::path::PathBuf> = None;
     let mut mcap_dir = String::from("out/deploy");
     let mut rate = None;
     let mut latency = None;
@@ -139,6 +144,12 @@ fn main() -> anyhow::Result<()> {
             "--log-frames-every" => frames_every = val()?,
             "--timeout-s" => timeout_s = val()?.parse()?,
             "--faults" => faults = vlpr_robot::faults::FaultPlan::parse(&val()?)?,
+            "--safety" => {
+                let p = std::path::PathBuf::from(val()?);
+                // Checked here, so a bad file is reported before any process starts.
+                vlpr_robot::safety::monitor::SafetyConfig::from_file(&p)?;
+                safety = Some(p);
+            }
             "--json" => {}
             "-h" | "--help" => {
                 println!("{}", usage());
@@ -239,6 +250,13 @@ fn main() -> anyhow::Result<()> {
             faults_arg
                 .as_ref()
                 .map(|f| ["--faults", f.as_str()])
+                .into_iter()
+                .flatten(),
+        )
+        .args(
+            safety
+                .as_ref()
+                .map(|p| [std::ffi::OsStr::new("--safety"), p.as_os_str()])
                 .into_iter()
                 .flatten(),
         )

@@ -162,6 +162,9 @@ pub struct Estimate {
     /// The estimator's own projection on the target path (progress, deviation), mm, when it
     /// tracks the topology (perception); else the daemon projects the tip.
     pub projection: Option<(f64, f64)>,
+    /// Perception only: the in-plane distance of the imaged tip from the projected centreline of
+    /// its vessel, mm (0 when the frame gave no measurement). `None` for ground-truth state.
+    pub image_offset_mm: Option<f64>,
 }
 
 /// Truths kept for matching frames to (more than the frames in flight at any sane latency).
@@ -266,6 +269,7 @@ impl Estimator {
                     tip_px: Some(camera.world_to_pixel(&tip)),
                     confidence: 1.0,
                     projection: None,
+                    image_offset_mm: None,
                 }))
             }
             Self::Perception {
@@ -309,6 +313,11 @@ impl Estimator {
                     tip_px,
                     confidence: lifted.confidence,
                     projection: Some((lifted.progress_mm, lifted.deviation_mm)),
+                    image_offset_mm: Some(if lifted.measured {
+                        lifted.residual_mm
+                    } else {
+                        0.0
+                    }),
                 }))
             }
         }
@@ -1174,8 +1183,13 @@ impl Daemon {
         } else {
             0.0
         };
-        // Contact estimate: the tip within 80% of the lumen radius of the wall.
-        if deviation >= 0.8 * obs.lumen_radius_mm {
+        // Contact estimate (ξ's τ): the tip within 80% of the lumen radius of the wall. On ground
+        // truth, from its distance to the path. On perceived state only the in-plane offset is
+        // seen: the lift puts the tip on the wall by its prior (the roll model, at 0.9 R), so its
+        // 3D distance would count contact on every frame and ξ would climb with the episode's
+        // length alone; the frames counted are those where the image itself shows the tip at
+        // the wall (a lower bound: a tip on the front or back wall is not counted).
+        if near_wall(est.image_offset_mm, deviation, obs.lumen_radius_mm) {
             ep.contact_steps += 1;
         }
         let xi = vlpr_reward::risk(
@@ -1421,6 +1435,13 @@ impl Daemon {
     }
 }
 
+/// The contact estimate of ξ's τ: the tip within 80% of the lumen radius of the wall, from the
+/// imaged in-plane offset on perceived state (`image_offset_mm`), else from the distance to the
+/// path (ground truth). See the call site.
+fn near_wall(image_offset_mm: Option<f64>, deviation_mm: f64, lumen_radius_mm: f64) -> bool {
+    image_offset_mm.unwrap_or(deviation_mm) >= 0.8 * lumen_radius_mm
+}
+
 fn menger(h: &[Vector3<f64>; 3]) -> f64 {
     let (a, b, c) = (&h[0], &h[1], &h[2]);
     let ab = (b - a).norm();
@@ -1541,4 +1562,24 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
     let summary = daemon.run()?;
     println!("{}", serde_json::to_string(&summary)?);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::near_wall;
+
+    /// On perceived state the contact count follows the imaged offset, not the lifted tip's
+    /// distance (which the lift's wall prior keeps near 0.9 R); on ground truth the distance.
+    #[test]
+    fn contact_estimate_reads_the_image_on_perceived_state() {
+        // Perceived: a tip the lift placed on the wall (deviation 9 of R 10), imaged near the axis.
+        assert!(!near_wall(Some(1.0), 9.0, 10.0));
+        // Perceived: the image shows it at the wall.
+        assert!(near_wall(Some(8.5), 3.0, 10.0));
+        // No measurement on the frame: no contact counted.
+        assert!(!near_wall(Some(0.0), 9.0, 10.0));
+        // Ground truth: the distance to the path.
+        assert!(near_wall(None, 9.0, 10.0));
+        assert!(!near_wall(None, 7.0, 10.0));
+    }
 }
