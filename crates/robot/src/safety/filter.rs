@@ -182,9 +182,13 @@ pub struct FilterConfig {
 impl Default for FilterConfig {
     fn default() -> Self {
         Self {
-            // One full 3 mm step per 100 ms period is the policy's training envelope.
-            insert_speed_max_mm_s: 30.0,
-            rotate_speed_max_deg_s: 300.0,
+            // The policy's training envelope: one full step (3 mm, 30°) per command, one command
+            // per frame of the deployed camera (15 fps). The limits were 30 mm/s and 300°/s (a full
+            // step per 100 ms), which cut every 15-fps command to two thirds of the policy's step,
+            // a gap from training that cost perceived-state deployments a third of their successes
+            // (session 14, docs/RESULTS.md).
+            insert_speed_max_mm_s: 45.0,
+            rotate_speed_max_deg_s: 450.0,
             max_inserted_mm: 500.0,
             min_inserted_mm: 4.0,
             xi_low: 0.5,

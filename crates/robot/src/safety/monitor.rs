@@ -709,7 +709,10 @@ mod tests {
                 risk: RiskSignals::default(),
             })
             .unwrap();
-        assert!((out.action()[0] - 1.0).abs() < 1e-6);
+        // The speed limit over one period, in the policy's units (3 mm per unit), binds below 2.
+        let bound = FilterConfig::default().insert_speed_max_mm_s * (P as f64 * 1e-9) / 3.0;
+        assert!(bound < 2.0);
+        assert!((out.action()[0] - bound).abs() < 1e-6, "{:?}", out.action());
     }
 
     #[test]
