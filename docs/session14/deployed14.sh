@@ -1,5 +1,13 @@
 #!/bin/bash
-# Session 14: Table I's deployed tier re-run on the current loop, in the worktree /work/wt/t14 (resumable).
+# Table I's deployed tier re-run on the current loop, in a worktree, so that main's table keeps one
+# loop's cells until every row is done. Resumable (each run's deployed.json). From main's root:
+#   git worktree add /work/wt/t14 HEAD && mkdir -p /work/wt/t14/bin
+#   cp target/release/examples/deploy /work/wt/t14/bin/          # built from this tree
+#   cp py/vlpr_bridge/python/vlpr_bridge/_native*.so /work/wt/t14/py/vlpr_bridge/python/vlpr_bridge/
+#   (in /work/wt/t14: move every docs/table1/runs/*/result.json's deployed_cells to
+#    docs/table1/superseded/deployed-s12/NAME.json and delete the key)
+#   bash docs/session14/deployed14.sh
+# When every row is done, copy the runs' result.json back to main and re-aggregate.
 cd /work/wt/t14
 export PYTHONPATH=/work/wt/t14/py/vlpr_bridge/python RAYON_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 /work/main/.venv/bin/python -m vlpr_bridge.table1 --tier deployed --budget 100000 --seeds 3 --out docs/table1 --difficulty easy --obs local \
