@@ -52,6 +52,26 @@ fn tube() -> (Anatomy, CameraModel) {
     (anatomy, cam)
 }
 
+/// The detection of a tip at `truth` pointing along `dir` (a 512² frame, confidence 0.9).
+fn detection_of(cam: &CameraModel, truth: &Vector3<f64>, dir: &Vector3<f64>) -> Detection {
+    let dir_px = cam.world_to_pixel(&(truth + dir));
+    let tip_px = cam.world_to_pixel(truth);
+    let d = [dir_px[0] - tip_px[0], dir_px[1] - tip_px[1]];
+    let dn = (d[0] * d[0] + d[1] * d[1]).sqrt();
+    Detection {
+        width: 512,
+        height: 512,
+        tip: Some(TipPx {
+            tip_px,
+            dir_px: [d[0] / dn, d[1] / dn],
+            bend_px: None,
+            turn_rad: 0.0,
+        }),
+        confidence: 0.9,
+        ..Detection::default()
+    }
+}
+
 /// A tip on the wall of the tube that the robot turns round its axis: the image shows only the
 /// in-plane offset (`cos` of the roll), the same for a tip in front of and behind the axis; the
 /// known rotation tells them apart, and the depth, the tip's elevation and the bend follow.
@@ -73,22 +93,7 @@ fn the_robots_rotation_resolves_the_depth_of_a_tip_on_the_wall() {
             let bend = offset.normalize();
             let beta = cfg.tip_angle_deg.to_radians();
             let dir = Vector3::x() * beta.cos() + bend * beta.sin();
-            let dir_px = cam.world_to_pixel(&(truth + dir));
-            let tip_px = cam.world_to_pixel(&truth);
-            let d = [dir_px[0] - tip_px[0], dir_px[1] - tip_px[1]];
-            let dn = (d[0] * d[0] + d[1] * d[1]).sqrt();
-            let det = Detection {
-                width: 512,
-                height: 512,
-                tip: Some(TipPx {
-                    tip_px,
-                    dir_px: [d[0] / dn, d[1] / dn],
-                    bend_px: None,
-                    turn_rad: 0.0,
-                }),
-                confidence: 0.9,
-                ..Detection::default()
-            };
+            let det = detection_of(&cam, &truth, &dir);
             let robot = RobotState {
                 inserted_mm: 30.0 + k as f64,
                 rotation_deg: sense * step_deg * k as f64,
@@ -198,22 +203,7 @@ fn observation_for_a_tip_state_matches_the_lift_and_names_bad_fields() {
     let mut reg =
         Registration::new(&anatomy, cam.clone(), 0, RegistrationConfig::default()).unwrap();
     let truth = Vector3::new(40.0, 3.0, 0.0);
-    let tip_px = cam.world_to_pixel(&truth);
-    let ahead = cam.world_to_pixel(&(truth + Vector3::x()));
-    let d = [ahead[0] - tip_px[0], ahead[1] - tip_px[1]];
-    let dn = (d[0] * d[0] + d[1] * d[1]).sqrt();
-    let det = Detection {
-        width: 512,
-        height: 512,
-        tip: Some(TipPx {
-            tip_px,
-            dir_px: [d[0] / dn, d[1] / dn],
-            bend_px: None,
-            turn_rad: 0.0,
-        }),
-        confidence: 0.9,
-        ..Detection::default()
-    };
+    let det = detection_of(&cam, &truth, &Vector3::x());
     let robot = RobotState {
         inserted_mm: 40.0,
         rotation_deg: 0.0,
