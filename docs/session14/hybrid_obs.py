@@ -74,8 +74,9 @@ class _Env(VlprEnv):
 
 
 def episode(pol: Any, mode: str, anatomy: str, target: int, seed: int, swap: set[str], rc: Any,
-            randomize: bool = False) -> dict[str, Any]:
-    env = _Env(anatomy, obs=mode, state="perception", target=target, render_config=rc, randomize_anatomy=randomize)
+            randomize: bool = False, sc: Any = None) -> dict[str, Any]:
+    env = _Env(anatomy, obs=mode, state="perception", target=target, render_config=rc, randomize_anatomy=randomize,
+               sim_config=sc)
     truth = _Truth(env.native)
     env._env = truth  # type: ignore[assignment]
     obs, info = env.reset(seed=seed)
@@ -140,6 +141,7 @@ def main() -> None:
     ap.add_argument("--targets", type=int, nargs="*", help="target indices (default: all)")
     ap.add_argument("--swap", nargs="+", default=["none", "all"])
     ap.add_argument("--render-config")
+    ap.add_argument("--sim-config", help="a sim.toml for the simulated world (e.g. a straighter wire tip)")
     ap.add_argument("--registration-toml", help="a RegistrationConfig TOML file for the perception's lift")
     ap.add_argument("--randomize", action="store_true", help="randomised anatomies of the kind (one per seed)")
     a = ap.parse_args()
@@ -149,6 +151,7 @@ def main() -> None:
     pol, meta = load_policy(a.policy)
     mode = meta["obs_mode"]
     rc = _native.RenderConfig.from_file(a.render_config) if a.render_config else None
+    sc = _native.SimConfig.from_file(a.sim_config) if a.sim_config else None
     targets = a.targets if a.targets else list(range(_n_targets(a.anatomy)))
     for spec in a.swap:
         swap = set() if spec == "none" else set(PARTS) if spec == "all" else set(spec.split("+"))
@@ -157,7 +160,7 @@ def main() -> None:
         rows = []
         for ti in targets:
             for s in a.seeds:
-                r = {"swap": spec, **episode(pol, mode, a.anatomy, ti, s, swap, rc, a.randomize)}
+                r = {"swap": spec, **episode(pol, mode, a.anatomy, ti, s, swap, rc, a.randomize, sc)}
                 rows.append(r)
                 print(json.dumps(r), flush=True)
         print(json.dumps({"summary": spec, "anatomy": a.anatomy, "successes": sum(r["success"] for r in rows),

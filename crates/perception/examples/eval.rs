@@ -48,7 +48,7 @@ use vlpr_sim::{EndReason, Env, Scenario, SimConfig, TargetChoice};
 
 fn usage() -> ! {
     eprintln!(
-        "usage: eval --anatomy coronary|carotid|renal|PATH [--episodes N] [--seed S] [--render-config FILE.toml] [--perception-config FILE.toml] [--registration-config FILE.toml] [--frames-csv FILE] [--look default|hard] [--verbose] [--dump-wrong DIR] [--json]"
+        "usage: eval --anatomy coronary|carotid|renal|PATH [--episodes N] [--seed S] [--render-config FILE.toml] [--perception-config FILE.toml] [--registration-config FILE.toml] [--sim-config sim.toml] [--frames-csv FILE] [--look default|hard] [--verbose] [--dump-wrong DIR] [--json]"
     );
     std::process::exit(2)
 }
@@ -116,6 +116,7 @@ fn main() -> anyhow::Result<()> {
     let mut render_path: Option<String> = None;
     let mut perc_path: Option<String> = None;
     let mut reg_path: Option<String> = None;
+    let mut sim_path: Option<String> = None;
     let mut look = String::from("default");
     let mut json = false;
     let mut verbose = false;
@@ -142,6 +143,7 @@ fn main() -> anyhow::Result<()> {
             "--render-config" => render_path = Some(args.next().unwrap_or_else(|| usage())),
             "--perception-config" => perc_path = Some(args.next().unwrap_or_else(|| usage())),
             "--registration-config" => reg_path = Some(args.next().unwrap_or_else(|| usage())),
+            "--sim-config" => sim_path = Some(args.next().unwrap_or_else(|| usage())),
             "--look" => look = args.next().unwrap_or_else(|| usage()),
             "--json" => json = true,
             "--verbose" => verbose = true,
@@ -193,7 +195,11 @@ fn main() -> anyhow::Result<()> {
     let camera = CameraModel::from_renderer(&renderer)?;
     let mm_per_px = renderer.mm_per_px();
     let n = renderer.image_size_px();
-    let sim_cfg = SimConfig::default();
+    // The simulated world (e.g. a wire whose tip differs from what the lift assumes).
+    let sim_cfg = match &sim_path {
+        Some(p) => SimConfig::from_file(p).with_context(|| format!("loading {p}"))?,
+        None => SimConfig::default(),
+    };
     let max_rot_deg = sim_cfg.episode.max_rotate_deg;
     let mut env = Env::new(
         sim_cfg,
@@ -317,10 +323,12 @@ fn main() -> anyhow::Result<()> {
                 }
                 if verbose && conf < 0.5 {
                     eprintln!(
-                        "MISS ep {e} frame {frames} {:?} conf {conf:.2} snr {:.1} folded {} px {} tip {:?} gt {:.1},{:.1}",
+                        "MISS ep {e} frame {frames} {:?} conf {conf:.2} snr {:.1} folded {} hole {} near {:.1} px {} tip {:?} gt {:.1},{:.1}",
                         det.mode,
                         det.snr,
                         det.folded,
+                        det.hole_px,
+                        det.hole_tip_px,
                         det.wire_px,
                         det.tip.map(|t| t.tip_px),
                         gt[0],
@@ -334,7 +342,7 @@ fn main() -> anyhow::Result<()> {
                     err2.push(e2);
                     if verbose {
                         eprintln!(
-                            "ep {e} frame {frames} {:?} conf {conf:.2} err {e2:.2} mm tip {:.1},{:.1} gt {:.1},{:.1} 3d {:.2} snr {:.1} px {} branch {} true {} resid {:.2} folded {}",
+                            "ep {e} frame {frames} {:?} conf {conf:.2} err {e2:.2} mm tip {:.1},{:.1} gt {:.1},{:.1} 3d {:.2} snr {:.1} px {} branch {} true {} resid {:.2} folded {} hole {} near {:.1}",
                             det.mode,
                             t.tip_px[0],
                             t.tip_px[1],
@@ -346,7 +354,9 @@ fn main() -> anyhow::Result<()> {
                             lifted.branch,
                             env.info().map_or(99, |i| i.tip_branch),
                             lifted.residual_mm,
-                            det.folded
+                            det.folded,
+                            det.hole_px,
+                            det.hole_tip_px
                         );
                     }
                     if e2 > 2.0 {

@@ -239,6 +239,11 @@ pub struct Detection {
     /// Whether the wire looks folded or looped (two strands at the same distance along it from the
     /// proximal end): the tip may be the fold, so the confidence was lowered.
     pub folded: bool,
+    /// Background pixels enclosed by the distal wire (a loop near the tip; 0 when none or when a
+    /// band test already found the wire folded).
+    pub hole_px: usize,
+    /// Distance from the tip to the nearest enclosed pixel, px (infinite when none).
+    pub hole_tip_px: f64,
 }
 
 /// Where the wire may be: a mask of the projected lumen (dilated) and the pixel where the wire
@@ -284,6 +289,8 @@ struct Scratch {
     merged: Vec<u32>,
     band_box: Vec<[f64; 4]>,
     bg: Vec<f32>,
+    /// The hole test's box of the distal wire (see [`enclosed_px`]).
+    hole: Vec<u8>,
 }
 
 /// The detection pipeline with its tracking state. Reuse one across frames of a sequence: its
@@ -322,6 +329,12 @@ const MULTI_STRAND_BAND: f64 = 1.8;
 const MULTI_STRAND_EXCESS: f64 = 2.0;
 /// Length of the distal wire checked for folds and loops, px.
 const FOLD_WINDOW_PX: f64 = 60.0;
+/// Background enclosed by the distal wire, px, from which a frame counts as looped.
+const MIN_HOLE_PX: usize = 4;
+/// ... and whose enclosed background comes this near the tip, px (about a wire width): the tip found
+/// lies on the loop itself (its apex, where the farthest point of a looped wire is), not on a
+/// stub past it.
+const HOLE_TIP_PX: f64 = 3.0;
 /// Largest gap bridged between wire components, px.
 const GAP_PX: usize = 6;
 const DIAG: u32 = 7;
@@ -469,6 +482,8 @@ impl Pipeline {
         det.contrast = 0.0;
         det.snr = 0.0;
         det.folded = false;
+        det.hole_px = 0;
+        det.hole_tip_px = f64::INFINITY;
         det.strength = 0.0;
         let region = match around {
             Some(c) => {
@@ -1055,6 +1070,33 @@ impl Pipeline {
                 det.folded = true;
             }
         }
+        // A loop near the tip: the distal wire (with any shaft crossing its box) encloses background.
+        // The farthest end of a looped wire is often the loop's apex or a stub past the crossing,
+        // and band widths miss a loop whose strands cross at a steep angle.
+        if !det.folded {
+            let lo = dmax.saturating_sub((FOLD_WINDOW_PX * ORTHO as f64) as u32);
+            // The most a loop of the distal window's wire can enclose (a circle of that perimeter);
+            // a larger hole is closed far back along the shaft, behind the tip.
+            let max_loop_px =
+                (FOLD_WINDOW_PX * FOLD_WINDOW_PX / (4.0 * std::f64::consts::PI)) as usize;
+            let tip_local = [tip_px[0] - x0 as f64, tip_px[1] - y0 as f64];
+            let (holes, near) = enclosed_px(
+                px,
+                &s.geo.dist,
+                lo,
+                rw,
+                rh,
+                tip_local,
+                &mut s.hole,
+                &mut s.stack,
+            );
+            det.hole_px = holes;
+            det.hole_tip_px = near;
+            if (MIN_HOLE_PX..=max_loop_px).contains(&holes) && near <= HOLE_TIP_PX {
+                confidence *= 0.3;
+                det.folded = true;
+            }
+        }
         det.centreline_px.push(tip_px);
         for band in s.bands.iter().skip(1) {
             if band[2] > 0.0 {
@@ -1083,6 +1125,90 @@ impl Pipeline {
         det.contrast = peak_resp;
         det.snr = snr;
     }
+}
+
+/// Background pixels enclosed by the wire in the box of its distal pixels (geodesic distance
+/// `>= lo`): the box (grown by one pixel, within the region) is flood-filled 4-connected from its
+/// border through non-wire pixels; what the fill does not reach lies inside a loop of the wire.
+/// Returns the count and the distance from `tip` (region coordinates, px) to the nearest enclosed
+/// pixel centre (infinite when none). `box_buf` and `stack` are scratch (`stack` is left empty).
+// Indexing: `box_buf` is resized to the box (`bw * bh`), box coordinates stay inside `rw x rh`,
+// and `dist` is `rw * rh`; the flood fill's inner loop. The arguments are the component, its
+// region and two scratch buffers, as for `components`.
+#[allow(clippy::indexing_slicing, clippy::too_many_arguments)]
+fn enclosed_px(
+    px: &[u32],
+    dist: &[u32],
+    lo: u32,
+    rw: usize,
+    rh: usize,
+    tip: [f64; 2],
+    box_buf: &mut Vec<u8>,
+    stack: &mut Vec<u32>,
+) -> (usize, f64) {
+    let mut b = [usize::MAX, usize::MAX, 0usize, 0usize];
+    for &li in px {
+        let d = dist[li as usize];
+        if d == u32::MAX || d < lo {
+            continue;
+        }
+        let (x, y) = (li as usize % rw, li as usize / rw);
+        b = [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)];
+    }
+    if b[0] > b[2] {
+        return (0, f64::INFINITY);
+    }
+    let (bx0, by0) = (b[0].saturating_sub(1), b[1].saturating_sub(1));
+    let (bx1, by1) = ((b[2] + 2).min(rw), (b[3] + 2).min(rh));
+    let (bw, bh) = (bx1 - bx0, by1 - by0);
+    box_buf.clear();
+    box_buf.resize(bw * bh, 0);
+    for &li in px {
+        if dist[li as usize] == u32::MAX {
+            continue;
+        }
+        let (x, y) = (li as usize % rw, li as usize / rw);
+        if (bx0..bx1).contains(&x) && (by0..by1).contains(&y) {
+            box_buf[(y - by0) * bw + (x - bx0)] = 1;
+        }
+    }
+    stack.clear();
+    for y in 0..bh {
+        for x in 0..bw {
+            if (x == 0 || y == 0 || x + 1 == bw || y + 1 == bh) && box_buf[y * bw + x] == 0 {
+                box_buf[y * bw + x] = 2;
+                stack.push((y * bw + x) as u32);
+            }
+        }
+    }
+    while let Some(i) = stack.pop() {
+        let (x, y) = (i as usize % bw, i as usize / bw);
+        let mut visit = |j: usize| {
+            if box_buf[j] == 0 {
+                box_buf[j] = 2;
+                stack.push(j as u32);
+            }
+        };
+        if x > 0 {
+            visit(i as usize - 1);
+        }
+        if x + 1 < bw {
+            visit(i as usize + 1);
+        }
+        if y > 0 {
+            visit(i as usize - bw);
+        }
+        if y + 1 < bh {
+            visit(i as usize + bw);
+        }
+    }
+    let (mut n, mut near) = (0usize, f64::INFINITY);
+    for (i, _) in box_buf.iter().enumerate().filter(|(_, v)| **v == 0) {
+        n += 1;
+        let (x, y) = ((bx0 + i % bw) as f64 + 0.5, (by0 + i / bw) as f64 + 0.5);
+        near = near.min(((x - tip[0]).powi(2) + (y - tip[1]).powi(2)).sqrt());
+    }
+    (n, near)
 }
 
 fn mean_sd(v: &[f32]) -> (f64, f64) {
@@ -1654,5 +1780,124 @@ mod tests {
             tracked_frames > 0,
             "no frame was tracked: the test would not cover regions"
         );
+    }
+
+    /// Marks the pixels of `pts` in a `rw x rh` component with geodesic distance `d(i)` (index in
+    /// `pts`); the rest unreached.
+    fn component(rw: usize, rh: usize, pts: &[(usize, usize)]) -> (Vec<u32>, Vec<u32>) {
+        let mut dist = vec![u32::MAX; rw * rh];
+        let mut px = Vec::new();
+        for (i, &(x, y)) in pts.iter().enumerate() {
+            let li = y * rw + x;
+            if dist[li] == u32::MAX {
+                px.push(li as u32);
+            }
+            dist[li] = (i as u32 + 1) * ORTHO;
+        }
+        (px, dist)
+    }
+
+    /// A ring of wire encloses its inside; an open arc encloses nothing; the distance from a point
+    /// on the ring to the nearest enclosed pixel is about one pixel; a loop closed only by wire
+    /// behind `lo` (outside the distal box) is not counted.
+    #[test]
+    fn enclosed_px_counts_the_inside_of_a_loop_only() {
+        let (rw, rh) = (40usize, 40usize);
+        let ring: Vec<(usize, usize)> = (0..400)
+            .map(|k| {
+                let a = k as f64 / 400.0 * std::f64::consts::TAU;
+                (
+                    (20.0 + 8.0 * a.cos()).round() as usize,
+                    (20.0 + 8.0 * a.sin()).round() as usize,
+                )
+            })
+            .collect();
+        let (px, dist) = component(rw, rh, &ring);
+        let (mut buf, mut stack) = (Vec::new(), Vec::new());
+        let (n, near) = enclosed_px(&px, &dist, 0, rw, rh, [28.5, 20.5], &mut buf, &mut stack);
+        // A disc of radius about 7.5 px inside the ring.
+        assert!((150..=200).contains(&n), "{n}");
+        assert!(near <= 1.5, "{near}");
+        assert!(stack.is_empty());
+        // An open arc (three quarters of the ring).
+        let (px, dist) = component(rw, rh, &ring[..300]);
+        let (n, near) = enclosed_px(&px, &dist, 0, rw, rh, [28.5, 20.5], &mut buf, &mut stack);
+        assert_eq!(n, 0);
+        assert!(near.is_infinite());
+        // The whole ring is wire, but only its last quarter is distal: its box holds no hole.
+        let (px, dist) = component(rw, rh, &ring);
+        let lo = 300 * ORTHO;
+        let (n, _) = enclosed_px(&px, &dist, lo, rw, rh, [20.5, 12.5], &mut buf, &mut stack);
+        assert_eq!(n, 0);
+    }
+
+    /// A frame of a shaft along y = 40 that ends in a loop of radius `r` (centred above the
+    /// shaft), whose returning strand crosses the shaft and ends `stub` px past it. Returns the
+    /// frame and the true end.
+    fn looped_frame(w: usize, h: usize, r: f64, stub: f64) -> (Vec<u8>, [f64; 2]) {
+        let mut px = vec![200u8; w * h];
+        let mut dark = |x: f64, y: f64| {
+            for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+                let (xi, yi) = (x as usize + dx, y as usize + dy);
+                if xi < w && yi < h {
+                    px[yi * w + xi] = 70;
+                }
+            }
+        };
+        for i in 2..70 {
+            dark(i as f64, 40.0);
+        }
+        let (cx, cy) = (70.0, 40.0 - r);
+        let mut last = [70.0, 40.0];
+        for k in 0..=300 {
+            let a = std::f64::consts::FRAC_PI_2 - k as f64 / 300.0 * (0.9 * std::f64::consts::TAU);
+            last = [cx + r * a.cos(), cy + r * a.sin()];
+            dark(last[0], last[1]);
+        }
+        let n = (2.0 * ((40.0 - last[1]) + stub)) as usize;
+        for k in 0..n {
+            dark(last[0], last[1] + k as f64 * 0.5);
+        }
+        (px, [last[0], 40.0 + stub])
+    }
+
+    /// A loop whose returning strand crosses the shaft and ends just past it: the end found lies
+    /// on the loop, off the true end, and only the hole test (the distal wire encloses background
+    /// that reaches the tip found) tells; the frame is not confident. With a longer stub past the
+    /// crossing the end found is the stub's, away from the hole, and stays confident.
+    #[test]
+    fn a_tip_found_on_a_loop_is_not_confident_but_a_stub_past_it_is() {
+        let (w, h) = (120usize, 80usize);
+        let prior = VesselPrior {
+            width: w,
+            height: h,
+            mask: vec![1; w * h],
+            entry_px: Some([2.5, 40.5]),
+        };
+        let mut p = Pipeline::new(PerceptionConfig::default()).unwrap();
+        p.set_prior(prior).unwrap();
+        let (px, end) = looped_frame(w, h, 9.0, 4.0);
+        let det = p
+            .process_full_frame(&GrayFrame::new(w, h, &px).unwrap())
+            .unwrap();
+        let tip = det.tip.expect("a wire").tip_px;
+        assert!(
+            (tip[0] - end[0]).hypot(tip[1] - end[1]) > 4.0,
+            "the end found is off the true end: {tip:?} {end:?}"
+        );
+        assert!(det.hole_px > 0 && det.hole_tip_px <= HOLE_TIP_PX, "{det:?}");
+        assert!(det.folded);
+        assert!(det.confidence < 0.5, "confidence {}", det.confidence);
+        let (px, end) = looped_frame(w, h, 9.0, 8.0);
+        let det = p
+            .process_full_frame(&GrayFrame::new(w, h, &px).unwrap())
+            .unwrap();
+        let tip = det.tip.expect("a wire").tip_px;
+        assert!(
+            (tip[0] - end[0]).hypot(tip[1] - end[1]) < 3.0,
+            "{tip:?} {end:?}"
+        );
+        assert!(det.hole_px > 0 && det.hole_tip_px > HOLE_TIP_PX);
+        assert!(det.confidence >= 0.5, "confidence {}", det.confidence);
     }
 }

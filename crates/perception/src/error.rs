@@ -63,6 +63,14 @@ pub enum PerceptionError {
         /// What is wrong with it.
         reason: String,
     },
+    /// A configuration file could not be read or parsed (unknown key, wrong type, bad TOML).
+    #[error("{path}: {reason}")]
+    ConfigFile {
+        /// The file.
+        path: String,
+        /// What is wrong with it (the reader's or the TOML parser's message).
+        reason: String,
+    },
     /// A robot-state value is not finite.
     #[error("robot state `{field}` is not finite: {value}")]
     NonFiniteRobotState {

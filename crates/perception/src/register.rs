@@ -241,7 +241,28 @@ impl Default for RegistrationConfig {
 }
 
 impl RegistrationConfig {
-    fn validate(&self) -> Result<(), PerceptionError> {
+    /// Any subset of the fields from TOML text (unknown keys rejected), then validated: the error
+    /// names the bad key or field. `origin` names the text in the error (a path, `"--registration"`).
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, PerceptionError> {
+        let cfg: Self = toml::from_str(text).map_err(|e| PerceptionError::ConfigFile {
+            path: origin.to_string(),
+            reason: e.to_string(),
+        })?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// [`Self::from_toml_str`] of a file.
+    pub fn from_file(path: &std::path::Path) -> Result<Self, PerceptionError> {
+        let text = std::fs::read_to_string(path).map_err(|e| PerceptionError::ConfigFile {
+            path: path.display().to_string(),
+            reason: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), PerceptionError> {
         for (field, v, lo) in [
             ("sample_spacing_mm", self.sample_spacing_mm, 1e-3),
             ("search_slack_mm", self.search_slack_mm, 0.0),

@@ -287,3 +287,43 @@ fn registration_config_from_toml_is_closed_and_checked() {
         other => panic!("expected InvalidConfig, got {:?}", other.map(|_| ())),
     }
 }
+
+/// `RegistrationConfig::from_file` (what `vlpr-daemon --registration` reads): a subset of keys
+/// loads over the defaults; a misspelt key, a bad value and a missing file are each a typed
+/// `ConfigFile` or `InvalidConfig` error that names the file and the key or field.
+#[test]
+fn registration_config_from_file_names_the_file_and_the_key() {
+    use vlpr_perception::PerceptionError;
+    let dir = std::env::temp_dir().join(format!("vlpr-regcfg-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let good = dir.join("good.toml");
+    std::fs::write(&good, "tip_angle_deg = 44.0\n").unwrap();
+    let cfg = RegistrationConfig::from_file(&good).unwrap();
+    assert_eq!(cfg.tip_angle_deg, 44.0);
+    assert_eq!(
+        cfg.roll_offset_sigma,
+        RegistrationConfig::default().roll_offset_sigma
+    );
+    let typo = dir.join("typo.toml");
+    std::fs::write(&typo, "tip_angle_dg = 44.0\n").unwrap();
+    match RegistrationConfig::from_file(&typo) {
+        Err(PerceptionError::ConfigFile { path, reason }) => {
+            assert!(path.ends_with("typo.toml"), "{path}");
+            assert!(reason.contains("tip_angle_dg"), "{reason}");
+        }
+        other => panic!("expected ConfigFile, got {other:?}"),
+    }
+    let range = dir.join("range.toml");
+    std::fs::write(&range, "roll_offset_sigma = -1.0\n").unwrap();
+    match RegistrationConfig::from_file(&range) {
+        Err(PerceptionError::InvalidConfig { field, .. }) => assert_eq!(field, "roll_offset_sigma"),
+        other => panic!("expected InvalidConfig, got {other:?}"),
+    }
+    match RegistrationConfig::from_file(&dir.join("missing.toml")) {
+        Err(PerceptionError::ConfigFile { path, .. }) => {
+            assert!(path.ends_with("missing.toml"), "{path}")
+        }
+        other => panic!("expected ConfigFile, got {other:?}"),
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -3,10 +3,13 @@
 //! `cargo run --release -p vlpr-robot --example deploy -- --policy P --anatomy A --target all
 //!  --trials N --seed S [--state perception|ground-truth] [--twin-config F] [--mcap-dir DIR]
 //!  [--rate-hz R] [--latency-ms L] [--log-frames-every K] [--faults FILE.toml|random:SEED[:N]]
-//!  [--safety FILE.toml] [--json]`
+//!  [--safety FILE.toml] [--registration FILE.toml] [--json]`
 //!
 //! `--safety` hands the daemon its safety config (the QP filter, watchdog and grip-slip thresholds,
 //! `vlpr_robot::safety::SafetyConfig`, as `vlpr-daemon --safety`); without it the daemon's defaults.
+//! `--registration` hands it the lift's constants (`vlpr_perception::RegistrationConfig`: the roll
+//! filter, the tip-shape prior; as `vlpr-daemon --registration`). Both files are checked before any
+//! process starts.
 //!
 //! With `--faults`, the twin and the daemon inject the scheduled faults in every episode (see
 //! `vlpr_robot::faults`); a `driver_crash` kills the twin, which is restarted for the remaining
@@ -36,7 +39,7 @@ use vlpr_robot::twin::TwinConfig;
 fn usage() -> &'static str {
     "usage: deploy --policy P --anatomy A [--target all|NAME] [--trials N] [--seed S] \
 [--state perception|ground-truth] [--twin-config F] [--mcap-dir DIR] [--rate-hz R] [--latency-ms L] \
-[--log-frames-every K] [--timeout-s T] [--faults FILE.toml|random:SEED[:N]] [--safety FILE.toml] [--json]"
+[--log-frames-every K] [--timeout-s T] [--faults FILE.toml|random:SEED[:N]] [--safety FILE.toml] [--registration FILE.toml] [--json]"
 }
 
 enum Line {
@@ -118,6 +121,7 @@ fn main() -> anyhow::Result<()> {
     let mut state = String::from("perception");
     let mut twin_config = None;
     let mut safety: Option<std::path::PathBuf> = None;
+    let mut registration: Option<std::path::PathBuf> = None;
     let mut mcap_dir = String::from("out/deploy");
     let mut rate = None;
     let mut latency = None;
@@ -149,6 +153,11 @@ fn main() -> anyhow::Result<()> {
                 // Checked here, so a bad file is reported before any process starts.
                 vlpr_robot::safety::monitor::SafetyConfig::from_file(&p)?;
                 safety = Some(p);
+            }
+            "--registration" => {
+                let p = std::path::PathBuf::from(val()?);
+                vlpr_perception::RegistrationConfig::from_file(&p)?;
+                registration = Some(p);
             }
             "--json" => {}
             "-h" | "--help" => {
@@ -257,6 +266,13 @@ fn main() -> anyhow::Result<()> {
             safety
                 .as_ref()
                 .map(|p| [std::ffi::OsStr::new("--safety"), p.as_os_str()])
+                .into_iter()
+                .flatten(),
+        )
+        .args(
+            registration
+                .as_ref()
+                .map(|p| [std::ffi::OsStr::new("--registration"), p.as_os_str()])
                 .into_iter()
                 .flatten(),
         )

@@ -122,6 +122,8 @@ pub struct DaemonConfig {
     pub period: Duration,
     /// Watchdog, filter and grip-slip thresholds.
     pub safety: SafetyConfig,
+    /// The lift's constants (perception state only): roll filter, tip shape prior, search window.
+    pub registration: vlpr_perception::RegistrationConfig,
     /// Faults to inject (only `nan_policy` is injected here; the twin injects the others). The
     /// schedule also labels the holds in the episode's fault report; no decision reads it.
     pub faults: FaultPlan,
@@ -183,6 +185,7 @@ enum Estimator {
         pipeline: Box<vlpr_perception::Pipeline>,
         camera: vlpr_perception::CameraModel,
         registration: Option<Box<vlpr_perception::Registration>>,
+        registration_cfg: vlpr_perception::RegistrationConfig,
         anatomy: Arc<Anatomy>,
     },
 }
@@ -195,13 +198,14 @@ impl Estimator {
                 pipeline,
                 camera,
                 registration,
+                registration_cfg,
                 anatomy,
             } => {
                 let reg = vlpr_perception::Registration::new(
                     anatomy,
                     camera.clone(),
                     target,
-                    vlpr_perception::RegistrationConfig::default(),
+                    registration_cfg.clone(),
                 )
                 .map_err(|e| DaemonError::Estimate(e.to_string()))?;
                 pipeline
@@ -533,6 +537,7 @@ impl Daemon {
                         ),
                     camera,
                     registration: None,
+                    registration_cfg: cfg.registration.clone(),
                     anatomy: cfg.anatomy.clone(),
                 }
             }
@@ -1457,7 +1462,7 @@ fn usage() -> String {
     "usage: vlpr-daemon --policy FILE --anatomy coronary|carotid|renal|PATH [--state perception|ground-truth] \
 [--namespace NS] [--mcap-dir DIR] [--mcap-prefix P] [--log-frames-every N] [--episodes N] \
 [--travel-mm T] [--poll-us U] [--camera render.toml] [--period-ms P] [--camera-latency-ms L] \
-[--safety safety.toml] [--faults FILE.toml|random:SEED[:COUNT]]\n       vlpr-daemon estop [--reset] [--namespace NS]"
+[--safety safety.toml] [--registration registration.toml] [--faults FILE.toml|random:SEED[:COUNT]]\n       vlpr-daemon estop [--reset] [--namespace NS]"
         .into()
 }
 
@@ -1481,6 +1486,7 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
     let mut policy = None;
     let mut period_ms: f64 = 1000.0 / 15.0;
     let mut safety = SafetyConfig::default();
+    let mut registration = vlpr_perception::RegistrationConfig::default();
     let mut faults = FaultPlan::None;
     let mut anatomy = None;
     let mut state = StateSource::Perception;
@@ -1512,6 +1518,10 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
             "--poll-us" => poll_us = val()?.parse()?,
             "--period-ms" => period_ms = val()?.parse()?,
             "--safety" => safety = SafetyConfig::from_file(std::path::Path::new(&val()?))?,
+            "--registration" => {
+                registration =
+                    vlpr_perception::RegistrationConfig::from_file(std::path::Path::new(&val()?))?
+            }
             "--camera-latency-ms" => camera_latency_ms = Some(val()?.parse::<f64>()?),
             "--faults" => faults = FaultPlan::parse(&val()?)?,
             "--camera" => {
@@ -1556,6 +1566,7 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
         poll: Duration::from_micros(poll_us),
         period: Duration::from_secs_f64(period_ms / 1e3),
         safety,
+        registration,
         faults,
     };
     let mut daemon = Daemon::new(cfg)?;
