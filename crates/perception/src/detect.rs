@@ -242,7 +242,8 @@ pub struct Detection {
     /// Background pixels enclosed by the distal wire (a loop near the tip; 0 when none or when a
     /// band test already found the wire folded).
     pub hole_px: usize,
-    /// Distance from the tip to the nearest enclosed pixel, px (infinite when none).
+    /// Distance from the tip to the nearest enclosed pixel, px (infinite when there is none; 0 in
+    /// a `Detection::default()`, before any frame).
     pub hole_tip_px: f64,
 }
 

@@ -3,13 +3,15 @@
 //! `cargo run --release -p vlpr-robot --example deploy -- --policy P --anatomy A --target all
 //!  --trials N --seed S [--state perception|ground-truth] [--twin-config F] [--mcap-dir DIR]
 //!  [--rate-hz R] [--latency-ms L] [--log-frames-every K] [--faults FILE.toml|random:SEED[:N]]
-//!  [--safety FILE.toml] [--registration FILE.toml] [--json]`
+//!  [--safety FILE.toml] [--registration FILE.toml] [--realtime PRIORITY] [--json]`
 //!
 //! `--safety` hands the daemon its safety config (the QP filter, watchdog and grip-slip thresholds,
 //! `vlpr_robot::safety::SafetyConfig`, as `vlpr-daemon --safety`); without it the daemon's defaults.
 //! `--registration` hands it the lift's constants (`vlpr_perception::RegistrationConfig`: the roll
 //! filter, the tip-shape prior; as `vlpr-daemon --registration`). Both files are checked before any
-//! process starts.
+//! process starts. `--realtime P` runs the daemon's loop under `SCHED_FIFO` at priority P (default 0:
+//! the normal policy; refused without privilege, when the daemon says so and runs on:
+//! `vlpr_robot::rt`).
 //!
 //! With `--faults`, the twin and the daemon inject the scheduled faults in every episode (see
 //! `vlpr_robot::faults`); a `driver_crash` kills the twin, which is restarted for the remaining
@@ -39,7 +41,7 @@ use vlpr_robot::twin::TwinConfig;
 fn usage() -> &'static str {
     "usage: deploy --policy P --anatomy A [--target all|NAME] [--trials N] [--seed S] \
 [--state perception|ground-truth] [--twin-config F] [--mcap-dir DIR] [--rate-hz R] [--latency-ms L] \
-[--log-frames-every K] [--timeout-s T] [--faults FILE.toml|random:SEED[:N]] [--safety FILE.toml] [--registration FILE.toml] [--json]"
+[--log-frames-every K] [--timeout-s T] [--faults FILE.toml|random:SEED[:N]] [--safety FILE.toml] [--registration FILE.toml] [--realtime PRIORITY] [--json]"
 }
 
 enum Line {
@@ -122,6 +124,7 @@ fn main() -> anyhow::Result<()> {
     let mut twin_config = None;
     let mut safety: Option<std::path::PathBuf> = None;
     let mut registration: Option<std::path::PathBuf> = None;
+    let mut realtime = String::from("0");
     let mut mcap_dir = String::from("out/deploy");
     let mut rate = None;
     let mut latency = None;
@@ -153,6 +156,13 @@ fn main() -> anyhow::Result<()> {
                 // Checked here, so a bad file is reported before any process starts.
                 vlpr_robot::safety::monitor::SafetyConfig::from_file(&p)?;
                 safety = Some(p);
+            }
+            "--realtime" => {
+                let v = val()?;
+                if !v.parse::<i32>().is_ok_and(|p| (0..=99).contains(&p)) {
+                    anyhow::bail!("--realtime wants a priority in [0, 99] (0: off), got {v:?}");
+                }
+                realtime = v;
             }
             "--registration" => {
                 let p = std::path::PathBuf::from(val()?);
@@ -269,6 +279,7 @@ fn main() -> anyhow::Result<()> {
                 .into_iter()
                 .flatten(),
         )
+        .args(["--realtime", realtime.as_str()])
         .args(
             registration
                 .as_ref()
@@ -480,6 +491,7 @@ fn main() -> anyhow::Result<()> {
         "latency_ms_p99": d["latency_ms_p99"],
         "stages_ms": d["stages_ms"],
         "control_rate_hz": d["control_rate_hz"],
+        "scheduling": d["scheduling"],
         "camera_rate_hz": cfg.camera.rate_hz,
         "daemon_cpu_ms_per_step": d["cpu_ms_per_step"],
         "twin_cpu_ms_per_frame": t["cpu_ms_per_frame"],

@@ -124,6 +124,10 @@ pub struct DaemonConfig {
     pub safety: SafetyConfig,
     /// The lift's constants (perception state only): roll filter, tip shape prior, search window.
     pub registration: vlpr_perception::RegistrationConfig,
+    /// Run the control loop under `SCHED_FIFO` at this priority (1–99; 0 keeps the normal policy).
+    /// Refused (no privilege): the loop runs on, under the normal policy, and says so
+    /// ([`RunSummary::scheduling`], a warning on stderr). See [`crate::rt`].
+    pub realtime_priority: i32,
     /// Faults to inject (only `nan_policy` is injected here; the twin injects the others). The
     /// schedule also labels the holds in the episode's fault report; no decision reads it.
     pub faults: FaultPlan,
@@ -428,6 +432,8 @@ pub struct RunSummary {
     pub mcap: Vec<String>,
     /// The control period, ms.
     pub control_period_ms: f64,
+    /// The control loop's scheduling policy (`other`, or `fifo: PRIORITY`): what was granted.
+    pub scheduling: crate::rt::Scheduling,
     /// Holds entered (watchdog, rejections, e-stop, grip slip).
     pub holds: u64,
     /// Per-fault outcome of every episode, in order.
@@ -582,6 +588,13 @@ impl Daemon {
     /// Runs until SIGINT/SIGTERM or until `episodes` episodes have ended. Returns the run summary.
     /// Prints one JSON line per ended episode to stdout.
     pub fn run(&mut self) -> Result<RunSummary, DaemonError> {
+        if self.cfg.realtime_priority != 0 {
+            match crate::rt::request_fifo(self.cfg.realtime_priority) {
+                Ok(_) => {}
+                Err(e) => eprintln!("vlpr-daemon: warning: {e}; the loop runs under the normal policy"),
+            }
+        }
+        self.summary.scheduling = crate::rt::current();
         let started = Instant::now();
         let cpu0 = crate::stats::process_cpu_s();
         let mut result = self.run_inner();
@@ -1462,7 +1475,7 @@ fn usage() -> String {
     "usage: vlpr-daemon --policy FILE --anatomy coronary|carotid|renal|PATH [--state perception|ground-truth] \
 [--namespace NS] [--mcap-dir DIR] [--mcap-prefix P] [--log-frames-every N] [--episodes N] \
 [--travel-mm T] [--poll-us U] [--camera render.toml] [--period-ms P] [--camera-latency-ms L] \
-[--safety safety.toml] [--registration registration.toml] [--faults FILE.toml|random:SEED[:COUNT]]\n       vlpr-daemon estop [--reset] [--namespace NS]"
+[--safety safety.toml] [--registration registration.toml] [--realtime PRIORITY] [--faults FILE.toml|random:SEED[:COUNT]]\n       vlpr-daemon estop [--reset] [--namespace NS]"
         .into()
 }
 
@@ -1487,6 +1500,7 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
     let mut period_ms: f64 = 1000.0 / 15.0;
     let mut safety = SafetyConfig::default();
     let mut registration = vlpr_perception::RegistrationConfig::default();
+    let mut realtime_priority = 0i32;
     let mut faults = FaultPlan::None;
     let mut anatomy = None;
     let mut state = StateSource::Perception;
@@ -1518,6 +1532,16 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
             "--poll-us" => poll_us = val()?.parse()?,
             "--period-ms" => period_ms = val()?.parse()?,
             "--safety" => safety = SafetyConfig::from_file(std::path::Path::new(&val()?))?,
+            "--realtime" => {
+                let v = val()?;
+                realtime_priority = v
+                    .parse()
+                    .ok()
+                    .filter(|p| (0..=99).contains(p))
+                    .ok_or_else(|| {
+                        anyhow::anyhow!("--realtime wants a priority in [0, 99] (0: off), got {v:?}")
+                    })?;
+            }
             "--registration" => {
                 registration =
                     vlpr_perception::RegistrationConfig::from_file(std::path::Path::new(&val()?))?
@@ -1567,6 +1591,7 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
         period: Duration::from_secs_f64(period_ms / 1e3),
         safety,
         registration,
+        realtime_priority,
         faults,
     };
     let mut daemon = Daemon::new(cfg)?;

@@ -31,6 +31,7 @@ pub mod npy;
 pub mod policy;
 pub mod protocol;
 pub mod recorder;
+pub mod rt;
 pub mod safety;
 pub mod stats;
 pub mod twin;
