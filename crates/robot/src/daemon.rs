@@ -591,7 +591,9 @@ impl Daemon {
         if self.cfg.realtime_priority != 0 {
             match crate::rt::request_fifo(self.cfg.realtime_priority) {
                 Ok(_) => {}
-                Err(e) => eprintln!("vlpr-daemon: warning: {e}; the loop runs under the normal policy"),
+                Err(e) => {
+                    eprintln!("vlpr-daemon: warning: {e}; the loop runs under the normal policy")
+                }
             }
         }
         self.summary.scheduling = crate::rt::current();
@@ -1534,13 +1536,15 @@ pub fn cli_main(args: Vec<String>) -> anyhow::Result<()> {
             "--safety" => safety = SafetyConfig::from_file(std::path::Path::new(&val()?))?,
             "--realtime" => {
                 let v = val()?;
-                realtime_priority = v
-                    .parse()
-                    .ok()
-                    .filter(|p| (0..=99).contains(p))
-                    .ok_or_else(|| {
-                        anyhow::anyhow!("--realtime wants a priority in [0, 99] (0: off), got {v:?}")
-                    })?;
+                realtime_priority =
+                    v.parse()
+                        .ok()
+                        .filter(|p| (0..=99).contains(p))
+                        .ok_or_else(|| {
+                            anyhow::anyhow!(
+                                "--realtime wants a priority in [0, 99] (0: off), got {v:?}"
+                            )
+                        })?;
             }
             "--registration" => {
                 registration =
