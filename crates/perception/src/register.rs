@@ -47,6 +47,9 @@ use vlpr_sim::anatomy::{Anatomy, TargetPath};
 use vlpr_sim::features::{ObsMode, Observation, TipState, features_at};
 use vlpr_sim::render::Renderer;
 
+/// A vessel whose projected tangent is shorter than this fraction of its length is seen end-on.
+const END_ON_FRACTION: f64 = 0.3;
+
 /// Scale of the cost of a candidate lying short of the inserted length along the tree, mm.
 const SHORT_SCALE_MM: f64 = 20.0;
 
@@ -217,6 +220,12 @@ pub struct RegistrationConfig {
     /// Roll filter: log-likelihood cost of a roll whose bend lies on the other side of the tip from
     /// the bend the image shows (when the distal wire visibly turns). Default 1.
     pub roll_bend_side_cost: f64,
+    /// Tracked candidates: cost per lumen radius of depth (along the view) between a candidate's
+    /// centreline and the last lifted tip. Vessels that overlap in the one view (a renal artery's
+    /// anterior and posterior branches) cost the same in the image; the roll filter's depth of the
+    /// last tip tells which the wire entered. Default 0.5 (session 15: renal deployments on
+    /// perceived state 31/36 at 0, 36/36 at 0.5 and at 1, docs/RESULTS.md).
+    pub depth_continuity_weight: f64,
 }
 
 impl Default for RegistrationConfig {
@@ -236,6 +245,7 @@ impl Default for RegistrationConfig {
             roll_offset_sigma: 0.7,
             roll_direction_sigma_deg: 25.0,
             roll_bend_side_cost: 1.0,
+            depth_continuity_weight: 0.5,
         }
     }
 }
@@ -278,6 +288,7 @@ impl RegistrationConfig {
                 1e-3,
             ),
             ("roll_bend_side_cost", self.roll_bend_side_cost, 0.0),
+            ("depth_continuity_weight", self.depth_continuity_weight, 0.0),
         ] {
             if !(v.is_finite() && v >= lo) {
                 return Err(PerceptionError::InvalidConfig {
@@ -727,15 +738,25 @@ impl Registration {
                 return (f64::INFINITY, f64::INFINITY);
             };
             let dr = dist_term(sk);
-            let tan = reg
+            let (tan, t3_px) = reg
                 .adj
                 .get(k)
                 .and_then(|a| a.first())
                 .and_then(|&(j, _)| reg.samples.get(j as usize))
-                .map(|o| [o.px[0] - sk.px[0], o.px[1] - sk.px[1]])
-                .unwrap_or([0.0, 0.0]);
+                .map(|o| {
+                    (
+                        [o.px[0] - sk.px[0], o.px[1] - sk.px[1]],
+                        (o.p_mm - sk.p_mm).norm() / mm,
+                    )
+                })
+                .unwrap_or(([0.0, 0.0], 0.0));
             let tn = (tan[0] * tan[0] + tan[1] * tan[1]).sqrt();
-            let mis = if tn > 1e-9 {
+            // A vessel seen end-on (its projected tangent under 30% of its length) cannot show the
+            // wire's imaged direction: the image does not confirm it (with the depth term below,
+            // such a vessel's samples at a take-off would otherwise match any depth for free).
+            let mis = if t3_px > 1e-9 && tn < END_ON_FRACTION * t3_px {
+                1.0
+            } else if tn > 1e-9 {
                 1.0 - ((tan[0] * dir[0] + tan[1] * dir[1]) / tn).abs()
             } else {
                 0.0
@@ -775,11 +796,23 @@ impl Registration {
             Some(s) => {
                 let win = (robot.inserted_mm - s.inserted_mm).abs() + self.cfg.search_slack_mm;
                 self.dijkstra(s.sample, win);
+                let view = self.camera.view_dir();
+                let z_last = s.lifted.tip.tip_mm.dot(&view);
+                let wz = self.cfg.depth_continuity_weight;
+                let tracked_cost = |reg: &Self, k: usize| -> f64 {
+                    let c = cost(reg, k).0;
+                    match reg.samples.get(k) {
+                        Some(sk) if wz > 0.0 => {
+                            c + wz * (sk.p_mm.dot(&view) - z_last).abs() / sk.radius_mm.max(0.5)
+                        }
+                        _ => c,
+                    }
+                };
                 let b = self
                     .touched
                     .iter()
                     .map(|&k| k as usize)
-                    .min_by(|&a, &b| cost(self, a).0.total_cmp(&cost(self, b).0));
+                    .min_by(|&a, &b| tracked_cost(self, a).total_cmp(&tracked_cost(self, b)));
                 self.clear_dist();
                 // The image contradicts the track (the tip is well outside every reachable lumen):
                 // re-acquire over the whole map within the inserted length.

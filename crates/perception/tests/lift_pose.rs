@@ -6,7 +6,7 @@ use vlpr_perception::{
     CameraModel, Detection, GrayFrame, PerceptionConfig, Pipeline, Registration,
     RegistrationConfig, RobotState, TipPx,
 };
-use vlpr_sim::anatomy::{Anatomy, AnatomyKind, Branch, Target, generate};
+use vlpr_sim::anatomy::{Anatomy, AnatomyKind, Attach, Branch, Target, generate};
 use vlpr_sim::expert::Expert;
 use vlpr_sim::render::{Frame, RenderConfig, Renderer};
 use vlpr_sim::rng::SplitMix64;
@@ -326,4 +326,107 @@ fn registration_config_from_file_names_the_file_and_the_key() {
         other => panic!("expected ConfigFile, got {other:?}"),
     }
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Two branches that overlap in the one view (one going toward the camera, one away, as a renal
+/// artery's anterior and posterior branches can) cost the same in the image. The tip is first held
+/// on the root's wall on the far side (the robot's turns resolve its depth), then advanced into the
+/// far branch: with the depth-continuity term the lift follows it there; the branch is decided by the
+/// last tip's depth, not by which sample comes first.
+#[test]
+fn overlapping_branches_are_told_apart_by_the_depth_of_the_last_tip() {
+    let view = -Vector3::z();
+    // Root along x to (50, 0, 0); both children run on along x, one toward the camera (-z: the
+    // near one), one away from it (+z: the far one, the target), 2 mm in depth per 5 mm along.
+    let root: Vec<_> = (0..=50).map(|i| Vector3::new(i as f64, 0.0, 0.0)).collect();
+    let child = |sz: f64| -> Vec<Vector3<f64>> {
+        (0..=40)
+            .map(|i| Vector3::new(50.0 + i as f64, 0.0, sz * 0.4 * i as f64))
+            .collect()
+    };
+    let anatomy = Anatomy {
+        name: "overlap".into(),
+        branches: vec![
+            Branch::new("root", root, vec![4.0; 51], None),
+            Branch::new(
+                "near",
+                child(-1.0),
+                vec![2.0; 41],
+                Some(Attach {
+                    parent: 0,
+                    arc_mm: 50.0,
+                }),
+            ),
+            Branch::new(
+                "far",
+                child(1.0),
+                vec![2.0; 41],
+                Some(Attach {
+                    parent: 0,
+                    arc_mm: 50.0,
+                }),
+            ),
+        ],
+        insertion_mm: Vector3::zeros(),
+        insertion_dir: Vector3::x(),
+        targets: vec![Target {
+            name: "far_end".into(),
+            branch: 2,
+            arc_mm: 38.0,
+        }],
+        wire: "0.035".into(),
+    };
+    let cam = CameraModel::new(
+        Vector3::new(-5.0, 60.0, 0.0),
+        Vector3::x(),
+        -Vector3::y(),
+        0.25,
+        512,
+        512,
+    )
+    .unwrap();
+    assert!((cam.view_dir() - view).norm() < 1e-9);
+    let run = |cfg: RegistrationConfig, sense: f64| -> Vec<usize> {
+        let mut reg = Registration::new(&anatomy, cam.clone(), 0, cfg.clone()).unwrap();
+        let rho = 4.0 * cfg.wall_offset_fraction;
+        let beta = cfg.tip_angle_deg.to_radians();
+        let mut branches = Vec::new();
+        // On the root: turned from the in-plane side of the wall to the far (+z) or near side.
+        for k in 0..=10 {
+            let a = (sense * 9.0 * k as f64).to_radians();
+            let offset = Vector3::new(0.0, a.cos(), a.sin()) * rho;
+            let truth = Vector3::new(30.0 + k as f64, 0.0, 0.0) + offset;
+            let dir = Vector3::x() * beta.cos() + offset.normalize() * beta.sin();
+            let robot = RobotState {
+                inserted_mm: 30.0 + k as f64,
+                rotation_deg: sense * 9.0 * k as f64,
+                last_action: [0.3, sense * 0.3],
+            };
+            reg.lift(&detection_of(&cam, &truth, &dir), &robot).unwrap();
+        }
+        // Into the branch on that side, on its centreline, pointing along it.
+        for k in 1..=30 {
+            let s = k as f64;
+            let truth = Vector3::new(50.0 + s, 0.0, sense * 0.4 * s);
+            let dir = Vector3::new(1.0, 0.0, sense * 0.4).normalize();
+            let robot = RobotState {
+                inserted_mm: 50.0 + s,
+                rotation_deg: sense * 90.0,
+                last_action: [0.3, 0.0],
+            };
+            branches.push(
+                reg.lift(&detection_of(&cam, &truth, &dir), &robot)
+                    .unwrap()
+                    .branch,
+            );
+        }
+        branches
+    };
+    for (sense, want) in [(1.0, 2usize), (-1.0, 1usize)] {
+        let got = run(RegistrationConfig::default(), sense);
+        assert!(
+            got[10..].iter().all(|&b| b == want),
+            "sense {sense}: branches {got:?}, want {want} past 10 mm"
+        );
+    }
 }
