@@ -9,8 +9,8 @@
 //! `vlpr_robot::safety::SafetyConfig`, as `vlpr-daemon --safety`); without it the daemon's defaults.
 //! `--registration` hands it the lift's constants (`vlpr_perception::RegistrationConfig`: the roll
 //! filter, the tip-shape prior; as `vlpr-daemon --registration`). Both files are checked before any
-//! process starts. `--realtime P` runs the daemon's loop under `SCHED_FIFO` at priority P (default 0:
-//! the normal policy; refused without privilege, when the daemon says so and runs on:
+//! process starts. `--realtime P` runs the daemon's loop under `SCHED_FIFO` at priority P (default 10;
+//! 0 keeps the normal policy; refused without privilege, when the daemon says so and runs on:
 //! `vlpr_robot::rt`).
 //!
 //! With `--faults`, the twin and the daemon inject the scheduled faults in every episode (see
@@ -124,7 +124,7 @@ fn main() -> anyhow::Result<()> {
     let mut twin_config = None;
     let mut safety: Option<std::path::PathBuf> = None;
     let mut registration: Option<std::path::PathBuf> = None;
-    let mut realtime = String::from("0");
+    let mut realtime = String::from("10");
     let mut mcap_dir = String::from("out/deploy");
     let mut rate = None;
     let mut latency = None;
