@@ -1704,6 +1704,16 @@ mod tests {
     /// A synthetic frame: a bright noisy field, a dark wire (a smooth random curve from the left
     /// edge), a second strand close to it where `fold` (a gap to bridge), and small dark specks
     /// (components dropped as too small).
+    /// Draws a 2x2 px wire dot (gray 70) with its corner at (`x`, `y`), clipped to the frame.
+    fn darken(px: &mut [u8], w: usize, h: usize, x: f64, y: f64) {
+        for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
+            let (xi, yi) = (x as i64 + dx, y as i64 + dy);
+            if xi >= 0 && yi >= 0 && (xi as usize) < w && (yi as usize) < h {
+                px[yi as usize * w + xi as usize] = 70;
+            }
+        }
+    }
+
     fn wire_frame(w: usize, h: usize, seed: u64, fold: bool) -> Vec<u8> {
         let mut state = seed | 1;
         let mut next = move || {
@@ -1713,14 +1723,7 @@ mod tests {
             state
         };
         let mut px: Vec<u8> = (0..w * h).map(|_| 190 + (next() % 20) as u8).collect();
-        let dark = |px: &mut Vec<u8>, x: f64, y: f64| {
-            for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                let (xi, yi) = (x as i64 + dx, y as i64 + dy);
-                if xi >= 0 && yi >= 0 && (xi as usize) < w && (yi as usize) < h {
-                    px[yi as usize * w + xi as usize] = 70;
-                }
-            }
-        };
+        let dark = |px: &mut Vec<u8>, x: f64, y: f64| darken(px, w, h, x, y);
         let (mut x, mut y, mut a) = (1.0f64, h as f64 / 2.0, 0.0f64);
         let len = 40 + (next() % 80) as usize;
         let mut path = Vec::new();
@@ -1837,14 +1840,7 @@ mod tests {
     /// frame and the true end.
     fn looped_frame(w: usize, h: usize, r: f64, stub: f64) -> (Vec<u8>, [f64; 2]) {
         let mut px = vec![200u8; w * h];
-        let mut dark = |x: f64, y: f64| {
-            for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
-                let (xi, yi) = (x as usize + dx, y as usize + dy);
-                if xi < w && yi < h {
-                    px[yi * w + xi] = 70;
-                }
-            }
-        };
+        let mut dark = |x: f64, y: f64| darken(&mut px, w, h, x, y);
         for i in 2..70 {
             dark(i as f64, 40.0);
         }

@@ -224,7 +224,7 @@ pub struct RegistrationConfig {
     /// centreline and the last lifted tip. Vessels that overlap in the one view (a renal artery's
     /// anterior and posterior branches) cost the same in the image; the roll filter's depth of the
     /// last tip tells which the wire entered. Default 0.5 (session 15: renal deployments on
-    /// perceived state 31/36 at 0, 36/36 at 0.5 and at 1, docs/RESULTS.md).
+    /// perceived state 62/72 at 0, 72/72 at 0.5 over six seeds, docs/RESULTS.md).
     pub depth_continuity_weight: f64,
 }
 

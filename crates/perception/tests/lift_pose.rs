@@ -22,6 +22,20 @@ fn angle_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
     a.dot(b).clamp(-1.0, 1.0).acos().to_degrees()
 }
 
+/// A 512² camera looking along -z (image x = world x, image y = -world y), 0.25 mm per px, its
+/// corner at world (`x0`, 60, 0).
+fn ap_camera(x0: f64) -> CameraModel {
+    CameraModel::new(
+        Vector3::new(x0, 60.0, 0.0),
+        Vector3::x(),
+        -Vector3::y(),
+        0.25,
+        512,
+        512,
+    )
+    .unwrap()
+}
+
 /// A straight 10 mm-radius tube along world x, seen along -z.
 fn tube() -> (Anatomy, CameraModel) {
     let pts: Vec<_> = (0..=100)
@@ -40,16 +54,7 @@ fn tube() -> (Anatomy, CameraModel) {
         }],
         wire: "0.035".into(),
     };
-    let cam = CameraModel::new(
-        Vector3::new(-10.0, 60.0, 0.0),
-        Vector3::x(),
-        -Vector3::y(),
-        0.25,
-        512,
-        512,
-    )
-    .unwrap();
-    (anatomy, cam)
+    (anatomy, ap_camera(-10.0))
 }
 
 /// The detection of a tip at `truth` pointing along `dir` (a 512² frame, confidence 0.9).
@@ -376,15 +381,7 @@ fn overlapping_branches_are_told_apart_by_the_depth_of_the_last_tip() {
         }],
         wire: "0.035".into(),
     };
-    let cam = CameraModel::new(
-        Vector3::new(-5.0, 60.0, 0.0),
-        Vector3::x(),
-        -Vector3::y(),
-        0.25,
-        512,
-        512,
-    )
-    .unwrap();
+    let cam = ap_camera(-5.0);
     assert!((cam.view_dir() - view).norm() < 1e-9);
     let run = |cfg: RegistrationConfig, sense: f64| -> Vec<usize> {
         let mut reg = Registration::new(&anatomy, cam.clone(), 0, cfg.clone()).unwrap();

@@ -588,13 +588,10 @@ impl Daemon {
     /// Runs until SIGINT/SIGTERM or until `episodes` episodes have ended. Returns the run summary.
     /// Prints one JSON line per ended episode to stdout.
     pub fn run(&mut self) -> Result<RunSummary, DaemonError> {
-        if self.cfg.realtime_priority != 0 {
-            match crate::rt::request_fifo(self.cfg.realtime_priority) {
-                Ok(_) => {}
-                Err(e) => {
-                    eprintln!("vlpr-daemon: warning: {e}; the loop runs under the normal policy")
-                }
-            }
+        if self.cfg.realtime_priority != 0
+            && let Err(e) = crate::rt::request_fifo(self.cfg.realtime_priority)
+        {
+            eprintln!("vlpr-daemon: warning: {e}; the loop runs under the normal policy");
         }
         self.summary.scheduling = crate::rt::current();
         let started = Instant::now();
