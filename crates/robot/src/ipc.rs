@@ -53,6 +53,33 @@ pub enum IpcError {
     Terminated,
 }
 
+/// How long opening a service retries the failures of two processes creating it at once.
+const SERVICE_RETRY: Duration = Duration::from_secs(2);
+
+/// Whether an `open_or_create` failure is another process's creation of the same service still
+/// in progress (retrying succeeds), not a mismatch or a lack of resources.
+fn is_transient(
+    e: &iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError,
+) -> bool {
+    use iceoryx2::service::builder::publish_subscribe::{
+        PublishSubscribeCreateError as C, PublishSubscribeOpenError as O,
+        PublishSubscribeOpenOrCreateError as E,
+    };
+    matches!(
+        e,
+        E::SystemInFlux
+            | E::PublishSubscribeOpenError(
+                O::DoesNotExist | O::HangsInCreation | O::Interrupt | O::IsMarkedForDestruction
+            )
+            | E::PublishSubscribeCreateError(
+                C::AlreadyExists
+                    | C::IsBeingCreatedByAnotherInstance
+                    | C::HangsInCreation
+                    | C::Interrupt
+            )
+    )
+}
+
 /// The process's iceoryx2 node and namespace.
 pub struct Bus {
     node: Node<ipc::Service>,
@@ -133,16 +160,30 @@ impl Bus {
             message,
         };
         let name = ServiceName::new(&full).map_err(|e| err(format!("{e:?}")))?;
-        self.node
-            .service_builder(&name)
-            .publish_subscribe::<T>()
-            .max_publishers(4)
-            .max_subscribers(8)
-            .history_size(0)
-            .subscriber_max_buffer_size(T::QUEUE)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(|e| err(format!("{e:?}")))
+        // Two processes opening a new service at once can both find it missing, and the one that
+        // loses the race to create it then fails to open it while the other is still creating it
+        // (iceoryx2's `open_or_create` race, seen under load when the daemon and the twin start
+        // together). Those failures are transient: retry them for up to `SERVICE_RETRY`.
+        let deadline = std::time::Instant::now() + SERVICE_RETRY;
+        loop {
+            let r = self
+                .node
+                .service_builder(&name)
+                .publish_subscribe::<T>()
+                .max_publishers(4)
+                .max_subscribers(8)
+                .history_size(0)
+                .subscriber_max_buffer_size(T::QUEUE)
+                .enable_safe_overflow(true)
+                .open_or_create();
+            match r {
+                Ok(f) => return Ok(f),
+                Err(e) if is_transient(&e) && std::time::Instant::now() < deadline => {
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                Err(e) => return Err(err(format!("{e:?}"))),
+            }
+        }
     }
 
     /// A publisher of `T`.
