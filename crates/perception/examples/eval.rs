@@ -30,7 +30,7 @@
 //! writes one row per detected frame (errors, and truth-side diagnostics: where in the lumen the
 //! simulated tip lies; ground truth is only ever used for metrics); `--registration-config FILE.toml`
 //! sets the `RegistrationConfig`. `--verbose` prints a line per frame (misses marked `MISS`);
-//! `--dump-wrong DIR` writes PNGs of the first six confident-wrong frames (`wrong_N.png`) and of the
+//! `--dump-wrong DIR` writes PNGs of the first six (`--dump-max N`) confident-wrong frames (`wrong_N.png`) and of the
 //! first six missed ones (`miss_N.png`): a 128 px crop around the true tip, the frame beside the
 //! masks (detected 120, rendered wire 60, both 180) with the detected tip (255) and the truth (200).
 
@@ -48,7 +48,7 @@ use vlpr_sim::{EndReason, Env, Scenario, SimConfig, TargetChoice};
 
 fn usage() -> ! {
     eprintln!(
-        "usage: eval --anatomy coronary|carotid|renal|PATH [--episodes N] [--seed S] [--render-config FILE.toml] [--perception-config FILE.toml] [--registration-config FILE.toml] [--sim-config sim.toml] [--frames-csv FILE] [--look default|hard] [--verbose] [--dump-wrong DIR] [--json]"
+        "usage: eval --anatomy coronary|carotid|renal|PATH [--episodes N] [--seed S] [--render-config FILE.toml] [--perception-config FILE.toml] [--registration-config FILE.toml] [--sim-config sim.toml] [--frames-csv FILE] [--look default|hard] [--verbose] [--dump-wrong DIR [--dump-max N]] [--json]"
     );
     std::process::exit(2)
 }
@@ -121,6 +121,7 @@ fn main() -> anyhow::Result<()> {
     let mut json = false;
     let mut verbose = false;
     let mut dump: Option<String> = None;
+    let mut dump_max = 6usize;
     let mut dumped = 0usize;
     let mut dumped_miss = 0usize;
     let mut csv_path: Option<String> = None;
@@ -148,6 +149,12 @@ fn main() -> anyhow::Result<()> {
             "--json" => json = true,
             "--verbose" => verbose = true,
             "--dump-wrong" => dump = Some(args.next().unwrap_or_else(|| usage())),
+            "--dump-max" => {
+                dump_max = args
+                    .next()
+                    .and_then(|v| v.parse().ok())
+                    .unwrap_or_else(|| usage())
+            }
             "--frames-csv" => csv_path = Some(args.next().unwrap_or_else(|| usage())),
             "-h" | "--help" => usage(),
             other => {
@@ -308,7 +315,7 @@ fn main() -> anyhow::Result<()> {
                 }
                 if conf < 0.5
                     && let Some(dir) = &dump
-                    && dumped_miss < 6
+                    && dumped_miss < dump_max
                 {
                     dumped_miss += 1;
                     dump_png(
@@ -362,7 +369,7 @@ fn main() -> anyhow::Result<()> {
                     if e2 > 2.0 {
                         confident_wrong += 1;
                         if let Some(dir) = &dump
-                            && dumped < 6
+                            && dumped < dump_max
                         {
                             dumped += 1;
                             dump_png(

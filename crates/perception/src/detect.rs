@@ -1524,12 +1524,15 @@ fn geodesic(
 /// Least one-sidedness of the wire around a tip candidate.
 const END_THRESHOLD: f64 = 0.6;
 
-/// One-sidedness of the reached wire pixels within 5 px of `li`: `|sum(q - p)| / sum|q - p|`
-/// (about 1 at a line's end, about 0 in its middle).
+/// One-sidedness of the reached wire pixels within 5 px of `li` and within 10 px of it along the
+/// wire (geodesically): `|sum(q - p)| / sum|q - p|` (about 1 at a line's end, about 0 in its
+/// middle). Wire that is near in the image but far along the wire (the shaft beside the end of a
+/// tip curled back onto it) does not make an end a middle.
 // Indexing: neighbours are bounds-checked against `rw`, `rh`; `labels` and `dist` are `rw * rh`.
 #[allow(clippy::indexing_slicing)]
 fn endness(li: u32, rw: usize, rh: usize, labels: &[u32], label: u32, dist: &[u32]) -> f64 {
     const R: isize = 5;
+    let d0 = dist[li as usize];
     let (x, y) = ((li as usize % rw) as isize, (li as usize / rw) as isize);
     let (mut sx, mut sy, mut sn) = (0.0, 0.0, 0.0);
     for dy in -R..=R {
@@ -1543,7 +1546,10 @@ fn endness(li: u32, rw: usize, rh: usize, labels: &[u32], label: u32, dist: &[u3
                 continue;
             }
             let j = yy as usize * rw + xx as usize;
-            if labels[j] == label && dist[j] != u32::MAX {
+            if labels[j] == label
+                && dist[j] != u32::MAX
+                && dist[j].saturating_add(2 * R as u32 * ORTHO) >= d0
+            {
                 let (fx, fy) = (dx as f64, dy as f64);
                 sx += fx;
                 sy += fy;
@@ -1856,6 +1862,56 @@ mod tests {
             dark(last[0], last[1] + k as f64 * 0.5);
         }
         (px, [last[0], 40.0 + stub])
+    }
+
+    /// A tip curled back until it lies just beside its own shaft (a gap of two rows, not
+    /// touching): the shaft is within the end test's radius, but far along the wire, so the end is
+    /// still an end, and it is found with confidence (before the end test counted only wire pixels
+    /// near along the wire, the shaft made it a middle and the frame fell under 0.5).
+    #[test]
+    fn a_tip_curled_back_beside_its_shaft_is_still_an_end() {
+        let (w, h) = (120usize, 80usize);
+        let mut px = vec![200u8; w * h];
+        let mut dark = |x: f64, y: f64| darken(&mut px, w, h, x, y);
+        for i in 2..70 {
+            dark(i as f64, 40.0);
+        }
+        let r = 9.0;
+        let (cx, cy) = (70.0, 40.0 - r);
+        let mut end = [70.0, 40.0];
+        for k in 0..=300 {
+            let a = std::f64::consts::FRAC_PI_2 - k as f64 / 300.0 * (0.85 * std::f64::consts::TAU);
+            end = [cx + r * a.cos(), cy + r * a.sin()];
+            dark(end[0], end[1]);
+        }
+        assert!(
+            (36.0..37.0).contains(&end[1]),
+            "the end lies 3-4 px above the shaft: {end:?}"
+        );
+        let mut p = Pipeline::new(PerceptionConfig::default()).unwrap();
+        p.set_prior(VesselPrior {
+            width: w,
+            height: h,
+            mask: vec![1; w * h],
+            entry_px: Some([2.5, 40.5]),
+        })
+        .unwrap();
+        let det = p
+            .process_full_frame(&GrayFrame::new(w, h, &px).unwrap())
+            .unwrap();
+        let tip = det.tip.expect("a wire").tip_px;
+        // The 2 x 2 stamp covers pixels floor(x) and floor(x) + 1: its centre lies up to a pixel
+        // right of and below the curve's point.
+        let c = [end[0] + 1.0, end[1] + 1.0];
+        assert!(
+            (tip[0] - c[0]).hypot(tip[1] - c[1]) < 2.0,
+            "{tip:?} {end:?}"
+        );
+        assert!(
+            det.confidence >= 0.5,
+            "confidence {} {det:?}",
+            det.confidence
+        );
     }
 
     /// A loop whose returning strand crosses the shaft and ends just past it: the end found lies
