@@ -805,6 +805,7 @@ impl Pipeline {
                 if border_ok(li)
                     && endness(li, rw, rh, &s.label, label, &s.geo.dist) >= END_THRESHOLD
                     && !fork(li, rw, rh, &s.label, label, &s.geo.dist)
+                    && !continues(li, rw, rh, &s.label, label, &s.geo.dist)
                 {
                     ends.push((d, li));
                 }
@@ -1563,6 +1564,36 @@ fn endness(li: u32, rw: usize, rh: usize, labels: &[u32], label: u32, dist: &[u3
     (sx * sx + sy * sy).sqrt() / sn
 }
 
+/// Whether the wire runs on past `li`: a reached pixel within 8 px lies more than 3 px farther
+/// along the wire. The outer rim of a sharp turn (a hairpin's U, whose strands merge near the
+/// apex so that the geodesic crosses between them) can hold a local maximum of the chamfer
+/// distance that looks like an end from its neighbourhood, while the wire goes on round the turn
+/// and back; a true end has no wire beyond it.
+// Indexing: neighbours are bounds-checked against `rw`, `rh`; `labels` and `dist` are `rw * rh`.
+#[allow(clippy::indexing_slicing)]
+fn continues(li: u32, rw: usize, rh: usize, labels: &[u32], label: u32, dist: &[u32]) -> bool {
+    const R: isize = 8;
+    let d0 = dist[li as usize];
+    let (x, y) = ((li as usize % rw) as isize, (li as usize / rw) as isize);
+    for dy in -R..=R {
+        let yy = y + dy;
+        if yy < 0 || yy >= rh as isize {
+            continue;
+        }
+        for dx in -R..=R {
+            let xx = x + dx;
+            if xx < 0 || xx >= rw as isize || dx * dx + dy * dy > R * R {
+                continue;
+            }
+            let j = yy as usize * rw + xx as usize;
+            if labels[j] == label && dist[j] != u32::MAX && dist[j] > d0 + 3 * ORTHO {
+                return true;
+            }
+        }
+    }
+    false
+}
+
 /// Whether the geodesic fronts reaching `li` come from two strands: the reached pixels 5 to 7 px
 /// back along the geodesic, within 9 px of `li`, spread over more than one cross-section of the
 /// wire (a loop's meeting point rather than an end).
@@ -1807,6 +1838,32 @@ mod tests {
         (px, dist)
     }
 
+    /// A hairpin whose distances run along it (a shaft along y = 10 leftwards, a U of radius 2,
+    /// back along y = 14): its apex looks like an end from its neighbourhood (all the wire to one
+    /// side), but the wire runs on past it, farther along; the true end does not continue.
+    #[test]
+    fn a_hairpin_apex_continues_and_the_true_end_does_not() {
+        let (rw, rh) = (50usize, 24usize);
+        let mut path: Vec<(usize, usize)> = (10..=40).rev().map(|x| (x, 10)).collect();
+        for k in 1..8 {
+            let a = std::f64::consts::FRAC_PI_2 + k as f64 / 8.0 * std::f64::consts::PI;
+            path.push((
+                (10.0 + 2.0 * a.cos()).round() as usize,
+                (12.0 - 2.0 * a.sin()).round() as usize,
+            ));
+        }
+        path.extend((10..=30).map(|x| (x, 14)));
+        let (_, dist) = component(rw, rh, &path);
+        let labels: Vec<u32> = dist.iter().map(|&d| u32::from(d != u32::MAX)).collect();
+        let apex = (12 * rw + 8) as u32;
+        let end = (14 * rw + 30) as u32;
+        assert!(dist[apex as usize] != u32::MAX && dist[end as usize] != u32::MAX);
+        assert!(endness(apex, rw, rh, &labels, 1, &dist) >= END_THRESHOLD);
+        assert!(continues(apex, rw, rh, &labels, 1, &dist));
+        assert!(endness(end, rw, rh, &labels, 1, &dist) >= END_THRESHOLD);
+        assert!(!continues(end, rw, rh, &labels, 1, &dist));
+    }
+
     /// A ring of wire encloses its inside; an open arc encloses nothing; the distance from a point
     /// on the ring to the nearest enclosed pixel is about one pixel; a loop closed only by wire
     /// behind `lo` (outside the distal box) is not counted.
@@ -1915,8 +1972,8 @@ mod tests {
     }
 
     /// A loop whose returning strand crosses the shaft and ends just past it: the end found lies
-    /// on the loop, off the true end, and only the hole test (the distal wire encloses background
-    /// that reaches the tip found) tells; the frame is not confident. With a longer stub past the
+    /// on the loop, off the true end, and the fold tests (the hole test: the distal wire encloses
+    /// background that reaches the tip found; or the band tests) tell; the frame is not confident. With a longer stub past the
     /// crossing the end found is the stub's, away from the hole, and stays confident.
     #[test]
     fn a_tip_found_on_a_loop_is_not_confident_but_a_stub_past_it_is() {
@@ -1938,8 +1995,15 @@ mod tests {
             (tip[0] - end[0]).hypot(tip[1] - end[1]) > 4.0,
             "the end found is off the true end: {tip:?} {end:?}"
         );
-        assert!(det.hole_px > 0 && det.hole_tip_px <= HOLE_TIP_PX, "{det:?}");
-        assert!(det.folded);
+        // The fold tests lower it: the hole test (enclosed background at the tip found) or, where
+        // the end found is elsewhere on the loop, the band tests (which skip the hole test).
+        assert!(
+            det.folded && (det.hole_tip_px <= HOLE_TIP_PX || det.hole_px == 0),
+            "{:?} {} {}",
+            det.tip,
+            det.hole_px,
+            det.hole_tip_px
+        );
         assert!(det.confidence < 0.5, "confidence {}", det.confidence);
         let (px, end) = looped_frame(w, h, 9.0, 8.0);
         let det = p
