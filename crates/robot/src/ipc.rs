@@ -56,8 +56,28 @@ pub enum IpcError {
 /// How long opening a service retries the failures of two processes creating it at once.
 const SERVICE_RETRY: Duration = Duration::from_secs(2);
 
-/// Whether an `open_or_create` failure is another process's creation of the same service still
-/// in progress (retrying succeeds), not a mismatch or a lack of resources.
+/// `open` (an iceoryx2 `open_or_create`) retried while it fails with an error that `transient`
+/// accepts, 5 ms apart, for up to [`SERVICE_RETRY`]. Two processes opening a new service at once can
+/// both find it missing, and the one that loses the race to create it then fails to open it while
+/// the other is still creating it (iceoryx2's `open_or_create` race, seen under load when the
+/// daemon and the twin start together): those failures pass once the creator is done.
+pub(crate) fn open_retrying<T, E>(
+    mut open: impl FnMut() -> Result<T, E>,
+    transient: impl Fn(&E) -> bool,
+) -> Result<T, E> {
+    let deadline = std::time::Instant::now() + SERVICE_RETRY;
+    loop {
+        match open() {
+            Err(e) if transient(&e) && std::time::Instant::now() < deadline => {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            r => return r,
+        }
+    }
+}
+
+/// Whether a publish-subscribe `open_or_create` failure is another process's creation of the same
+/// service still in progress (retrying succeeds), not a mismatch or a lack of resources.
 fn is_transient(
     e: &iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError,
 ) -> bool {
@@ -76,6 +96,23 @@ fn is_transient(
                     | C::IsBeingCreatedByAnotherInstance
                     | C::HangsInCreation
                     | C::Interrupt
+            )
+    )
+}
+
+/// The same for an event service's `open_or_create`.
+pub(crate) fn is_transient_event(
+    e: &iceoryx2::service::builder::event::EventOpenOrCreateError,
+) -> bool {
+    use iceoryx2::service::builder::event::{
+        EventCreateError as C, EventOpenError as O, EventOpenOrCreateError as E,
+    };
+    matches!(
+        e,
+        E::SystemInFlux
+            | E::EventOpenError(O::DoesNotExist | O::HangsInCreation | O::Interrupt)
+            | E::EventCreateError(
+                C::AlreadyExists | C::IsBeingCreatedByAnotherInstance | C::Interrupt
             )
     )
 }
@@ -160,30 +197,21 @@ impl Bus {
             message,
         };
         let name = ServiceName::new(&full).map_err(|e| err(format!("{e:?}")))?;
-        // Two processes opening a new service at once can both find it missing, and the one that
-        // loses the race to create it then fails to open it while the other is still creating it
-        // (iceoryx2's `open_or_create` race, seen under load when the daemon and the twin start
-        // together). Those failures are transient: retry them for up to `SERVICE_RETRY`.
-        let deadline = std::time::Instant::now() + SERVICE_RETRY;
-        loop {
-            let r = self
-                .node
-                .service_builder(&name)
-                .publish_subscribe::<T>()
-                .max_publishers(4)
-                .max_subscribers(8)
-                .history_size(0)
-                .subscriber_max_buffer_size(T::QUEUE)
-                .enable_safe_overflow(true)
-                .open_or_create();
-            match r {
-                Ok(f) => return Ok(f),
-                Err(e) if is_transient(&e) && std::time::Instant::now() < deadline => {
-                    std::thread::sleep(Duration::from_millis(5));
-                }
-                Err(e) => return Err(err(format!("{e:?}"))),
-            }
-        }
+        open_retrying(
+            || {
+                self.node
+                    .service_builder(&name)
+                    .publish_subscribe::<T>()
+                    .max_publishers(4)
+                    .max_subscribers(8)
+                    .history_size(0)
+                    .subscriber_max_buffer_size(T::QUEUE)
+                    .enable_safe_overflow(true)
+                    .open_or_create()
+            },
+            is_transient,
+        )
+        .map_err(|e| err(format!("{e:?}")))
     }
 
     /// A publisher of `T`.
@@ -407,4 +435,37 @@ pub fn cleanup_dead_nodes() -> Result<(u64, u64), IpcError> {
         })?;
     let state = node.blocking_cleanup_dead_nodes(Duration::from_millis(200));
     Ok((state.cleanups, state.failed_cleanups))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::open_retrying;
+
+    /// A transient failure is retried until the open succeeds; any other failure is returned at
+    /// once; a failure that stays transient is returned after the retry time.
+    #[test]
+    fn open_retrying_retries_only_transient_failures() {
+        let mut calls = 0;
+        let r: Result<u32, &str> = open_retrying(
+            || {
+                calls += 1;
+                if calls < 4 { Err("busy") } else { Ok(7) }
+            },
+            |e| *e == "busy",
+        );
+        assert_eq!((r, calls), (Ok(7), 4));
+        let mut calls = 0;
+        let r: Result<u32, &str> = open_retrying(
+            || {
+                calls += 1;
+                Err("incompatible")
+            },
+            |e| *e == "busy",
+        );
+        assert_eq!((r, calls), (Err("incompatible"), 1));
+        let t = std::time::Instant::now();
+        let r: Result<u32, &str> = open_retrying(|| Err("busy"), |e| *e == "busy");
+        assert_eq!(r, Err("busy"));
+        assert!(t.elapsed() >= super::SERVICE_RETRY);
+    }
 }

@@ -97,14 +97,18 @@ fn open_service(
         message,
     };
     let name = ServiceName::new(&full).map_err(|e| err(format!("{e:?}")))?;
-    let factory = node
-        .service_builder(&name)
-        .event()
-        .max_notifiers(MAX_NOTIFIERS)
-        .max_listeners(MAX_LISTENERS)
-        .event_id_max_value(MAX_EVENT_ID)
-        .open_or_create()
-        .map_err(|e| err(format!("{e:?}")))?;
+    let factory = crate::ipc::open_retrying(
+        || {
+            node.service_builder(&name)
+                .event()
+                .max_notifiers(MAX_NOTIFIERS)
+                .max_listeners(MAX_LISTENERS)
+                .event_id_max_value(MAX_EVENT_ID)
+                .open_or_create()
+        },
+        crate::ipc::is_transient_event,
+    )
+    .map_err(|e| err(format!("{e:?}")))?;
     Ok((factory, full))
 }
 
