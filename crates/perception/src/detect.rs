@@ -292,6 +292,8 @@ struct Scratch {
     bg: Vec<f32>,
     /// The hole test's box of the distal wire (see [`enclosed_px`]).
     hole: Vec<u8>,
+    /// Piece ids of [`join_pieces`] (`rw * rh`, zero between calls).
+    pieces: Vec<u8>,
 }
 
 /// The detection pipeline with its tracking state. Reuse one across frames of a sequence: its
@@ -330,6 +332,9 @@ const MULTI_STRAND_BAND: f64 = 1.8;
 const MULTI_STRAND_EXCESS: f64 = 2.0;
 /// Length of the distal wire checked for folds and loops, px.
 const FOLD_WINDOW_PX: f64 = 60.0;
+/// Length of clean single strand behind a sharp, unrivalled end beyond which a fold or a loop
+/// farther back does not make the end doubtful, px.
+const FOLD_NEAR_PX: f64 = 15.0;
 /// Background enclosed by the distal wire, px, from which a frame counts as looped.
 const MIN_HOLE_PX: usize = 4;
 /// ... and whose enclosed background comes this near the tip, px (about a wire width): the tip found
@@ -338,6 +343,13 @@ const MIN_HOLE_PX: usize = 4;
 const HOLE_TIP_PX: f64 = 3.0;
 /// Largest gap bridged between wire components, px.
 const GAP_PX: usize = 6;
+/// Largest gap bridged across a knot (every pixel between the two ends as dark as the ends), px:
+/// where the wire crosses itself several times the blob is wider than a strand, its line response
+/// falls under the relative cut, and the wire beyond it would be lost.
+const KNOT_GAP_PX: usize = 16;
+/// Gray levels by which a pixel between two ends may be brighter than the brighter end and still
+/// count as part of a knot (the noise, about 3 gray levels at the background, times 3).
+const KNOT_DARK_MARGIN: u16 = 9;
 const DIAG: u32 = 7;
 
 impl Pipeline {
@@ -634,6 +646,24 @@ impl Pipeline {
             b
         };
         let comp_mean = comp.mass / comp.len as f64;
+        let img = frame.pixels();
+        let raw = |li: u32| img[(y0 + li as usize / rw) * w + x0 + li as usize % rw];
+        // The relative cut can split the wire's own component: a knot (the wire crossing itself
+        // several times) images as a blob wider than a strand, its line response falls under the
+        // cut, and the wire beyond it would be lost. Its pieces are joined across such a knot.
+        join_pieces(
+            &s.comp_px[comp.start..comp.start + comp.len],
+            &s.resp,
+            0.8 * comp_mean,
+            &mut s.label,
+            label,
+            rw,
+            rh,
+            &raw,
+            &mut s.pieces,
+            &mut s.stack,
+            &mut s.merged,
+        );
         let mut grown = true;
         let mut joined = vec![false; s.comps.len()];
         joined[best] = true;
@@ -650,10 +680,10 @@ impl Pipeline {
                     continue;
                 }
                 let ob = bbox(opx);
-                if ob[0] > wb[2] + GAP_PX
-                    || wb[0] > ob[2] + GAP_PX
-                    || ob[1] > wb[3] + GAP_PX
-                    || wb[1] > ob[3] + GAP_PX
+                if ob[0] > wb[2] + KNOT_GAP_PX
+                    || wb[0] > ob[2] + KNOT_GAP_PX
+                    || ob[1] > wb[3] + KNOT_GAP_PX
+                    || wb[1] > ob[3] + KNOT_GAP_PX
                 {
                     continue;
                 }
@@ -668,14 +698,8 @@ impl Pipeline {
                         }
                     }
                 }
-                if closest.0 > GAP_PX * GAP_PX {
+                if closest.0 > KNOT_GAP_PX * KNOT_GAP_PX {
                     continue;
-                }
-                joined[k] = true;
-                grown = true;
-                for &li in opx {
-                    s.label[li as usize] = label;
-                    s.merged.push(li);
                 }
                 let (a, b) = (closest.1 as usize, closest.2 as usize);
                 let (ax, ay, bx, by) = (
@@ -685,13 +709,31 @@ impl Pipeline {
                     (b / rw) as f64,
                 );
                 let steps = ((ax - bx).abs().max((ay - by).abs())).ceil() as usize;
-                for t in 1..steps {
-                    let f = t as f64 / steps as f64;
+                let on_line = |t: usize| {
+                    let f = t as f64 / steps.max(1) as f64;
                     let (x, y) = (
                         (ax + (bx - ax) * f).round() as usize,
                         (ay + (by - ay) * f).round() as usize,
                     );
-                    let li = y * rw + x;
+                    y * rw + x
+                };
+                // Farther than `GAP_PX`, only across a knot: overlapping passes of the wire image
+                // darker than one, so every pixel between the two ends is at least as dark as the
+                // brighter end (background between a wire and another line is brighter).
+                if closest.0 > GAP_PX * GAP_PX {
+                    let ends = raw(closest.1).max(raw(closest.2)) as u16 + KNOT_DARK_MARGIN;
+                    if (1..steps).any(|t| raw(on_line(t) as u32) as u16 > ends) {
+                        continue;
+                    }
+                }
+                joined[k] = true;
+                grown = true;
+                for &li in opx {
+                    s.label[li as usize] = label;
+                    s.merged.push(li);
+                }
+                for t in 1..steps {
+                    let li = on_line(t);
                     if s.label[li] != label {
                         s.label[li] = label;
                         s.merged.push(li as u32);
@@ -1040,13 +1082,18 @@ impl Pipeline {
         let one_extent = (1.7 * (2.0 * hwhm + 1.0 + cfgc.centreline_step_px)).max(9.0);
         // Only the distal wire matters: a loop far behind the tip does not hide it.
         let distal = ((FOLD_WINDOW_PX / cfgc.centreline_step_px).ceil() as usize).clamp(1, nb);
-        let split_bands = s.band_box[..distal]
-            .iter()
-            .filter(|b| {
-                b[2] >= b[0] && ((b[2] - b[0]).powi(2) + (b[3] - b[1]).powi(2)).sqrt() > one_extent
-            })
-            .count();
-        if split_bands >= 2 && !det.folded {
+        // A fold or loop whose strands all lie farther back than `near` bands, behind a clean
+        // single strand that ends sharply in the one end found, does not hide that end (a knot or
+        // a crossing on the shaft behind the tip).
+        let near = ((FOLD_NEAR_PX / cfgc.centreline_step_px).ceil() as usize).max(1);
+        let clean_end = sharp_end && end_found && ambiguity >= 1.0;
+        let is_split = |b: &[f64; 4]| {
+            b[2] >= b[0] && ((b[2] - b[0]).powi(2) + (b[3] - b[1]).powi(2)).sqrt() > one_extent
+        };
+        let split_bands = s.band_box[..distal].iter().filter(|b| is_split(b)).count();
+        let first_split = s.band_box[..distal].iter().position(is_split);
+        let split_near = !clean_end || first_split.is_some_and(|b| b < near);
+        if split_bands >= 2 && split_near && !det.folded {
             confidence *= 0.3;
             det.folded = true;
         }
@@ -1067,7 +1114,12 @@ impl Pipeline {
                 .iter()
                 .map(|b| (b[3] - MULTI_STRAND_BAND * med).max(0.0))
                 .sum();
-            if excess > MULTI_STRAND_EXCESS * med {
+            let first_wide = s.bands[1..last]
+                .iter()
+                .position(|b| b[3] > MULTI_STRAND_BAND * med)
+                .map(|b| b + 1);
+            let wide_near = !clean_end || first_wide.is_some_and(|b| b < near);
+            if excess > MULTI_STRAND_EXCESS * med && wide_near {
                 confidence *= 0.3;
                 det.folded = true;
             }
@@ -1211,6 +1263,167 @@ fn enclosed_px(
         near = near.min(((x - tip[0]).powi(2) + (y - tip[1]).powi(2)).sqrt());
     }
     (n, near)
+}
+
+/// The pixels of the straight line from `a` to `b` (region indices), ends excluded.
+fn line_px(a: u32, b: u32, rw: usize) -> impl Iterator<Item = usize> {
+    let (ax, ay) = ((a as usize % rw) as f64, (a as usize / rw) as f64);
+    let (bx, by) = ((b as usize % rw) as f64, (b as usize / rw) as f64);
+    let steps = ((ax - bx).abs().max((ay - by).abs())).ceil() as usize;
+    (1..steps).map(move |t| {
+        let f = t as f64 / steps as f64;
+        let (x, y) = (
+            (ax + (bx - ax) * f).round() as usize,
+            (ay + (by - ay) * f).round() as usize,
+        );
+        y * rw + x
+    })
+}
+
+/// Joins the 8-connected pieces of one component (`px`, those still labelled `label` after the
+/// relative cut) as strong as the wire (mean line response `resp` at least `min_mean`) that come
+/// within [`KNOT_GAP_PX`] of each other across dark pixels (every pixel between the two closest
+/// pixels at most [`KNOT_DARK_MARGIN`] brighter than the brighter of them, `raw` being the frame's
+/// gray level: a knot or a dip of the response along the wire, not background): the line between
+/// them is labelled and pushed to `merged`. `marks` (`rw * rh`, zero outside this call) and `stack`
+/// are scratch.
+// Indexing: `px` holds region indices (`< rw * rh`), `labels`, `marks` and `resp` are `rw * rh`,
+// neighbours are bounds-checked against `rw`, `rh`, line pixels lie between two region pixels, and
+// piece ids are at most `MAX_PIECES` (`root` has `n + 1` entries).
+#[allow(clippy::indexing_slicing, clippy::too_many_arguments)]
+fn join_pieces(
+    px: &[u32],
+    resp: &[u8],
+    min_mean: f64,
+    labels: &mut [u32],
+    label: u32,
+    rw: usize,
+    rh: usize,
+    raw: &impl Fn(u32) -> u8,
+    marks: &mut Vec<u8>,
+    stack: &mut Vec<u32>,
+    merged: &mut Vec<u32>,
+) {
+    const MAX_PIECES: u8 = 16;
+    if marks.len() != rw * rh {
+        marks.clear();
+        marks.resize(rw * rh, 0);
+    }
+    // Piece ids 1..=MAX_PIECES; pieces of fewer than 3 px are left alone.
+    let mut pieces: Vec<(u8, [usize; 4])> = Vec::new();
+    let mut n = 0u8;
+    let mut too_many = false;
+    for &start in px {
+        let start = start as usize;
+        if labels[start] != label || marks[start] != 0 {
+            continue;
+        }
+        if n == MAX_PIECES {
+            too_many = true;
+            break;
+        }
+        n += 1;
+        marks[start] = n;
+        stack.clear();
+        stack.push(start as u32);
+        let mut b = [usize::MAX, usize::MAX, 0usize, 0usize];
+        let mut count = 0;
+        let mut sum = 0.0;
+        while let Some(i) = stack.pop() {
+            let i = i as usize;
+            let (x, y) = (i % rw, i / rw);
+            b = [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)];
+            count += 1;
+            sum += resp[i] as f64;
+            for dy in -1isize..=1 {
+                for dx in -1isize..=1 {
+                    let (xx, yy) = (x as isize + dx, y as isize + dy);
+                    if xx < 0 || yy < 0 || xx >= rw as isize || yy >= rh as isize {
+                        continue;
+                    }
+                    let j = yy as usize * rw + xx as usize;
+                    if labels[j] == label && marks[j] == 0 {
+                        marks[j] = n;
+                        stack.push(j as u32);
+                    }
+                }
+            }
+        }
+        if count >= 3 && sum / count as f64 >= min_mean {
+            pieces.push((n, b));
+        }
+    }
+    if !too_many && pieces.len() >= 2 {
+        // The component's pixels grouped by piece (a counting sort into `stack`), so that the
+        // closest-pair search of two pieces visits only their own pixels.
+        let mut start = [0usize; MAX_PIECES as usize + 2];
+        for &li in px {
+            start[marks[li as usize] as usize + 1] += 1;
+        }
+        for k in 1..start.len() {
+            start[k] += start[k - 1];
+        }
+        let mut fill = start;
+        stack.clear();
+        stack.resize(px.len(), 0);
+        for &li in px {
+            let m = marks[li as usize] as usize;
+            stack[fill[m]] = li;
+            fill[m] += 1;
+        }
+        let piece = |id: u8| &stack[start[id as usize]..start[id as usize + 1]];
+        // Union-find over piece ids.
+        let mut root: Vec<u8> = (0..=n).collect();
+        fn find(root: &mut [u8], mut i: u8) -> u8 {
+            while root[i as usize] != i {
+                root[i as usize] = root[root[i as usize] as usize];
+                i = root[i as usize];
+            }
+            i
+        }
+        for i in 0..pieces.len() {
+            for j in i + 1..pieces.len() {
+                let ((pi, bi), (pj, bj)) = (pieces[i], pieces[j]);
+                if find(&mut root, pi) == find(&mut root, pj)
+                    || bi[0] > bj[2] + KNOT_GAP_PX
+                    || bj[0] > bi[2] + KNOT_GAP_PX
+                    || bi[1] > bj[3] + KNOT_GAP_PX
+                    || bj[1] > bi[3] + KNOT_GAP_PX
+                {
+                    continue;
+                }
+                let mut closest = (usize::MAX, 0u32, 0u32);
+                for &a in piece(pi) {
+                    let (ax, ay) = ((a as usize % rw) as isize, (a as usize / rw) as isize);
+                    for &b in piece(pj) {
+                        let (bx, by) = ((b as usize % rw) as isize, (b as usize / rw) as isize);
+                        let dd = ((ax - bx).pow(2) + (ay - by).pow(2)) as usize;
+                        if dd < closest.0 {
+                            closest = (dd, a, b);
+                        }
+                    }
+                }
+                if closest.0 > KNOT_GAP_PX * KNOT_GAP_PX {
+                    continue;
+                }
+                let ends = raw(closest.1).max(raw(closest.2)) as u16 + KNOT_DARK_MARGIN;
+                if line_px(closest.1, closest.2, rw).any(|li| raw(li as u32) as u16 > ends) {
+                    continue;
+                }
+                let (ri, rj) = (find(&mut root, pi), find(&mut root, pj));
+                root[ri as usize] = rj;
+                for li in line_px(closest.1, closest.2, rw) {
+                    if labels[li] != label {
+                        labels[li] = label;
+                        merged.push(li as u32);
+                    }
+                }
+            }
+        }
+    }
+    for &li in px {
+        marks[li as usize] = 0;
+    }
 }
 
 fn mean_sd(v: &[f32]) -> (f64, f64) {
@@ -1836,6 +2049,107 @@ mod tests {
             dist[li] = (i as u32 + 1) * ORTHO;
         }
         (px, dist)
+    }
+
+    /// A wire with a small loop 40 px behind its end (a knot of the shaft): the band tests see two
+    /// strands there, but behind a clean strand that ends sharply in the one end found, so the end
+    /// stays confident.
+    #[test]
+    fn a_loop_far_behind_a_clean_end_does_not_lower_it() {
+        let (w, h) = (120usize, 60usize);
+        let mut px = vec![200u8; w * h];
+        let mut dark = |x: f64, y: f64| darken(&mut px, w, h, x, y);
+        for i in 2..50 {
+            dark(i as f64, 40.0);
+        }
+        for k in 0..=300 {
+            let a = std::f64::consts::FRAC_PI_2 - k as f64 / 300.0 * std::f64::consts::TAU;
+            dark(50.0 + 6.0 * a.cos(), 34.0 + 6.0 * a.sin());
+        }
+        for i in 50..92 {
+            dark(i as f64, 40.0);
+        }
+        let mut p = Pipeline::new(PerceptionConfig::default()).unwrap();
+        p.set_prior(VesselPrior {
+            width: w,
+            height: h,
+            mask: vec![1; w * h],
+            entry_px: Some([2.5, 40.5]),
+        })
+        .unwrap();
+        let det = p
+            .process_full_frame(&GrayFrame::new(w, h, &px).unwrap())
+            .unwrap();
+        let tip = det.tip.expect("a wire").tip_px;
+        assert!(
+            (tip[0] - 93.0).abs() < 2.0 && (tip[1] - 41.0).abs() < 2.0,
+            "{tip:?}"
+        );
+        assert!(
+            det.confidence >= 0.5,
+            "confidence {} folded {}",
+            det.confidence,
+            det.folded
+        );
+    }
+
+    /// Two pieces of one component, 10 px apart along y = 5 (the relative cut removed the knot
+    /// between them): joined across dark pixels, not across bright ones, and not when one piece is
+    /// weaker than the wire.
+    #[test]
+    fn pieces_are_joined_across_a_knot_only() {
+        let (rw, rh) = (40usize, 12usize);
+        let run = |label: &mut Vec<u32>| -> Vec<u32> {
+            let mut px = Vec::new();
+            for x in (2..12).chain(22..36) {
+                let li = 5 * rw + x;
+                label[li] = 1;
+                px.push(li as u32);
+            }
+            px
+        };
+        let resp = |weak: bool| -> Vec<u8> {
+            (0..rw * rh)
+                .map(|i| if weak && i % rw >= 22 { 40 } else { 120 })
+                .collect()
+        };
+        for (gap_gray, weak, joined) in
+            [(30u8, false, true), (180, false, false), (30, true, false)]
+        {
+            let mut label = vec![0u32; rw * rh];
+            let px = run(&mut label);
+            let img: Vec<u8> = (0..rw * rh)
+                .map(|i| {
+                    let x = i % rw;
+                    if i / rw == 5 && (12..22).contains(&x) {
+                        gap_gray
+                    } else if label[i] == 1 {
+                        60
+                    } else {
+                        200
+                    }
+                })
+                .collect();
+            let raw = |li: u32| img[li as usize];
+            let (mut marks, mut stack, mut merged) = (Vec::new(), Vec::new(), Vec::new());
+            join_pieces(
+                &px,
+                &resp(weak),
+                0.8 * 120.0,
+                &mut label,
+                1,
+                rw,
+                rh,
+                &raw,
+                &mut marks,
+                &mut stack,
+                &mut merged,
+            );
+            let bridged = (12..22).all(|x| label[5 * rw + x] == 1);
+            assert_eq!(bridged, joined, "gap gray {gap_gray}, weak {weak}");
+            assert_eq!(merged.len(), if joined { 10 } else { 0 });
+            assert!(marks.iter().all(|&m| m == 0));
+        }
     }
 
     /// A hairpin whose distances run along it (a shaft along y = 10 leftwards, a U of radius 2,
