@@ -679,52 +679,15 @@ impl Pipeline {
                 if other.mass / (other.len as f64) < 0.8 * comp_mean {
                     continue;
                 }
-                let ob = bbox(opx);
-                if ob[0] > wb[2] + KNOT_GAP_PX
-                    || wb[0] > ob[2] + KNOT_GAP_PX
-                    || ob[1] > wb[3] + KNOT_GAP_PX
-                    || wb[1] > ob[3] + KNOT_GAP_PX
+                if boxes_apart(bbox(opx), wb, KNOT_GAP_PX) {
+                    continue;
+                }
+                let (dd, pa, pb) = closest_pair(opx, &s.merged, rw);
+                // Farther than `GAP_PX`, only across a knot (see [`dark_between`]).
+                if dd > KNOT_GAP_PX * KNOT_GAP_PX
+                    || (dd > GAP_PX * GAP_PX && !dark_between(pa, pb, rw, &raw))
                 {
                     continue;
-                }
-                let mut closest = (usize::MAX, 0u32, 0u32);
-                for &a in opx {
-                    let (ax, ay) = ((a as usize % rw) as isize, (a as usize / rw) as isize);
-                    for &b in s.merged.iter() {
-                        let (bx, by) = ((b as usize % rw) as isize, (b as usize / rw) as isize);
-                        let dd = ((ax - bx).pow(2) + (ay - by).pow(2)) as usize;
-                        if dd < closest.0 {
-                            closest = (dd, a, b);
-                        }
-                    }
-                }
-                if closest.0 > KNOT_GAP_PX * KNOT_GAP_PX {
-                    continue;
-                }
-                let (a, b) = (closest.1 as usize, closest.2 as usize);
-                let (ax, ay, bx, by) = (
-                    (a % rw) as f64,
-                    (a / rw) as f64,
-                    (b % rw) as f64,
-                    (b / rw) as f64,
-                );
-                let steps = ((ax - bx).abs().max((ay - by).abs())).ceil() as usize;
-                let on_line = |t: usize| {
-                    let f = t as f64 / steps.max(1) as f64;
-                    let (x, y) = (
-                        (ax + (bx - ax) * f).round() as usize,
-                        (ay + (by - ay) * f).round() as usize,
-                    );
-                    y * rw + x
-                };
-                // Farther than `GAP_PX`, only across a knot: overlapping passes of the wire image
-                // darker than one, so every pixel between the two ends is at least as dark as the
-                // brighter end (background between a wire and another line is brighter).
-                if closest.0 > GAP_PX * GAP_PX {
-                    let ends = raw(closest.1).max(raw(closest.2)) as u16 + KNOT_DARK_MARGIN;
-                    if (1..steps).any(|t| raw(on_line(t) as u32) as u16 > ends) {
-                        continue;
-                    }
                 }
                 joined[k] = true;
                 grown = true;
@@ -732,8 +695,7 @@ impl Pipeline {
                     s.label[li as usize] = label;
                     s.merged.push(li);
                 }
-                for t in 1..steps {
-                    let li = on_line(t);
+                for li in line_px(pa, pb, rw) {
                     if s.label[li] != label {
                         s.label[li] = label;
                         s.merged.push(li as u32);
@@ -1280,12 +1242,42 @@ fn line_px(a: u32, b: u32, rw: usize) -> impl Iterator<Item = usize> {
     })
 }
 
+/// Whether two boxes `[x0, y0, x1, y1]` (inclusive) are farther than `gap` apart on either axis.
+fn boxes_apart(a: [usize; 4], b: [usize; 4], gap: usize) -> bool {
+    a[0] > b[2] + gap || b[0] > a[2] + gap || a[1] > b[3] + gap || b[1] > a[3] + gap
+}
+
+/// The closest pair of pixels (region indices) of `a` and `b`: `(squared distance, from a, from b)`;
+/// `usize::MAX` when either is empty.
+fn closest_pair(a: &[u32], b: &[u32], rw: usize) -> (usize, u32, u32) {
+    let mut closest = (usize::MAX, 0u32, 0u32);
+    for &pa in a {
+        let (ax, ay) = ((pa as usize % rw) as isize, (pa as usize / rw) as isize);
+        for &pb in b {
+            let (bx, by) = ((pb as usize % rw) as isize, (pb as usize / rw) as isize);
+            let dd = ((ax - bx).pow(2) + (ay - by).pow(2)) as usize;
+            if dd < closest.0 {
+                closest = (dd, pa, pb);
+            }
+        }
+    }
+    closest
+}
+
+/// Whether every pixel on the straight line between the wire pixels `a` and `b` is at most
+/// [`KNOT_DARK_MARGIN`] gray levels brighter than the brighter of them (`raw`: the frame's gray
+/// level of a region pixel). Overlapping passes of the wire image darker than one, so a knot
+/// between two pieces is dark throughout; background between a wire and another line is brighter.
+fn dark_between(a: u32, b: u32, rw: usize, raw: &impl Fn(u32) -> u8) -> bool {
+    let ends = raw(a).max(raw(b)) as u16 + KNOT_DARK_MARGIN;
+    line_px(a, b, rw).all(|li| raw(li as u32) as u16 <= ends)
+}
+
 /// Joins the 8-connected pieces of one component (`px`, those still labelled `label` after the
 /// relative cut) as strong as the wire (mean line response `resp` at least `min_mean`) that come
-/// within [`KNOT_GAP_PX`] of each other across dark pixels (every pixel between the two closest
-/// pixels at most [`KNOT_DARK_MARGIN`] brighter than the brighter of them, `raw` being the frame's
-/// gray level: a knot or a dip of the response along the wire, not background): the line between
-/// them is labelled and pushed to `merged`. `marks` (`rw * rh`, zero outside this call) and `stack`
+/// within [`KNOT_GAP_PX`] of each other across dark pixels ([`dark_between`]: a knot or a dip of
+/// the response along the wire, not background): the line between them is labelled and pushed to
+/// `merged`. `marks` (`rw * rh`, zero outside this call) and `stack`
 /// are scratch.
 // Indexing: `px` holds region indices (`< rw * rh`), `labels`, `marks` and `resp` are `rw * rh`,
 // neighbours are bounds-checked against `rw`, `rh`, line pixels lie between two region pixels, and
@@ -1384,35 +1376,16 @@ fn join_pieces(
         for i in 0..pieces.len() {
             for j in i + 1..pieces.len() {
                 let ((pi, bi), (pj, bj)) = (pieces[i], pieces[j]);
-                if find(&mut root, pi) == find(&mut root, pj)
-                    || bi[0] > bj[2] + KNOT_GAP_PX
-                    || bj[0] > bi[2] + KNOT_GAP_PX
-                    || bi[1] > bj[3] + KNOT_GAP_PX
-                    || bj[1] > bi[3] + KNOT_GAP_PX
-                {
+                if find(&mut root, pi) == find(&mut root, pj) || boxes_apart(bi, bj, KNOT_GAP_PX) {
                     continue;
                 }
-                let mut closest = (usize::MAX, 0u32, 0u32);
-                for &a in piece(pi) {
-                    let (ax, ay) = ((a as usize % rw) as isize, (a as usize / rw) as isize);
-                    for &b in piece(pj) {
-                        let (bx, by) = ((b as usize % rw) as isize, (b as usize / rw) as isize);
-                        let dd = ((ax - bx).pow(2) + (ay - by).pow(2)) as usize;
-                        if dd < closest.0 {
-                            closest = (dd, a, b);
-                        }
-                    }
-                }
-                if closest.0 > KNOT_GAP_PX * KNOT_GAP_PX {
-                    continue;
-                }
-                let ends = raw(closest.1).max(raw(closest.2)) as u16 + KNOT_DARK_MARGIN;
-                if line_px(closest.1, closest.2, rw).any(|li| raw(li as u32) as u16 > ends) {
+                let (dd, pa, pb) = closest_pair(piece(pi), piece(pj), rw);
+                if dd > KNOT_GAP_PX * KNOT_GAP_PX || !dark_between(pa, pb, rw, raw) {
                     continue;
                 }
                 let (ri, rj) = (find(&mut root, pi), find(&mut root, pj));
                 root[ri as usize] = rj;
-                for li in line_px(closest.1, closest.2, rw) {
+                for li in line_px(pa, pb, rw) {
                     if labels[li] != label {
                         labels[li] = label;
                         merged.push(li as u32);
@@ -1955,6 +1928,22 @@ mod tests {
     /// edge), a second strand close to it where `fold` (a gap to bridge), and small dark specks
     /// (components dropped as too small).
     /// Draws a 2x2 px wire dot (gray 70) with its corner at (`x`, `y`), clipped to the frame.
+    /// A fresh pipeline's full-frame detection of `px` (`w x h`) under a vessel prior that allows
+    /// every pixel, the wire entering at `entry`.
+    fn detect_full(px: &[u8], w: usize, h: usize, entry: [f64; 2]) -> Detection {
+        let mut p = Pipeline::new(PerceptionConfig::default()).unwrap();
+        p.set_prior(VesselPrior {
+            width: w,
+            height: h,
+            mask: vec![1; w * h],
+            entry_px: Some(entry),
+        })
+        .unwrap();
+        p.process_full_frame(&GrayFrame::new(w, h, px).unwrap())
+            .unwrap()
+            .clone()
+    }
+
     fn darken(px: &mut [u8], w: usize, h: usize, x: f64, y: f64) {
         for (dx, dy) in [(0, 0), (1, 0), (0, 1), (1, 1)] {
             let (xi, yi) = (x as i64 + dx, y as i64 + dy);
@@ -2069,17 +2058,7 @@ mod tests {
         for i in 50..92 {
             dark(i as f64, 40.0);
         }
-        let mut p = Pipeline::new(PerceptionConfig::default()).unwrap();
-        p.set_prior(VesselPrior {
-            width: w,
-            height: h,
-            mask: vec![1; w * h],
-            entry_px: Some([2.5, 40.5]),
-        })
-        .unwrap();
-        let det = p
-            .process_full_frame(&GrayFrame::new(w, h, &px).unwrap())
-            .unwrap();
+        let det = detect_full(&px, w, h, [2.5, 40.5]);
         let tip = det.tip.expect("a wire").tip_px;
         assert!(
             (tip[0] - 93.0).abs() < 2.0 && (tip[1] - 41.0).abs() < 2.0,
@@ -2259,17 +2238,7 @@ mod tests {
             (36.0..37.0).contains(&end[1]),
             "the end lies 3-4 px above the shaft: {end:?}"
         );
-        let mut p = Pipeline::new(PerceptionConfig::default()).unwrap();
-        p.set_prior(VesselPrior {
-            width: w,
-            height: h,
-            mask: vec![1; w * h],
-            entry_px: Some([2.5, 40.5]),
-        })
-        .unwrap();
-        let det = p
-            .process_full_frame(&GrayFrame::new(w, h, &px).unwrap())
-            .unwrap();
+        let det = detect_full(&px, w, h, [2.5, 40.5]);
         let tip = det.tip.expect("a wire").tip_px;
         // The 2 x 2 stamp covers pixels floor(x) and floor(x) + 1: its centre lies up to a pixel
         // right of and below the curve's point.
@@ -2287,23 +2256,14 @@ mod tests {
 
     /// A loop whose returning strand crosses the shaft and ends just past it: the end found lies
     /// on the loop, off the true end, and the fold tests (the hole test: the distal wire encloses
-    /// background that reaches the tip found; or the band tests) tell; the frame is not confident. With a longer stub past the
-    /// crossing the end found is the stub's, away from the hole, and stays confident.
+    /// background that reaches the tip found; or the band tests) tell; the frame is not confident.
+    /// With a longer stub past the crossing the end found is the stub's, away from the hole, and
+    /// stays confident.
     #[test]
     fn a_tip_found_on_a_loop_is_not_confident_but_a_stub_past_it_is() {
         let (w, h) = (120usize, 80usize);
-        let prior = VesselPrior {
-            width: w,
-            height: h,
-            mask: vec![1; w * h],
-            entry_px: Some([2.5, 40.5]),
-        };
-        let mut p = Pipeline::new(PerceptionConfig::default()).unwrap();
-        p.set_prior(prior).unwrap();
         let (px, end) = looped_frame(w, h, 9.0, 4.0);
-        let det = p
-            .process_full_frame(&GrayFrame::new(w, h, &px).unwrap())
-            .unwrap();
+        let det = detect_full(&px, w, h, [2.5, 40.5]);
         let tip = det.tip.expect("a wire").tip_px;
         assert!(
             (tip[0] - end[0]).hypot(tip[1] - end[1]) > 4.0,
@@ -2320,9 +2280,7 @@ mod tests {
         );
         assert!(det.confidence < 0.5, "confidence {}", det.confidence);
         let (px, end) = looped_frame(w, h, 9.0, 8.0);
-        let det = p
-            .process_full_frame(&GrayFrame::new(w, h, &px).unwrap())
-            .unwrap();
+        let det = detect_full(&px, w, h, [2.5, 40.5]);
         let tip = det.tip.expect("a wire").tip_px;
         assert!(
             (tip[0] - end[0]).hypot(tip[1] - end[1]) < 3.0,
