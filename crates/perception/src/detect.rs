@@ -609,6 +609,7 @@ impl Pipeline {
         // Keep the wire's own strength: pixels much fainter than the component's typical seed-level
         // response (a faint distractor line crossing the wire) are cut off before the geodesic pass.
         let label = best as u32 + 1;
+        let mut cut_px = 0usize;
         {
             let px = &s.comp_px[comp.start..comp.start + comp.len];
             s.bg.clear();
@@ -628,6 +629,7 @@ impl Pipeline {
             for &li in px {
                 if (s.resp[li as usize] as f32) < cut {
                     s.label[li as usize] = 0;
+                    cut_px += 1;
                 }
             }
         }
@@ -650,20 +652,23 @@ impl Pipeline {
         let raw = |li: u32| img[(y0 + li as usize / rw) * w + x0 + li as usize % rw];
         // The relative cut can split the wire's own component: a knot (the wire crossing itself
         // several times) images as a blob wider than a strand, its line response falls under the
-        // cut, and the wire beyond it would be lost. Its pieces are joined across such a knot.
-        join_pieces(
-            &s.comp_px[comp.start..comp.start + comp.len],
-            &s.resp,
-            0.8 * comp_mean,
-            &mut s.label,
-            label,
-            rw,
-            rh,
-            &raw,
-            &mut s.pieces,
-            &mut s.stack,
-            &mut s.merged,
-        );
+        // cut, and the wire beyond it would be lost. Its pieces are joined across such a knot (a
+        // component the cut left whole is one piece: nothing to join).
+        if cut_px > 0 {
+            join_pieces(
+                &s.comp_px[comp.start..comp.start + comp.len],
+                &s.resp,
+                0.8 * comp_mean,
+                &mut s.label,
+                label,
+                rw,
+                rh,
+                &raw,
+                &mut s.pieces,
+                &mut s.stack,
+                &mut s.merged,
+            );
+        }
         let mut grown = true;
         let mut joined = vec![false; s.comps.len()];
         joined[best] = true;
