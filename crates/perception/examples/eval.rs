@@ -173,6 +173,9 @@ fn main() -> anyhow::Result<()> {
         other => bail!("unknown --look {other:?} (default|hard)"),
     }
     rcfg.validate()?;
+    if let Some(dir) = &dump {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating --dump-wrong {dir:?}"))?;
+    }
     let pcfg: PerceptionConfig = match &perc_path {
         Some(p) => {
             toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {p}"))?)
