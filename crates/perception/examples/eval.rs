@@ -48,7 +48,7 @@ use vlpr_sim::{EndReason, Env, Scenario, SimConfig, TargetChoice};
 
 fn usage() -> ! {
     eprintln!(
-        "usage: eval --anatomy coronary|carotid|renal|PATH [--episodes N] [--seed S] [--render-config FILE.toml] [--perception-config FILE.toml] [--registration-config FILE.toml] [--sim-config sim.toml] [--frames-csv FILE] [--look default|hard] [--verbose] [--dump-wrong DIR [--dump-max N]] [--json]"
+        "usage: eval --anatomy coronary|carotid|renal|PATH [--episodes N] [--seed S] [--render-config FILE.toml] [--perception-config FILE.toml] [--registration-config FILE.toml] [--sim-config sim.toml] [--frames-csv FILE] [--look default|hard] [--verbose] [--dump-wrong DIR [--dump-max N]] [--dump-crops FILE] [--json]"
     );
     std::process::exit(2)
 }
@@ -121,6 +121,7 @@ fn main() -> anyhow::Result<()> {
     let mut json = false;
     let mut verbose = false;
     let mut dump: Option<String> = None;
+    let mut crops_path: Option<String> = None;
     let mut dump_max = 6usize;
     let mut dumped = 0usize;
     let mut dumped_miss = 0usize;
@@ -149,6 +150,7 @@ fn main() -> anyhow::Result<()> {
             "--json" => json = true,
             "--verbose" => verbose = true,
             "--dump-wrong" => dump = Some(args.next().unwrap_or_else(|| usage())),
+            "--dump-crops" => crops_path = Some(args.next().unwrap_or_else(|| usage())),
             "--dump-max" => {
                 dump_max = args
                     .next()
@@ -176,6 +178,16 @@ fn main() -> anyhow::Result<()> {
     if let Some(dir) = &dump {
         std::fs::create_dir_all(dir).with_context(|| format!("creating --dump-wrong {dir:?}"))?;
     }
+    // `--dump-crops FILE`: for every frame with the tip in view and a tip found, one record of
+    // little-endian f32: the image-plane error (mm), the confidence, whether folded, the episode,
+    // then the tip-frame crop (`verify::tip_crop`, CROP x CROP). Training data for the verifier.
+    let mut crops = match &crops_path {
+        Some(p) => Some(std::io::BufWriter::new(
+            std::fs::File::create(p).with_context(|| format!("creating {p}"))?,
+        )),
+        None => None,
+    };
+    let mut crop_buf = vec![0f32; vlpr_perception::verify::CROP * vlpr_perception::verify::CROP];
     let pcfg: PerceptionConfig = match &perc_path {
         Some(p) => {
             toml::from_str(&std::fs::read_to_string(p).with_context(|| format!("reading {p}"))?)
@@ -306,6 +318,21 @@ fn main() -> anyhow::Result<()> {
             if visible {
                 in_view += 1;
                 let conf = det.confidence;
+                if let (Some(f), Some(t)) = (crops.as_mut(), det.tip) {
+                    use std::io::Write;
+                    vlpr_perception::verify::tip_crop(&gf, t.tip_px, t.dir_px, &mut crop_buf);
+                    let e2 = ((t.tip_px[0] - gt[0]).powi(2) + (t.tip_px[1] - gt[1]).powi(2)).sqrt()
+                        * mm_per_px;
+                    let head = [
+                        e2 as f32,
+                        conf as f32,
+                        f32::from(u8::from(det.folded)),
+                        e as f32,
+                    ];
+                    for v in head.iter().chain(crop_buf.iter()) {
+                        f.write_all(&v.to_le_bytes())?;
+                    }
+                }
                 // The system's confidence: the detection's, as the registration qualifies it with the
                 // robot state (a lift outside the lumen, wire unaccounted for).
                 if let Some(t) = det.tip.filter(|_| lifted.confidence >= 0.5) {
@@ -535,6 +562,10 @@ fn main() -> anyhow::Result<()> {
     };
     let det_rate = detected as f64 / in_view.max(1) as f64;
     let cw = confident_wrong as f64 / in_view.max(1) as f64;
+    if let Some(mut f) = crops.take() {
+        use std::io::Write;
+        f.flush().context("writing --dump-crops")?;
+    }
     let out = serde_json::json!({
         "anatomy": anatomy.name,
         "look": look,

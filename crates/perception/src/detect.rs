@@ -71,6 +71,12 @@ pub struct PerceptionConfig {
     /// Smallest turn of the distal `2 * tip_fit_px` of wire that is reported as a bend, degrees.
     /// Default 12.
     pub min_bend_turn_deg: f64,
+    /// Check the tip found with the learned verifier ([`crate::verify::TipVerifier`], the shipped
+    /// weights) and lower the confidence of a tip it scores as wrong. Default true.
+    pub tip_verifier: bool,
+    /// The verifier's probability that the tip is wrong at or above which its confidence is
+    /// lowered (multiplied by 0.3, as the fold tests do). Default 0.5.
+    pub tip_verifier_threshold: f64,
 }
 
 impl Default for PerceptionConfig {
@@ -89,6 +95,8 @@ impl Default for PerceptionConfig {
             full_confidence_snr: 10.0,
             zero_confidence_snr: 5.0,
             min_bend_turn_deg: 12.0,
+            tip_verifier: true,
+            tip_verifier_threshold: 0.5,
         }
     }
 }
@@ -172,6 +180,15 @@ impl PerceptionConfig {
                 format!("must be in [0, 1], got {}", self.min_track_confidence),
             ));
         }
+        if !(self.tip_verifier_threshold.is_finite()
+            && self.tip_verifier_threshold > 0.0
+            && self.tip_verifier_threshold <= 1.0)
+        {
+            return Err(bad(
+                "tip_verifier_threshold",
+                format!("must be in (0, 1], got {}", self.tip_verifier_threshold),
+            ));
+        }
         if !(self.min_bend_turn_deg.is_finite() && self.min_bend_turn_deg >= 0.0) {
             return Err(bad(
                 "min_bend_turn_deg",
@@ -245,6 +262,9 @@ pub struct Detection {
     /// Distance from the tip to the nearest enclosed pixel, px (infinite when there is none; 0 in
     /// a `Detection::default()`, before any frame).
     pub hole_tip_px: f64,
+    /// The learned verifier's probability that the tip found is wrong (`None` without a tip or
+    /// with the verifier off). At or above `tip_verifier_threshold` the confidence was lowered.
+    pub tip_p_wrong: Option<f64>,
 }
 
 /// Where the wire may be: a mask of the projected lumen (dilated) and the pixel where the wire
@@ -323,6 +343,7 @@ pub struct Pipeline {
     track: Option<Track>,
     det: Detection,
     s: Scratch,
+    verifier: Option<crate::verify::TipVerifier>,
 }
 
 const ORTHO: u32 = 5;
@@ -354,8 +375,14 @@ const DIAG: u32 = 7;
 
 impl Pipeline {
     /// A pipeline with no tracking state and no vessel prior. Errors: an invalid config.
+    /// With `tip_verifier` on it carries the shipped verifier ([`Pipeline::set_verifier`] swaps it).
     pub fn new(cfg: PerceptionConfig) -> Result<Self, PerceptionError> {
         cfg.validate()?;
+        let verifier = if cfg.tip_verifier {
+            Some(crate::verify::TipVerifier::shipped()?)
+        } else {
+            None
+        };
         Ok(Self {
             cfg,
             prior: None,
@@ -363,7 +390,26 @@ impl Pipeline {
             track: None,
             det: Detection::default(),
             s: Scratch::default(),
+            verifier,
         })
+    }
+
+    /// Replaces the learned tip check (`None`: no check, whatever the config says).
+    pub fn set_verifier(&mut self, verifier: Option<crate::verify::TipVerifier>) {
+        self.verifier = verifier;
+    }
+
+    /// One detection pass, then the learned check of the tip found.
+    fn detect_checked(&mut self, frame: &GrayFrame<'_>, track: Option<([f64; 2], f64)>) {
+        self.detect(frame, track);
+        self.det.tip_p_wrong = None;
+        if let (Some(v), Some(t)) = (self.verifier.as_mut(), self.det.tip) {
+            let p = v.p_wrong(frame, t.tip_px, t.dir_px);
+            self.det.tip_p_wrong = Some(p);
+            if p >= self.cfg.tip_verifier_threshold {
+                self.det.confidence *= 0.3;
+            }
+        }
     }
 
     /// Sets the vessel prior; frames must then have its size. Errors:
@@ -417,7 +463,7 @@ impl Pipeline {
     pub fn process(&mut self, frame: &GrayFrame<'_>) -> Result<&Detection, PerceptionError> {
         self.check_size(frame)?;
         if let Some(t) = self.track {
-            self.detect(frame, Some((t.tip_px, t.strength)));
+            self.detect_checked(frame, Some((t.tip_px, t.strength)));
             let lost =
                 self.det.tip.is_none() || self.det.confidence < self.cfg.min_track_confidence;
             if !lost {
@@ -425,7 +471,7 @@ impl Pipeline {
                 return Ok(&self.det);
             }
         }
-        self.detect(frame, None);
+        self.detect_checked(frame, None);
         self.update_track();
         Ok(&self.det)
     }
@@ -436,7 +482,7 @@ impl Pipeline {
         frame: &GrayFrame<'_>,
     ) -> Result<&Detection, PerceptionError> {
         self.check_size(frame)?;
-        self.detect(frame, None);
+        self.detect_checked(frame, None);
         self.update_track();
         Ok(&self.det)
     }

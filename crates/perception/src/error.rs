@@ -55,6 +55,9 @@ pub enum PerceptionError {
     /// The camera model is degenerate (non-finite, zero pixel spacing, axes not orthonormal).
     #[error("invalid camera model: {0}")]
     InvalidCamera(String),
+    /// The learned tip check's weights were refused.
+    #[error(transparent)]
+    Verifier(#[from] crate::verify::VerifierError),
     /// A configuration field is out of range.
     #[error("invalid perception config: `{field}` {reason}")]
     InvalidConfig {

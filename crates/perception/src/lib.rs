@@ -52,6 +52,7 @@ pub mod detect;
 mod error;
 pub mod frame;
 pub mod register;
+pub mod verify;
 
 pub use detect::{Detection, DetectionMode, PerceptionConfig, Pipeline, TipPx, VesselPrior};
 pub use error::PerceptionError;

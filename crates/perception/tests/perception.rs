@@ -383,3 +383,67 @@ fn topology_tracking_never_swaps_overlapping_vessels() {
     let l = reg.lift(&det_at(30.0), &robot).unwrap();
     assert!(l.measured && l.confidence < 0.5, "{}", l.confidence);
 }
+
+#[test]
+fn the_learned_tip_check_lowers_the_confidence_of_a_tip_it_scores_wrong() {
+    // A rendered frame of the coronary reference, a few pushes in.
+    let anatomy = generate(AnatomyKind::Coronary, None);
+    let renderer = Renderer::new(&anatomy, &RenderConfig::default()).unwrap();
+    let mut env = Env::new(
+        SimConfig::default(),
+        Scenario::fixed(anatomy.clone(), TargetChoice::Index(0)),
+    )
+    .unwrap();
+    env.reset(3).unwrap();
+    for _ in 0..12 {
+        env.step([1.0, 0.0]).unwrap();
+    }
+    let wire = env.wire().unwrap();
+    let mut frame = Frame::new();
+    renderer
+        .frame(wire.nodes_mm(), wire.radius_mm(), 0, &mut frame)
+        .unwrap();
+    let gf = GrayFrame::new(frame.size_px, frame.size_px, &frame.pixels).unwrap();
+    let reg = Registration::new(
+        &anatomy,
+        CameraModel::from_renderer(&renderer).unwrap(),
+        0,
+        RegistrationConfig::default(),
+    )
+    .unwrap();
+    let run = |cfg: PerceptionConfig| {
+        let mut p = Pipeline::new(cfg).unwrap();
+        p.set_prior(reg.vessel_prior()).unwrap();
+        let d = p.process_full_frame(&gf).unwrap();
+        (d.confidence, d.tip_p_wrong, d.tip.map(|t| t.tip_px))
+    };
+    let (c_off, p_off, tip_off) = run(PerceptionConfig {
+        tip_verifier: false,
+        ..PerceptionConfig::default()
+    });
+    assert!(p_off.is_none());
+    assert!(c_off > 0.5, "{c_off}");
+    // The shipped check passes this clean tip.
+    let (c_on, p_on, tip_on) = run(PerceptionConfig::default());
+    let p_on = p_on.expect("the check ran");
+    assert!((0.0..0.5).contains(&p_on), "{p_on}");
+    assert_eq!((c_on, tip_on), (c_off, tip_off));
+    // A threshold under its score: the same tip, its confidence lowered as the fold tests do.
+    let (c_low, _, tip_low) = run(PerceptionConfig {
+        tip_verifier_threshold: p_on * 0.5,
+        ..PerceptionConfig::default()
+    });
+    assert_eq!(tip_low, tip_off);
+    assert!((c_low - 0.3 * c_off).abs() < 1e-12, "{c_low} vs {c_off}");
+    // Out of range: a typed error naming the field.
+    assert!(matches!(
+        Pipeline::new(PerceptionConfig {
+            tip_verifier_threshold: 0.0,
+            ..PerceptionConfig::default()
+        }),
+        Err(PerceptionError::InvalidConfig {
+            field: "tip_verifier_threshold",
+            ..
+        })
+    ));
+}

@@ -53,8 +53,10 @@ pub enum IpcError {
     Terminated,
 }
 
-/// How long opening a service retries the failures of two processes creating it at once.
-const SERVICE_RETRY: Duration = Duration::from_secs(2);
+/// How long opening a service retries the failures of two processes creating it at once. Two
+/// seconds were not always enough with ten deploys starting together on two busy cores (a Table I
+/// sweep, session 17); a peer's creation that has not finished in ten seconds is not a race.
+const SERVICE_RETRY: Duration = Duration::from_secs(10);
 
 /// `open` (an iceoryx2 `open_or_create`) retried while it fails with an error that `transient`
 /// accepts, 5 ms apart, for up to [`SERVICE_RETRY`]. Two processes opening a new service at once can
