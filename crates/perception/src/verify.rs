@@ -93,8 +93,10 @@ struct Dense {
 pub struct TipVerifier {
     convs: Vec<Conv>,
     dense: Vec<Dense>,
-    /// Scratch: two activation buffers.
+    /// Scratch: two activation buffers (no allocation per frame).
     buf: [Vec<f32>; 2],
+    /// Scratch: one channel of a convolution before pooling.
+    full: Vec<f32>,
     crop: Vec<f32>,
 }
 
@@ -197,11 +199,13 @@ impl TipVerifier {
             });
             n_in = n_out;
         }
-        let width = convs.iter().map(|c| c.c_out).max().unwrap_or(1) * CROP * CROP;
+        let width = (convs.iter().map(|c| c.c_out).max().unwrap_or(1) * CROP * CROP)
+            .max(dense.iter().map(|d| d.n_out).max().unwrap_or(1));
         Ok(Self {
             convs,
             dense,
             buf: [vec![0.0; width], vec![0.0; width]],
+            full: vec![0.0; CROP * CROP],
             crop: vec![0.0; CROP * CROP],
         })
     }
@@ -227,25 +231,25 @@ impl TipVerifier {
         a[..n].copy_from_slice(&crop[..n]);
         let mut side = CROP;
         for conv in &self.convs {
-            conv_relu_pool(conv, a, b, side);
+            conv_relu_pool(conv, a, b, &mut self.full, side);
             std::mem::swap(a, b);
             side /= 2;
         }
-        let mut x: Vec<f32> = a[..self.convs.last().map_or(1, |c| c.c_out) * side * side].to_vec();
+        let last = self.dense.len();
         for (i, d) in self.dense.iter().enumerate() {
-            let mut y = vec![0f32; d.n_out];
-            for (o, yo) in y.iter_mut().enumerate() {
+            for (o, bo) in b[..d.n_out].iter_mut().enumerate() {
                 let row = &d.w[o * d.n_in..(o + 1) * d.n_in];
-                let s: f32 = row.iter().zip(&x).map(|(w, v)| w * v).sum::<f32>() + d.b[o];
-                *yo = if i + 1 < self.dense.len() {
-                    s.max(0.0)
-                } else {
-                    s
-                };
+                let s: f32 = row
+                    .iter()
+                    .zip(&a[..d.n_in])
+                    .map(|(w, v)| w * v)
+                    .sum::<f32>()
+                    + d.b[o];
+                *bo = if i + 1 < last { s.max(0.0) } else { s };
             }
-            x = y;
+            std::mem::swap(a, b);
         }
-        let logit = f64::from(x.first().copied().unwrap_or(0.0));
+        let logit = f64::from(a[0]);
         1.0 / (1.0 + (-logit).exp())
     }
 }
@@ -254,9 +258,9 @@ impl TipVerifier {
 // Indexing: `inp` holds `c_in * side * side` values and `out` `c_out * (side / 2)^2` (the caller's
 // buffers), the weights `c_out * c_in * 9`; rows and columns are bounds-checked against `side`.
 #[allow(clippy::indexing_slicing)]
-fn conv_relu_pool(conv: &Conv, inp: &[f32], out: &mut [f32], side: usize) {
+fn conv_relu_pool(conv: &Conv, inp: &[f32], out: &mut [f32], full: &mut [f32], side: usize) {
     let half = side / 2;
-    let mut full = vec![0f32; side * side];
+    let full = &mut full[..side * side];
     for o in 0..conv.c_out {
         full.iter_mut().for_each(|v| *v = conv.b[o]);
         for c in 0..conv.c_in {
