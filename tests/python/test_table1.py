@@ -175,3 +175,36 @@ def test_the_table_names_proposed_trials_run_with_another_classifier() -> None:
     assert "trials proposed-s2 ran with another classifier" in md and "proposed-s1" not in md.split("| tier |")[0]
     t["settings"] = s | {"classifier_of_trials": {"proposed-s1": sha}}
     assert "another classifier" not in table1.markdown(t)
+
+
+def _fake_deploy(tmp_path: Path, ends: list[str]) -> Path:
+    """A stand-in deploy binary that reports the given episode ends, one per call, in order."""
+    state = tmp_path / "calls"
+    state.write_text("0")
+    script = tmp_path / "deploy"
+    script.write_text(
+        "#!/usr/bin/env python3\n"
+        "import json, pathlib\n"
+        f"s = pathlib.Path({str(state)!r}); n = int(s.read_text()); s.write_text(str(n + 1))\n"
+        f"ends = {ends!r}\n"
+        "end = ends[min(n, len(ends) - 1)]\n"
+        "ok = end == 'Success'\n"
+        "print(json.dumps({'end': end, 'steps': 10, 'peak_force_n': 0.1, 'contact_steps': 5}))\n"
+        "print(json.dumps({'successes': int(ok), 'steps_mean': 10.0 if ok else 0.0, 'latency_ms_p99': 1.0}))\n"
+    )
+    script.chmod(0o755)
+    return script
+
+
+def test_a_deployed_episode_that_times_out_is_run_again_not_counted(tmp_path: Path) -> None:
+    args = ("pol.safetensors", tmp_path / "a" / "anatomy.json", "LAD", 7, Path("twin.toml"))
+    (tmp_path / "a").mkdir()
+    # Two stalls, then the episode runs: it counts as what it was.
+    bin1 = _fake_deploy(tmp_path, ["Timeout", "Timeout", "Success"])
+    ep = table1._deploy_episode(*args, bin1, 60.0)
+    assert ep["success"] and ep["end"] == "Success"
+    assert (tmp_path / "calls").read_text() == "3"
+    # A stall every time: the sweep stops, naming it, instead of recording a failure.
+    bin2 = _fake_deploy(tmp_path, ["Timeout"])
+    with pytest.raises(RuntimeError, match="Timeout 3 times"):
+        table1._deploy_episode(*args, bin2, 60.0)

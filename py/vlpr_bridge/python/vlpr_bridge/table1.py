@@ -213,21 +213,36 @@ DEPLOY_BIN = Path("target/release/examples/deploy")
 TWIN_CONFIG = Path("crates/robot/twin-gap.toml")
 
 
+#: Attempts at an episode that ends in ``Timeout`` before the sweep stops on it.
+TIMEOUT_ATTEMPTS = 3
+
+
 def _deploy_episode(policy: str, anatomy_json: Path, target: str, seed: int, twin_config: Path, deploy_bin: Path,
                     timeout_s: float) -> dict[str, Any]:
     """One held-out episode through the deployed loop: the twin (with the reality gap of
-    ``twin_config``) and the daemon (perception state) as separate processes over iceoryx2."""
+    ``twin_config``) and the daemon (perception state) as separate processes over iceoryx2.
+
+    An episode that ends in ``Timeout`` (the twin received no command for its
+    ``command_timeout_s``: the daemon stalled, as on a machine too loaded for ten real-time
+    deploys) says nothing about the policy. It is run again, up to :data:`TIMEOUT_ATTEMPTS` times in
+    all, and a sweep that cannot get past it stops with an error instead of counting a failure."""
     import subprocess
 
     cmd = [str(deploy_bin), "--policy", policy, "--anatomy", str(anatomy_json), "--target", target, "--trials", "1",
            "--seed", str(seed), "--state", "perception", "--twin-config", str(twin_config), "--mcap-dir",
            str(anatomy_json.parent / "mcap"), "--log-frames-every", "1000000", "--json"]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
-    lines = [json.loads(x) for x in p.stdout.splitlines() if x.startswith("{")]
-    if p.returncode != 0 or not lines:
-        raise RuntimeError(f"deploy failed ({p.returncode}): {' '.join(cmd)}\n{p.stderr[-2000:]}")
-    summary, episodes = lines[-1], lines[:-1]
-    ep = episodes[0] if episodes else {}
+    for attempt in range(TIMEOUT_ATTEMPTS):
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s)
+        lines = [json.loads(x) for x in p.stdout.splitlines() if x.startswith("{")]
+        if p.returncode != 0 or not lines:
+            raise RuntimeError(f"deploy failed ({p.returncode}): {' '.join(cmd)}\n{p.stderr[-2000:]}")
+        summary, episodes = lines[-1], lines[:-1]
+        ep = episodes[0] if episodes else {}
+        if ep.get("end") != "Timeout":
+            break
+    else:
+        raise RuntimeError(f"deploy ended in Timeout {TIMEOUT_ATTEMPTS} times (the daemon sent no command within the "
+                           f"twin's command_timeout_s; is the machine overloaded?): {' '.join(cmd)}")
     return {"success": bool(summary["successes"] == 1), "steps": summary["steps_mean"] if summary["successes"] else None,
             "peak_force_n": float(ep.get("peak_force_n", float("nan"))), "end": ep.get("end"),
             "contact_fraction": (float(ep["contact_steps"]) / max(1.0, float(ep["steps"]))) if ep.get("steps") and "contact_steps" in ep else None,
@@ -248,6 +263,8 @@ def run_deployed(cfg: dict[str, Any], result: dict[str, Any]) -> list[dict[str, 
     run = out / "runs" / name
     done_path = run / "deployed.json"
     done: dict[str, Any] = json.loads(done_path.read_text()) if done_path.exists() else {}
+    # Episodes recorded as Timeout before the retry existed are run again.
+    done = {k: v for k, v in done.items() if v.get("end") != "Timeout"}
     policy = str(trial_policy(out, result))
     work = Path(tempfile.mkdtemp(prefix=f"vlpr-deployed-{name}-"))
     cells = []
