@@ -8,6 +8,8 @@
 #    docs/table1/superseded/deployed-s16/NAME.json and delete the key)
 #   bash docs/session17/deployed17.sh
 # When every row is done, copy the runs' result.json back to main and re-aggregate.
+# Run it on a quiet machine (about 80 minutes alone): beside builds and training, the daemons stall
+# and the twins end episodes in Timeout, which table1 now re-runs (3 attempts) instead of counting.
 cd /work/wt/t17
 export PYTHONPATH=/work/wt/t17/py/vlpr_bridge/python RAYON_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 /work/main/.venv/bin/python -m vlpr_bridge.table1 --tier deployed --budget 100000 --seeds 3 --out docs/table1 --difficulty easy --obs local \
