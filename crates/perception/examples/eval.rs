@@ -33,6 +33,9 @@
 //! `--dump-wrong DIR` writes PNGs of the first six (`--dump-max N`) confident-wrong frames (`wrong_N.png`) and of the
 //! first six missed ones (`miss_N.png`): a 128 px crop around the true tip, the frame beside the
 //! masks (detected 120, rendered wire 60, both 180) with the detected tip (255) and the truth (200).
+//! `--dump-crops FILE` writes the tip check's training data: for every frame with a tip found, the
+//! image-plane error, the confidence, the fold flag, the episode and the `verify::tip_crop` patch,
+//! as little-endian f32 (`python -m vlpr_bridge.tip_verifier` reads it).
 
 use anyhow::{Context, bail};
 use std::time::Instant;
